@@ -1,0 +1,77 @@
+"""The leader-follower consensus law (3.15) with disturbance cancellation.
+
+For follower i::
+
+    u_i = k_i(t) [ sum_j a_ij (xhat_j(t_k^j) - xhat_i(t_k^i)) + gamma_i (x0(t) - xhat_i(t_k^i)) ]
+          - E1 dhat_i(t)
+
+``k_i(t)`` multiplies both the neighbour sum and the pinning term, as (3.18) and the Zeno
+proof (3.29) show (paper-notes item 2). Agent i uses its neighbours' *broadcast* estimates,
+its own last broadcast, its own live disturbance estimate and, when pinned, the live leader.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .gains import CouplingGains
+from .graph import Graph
+from .system import LinearSystem
+
+
+def disagreement(graph: Graph, held: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """(N, n1) local disagreement ``z_i = sum_j a_ij (h_j - h_i) + gamma_i (x0 - h_i)``.
+
+    Args:
+        held: (N, n1) broadcast estimates ``xhat_j(t_k^j)``.
+        x0: (n1,) live leader state.
+    """
+    return graph.adjacency @ held - graph.adjacency.sum(axis=1)[:, None] * held + (
+        graph.pinning[:, None] * (x0[None, :] - held)
+    )
+
+
+class ConsensusLaw:
+    """Vectorised (3.15).
+
+    Args:
+        system: the agent model (only ``E1`` is used).
+        graph: followers' graph and pinning gains.
+        gains: the coupling gains ``k_i(t)``.
+        compensate: subtract ``E1 dhat_i`` (True in the paper); False gives the baseline
+            without disturbance compensation.
+    """
+
+    def __init__(
+        self, system: LinearSystem, graph: Graph, gains: CouplingGains, compensate: bool = True
+    ):
+        if gains.n != graph.n:
+            from .errors import ConfigError
+
+            raise ConfigError(f"{gains.n} coupling gains for {graph.n} followers")
+        self.system = system
+        self.graph = graph
+        self.gains = gains
+        self.compensate = compensate
+
+    def __call__(
+        self, t: float, held: np.ndarray, x0: np.ndarray, dhat: np.ndarray
+    ) -> np.ndarray:
+        """(N, n1) inputs at time ``t`` [s] from ``held (N, n1)``, ``x0 (n1,)``, ``dhat (N, m)``."""
+        u = self.gains(t)[:, None] * disagreement(self.graph, held, x0)
+        if self.compensate:
+            u = u - dhat @ self.system.E1.T
+        return u
+
+    def input_of(self, i: int, t: float, held: np.ndarray, x0: np.ndarray, dhat_i: np.ndarray):
+        """Agent i's input from what agent i may read: a plain loop, the reference of __call__."""
+        a = self.graph.adjacency[i]
+        acc = np.zeros(held.shape[1])
+        for j in range(self.graph.n):
+            if a[j] != 0.0:
+                acc += a[j] * (held[j] - held[i])
+        acc += self.graph.pinning[i] * (x0 - held[i])
+        u = self.gains(t)[i] * acc
+        if self.compensate:
+            u = u - self.system.E1 @ dhat_i
+        return u

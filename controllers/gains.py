@@ -1,0 +1,145 @@
+"""Bounded time-varying coupling gains ``k_i(t)`` of the consensus law (3.15).
+
+A gain is written as a small expression of time ``t`` [s], e.g. ``"0.5*sin(t)"`` or ``"2"``.
+Expressions are parsed with :mod:`ast` and only numbers, ``t``, ``pi``, ``e``, the operators
+``+ - * / **`` and the functions below are accepted, so a scenario file cannot run code.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .errors import ConfigError
+
+FUNCTIONS = {
+    "sin": math.sin,
+    "cos": math.cos,
+    "exp": math.exp,
+    "tanh": math.tanh,
+    "sqrt": math.sqrt,
+    "abs": abs,
+    "min": min,
+    "max": max,
+}
+CONSTANTS = {"pi": math.pi, "e": math.e}
+_ALLOWED = (
+    ast.Expression, ast.BinOp, ast.UnaryOp, ast.Call, ast.Name, ast.Load, ast.Constant,
+    ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.USub, ast.UAdd,
+)
+
+
+def compile_gain(text: str | float, name: str = "k"):
+    """Compile a gain expression into a function ``f(t: float) -> float``.
+
+    Raises:
+        ConfigError: the expression uses anything but the allowed names and operators.
+    """
+    if isinstance(text, int | float):
+        value = float(text)
+        if not math.isfinite(value):
+            raise ConfigError(f"{name} = {text!r} is not finite")
+        return lambda t, v=value: v
+    if not isinstance(text, str):
+        raise ConfigError(f"{name} must be a number or an expression string, got {text!r}")
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as exc:
+        raise ConfigError(f"{name} = {text!r} is not a valid expression: {exc.msg}") from None
+    for node in ast.walk(tree):
+        if not isinstance(node, _ALLOWED):
+            raise ConfigError(
+                f"{name} = {text!r} uses {type(node).__name__}, which is not allowed; "
+                "use numbers, t, pi, e, + - * / ** and " + ", ".join(sorted(FUNCTIONS))
+            )
+        if isinstance(node, ast.Name) and node.id not in FUNCTIONS | CONSTANTS | {"t": 0}:
+            raise ConfigError(
+                f"{name} = {text!r} names {node.id!r}; valid names are t, pi, e, "
+                + ", ".join(sorted(FUNCTIONS))
+            )
+        if isinstance(node, ast.Call) and not (
+            isinstance(node.func, ast.Name) and node.func.id in FUNCTIONS
+        ):
+            called = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
+            raise ConfigError(
+                f"{name} = {text!r} calls {called!r}, which is not an allowed function; "
+                "valid functions are " + ", ".join(sorted(FUNCTIONS))
+            )
+    code = compile(tree, f"<gain {name}>", "eval")
+    env = {"__builtins__": {}, **FUNCTIONS, **CONSTANTS}
+
+    def gain(t: float, _code=code, _env=env) -> float:
+        return float(eval(_code, _env, {"t": t}))  # noqa: S307 - AST whitelisted above
+
+    try:
+        gain(0.0)
+    except (ValueError, ZeroDivisionError, OverflowError) as exc:
+        raise ConfigError(f"{name} = {text!r} cannot be evaluated at t = 0: {exc}") from None
+    return gain
+
+
+class CouplingGains:
+    """The N gains ``k_i(t)``, evaluated together.
+
+    Identical expressions are evaluated once per call, so the paper's five gains (two
+    distinct expressions) cost two evaluations.
+    """
+
+    def __init__(self, expressions: Sequence[str | float]):
+        self.expressions = [e if isinstance(e, str) else float(e) for e in expressions]
+        if len(self.expressions) == 0:
+            raise ConfigError("at least one coupling gain is needed")
+        uniq: dict = {}
+        self._index = np.empty(len(self.expressions), dtype=int)
+        for i, e in enumerate(self.expressions):
+            key = repr(e)
+            if key not in uniq:
+                uniq[key] = (len(uniq), compile_gain(e, f"k[{i}]"))
+            self._index[i] = uniq[key][0]
+        self._funcs = [f for _, f in sorted(uniq.values(), key=lambda p: p[0])]
+
+    @property
+    def n(self) -> int:
+        return len(self.expressions)
+
+    def __call__(self, t: float) -> np.ndarray:
+        """(N,) gains at time ``t``."""
+        vals = np.array([f(t) for f in self._funcs])
+        return vals[self._index]
+
+    def bound(self, t_end: float, samples: int = 20001) -> float:
+        """``kbar = max_i max_{0<=t<=t_end} |k_i(t)|`` on a fine grid (raises if unbounded)."""
+        vals = self._sample(t_end, samples)
+        if not np.all(np.isfinite(vals)):
+            bad = int(np.argwhere(~np.isfinite(vals))[0][0])
+            raise ConfigError(
+                f"coupling gain {self.expressions[int(np.flatnonzero(self._index == bad)[0])]!r} "
+                f"is not finite on [0, {t_end}]"
+            )
+        return float(np.abs(vals).max())
+
+    def min_value(self, t_end: float, samples: int = 20001) -> float:
+        """Smallest value of any gain on ``[0, t_end]`` (negative means (3.15)'s k_i >= 0 fails)."""
+        return float(self._sample(t_end, samples).min())
+
+    def _sample(self, t_end: float, samples: int) -> np.ndarray:
+        """(n_distinct, samples) values on a uniform grid of ``[0, t_end]``.
+
+        Raises:
+            ConfigError: an expression cannot be evaluated somewhere on the grid.
+        """
+        ts = np.linspace(0.0, max(t_end, 1e-9), samples)
+        out = np.empty((len(self._funcs), samples))
+        for k, f in enumerate(self._funcs):
+            for j, t in enumerate(ts):
+                try:
+                    out[k, j] = f(t)
+                except (ValueError, ZeroDivisionError, OverflowError) as exc:
+                    expr = self.expressions[int(np.flatnonzero(self._index == k)[0])]
+                    raise ConfigError(
+                        f"coupling gain {expr!r} cannot be evaluated at t = {t:.6g}: {exc}"
+                    ) from None
+        return out

@@ -1,0 +1,133 @@
+"""The sampled control loop: one loop for either plant (paper plant or MuJoCo robots).
+
+Every ``ctrl_dt`` seconds, at time ``t``::
+
+    y    = plant.measure()                       (N, n2)  each agent's own sensors
+    eps  = xhat - network.held                   (N, n1)  error since the last broadcast
+    fire = trigger.check_inplace(t, |eps|^2, |z|^2, ctrl_dt)
+    network.broadcast_inplace(t, fire, xhat)             the only thing agents share
+    u    = law(t, network.held, leader(t), dhat)  (N, n1)
+    plant.apply(u); observer.step_inplace(y, u, ctrl_dt); plant.advance(ctrl_dt)
+
+Agent i reads only its own sensors and observer, its neighbours' broadcast estimates and,
+when pinned, the live leader (the law uses ``a_ij`` and ``gamma_i`` to select them).
+Event resolution is ``ctrl_dt``: an inter-event time equal to ``ctrl_dt`` is flagged as a
+possible Zeno symptom in :meth:`SampledLoop.zeno_suspects`.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from scipy.linalg import expm
+
+from .consensus import ConsensusLaw, disagreement
+from .errors import ConfigError, SimulationDiverged
+from .network import Network
+from .observer import Observer
+from .triggers import Trigger
+
+
+class Plant(Protocol):
+    """What the loop needs from a plant (the paper plant and the robots both provide it)."""
+
+    n_agents: int
+
+    def measure(self) -> np.ndarray: ...
+
+    def apply(self, u: np.ndarray) -> None: ...
+
+    def advance(self, dt: float) -> None: ...
+
+
+class Leader:
+    """The (virtual) leader ``x0' = A x0``, evaluated exactly with the matrix exponential."""
+
+    def __init__(self, A: np.ndarray, x0_init: np.ndarray):
+        self.A = np.asarray(A, dtype=float)
+        self.x0_init = np.asarray(x0_init, dtype=float).reshape(self.A.shape[0])
+
+    def __call__(self, t: float) -> np.ndarray:
+        """(n1,) leader state at time ``t`` [s]."""
+        return expm(self.A * t) @ self.x0_init
+
+
+class SampledLoop:
+    """Observer + trigger + network + law around a plant, stepped every ``ctrl_dt``.
+
+    Args:
+        plant: provides ``measure``, ``apply``, ``advance``.
+        observer: the N observers (their initial estimates are the t = 0 broadcast).
+        trigger: the event rule (sampled).
+        law: the consensus law (3.15).
+        leader: the leader trajectory.
+        ctrl_dt: control period [s]; must not exceed ``trigger.max_dt()``.
+        observer_substeps: RK4 substeps of the observer per period.
+    """
+
+    def __init__(self, plant: Plant, observer: Observer, trigger: Trigger, law: ConsensusLaw,
+                 leader: Leader, ctrl_dt: float, observer_substeps: int = 1):
+        if not (np.isfinite(ctrl_dt) and ctrl_dt > 0):
+            raise ConfigError(f"ctrl_dt must be > 0, got {ctrl_dt}")
+        if ctrl_dt > trigger.max_dt():
+            raise ConfigError(
+                f"ctrl_dt = {ctrl_dt} s is too long for the sampled {trigger.name} rule, which "
+                f"keeps eta > 0 only for steps <= {trigger.max_dt():.4g} s"
+            )
+        n = observer.n
+        for name, k in (("plant", plant.n_agents), ("trigger", trigger.n), ("graph", law.graph.n)):
+            if k != n:
+                raise ConfigError(f"the {name} has {k} agents but the observer has {n}")
+        self.plant, self.observer, self.trigger, self.law = plant, observer, trigger, law
+        self.leader, self.ctrl_dt = leader, float(ctrl_dt)
+        self.observer_substeps = int(observer_substeps)
+        self.network = Network(law.graph, observer.xhat)
+        self.t = 0.0
+        self.k = 0
+        self.u = np.zeros_like(observer.xhat)
+        self.last_fire = np.zeros(n, dtype=bool)
+
+    def step(self) -> dict:
+        """One control period; returns what happened at its start (arrays are copies)."""
+        t, dt = self.t, self.ctrl_dt
+        y = self.plant.measure()
+        obs, net = self.observer, self.network
+        x0 = self.leader(t)
+        eps = obs.xhat - net.held
+        z = disagreement(self.law.graph, net.held, x0)
+        fire = self.trigger.check_inplace(
+            t, np.einsum("ij,ij->i", eps, eps), np.einsum("ij,ij->i", z, z), dt)
+        net.broadcast_inplace(t, fire, obs.xhat)
+        u = self.law(t, net.held, x0, obs.dhat)
+        record = {
+            "t": t, "y": y, "xhat": obs.xhat.copy(), "dhat": obs.dhat.copy(),
+            "Dhat": obs.Dhat.copy(), "held": np.array(net.held), "u": u, "x0": x0,
+            "fire": fire, "trigger_state": self.trigger.state.copy(),
+        }
+        self.plant.apply(u)
+        obs.step_inplace(y, u, dt, self.observer_substeps)
+        self.plant.advance(dt)
+        if not (np.all(np.isfinite(obs.xhat)) and np.all(np.isfinite(obs.dhat))
+                and np.all(np.isfinite(obs.Dhat))):
+            bad = np.flatnonzero(~np.isfinite(obs.xhat).all(1) | ~np.isfinite(obs.dhat).all(1))
+            agent = int(bad[0]) if len(bad) else None
+            raise SimulationDiverged(
+                f"an observer state became non-finite at t = {t + dt:.4g} s"
+                + (f" (agent {agent})" if agent is not None else ""), t + dt, agent)
+        self.u, self.last_fire = u, fire
+        self.k += 1
+        self.t = self.k * dt
+        return record
+
+    def zeno_suspects(self) -> np.ndarray:
+        """(N,) True where some inter-event time equals the control period."""
+        mins = self.network.min_inter_event_times()
+        return mins <= self.ctrl_dt * (1 + 1e-9)
+
+
+def stack_records(records: list[dict]) -> dict[str, np.ndarray]:
+    """Stack per-step records into arrays with a leading time axis."""
+    if not records:
+        return {}
+    return {k: np.array([r[k] for r in records]) for k in records[0]}

@@ -1,0 +1,343 @@
+"""Event-trigger rules: when does follower i broadcast its estimate?
+
+Every rule is written as a *margin* ``g_i`` that is positive while agent i stays silent; agent
+i broadcasts at the first instant its margin reaches zero. The continuous-time simulator of
+the paper plant locates that instant by root finding on ``g_i``; the sampled loop (robots)
+checks it at every control instant. Quantities, per agent i:
+
+* ``eps_i = xhat_i(t) - xhat_i(t_k)``: the estimate minus the last broadcast one, passed as
+  ``eps_sq = |eps_i|^2`` with shape (N,);
+* ``z_i = sum_j a_ij (xhat_j(t_k^j) - xhat_i(t_k^i)) + gamma_i (x0 - xhat_i(t_k^i))``: the
+  local disagreement the law (3.15) acts on, passed as ``z_sq`` (N,);
+* ``since`` (N,): time since agent i last broadcast [s].
+
+Rules (paper-notes item 6 for the static ones, which the paper leaves undefined):
+
+``dynamic`` (3.16)-(3.17)
+    ``g_i = xi_i eta_i - r3 exp(-alpha t) - r4 eps_sq``, with
+    ``eta_i' = -xi_i eta_i + r1 eps_sq + r2 exp(-alpha t)``, ``eta_i(0) = eta0 > 0``.
+``static``
+    the fixed absolute threshold: ``g_i = c - eps_sq`` (broadcast when ``|eps_i|^2 >= c``).
+``relative``
+    the classic relative rule with an offset that excludes Zeno behaviour:
+    ``g_i = sigma z_sq + c0 - eps_sq``.
+``periodic``
+    ``g_i = period - since``: broadcast every ``period`` seconds.
+``continuous``
+    always broadcast: on the sampled loop, every control instant; in the continuous-time
+    simulation, the law reads the live estimates (no transmissions are counted there).
+
+Every agent broadcasts at ``t = 0`` (``t_1^i = 0``); that broadcast is recorded as an instant
+but is *not* counted as a transmission (paper-notes item 7).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConfigError
+
+TRIGGER_NAMES = ("dynamic", "static", "relative", "periodic", "continuous")
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{name} must be > 0, got {value}")
+    return value
+
+
+def _per_agent(name: str, value, n: int) -> np.ndarray:
+    """One value shared by all n agents, or one per agent, as an (n,) float array."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0 or arr.shape == (1,):
+        return np.full(n, float(arr.reshape(-1)[0]))
+    if arr.shape != (n,):
+        raise ConfigError(
+            f"{name} must be one number or {n} (one per agent), got shape {arr.shape}"
+        )
+    return arr.copy()
+
+
+@dataclass
+class Trigger:
+    """Base class. Subclasses define :meth:`margin` and, if they carry state, its dynamics.
+
+    The state array ``state`` has shape (N, n_state); ``instants[i]`` lists agent i's event
+    times, starting with 0.
+    """
+
+    n: int
+    n_state: int = field(init=False, default=0)
+    continuous: bool = field(init=False, default=False)
+    name: str = field(init=False, default="")
+
+    def __post_init__(self):
+        if int(self.n) < 1:
+            raise ConfigError(f"a trigger needs at least one agent, got n = {self.n}")
+        self.reset()
+
+    # -- pure pieces used by the continuous-time simulator ---------------------------------
+    def initial_state(self) -> np.ndarray:
+        """(N, n_state) state at t = 0."""
+        return np.zeros((self.n, self.n_state))
+
+    def state_rhs(self, t: float, state: np.ndarray, eps_sq: np.ndarray) -> np.ndarray:
+        """(N, n_state) time derivative of the internal state."""
+        return np.zeros_like(state)
+
+    def state_jac(self, t, state, eps_sq):
+        """Derivatives of :meth:`state_rhs`: ``(N, n_state, n_state)`` w.r.t. the state and
+        ``(N, n_state)`` w.r.t. ``eps_sq``."""
+        return np.zeros((self.n, self.n_state, self.n_state)), np.zeros((self.n, self.n_state))
+
+    def margin(self, t, state, eps_sq, z_sq, since) -> np.ndarray:
+        """(N,) margin ``g_i``: the agent broadcasts when it reaches 0.
+
+        Also vectorised over leading sample axes: ``t`` and ``since`` (K, 1) or (K, N),
+        ``state (K, N, n_state)``, ``eps_sq, z_sq (K, N)`` give (K, N)."""
+        raise NotImplementedError
+
+    def max_dt(self) -> float:
+        """Largest sampling step for which the sampled rule keeps its guarantees [s]."""
+        return math.inf
+
+    # -- the sampled (discrete-time) rule ---------------------------------------------------
+    def reset(self) -> None:
+        """Forget all events and restore the initial state."""
+        self.state = self.initial_state()
+        self.last = np.zeros(self.n)
+        self.instants: list[list[float]] = [[0.0] for _ in range(self.n)]
+        self._t = 0.0
+
+    def check_inplace(
+        self, t: float, eps_sq: np.ndarray, z_sq: np.ndarray, dt: float
+    ) -> np.ndarray:
+        """Decide at the sampling instant ``t`` who broadcasts, then advance the state to t + dt.
+
+        Args:
+            t: current time [s].
+            eps_sq: (N,) ``|xhat_i(t) - xhat_i(t_k)|^2``.
+            z_sq: (N,) squared local disagreement.
+            dt: time to the next sampling instant [s].
+
+        Returns:
+            (N,) boolean mask of the agents that broadcast now. At t = 0 nobody fires here
+            (the initial broadcast is implicit).
+        """
+        if self.continuous:
+            fire = np.full(self.n, t > 0)
+        else:
+            fire = self.margin(t, self.state, eps_sq, z_sq, t - self.last) <= 0.0
+            if t <= 0:
+                fire[:] = False
+        for i in np.flatnonzero(fire):
+            self.instants[i].append(float(t))
+        self.last = np.where(fire, t, self.last)
+        self.state = self.step_state(t, dt, self.state, np.where(fire, 0.0, eps_sq))
+        return fire
+
+    def step_state(self, t: float, dt: float, state: np.ndarray, eps_sq: np.ndarray) -> np.ndarray:
+        """State at ``t + dt`` with ``eps_sq`` held over the step."""
+        return state
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(N,) events after t = 0."""
+        return np.array([len(s) - 1 for s in self.instants])
+
+
+@dataclass
+class DynamicTrigger(Trigger):
+    """The paper's dynamic rule (3.16)-(3.17); ``xi`` may be a scalar or one value per agent."""
+
+    xi: float | np.ndarray = 2.0
+    r1: float = -1.0
+    r2: float = 0.6
+    r3: float = -0.5
+    r4: float = 1.0
+    alpha: float = 0.5
+    eta0: float | np.ndarray = 1.0
+
+    def __post_init__(self):
+        self.name = "dynamic"
+        self.n_state = 1
+        xi, eta0 = (_per_agent(nm, v, int(self.n)) for nm, v in (("xi", self.xi),
+                                                                  ("eta0", self.eta0)))
+        if not np.all(np.isfinite(xi)) or np.any(xi <= 0):
+            raise ConfigError(f"xi must be > 0 for every agent, got {xi.tolist()}")
+        if not np.all(np.isfinite(eta0)) or np.any(eta0 <= 0):
+            raise ConfigError(f"eta(0) must be > 0 for every agent, got {eta0.tolist()}")
+        if not self.r1 < 0:
+            raise ConfigError(f"r1 must be < 0 (constraint under (3.16)), got r1 = {self.r1}")
+        if not self.r3 < 0:
+            raise ConfigError(f"r3 must be < 0 (constraint under (3.16)), got r3 = {self.r3}")
+        if not self.r4 > 0:
+            raise ConfigError(f"r4 must be > 0 (constraint under (3.16)), got r4 = {self.r4}")
+        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise ConfigError(f"alpha must be >= 0, got {self.alpha}")
+        self.xi, self.eta0 = xi, eta0
+        super().__post_init__()
+
+    def initial_state(self) -> np.ndarray:
+        return self.eta0.reshape(-1, 1).copy()
+
+    def state_rhs(self, t, state, eps_sq):
+        return (-self.xi * state[:, 0] + self.r1 * eps_sq + self.r2 * math.exp(-self.alpha * t))[
+            :, None
+        ]
+
+    def state_jac(self, t, state, eps_sq):
+        return -self.xi.reshape(-1, 1, 1), np.full((self.n, 1), self.r1)
+
+    def margin(self, t, state, eps_sq, z_sq, since):
+        return self.xi * state[..., 0] - self.r3 * np.exp(-self.alpha * t) - self.r4 * eps_sq
+
+    def step_state(self, t, dt, state, eps_sq):
+        """Exact solution of (3.17) over [t, t+dt] with ``eps_sq`` held (zero-order hold)."""
+        xi, a = self.xi, self.alpha
+        decay = np.exp(-xi * dt)
+        phi = (1.0 - decay) / xi
+        # integral of exp(-xi (dt - s)) exp(-alpha (t + s)) ds over [0, dt]
+        diff = xi - a
+        with np.errstate(divide="ignore", invalid="ignore"):
+            psi = np.where(
+                np.abs(diff) > 1e-12,
+                (math.exp(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
+                dt * decay,
+            ) * math.exp(-a * t)
+        eta = decay * state[:, 0] + phi * self.r1 * eps_sq + self.r2 * psi
+        return eta[:, None]
+
+    def max_dt(self) -> float:
+        """A step that keeps ``eta > 0`` for the sampled rule (Proposition 2, sampled).
+
+        Between events ``r4 eps_sq < xi eta - r3 exp(-alpha t)``; the exact update then stays
+        positive if ``exp(-xi dt) (1 + rho) > rho`` with ``rho = -r1 / r4`` and
+        ``r2 exp(-alpha dt) >= r1 r3 / r4``.
+        """
+        rho = -self.r1 / self.r4
+        bound1 = float(np.min(np.log((1.0 + rho) / rho) / self.xi))
+        ratio = self.r1 * self.r3 / (self.r4 * self.r2) if self.r2 > 0 else math.inf
+        if ratio >= 1.0:
+            return 0.0
+        bound2 = math.inf if self.alpha == 0 or ratio <= 0 else -math.log(ratio) / self.alpha
+        return min(bound1, bound2)
+
+    def constraints(self, c2: float | None = None) -> list[tuple[str, bool, float]]:
+        """The constraints written under (3.16), each ``(text, holds, margin)``.
+
+        ``r1 + 1/c2 < r4`` needs the ``c2`` of Theorem 3; it is left out when ``c2`` is None.
+        """
+        r1, r2, r3, r4 = self.r1, self.r2, self.r3, self.r4
+        out = [
+            ("xi_i > 0", bool(np.all(self.xi > 0)), float(np.min(self.xi))),
+            ("r1 < 0", r1 < 0, -r1),
+            ("r3 < 0", r3 < 0, -r3),
+            ("r4 > 0", r4 > 0, r4),
+            ("r3 > r2 r4 / r1", r3 > r2 * r4 / r1, r3 - r2 * r4 / r1),
+            ("eta_i(0) > 0", bool(np.all(self.eta0 > 0)), float(np.min(self.eta0))),
+        ]
+        if c2 is not None:
+            out.append(("r1 + 1/c2 < r4", r1 + 1.0 / c2 < r4, r4 - r1 - 1.0 / c2))
+        return out
+
+
+@dataclass
+class StaticTrigger(Trigger):
+    """Fixed absolute threshold: broadcast when ``|eps_i|^2 >= threshold``."""
+
+    threshold: float = 0.1
+
+    def __post_init__(self):
+        self.name = "static"
+        self.threshold = _positive("static threshold", self.threshold)
+        super().__post_init__()
+
+    def margin(self, t, state, eps_sq, z_sq, since):
+        return self.threshold - eps_sq
+
+
+@dataclass
+class RelativeTrigger(Trigger):
+    """Relative rule: broadcast when ``|eps_i|^2 >= sigma |z_i|^2 + offset``."""
+
+    sigma: float = 0.05
+    offset: float = 1e-4
+
+    def __post_init__(self):
+        self.name = "relative"
+        self.sigma = _positive("relative sigma", self.sigma)
+        self.offset = _positive("relative offset", self.offset)
+        super().__post_init__()
+
+    def margin(self, t, state, eps_sq, z_sq, since):
+        return self.sigma * z_sq + self.offset - eps_sq
+
+
+@dataclass
+class PeriodicTrigger(Trigger):
+    """Broadcast every ``period`` seconds."""
+
+    period: float = 0.1
+
+    def __post_init__(self):
+        self.name = "periodic"
+        self.period = _positive("period", self.period)
+        super().__post_init__()
+
+    def margin(self, t, state, eps_sq, z_sq, since):
+        # tolerance: a period that is a multiple of the sampling step fires on that step
+        return self.period - since - 1e-9 * max(1.0, self.period)
+
+
+@dataclass
+class ContinuousTrigger(Trigger):
+    """Always broadcast (the event-free baseline)."""
+
+    def __post_init__(self):
+        self.name = "continuous"
+        self.continuous = True
+        super().__post_init__()
+
+    def margin(self, t, state, eps_sq, z_sq, since):
+        return np.full(np.shape(eps_sq), -1.0)
+
+
+_CLASSES = {
+    "dynamic": DynamicTrigger,
+    "static": StaticTrigger,
+    "relative": RelativeTrigger,
+    "periodic": PeriodicTrigger,
+    "continuous": ContinuousTrigger,
+}
+_PARAMS = {
+    "dynamic": ("xi", "r1", "r2", "r3", "r4", "alpha", "eta0"),
+    "static": ("threshold",),
+    "relative": ("sigma", "offset"),
+    "periodic": ("period",),
+    "continuous": (),
+}
+
+
+def make_trigger(name: str, n: int, **params) -> Trigger:
+    """Build a trigger by name, rejecting unknown names and parameters with a clear message."""
+    if name not in _CLASSES:
+        raise ConfigError(f"unknown trigger {name!r}; valid triggers: {', '.join(TRIGGER_NAMES)}")
+    extra = set(params) - set(_PARAMS[name])
+    if extra:
+        raise ConfigError(
+            f"trigger {name!r} has no parameter {sorted(extra)[0]!r}; valid: "
+            + (", ".join(_PARAMS[name]) or "none")
+        )
+    return _CLASSES[name](n=n, **params)
+
+
+def trigger_params(name: str) -> tuple[str, ...]:
+    """Parameter names accepted by trigger ``name``."""
+    if name not in _PARAMS:
+        raise ConfigError(f"unknown trigger {name!r}; valid triggers: {', '.join(TRIGGER_NAMES)}")
+    return _PARAMS[name]

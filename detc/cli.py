@@ -1,0 +1,108 @@
+"""The ``detc`` command: one entry point, a subcommand per job.
+
+Bad input (a scenario key that does not exist, a matrix of the wrong shape, a graph that is
+not connected, ...) ends with ``error: <what is wrong>`` and exit status 2, not a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from controllers.errors import ConfigError, SimulationDiverged
+
+
+def _cmd_paper(args) -> int:
+    from experiments.paper import run_paper
+
+    warnings.simplefilter("ignore", UserWarning)  # run_paper prints its own warning line
+    run_paper(Path(args.out), args.scenario, seed=args.seed, workers=args.workers)
+    print(f"wrote {args.out}/summary.json, figures fig2..fig9 (PNG) and figures.pdf")
+    return 0
+
+
+def _cmd_check(args) -> int:
+    import scenarios
+
+    data = scenarios.load(args.scenario)
+    if data.get("plant", "linear") == "linear":
+        from experiments.paper import condition_report
+        from scenarios.linear import parse
+
+        checks = condition_report(parse(data))
+    else:
+        from robots.scenario import condition_report as robot_report
+
+        checks = robot_report(data)
+    print(f"conditions of the paper for scenario {data.get('name')!r}:")
+    for c in checks:
+        print("  " + c.line())
+    n_bad = sum(not c.certified for c in checks)
+    print(f"{len(checks) - n_bad} certified, {n_bad} not certified")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    if args.what == "paper":
+        from experiments.bench_paper import bench_paper, bench_paper_job
+
+        bench_paper(t_end=args.seconds or 10.0)
+        bench_paper_job()
+        return 0
+    if args.what == "transport":
+        from robots.bench import bench_transport
+
+        bench_transport()
+        return 0
+    raise ConfigError(f"unknown benchmark {args.what!r}; valid: paper, transport")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="detc", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    q = sub.add_parser("paper", help="the paper's Section 4 example: figures 2-8 and a summary")
+    q.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
+    q.add_argument("--seed", type=int, default=None, help="seed of the initial state")
+    q.add_argument("--scenario", default="paper", help="a linear scenario name or TOML path")
+    q.add_argument("--workers", type=int, default=None, help="processes (default: 2)")
+    q.set_defaults(func=_cmd_paper)
+
+    q = sub.add_parser("check", help="check the paper's conditions for a scenario")
+    q.add_argument("scenario", nargs="?", default="paper")
+    q.set_defaults(func=_cmd_check)
+
+    q = sub.add_parser("bench", help="benchmarks that print their figures")
+    q.add_argument("what", choices=["paper", "transport"])
+    q.add_argument("--seconds", type=float, default=None, help="simulated horizon")
+    q.set_defaults(func=_cmd_bench)
+
+    try:
+        from robots.cli import add_commands
+    except ImportError:  # the robot layer is optional for the paper jobs
+        add_commands = None
+    if add_commands is not None:
+        add_commands(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except SimulationDiverged as exc:
+        print(f"error: the run diverged: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

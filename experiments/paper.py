@@ -1,0 +1,233 @@
+"""The paper's Section 4 example end to end: runs, fair baselines, figures 2-8, summary.
+
+``run_paper`` simulates the dynamic rule (3.16) and its baselines from one seeded initial
+state and writes ``summary.json``, ``fig2..fig9`` PNGs and ``figures.pdf`` to the output folder.
+
+Fair comparison (paper-notes item 6). The final consensus error of this example is at
+round-off for every mechanism (A = -12 is strongly stable, so every follower converges by
+itself), so matching it would say nothing. Each baseline is therefore matched on the error
+that communication actually costs: the RMS deviation of the followers' trajectories from
+the run with continuous communication. The static threshold (and the periodic period) is
+chosen by interpolation on a curve over its parameter, refined until the deviation is within
+3 % of the dynamic rule's; the whole curve is kept in the summary and drawn in fig9.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from controllers.conditions import check_all
+from controllers.hybrid import Trajectory, simulate
+from scenarios.linear import LinearScenario, load_linear
+
+from .metrics import deviation, summarize
+
+STATIC_GRID = np.logspace(-4, 0, 5)
+PERIODIC_GRID = np.logspace(-1, 1, 5)
+MATCH_RTOL = 0.03
+
+
+def _run(args) -> Trajectory:
+    source, seed, mechanism, params = args
+    sc = load_linear(source)
+    r = sc.run
+    return simulate(sc.closed_loop(seed), sc.trigger(mechanism, **params), r.t_end,
+                    dt_out=r.dt_out, method=r.method, rtol=r.rtol, atol=r.atol)
+
+
+class _Pool:
+    """A process pool on all cores, or inline when only one core is there (or asked)."""
+
+    def __init__(self, workers: int | None):
+        self.workers = workers or min(2, os.cpu_count() or 1)
+        self.ex = ProcessPoolExecutor(self.workers) if self.workers > 1 else None
+
+    def map(self, jobs):
+        if self.ex is None:
+            return [_run(j) for j in jobs]
+        return list(self.ex.map(_run, jobs))
+
+    def close(self):
+        if self.ex is not None:
+            self.ex.shutdown()
+
+
+def condition_report(sc: LinearScenario):
+    """The paper's conditions for a scenario (see :mod:`controllers.conditions`)."""
+    d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
+    trig = sc.trigger("dynamic") if "dynamic" in sc.triggers else None
+    return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end, trig)
+
+
+def _matched(pool, source, seed, grids: dict, first: dict, target: float, reference, log):
+    """Pick each baseline's parameter so its deviation matches ``target``.
+
+    ``grids[mech] = (key, values)`` and ``first[mech]`` the runs on those values. Every round
+    refines all unmatched mechanisms at once (one parallel batch) by regula falsi on
+    ``log(deviation)`` against ``log(parameter)``, until within ``MATCH_RTOL`` or 5 rounds.
+    """
+    pts = {m: [(float(v), deviation(tr, reference), tr)
+               for v, tr in zip(grids[m][1], first[m], strict=True)] for m in grids}
+
+    def score(p):
+        return abs(math.log(max(p[1], 1e-300) / target))
+
+    done = set()
+    for _ in range(5):
+        jobs, owners = [], []
+        for m, (key, _) in grids.items():
+            if m in done:
+                continue
+            ps = sorted(pts[m], key=lambda p: p[0])
+            if score(min(ps, key=score)) <= math.log1p(MATCH_RTOL):
+                done.add(m)
+                continue
+            lo = [p for p in ps if p[1] <= target]
+            hi = [p for p in ps if p[1] > target]
+            if not lo or not hi:
+                log(f"  {m}: the deviation {target:.3g} is outside the range its {key} covers "
+                    f"({min(p[1] for p in ps):.3g} .. {max(p[1] for p in ps):.3g}); "
+                    "taking the closest")
+                done.add(m)
+                continue
+            a, b = max(lo, key=lambda p: p[0]), min(hi, key=lambda p: p[0])
+            la, lb = math.log(a[0]), math.log(b[0])
+            fa, fb = math.log(max(a[1], 1e-300)), math.log(b[1])
+            guess = la + (math.log(target) - fa) * (lb - la) / (fb - fa) if fb != fa else (
+                0.5 * (la + lb))
+            guess = min(max(guess, la + 0.1 * (lb - la)), lb - 0.1 * (lb - la))
+            jobs.append((source, seed, m, {key: math.exp(guess)}))
+            owners.append(m)
+        if not jobs:
+            break
+        for m, job, tr in zip(owners, jobs, pool.map(jobs), strict=True):
+            v = next(iter(job[3].values()))
+            pts[m].append((v, deviation(tr, reference), tr))
+    best, curves = {}, []
+    for m, (key, _) in grids.items():
+        b = min(pts[m], key=score)
+        best[m] = (b[0], b[2])
+        curves += [{"mechanism": m, "x": p[0], key: p[0], "deviation": p[1],
+                    "transmissions": int(p[2].counts.sum()),
+                    "rms_consensus_error": summarize(p[2])["rms_consensus_error"]}
+                   for p in sorted(pts[m], key=lambda p: p[0])]
+    return best, curves
+
+
+def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
+              workers: int | None = None, figures: bool = True, log=print) -> dict:
+    """Run the example and write the summary and figures; returns the summary dict."""
+    wall = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = load_linear(scenario)
+    source = sc.raw["_source"]
+    seed = sc.run.seed if seed is None else int(seed)
+    checks = condition_report(sc)
+    failed = [c for c in checks if not c.certified]
+    if failed:
+        msg = ("the paper's sufficient conditions are not all certified for this scenario "
+               f"({len(failed)} of {len(checks)} fail; `detc check {sc.name}` lists them): "
+               + "; ".join(c.name for c in failed[:4]) + (" ..." if len(failed) > 4 else ""))
+        warnings.warn(msg, stacklevel=2)
+        log(f"warning: {msg}")
+    pool = _Pool(workers)
+    grids = {"static": ("threshold", STATIC_GRID), "periodic": ("period", PERIODIC_GRID)}
+    try:
+        jobs = [(source, seed, "dynamic", {}), (source, seed, "continuous", {}),
+                (source, seed, "static", {})]
+        for m, (key, values) in grids.items():
+            jobs += [(source, seed, m, {key: float(v)}) for v in values]
+        done = pool.map(jobs)
+        dyn, cont, fixed = done[0], done[1], done[2]
+        first, k = {}, 3
+        for m, (_, values) in grids.items():
+            first[m] = done[k : k + len(values)]
+            k += len(values)
+        target = deviation(dyn, cont)
+        log(f"dynamic: {int(dyn.counts.sum())} transmissions, deviation from continuous "
+            f"{target:.3g}")
+        best, curves = _matched(pool, source, seed, grids, first, target, cont, log)
+    finally:
+        pool.close()
+    (thr, static), (per, periodic) = best["static"], best["periodic"]
+    s_curve, p_curve = curves, []
+    runs = {"dynamic": dyn, "static": static, "static_fixed": fixed, "periodic": periodic,
+            "continuous": cont}
+    mechanisms = {}
+    for name, tr in runs.items():
+        s = summarize(tr, cont)
+        if name == "static":
+            s["threshold"] = thr
+            s["rule"] = "|eps_i|^2 >= threshold, threshold matched to the dynamic rule"
+        if name == "static_fixed":
+            s["threshold"] = sc.trigger("static").threshold
+            s["rule"] = "|eps_i|^2 >= threshold, the scenario's fixed threshold"
+        if name == "periodic":
+            s["period"] = per
+        if name == "dynamic":
+            s["parameters"] = sc.triggers.get("dynamic", {})
+        mechanisms[name] = s
+    summary = {
+        "scenario": sc.name,
+        "source": source,
+        "seed": seed,
+        "t_end": sc.run.t_end,
+        "transmissions_counted": "broadcasts after t = 0 (every agent also broadcasts at t = 0)",
+        "matched_on": "deviation_from_continuous (RMS over time and agents of |x - x_cont|)",
+        "mechanisms": mechanisms,
+        "curves": s_curve + p_curve + [{
+            "mechanism": "dynamic", "x": None, "deviation": target,
+            "transmissions": int(dyn.counts.sum()),
+            "rms_consensus_error": mechanisms["dynamic"]["rms_consensus_error"]}],
+        "conditions": [{"name": c.name, "certified": c.certified, "margin": c.margin,
+                        "detail": c.detail} for c in checks],
+    }
+    if figures:
+        from .paper_figures import paper_figures, save_figures
+
+        fixed_thr = sc.trigger("static").threshold
+        figs = paper_figures(dyn, [(static, f"|eps_i|^2 >= {thr:.3g} (matched)"),
+                                   (fixed, f"|eps_i|^2 >= {fixed_thr:.3g} (scenario's fixed)")],
+                             sc.D, summary["curves"])
+        summary["figures"] = [p.name for p in save_figures(figs, out)]
+    np.savez_compressed(out / "trajectories.npz", **{
+        f"{name}_{field}": getattr(tr, field)
+        for name, tr in runs.items()
+        for field in ("t", "x", "x0", "d", "xhat", "dhat", "Dhat", "trigger_state", "u")
+    })
+    summary["wall_time_s"] = time.perf_counter() - wall
+    with open(out / "summary.json", "w") as fh:
+        json.dump(summary, fh, indent=2)
+    log(table(summary))
+    return summary
+
+
+def table(summary: dict) -> str:
+    """A short text table of the summary (printed by ``detc paper``)."""
+    mech = summary["mechanisms"]
+    n = len(mech["dynamic"]["per_agent"])
+    head = f"{'mechanism':<11}{'param':>10}" + "".join(f"{'f' + str(i + 1):>6}" for i in range(n))
+    head += f"{'total':>7}{'min gap':>10}{'deviation':>11}{'final |e|':>11}"
+    lines = [f"scenario {summary['scenario']}, seed {summary['seed']}, "
+             f"T = {summary['t_end']:g}: transmissions after t = 0", head, "-" * len(head)]
+    for name, s in mech.items():
+        param = s.get("threshold", s.get("period", ""))
+        param = f"{param:.3g}" if param != "" else "-"
+        counts = [a["transmissions"] for a in s["per_agent"]]
+        mins = [a["min_inter_event_time"] for a in s["per_agent"] if a["min_inter_event_time"]]
+        cells = "".join(f"{'-' if c is None else c:>6}" for c in counts)
+        total = "-" if s["total_transmissions"] is None else s["total_transmissions"]
+        gap = f"{min(mins):.3g}" if mins else "-"
+        lines.append(f"{name:<11}{param:>10}{cells}{total:>7}{gap:>10}"
+                     f"{s['deviation_from_continuous']:>11.3g}{s['final_consensus_error']:>11.2g}")
+    lines.append(f"wall time {summary.get('wall_time_s', float('nan')):.1f} s")
+    return "\n".join(lines)

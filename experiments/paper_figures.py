@@ -1,0 +1,125 @@
+"""Figures 2-8 of the paper (and a trade-off figure) from paper-plant trajectories."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
+
+from controllers.hybrid import Trajectory  # noqa: E402
+
+
+def _agents(ax, t, values, ylabel, title, log=False):
+    """Plot (K, N, c) values, one colour per follower, one line style per component."""
+    values = values.reshape(values.shape[0], values.shape[1], -1)
+    styles = ["-", "--", ":", "-."]
+    for i in range(values.shape[1]):
+        for c in range(values.shape[2]):
+            y = np.abs(values[:, i, c]) if log else values[:, i, c]
+            label = f"follower {i + 1}" + (f" [{c}]" if values.shape[2] > 1 else "")
+            ax.plot(t, y, styles[c % 4], color=f"C{i}", lw=1.3, label=label)
+    if log:
+        ax.set_yscale("log")
+    ax.set_xlabel("t (nondimensional time)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+
+
+def _two_panel(t, values, ylabel, title):
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    _agents(a, t, values, ylabel, title)
+    _agents(b, t, values, f"|{ylabel}|", "magnitude (log scale)", log=True)
+    fig.tight_layout()
+    return fig
+
+
+def _raster(ax, traj: Trajectory, title: str):
+    for i, ev in enumerate(traj.events):
+        ax.vlines(ev, i + 0.6, i + 1.4, color=f"C{i}", lw=1.2)
+        ax.text(traj.t[-1] * 1.01, i + 1, f"{len(ev) - 1}", va="center", fontsize=8)
+    ax.set_yticks(range(1, len(traj.events) + 1))
+    ax.set_ylabel("follower")
+    ax.set_xlabel("t (nondimensional time)")
+    ax.set_xlim(-0.02 * traj.t[-1], traj.t[-1] * 1.06)
+    ax.set_title(title)
+    ax.grid(alpha=0.3, axis="x")
+
+
+def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true: np.ndarray,
+                  curve: list[dict] | None = None) -> dict[str, plt.Figure]:
+    """Build the figures; keys are file stems (``fig2_state_estimation_error`` ...).
+
+    ``statics`` lists the static-rule runs for figure 8, one panel each, with their labels.
+    """
+    t = dyn.t
+    figs = {}
+    figs["fig2_state_estimation_error"] = _two_panel(
+        t, dyn.state_error, "x_i - xhat_i", "Fig. 2: observation errors of node states")
+    figs["fig3_disturbance_estimation_error"] = _two_panel(
+        t, dyn.disturbance_error, "d_i - dhat_i", "Fig. 3: observation errors of disturbance")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    _agents(ax, t, dyn.Dhat, "Dhat_i(t)", "Fig. 4: adaptive estimate Dhat_i(t) (dashed: true D_i)")
+    for i in range(D_true.shape[0]):
+        for v in np.ravel(D_true[i]):
+            ax.axhline(v, color=f"C{i}", ls="--", lw=0.8, alpha=0.7)
+    fig.tight_layout()
+    figs["fig4_Dhat"] = fig
+    figs["fig5_consensus_error"] = _two_panel(
+        t, dyn.consensus_error, "x_i - x_0", "Fig. 5: consensus errors")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    _agents(ax, t, dyn.trigger_state, "eta_i(t)", "Fig. 6: dynamic variables eta_i(t)", log=True)
+    fig.tight_layout()
+    figs["fig6_eta"] = fig
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    _raster(ax, dyn, f"Fig. 7: trigger instants, dynamic rule (3.16); total "
+                     f"{int(dyn.counts.sum())} after t = 0 (counts at right)")
+    fig.tight_layout()
+    figs["fig7_triggers_dynamic"] = fig
+    fig, axes = plt.subplots(len(statics), 1, figsize=(8, 3.0 * len(statics)), squeeze=False)
+    for ax, (tr, label) in zip(axes[:, 0], statics, strict=True):
+        _raster(ax, tr, f"Fig. 8: trigger instants, static rule {label}; total "
+                        f"{int(tr.counts.sum())}")
+    fig.tight_layout()
+    figs["fig8_triggers_static"] = fig
+    if curve:
+        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        for mech, marker in (("static", "o-"), ("periodic", "s-")):
+            pts = sorted((p for p in curve if p["mechanism"] == mech), key=lambda p: p["x"])
+            if pts:
+                ax.plot([p["deviation"] for p in pts], [p["transmissions"] for p in pts], marker,
+                        label=f"{mech} (over its parameter)", ms=4)
+        dpts = [p for p in curve if p["mechanism"] == "dynamic"]
+        for p in dpts:
+            ax.plot(p["deviation"], max(p["transmissions"], 0.5), "r*", ms=14,
+                    label="dynamic (3.16)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("RMS deviation from continuous communication")
+        ax.set_ylabel("transmissions (all followers, after t = 0)")
+        ax.set_title("Messages against the error they cost")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        figs["fig9_tradeoff"] = fig
+    return figs
+
+
+def save_figures(figs: dict, out: Path) -> list[Path]:
+    """Write each figure as PNG and all of them into one ``figures.pdf``."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    with PdfPages(out / "figures.pdf") as pdf:
+        for stem, fig in figs.items():
+            p = out / f"{stem}.png"
+            fig.savefig(p, dpi=110)
+            pdf.savefig(fig)
+            paths.append(p)
+            plt.close(fig)
+    return paths

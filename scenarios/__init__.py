@@ -1,0 +1,72 @@
+"""Scenario presets (TOML files beside this module) and the code that reads them.
+
+A scenario is a TOML table. :func:`load` finds a built-in preset by name or reads a file by
+path; :func:`check_keys` rejects unknown keys with the list of valid ones, so a typo never
+silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from controllers.errors import ConfigError
+
+HERE = Path(__file__).resolve().parent
+
+
+def builtin_names() -> list[str]:
+    """Names of the presets shipped with the package."""
+    return sorted(p.stem for p in HERE.glob("*.toml"))
+
+
+def load(name_or_path: str | Path) -> dict:
+    """Read a scenario: a built-in name (``paper``, ``transport``, ...) or a TOML file path."""
+    text = str(name_or_path)
+    path = Path(text)
+    if not path.suffix and (HERE / f"{text}.toml").exists():
+        path = HERE / f"{text}.toml"
+    if not path.exists():
+        raise ConfigError(
+            f"no scenario {text!r}: not a file, and the built-in scenarios are "
+            + ", ".join(builtin_names())
+        )
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data.setdefault("name", path.stem)
+    data["_source"] = str(path)
+    return data
+
+
+def check_keys(table: dict, allowed, where: str, required=()) -> None:
+    """Raise :class:`ConfigError` naming any key of ``table`` not in ``allowed``."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{where}] must be a table, got {type(table).__name__}")
+    allowed = set(allowed)
+    for key in table:
+        if key not in allowed:
+            raise ConfigError(
+                f"unknown key {key!r} in [{where}]; valid keys: {', '.join(sorted(allowed))}"
+            )
+    for key in required:
+        if key not in table:
+            raise ConfigError(f"[{where}] is missing the key {key!r}")
+
+
+def number(table: dict, key: str, where: str, default=None, positive=False, integer=False):
+    """Read a number, naming the key and the bad value on error."""
+    if key not in table:
+        if default is None:
+            raise ConfigError(f"[{where}] is missing the key {key!r}")
+        return default
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"[{where}] {key} must be a number, got {value!r}")
+    if integer and int(value) != value:
+        raise ConfigError(f"[{where}] {key} must be a whole number, got {value!r}")
+    if positive and not value > 0:
+        raise ConfigError(f"[{where}] {key} must be > 0, got {value!r}")
+    return int(value) if integer else float(value)

@@ -1,0 +1,161 @@
+"""Read a linear-plant scenario (``plant = "linear"``, e.g. the built-in ``paper``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.errors import ConfigError
+from controllers.gains import CouplingGains
+from controllers.graph import Graph
+from controllers.hybrid import SOLVERS, ClosedLoop
+from controllers.observer import ObserverGains
+from controllers.system import LinearSystem
+from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger, trigger_params
+
+from . import check_keys, load, number
+
+TOP_KEYS = ("name", "description", "plant", "system", "graph", "observer", "disturbance",
+            "coupling", "initial", "trigger", "run", "_source")
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Integration settings: ``t_end``, ``dt_out`` [s], solver ``method``, tolerances, seed."""
+
+    t_end: float
+    dt_out: float
+    method: str
+    rtol: float
+    atol: float
+    seed: int
+
+
+@dataclass(frozen=True)
+class LinearScenario:
+    """A validated linear scenario; :meth:`closed_loop` draws the initial state from a seed."""
+
+    name: str
+    system: LinearSystem
+    graph: Graph
+    observer: ObserverGains
+    coupling: CouplingGains
+    D: np.ndarray
+    initial: dict
+    triggers: dict
+    run: RunSettings
+    compensate: bool
+    raw: dict
+
+    @property
+    def n(self) -> int:
+        return self.graph.n
+
+    def closed_loop(self, seed: int | None = None, compensate: bool | None = None) -> ClosedLoop:
+        """The loop with ``x_i(0), d_i(0) ~ U[low, high]`` for i = 0..N drawn from ``seed``."""
+        seed = self.run.seed if seed is None else int(seed)
+        rng = np.random.default_rng(seed)
+        s, n = self.system, self.n
+        lo, hi = self.initial["low"], self.initial["high"]
+        x_all = rng.uniform(lo, hi, size=(n + 1, s.n1))
+        d_all = rng.uniform(lo, hi, size=(n + 1, s.m))
+        return ClosedLoop(
+            system=s, graph=self.graph, observer=self.observer, coupling=self.coupling,
+            D=self.D, x_init=x_all[1:], d_init=d_all[1:], x0_init=x_all[0],
+            xhat_init=np.full((n, s.n1), self.initial["xhat"]),
+            dhat_init=np.full((n, s.m), self.initial["dhat"]),
+            Dhat_init=np.full((n, s.m, s.m), self.initial["Dhat"]),
+            compensate=self.compensate if compensate is None else compensate,
+        )
+
+    def trigger(self, name: str, **overrides) -> Trigger:
+        """A fresh trigger ``name`` with the scenario's parameters, updated by ``overrides``."""
+        params = dict(self.triggers.get(name, {}))
+        params.update(overrides)
+        return make_trigger(name, self.n, **params)
+
+
+def _per_agent(name: str, value, n: int, shape) -> np.ndarray:
+    """Accept per-agent scalars (for 1 x 1 blocks), one shared matrix or a per-agent stack."""
+    arr = np.array(value, dtype=float)
+    if shape == (1, 1) and arr.shape == (n,):
+        return arr.reshape(n, 1, 1)
+    if arr.shape == shape:
+        return np.broadcast_to(arr, (n, *shape)).copy()
+    if arr.shape == (n, *shape):
+        return arr
+    raise ConfigError(
+        f"{name} must have shape ({n}, {shape[0]}, {shape[1]}) or {shape}, got {arr.shape}"
+    )
+
+
+def parse(data: dict) -> LinearScenario:
+    """Validate a scenario table and build the scenario. Errors name the key at fault."""
+    check_keys(data, TOP_KEYS, "scenario")
+    if data.get("plant", "linear") != "linear":
+        raise ConfigError(f"scenario {data.get('name')!r} is not a linear-plant scenario")
+    sysd = data.get("system", {})
+    check_keys(sysd, ("A", "C", "E1", "E2"), "system", required=("A", "C", "E1", "E2"))
+    system = LinearSystem.from_values(sysd["A"], sysd["C"], sysd["E1"], sysd["E2"])
+    g = data.get("graph", {})
+    check_keys(g, ("laplacian", "adjacency", "edges", "weights", "n", "pinning"), "graph",
+               required=("pinning",))
+    if "laplacian" in g:
+        graph = Graph.from_laplacian(g["laplacian"], g["pinning"])
+    elif "adjacency" in g:
+        graph = Graph(np.array(g["adjacency"], float), g["pinning"])
+    elif "edges" in g:
+        graph = Graph.from_edges(int(g["n"]), g["edges"], g["pinning"], g.get("weights"))
+    else:
+        raise ConfigError("[graph] needs one of laplacian, adjacency or edges (with n)")
+    n = graph.n
+    ob = data.get("observer", {})
+    check_keys(ob, ("G1", "G2", "P"), "observer", required=("G1", "G2", "P"))
+    observer = ObserverGains.from_values(system, n, ob["G1"], ob["G2"], ob["P"])
+    dist = data.get("disturbance", {})
+    check_keys(dist, ("D",), "disturbance", required=("D",))
+    D = _per_agent("disturbance.D", dist["D"], n, (system.m, system.m))
+    co = data.get("coupling", {})
+    check_keys(co, ("k", "compensate"), "coupling", required=("k",))
+    ks = co["k"] if isinstance(co["k"], list) else [co["k"]] * n
+    if len(ks) != n:
+        raise ConfigError(f"[coupling] k lists {len(ks)} gains for {n} followers")
+    coupling = CouplingGains(ks)
+    ini = data.get("initial", {})
+    check_keys(ini, ("low", "high", "xhat", "dhat", "Dhat"), "initial")
+    initial = {k: number(ini, k, "initial", default=dv)
+               for k, dv in (("low", -2.0), ("high", 2.0), ("xhat", 0.0), ("dhat", 0.0),
+                             ("Dhat", 0.0))}
+    if initial["high"] < initial["low"]:
+        raise ConfigError(f"[initial] high = {initial['high']} < low = {initial['low']}")
+    trig = data.get("trigger", {})
+    check_keys(trig, TRIGGER_NAMES, "trigger")
+    triggers = {}
+    for tname, params in trig.items():
+        check_keys(params, trigger_params(tname), f"trigger.{tname}")
+        make_trigger(tname, n, **params)  # validate now, before anything runs
+        triggers[tname] = dict(params)
+    r = data.get("run", {})
+    check_keys(r, ("t_end", "dt_out", "method", "rtol", "atol", "seed"), "run")
+    method = r.get("method", "Radau")
+    if method not in SOLVERS:
+        raise ConfigError(f"[run] method {method!r} is unknown; valid: {', '.join(SOLVERS)}")
+    run = RunSettings(
+        t_end=number(r, "t_end", "run", 10.0, positive=True),
+        dt_out=number(r, "dt_out", "run", 1e-3, positive=True),
+        method=method,
+        rtol=number(r, "rtol", "run", 1e-9, positive=True),
+        atol=number(r, "atol", "run", 1e-11, positive=True),
+        seed=number(r, "seed", "run", 1, integer=True),
+    )
+    return LinearScenario(
+        name=str(data.get("name", "linear")), system=system, graph=graph, observer=observer,
+        coupling=coupling, D=D, initial=initial, triggers=triggers, run=run,
+        compensate=bool(co.get("compensate", True)), raw=data,
+    )
+
+
+def load_linear(name_or_path) -> LinearScenario:
+    """Load and parse a linear scenario by built-in name or path."""
+    return parse(load(name_or_path))
