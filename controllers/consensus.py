@@ -40,10 +40,16 @@ class ConsensusLaw:
         gains: the coupling gains ``k_i(t)``.
         compensate: subtract ``E1 dhat_i`` (True in the paper); False gives the baseline
             without disturbance compensation.
+        compensation_limit: if given, the norm of each agent's cancellation ``E1 dhat_i`` is
+            capped at this value (units of the state rate). The paper has no cap (None); a
+            physical actuator whose authority is limited (a wheel on ice cannot push harder
+            by spinning faster) needs one, or the estimate of an unrejectable disturbance
+            winds the command up.
     """
 
     def __init__(
-        self, system: LinearSystem, graph: Graph, gains: CouplingGains, compensate: bool = True
+        self, system: LinearSystem, graph: Graph, gains: CouplingGains, compensate: bool = True,
+        compensation_limit: float | None = None,
     ):
         if gains.n != graph.n:
             from .errors import ConfigError
@@ -53,6 +59,19 @@ class ConsensusLaw:
         self.graph = graph
         self.gains = gains
         self.compensate = compensate
+        if compensation_limit is not None and not compensation_limit > 0:
+            from .errors import ConfigError
+
+            raise ConfigError(f"compensation_limit must be > 0 or None, got {compensation_limit}")
+        self.compensation_limit = compensation_limit
+
+    def cancellation(self, dhat: np.ndarray) -> np.ndarray:
+        """(N, n1) the term ``E1 dhat_i`` that the law subtracts (capped if configured)."""
+        c = dhat @ self.system.E1.T
+        if self.compensation_limit is not None:
+            norm = np.linalg.norm(c, axis=1, keepdims=True)
+            c = c * np.minimum(1.0, self.compensation_limit / np.maximum(norm, 1e-300))
+        return c
 
     def __call__(
         self, t: float, held: np.ndarray, x0: np.ndarray, dhat: np.ndarray
@@ -60,7 +79,7 @@ class ConsensusLaw:
         """(N, n1) inputs at time ``t`` [s] from ``held (N, n1)``, ``x0 (n1,)``, ``dhat (N, m)``."""
         u = self.gains(t)[:, None] * disagreement(self.graph, held, x0)
         if self.compensate:
-            u = u - dhat @ self.system.E1.T
+            u = u - self.cancellation(dhat)
         return u
 
     def input_of(self, i: int, t: float, held: np.ndarray, x0: np.ndarray, dhat_i: np.ndarray):
@@ -73,5 +92,10 @@ class ConsensusLaw:
         acc += self.graph.pinning[i] * (x0 - held[i])
         u = self.gains(t)[i] * acc
         if self.compensate:
-            u = u - self.system.E1 @ dhat_i
+            c = self.system.E1 @ dhat_i
+            if self.compensation_limit is not None:
+                nrm = float(np.sqrt(np.sum(c * c)))
+                if nrm > self.compensation_limit:
+                    c = c * (self.compensation_limit / nrm)
+            u = u - c
         return u

@@ -485,13 +485,23 @@ def simulate(
             solver = cls(lp.rhs, t, y, t_end, rtol=rtol, atol=atol, first_step=first_step, **kw)
         event = False
         while solver.status == "running":
-            solver.step()
+            try:
+                message = solver.step()
+            except ValueError as exc:  # e.g. Radau's LU solve meeting a non-finite iterate
+                if "inf" not in str(exc) and "nan" not in str(exc).lower():
+                    raise
+                solver.status, message = "failed", f"{exc}"
             steps += 1
             if solver.status == "failed":
                 lp.check_finite(solver.t, solver.y, rec)
+                k = int(np.argmax(np.abs(solver.y)))  # the state that blew up, most likely
+                agent = int(lp.agent_of[k])
+                name = next(nm for nm, (sl, _) in lp.slices.items() if sl.start <= k < sl.stop)
+                who = "the leader" if agent < 0 else f"agent {agent}"
                 err = SimulationDiverged(
-                    f"the solver {method} failed at t = {solver.t:.6g} s: {solver.message}",
-                    solver.t,
+                    f"the solver {method} failed at t = {solver.t:.6g} s: {message} (largest "
+                    f"state: {name} of {who}, |value| = {abs(solver.y[k]):.3g})",
+                    solver.t, None if agent < 0 else agent,
                 )
                 err.partial = rec.finish(lp, trigger.name, {})
                 raise err

@@ -7,7 +7,10 @@ Every ``ctrl_dt`` seconds, at time ``t``::
     fire = trigger.check_inplace(t, |eps|^2, |z|^2, ctrl_dt)
     network.broadcast_inplace(t, fire, xhat)             the only thing agents share
     u    = law(t, network.held, leader(t), dhat)  (N, n1)
-    plant.apply(u); observer.step_inplace(y, u, ctrl_dt); plant.advance(ctrl_dt)
+    plant.apply(u); observer.step_inplace(y, u_applied, ctrl_dt); plant.advance(ctrl_dt)
+
+``u_applied`` is ``plant.applied_input()`` when the plant has it (what a saturating actuator
+actually realised), else ``u``.
 
 Agent i reads only its own sensors and observer, its neighbours' broadcast estimates and,
 when pinned, the live leader (the law uses ``a_ij`` and ``gamma_i`` to select them).
@@ -106,7 +109,13 @@ class SampledLoop:
             "fire": fire, "trigger_state": self.trigger.state.copy(),
         }
         self.plant.apply(u)
-        obs.step_inplace(y, u, dt, self.observer_substeps)
+        # an actuator that saturates realises less than u; the agent knows its own actuator,
+        # so its observer is fed what was applied (anti-windup): otherwise the deficit looks
+        # like a disturbance, gets compensated, and saturates the actuator further.
+        applied = getattr(self.plant, "applied_input", None)
+        u_obs = applied() if applied is not None else u
+        record["u_applied"] = u_obs
+        obs.step_inplace(y, u_obs, dt, self.observer_substeps)
         self.plant.advance(dt)
         if not (np.all(np.isfinite(obs.xhat)) and np.all(np.isfinite(obs.dhat))
                 and np.all(np.isfinite(obs.Dhat))):

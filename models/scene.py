@@ -1,0 +1,283 @@
+"""Procedural, seeded scene: terrain + visible friction patches + N robots + the payload.
+
+Built with ``mujoco.MjSpec``. The heightfield carries its elevation inline and the patch
+overlays are inline meshes, so :func:`to_xml` gives one self-contained MJCF string that
+``mujoco.MjModel.from_xml_string`` loads with nothing else.
+
+Names in the compiled model:
+    terrain geom ``"terrain"``; patch overlays ``"patch{k}"`` (visual only);
+    robot i: every name of robot.xml prefixed with ``robot_prefix(i)`` = ``"robot{i}_"``
+    (``robot3_chassis``, ``robot3_wheel_left`` (body, joint, geom, actuator), ``robot3_deck``...);
+    payload: payload.xml's names prefixed with ``PAYLOAD_PREFIX`` = ``"payload_"``: body and
+    geom ``"payload_plank"``, free joint ``"payload_root"``.
+
+Contact: terrain priority 0, wheels 1, casters 2 (from robot.xml), so the wheel's friction
+(rewritten every control step from the friction map, see robots.disturbances) governs the
+wheel-ground contact and the casters stay frictionless.
+
+Physics options: ``sim_dt`` from the config, explicit Euler (MuJoCo's ``implicitfast``
+makes the wheel velocity servos creep against the contact solver: a rolling wheel's rim
+then runs ~2 % slow of its centre while accelerating; Euler shows only the physical creep,
+and robot.xml's motor armature keeps the servo stable, see robots.plant.MAX_SERVO_STEP),
+elliptic friction cones (isotropic sliding on ice). The payload's body comes first so its
+dofs precede the robots': that keeps the constraint solve sparse when every deck carries
+(N = 64: ~2 ms a step instead of ~30 ms).
+
+Rendering is set up for fast software (Mesa llvmpipe) offscreen rendering: no shadows,
+no multisampling, no reflections, coarse curved geoms (numslices 12); the gradient skybox
+costs ~3 ms a frame (switch it off with the renderer's ``mjRND_SKYBOX`` scene flag).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import mujoco
+import numpy as np
+
+from .config import PAYLOAD_XML, ROBOT_XML, SceneConfig, robot_geometry
+from .terrain import Patch, Terrain
+
+#: Height of the patch overlays above the ground surface [m] (hides z-fighting).
+PATCH_LIFT = 0.006
+#: Depth of the heightfield's solid base below its lowest point [m].
+HFIELD_BASE = 0.2
+#: Gap left between a spawned body and what it rests on [m]; it drops into contact.
+SPAWN_GAP = 0.002
+#: Name prefix of the payload's elements.
+PAYLOAD_PREFIX = "payload_"
+
+
+def robot_prefix(i: int) -> str:
+    """Name prefix of robot i's elements in the scene, e.g. ``"robot3_"``."""
+    return f"robot{i}_"
+
+
+@functools.lru_cache(maxsize=4)
+def _xml_text(path: str) -> str:
+    with open(path) as f:
+        return f.read()
+
+
+def make_terrain(cfg: SceneConfig) -> Terrain:
+    """The terrain (heights + friction map) of a scene config."""
+    return Terrain(cfg.terrain, seed=cfg.seed, half_size=cfg.terrain_half_size)
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def spawn_poses(cfg: SceneConfig, terrain: Terrain) -> tuple[np.ndarray, float]:
+    """Initial chassis positions of the robots and the payload centre height.
+
+    Each robot is placed level at its slot with its lowest-lying wheel or caster
+    SPAWN_GAP above the ground (the highest ground under its four supports), so it drops
+    onto the terrain; the payload is placed level SPAWN_GAP above the highest deck.
+
+    Returns:
+        (pos (N, 3) chassis origins [m], payload centre z [m]).
+    """
+    geo = robot_geometry()
+    yaw = cfg.yaw0
+    rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+    xy = np.asarray(cfg.start) + cfg.slot_array
+    # support points in the chassis frame: wheel contacts and the caster bogie
+    supports = np.array(
+        [
+            [-geo.axle_offset, geo.half_track],
+            [-geo.axle_offset, -geo.half_track],
+            [0.15, 0.10],
+            [0.15, -0.10],
+        ]
+    )
+    pts = xy[:, None, :] + supports @ rot.T  # (N, 4, 2)
+    ground = terrain.height_at(pts.reshape(-1, 2)).reshape(len(xy), -1).max(axis=1)
+    z = ground + geo.ride_height + SPAWN_GAP
+    pos = np.column_stack([xy, z])
+    payload_z = float((z + geo.deck_top).max() + cfg.payload_dims[2] / 2 + SPAWN_GAP)
+    return pos, payload_z
+
+
+def _patch_mesh(patch: Patch, terrain: Terrain) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) and faces (F, 3) of a patch overlay draped over the terrain."""
+    res = terrain.config.resolution
+    hx, hy = terrain.half_size
+    cx, cy = patch.center
+    if patch.radius is not None:
+        nr = max(2, math.ceil(patch.radius / res))
+        nt = max(24, math.ceil(2 * math.pi * patch.radius / res))
+        rr = patch.radius * np.arange(1, nr + 1) / nr
+        tt = 2 * np.pi * np.arange(nt) / nt
+        ring = np.stack([(rr[:, None] * np.cos(tt)).ravel(), (rr[:, None] * np.sin(tt)).ravel()], 1)
+        xy = np.vstack([[0.0, 0.0], ring]) + (cx, cy)
+        faces = [(0, 1 + j, 1 + (j + 1) % nt) for j in range(nt)]
+        for k in range(nr - 1):
+            a, b = 1 + k * nt, 1 + (k + 1) * nt
+            for j in range(nt):
+                jn = (j + 1) % nt
+                faces += [(a + j, b + j, b + jn), (a + j, b + jn, a + jn)]
+    else:
+        phx, phy = patch.half_size
+        nx = max(2, math.ceil(2 * phx / res) + 1)
+        ny = max(2, math.ceil(2 * phy / res) + 1)
+        gx, gy = np.meshgrid(np.linspace(-phx, phx, nx), np.linspace(-phy, phy, ny), indexing="ij")
+        xy = np.stack([gx.ravel(), gy.ravel()], 1) + (cx, cy)
+        faces = []
+        for i in range(nx - 1):
+            for j in range(ny - 1):
+                a, b = i * ny + j, (i + 1) * ny + j
+                faces += [(a, b, b + 1), (a, b + 1, a + 1)]
+    xy = np.clip(xy, [-hx, -hy], [hx, hy])
+    z = terrain.height_at(xy) + PATCH_LIFT
+    return np.column_stack([xy, z]), np.asarray(faces, dtype=int)
+
+
+def _add_visual_settings(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
+    vis = spec.visual
+    vis.global_.offwidth = int(cfg.render_width)
+    vis.global_.offheight = int(cfg.render_height)
+    vis.global_.fovy = 45
+    vis.quality.shadowsize = 0
+    vis.quality.offsamples = 0
+    vis.quality.numslices = 12  # coarser cylinders/spheres/skybox: big win in software GL
+    vis.quality.numstacks = 6
+    vis.headlight.ambient = [0.28, 0.28, 0.28]
+    vis.headlight.diffuse = [0.15, 0.15, 0.15]
+    vis.headlight.specular = [0.05, 0.05, 0.05]
+    vis.map.znear = 0.01
+    vis.map.zfar = 60.0
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.55, 0.72, 0.92],
+        rgb2=[0.95, 0.97, 1.0],
+        width=64,
+        height=64,
+    )
+    spec.add_texture(
+        name="ground",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.47, 0.56, 0.36],
+        rgb2=[0.43, 0.52, 0.33],
+        width=64,
+        height=64,
+    )
+    hx, hy = cfg.terrain_half_size
+    spec.add_material(
+        name="ground",
+        textures=["", "ground"],
+        texrepeat=[hx, hy],  # one checker square per metre
+        specular=0.0,
+        shininess=0.0,
+        reflectance=0.0,
+    )
+
+
+def build_spec(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjSpec:
+    """Assemble the scene as an MjSpec (not yet compiled).
+
+    Args:
+        cfg: the scene configuration.
+        terrain: the terrain of ``cfg`` if already made (saves regenerating it).
+    """
+    terrain = make_terrain(cfg) if terrain is None else terrain
+    spec = mujoco.MjSpec()
+    spec.modelname = f"carrier_team_n{cfg.n_robots}_seed{cfg.seed}"
+    spec.compiler.degree = False
+    spec.option.timestep = cfg.sim_dt
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    _add_visual_settings(spec, cfg)
+
+    # terrain
+    data, zmin, zrange = terrain.hfield_data()
+    hx, hy = terrain.half_size
+    spec.add_hfield(
+        name="terrain",
+        nrow=terrain.nrow,
+        ncol=terrain.ncol,
+        size=[hx, hy, zrange, HFIELD_BASE],
+        userdata=data.ravel().tolist(),
+    )
+    world = spec.worldbody
+    world.add_geom(
+        name="terrain",
+        type=mujoco.mjtGeom.mjGEOM_HFIELD,
+        hfieldname="terrain",
+        pos=[0, 0, zmin],
+        material="ground",
+        friction=[cfg.terrain.base_friction, 0.01, 0.001],
+        priority=0,
+        contype=1,  # "ground" bit, see robot.xml
+        conaffinity=0,
+    )
+    world.add_light(
+        name="sun",
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        pos=[0, 0, 6],
+        dir=[-0.45, 0.6, -0.45],  # low sun: the bumps show as shading
+        diffuse=[0.85, 0.83, 0.78],
+        specular=[0.1, 0.1, 0.1],
+        castshadow=False,
+    )
+
+    # visible friction patches: inline meshes draped just above the ground, visual only
+    for k, patch in enumerate(cfg.terrain.patches):
+        vert, face = _patch_mesh(patch, terrain)
+        spec.add_mesh(
+            name=f"patch{k}",
+            uservert=vert.ravel().tolist(),
+            userface=face.ravel().tolist(),
+            inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
+        )
+        # a little emission keeps pale colours (ice) pale under the low sun
+        spec.add_material(name=f"patch{k}", rgba=list(patch.rgba), emission=0.25, specular=0.1)
+        world.add_geom(
+            name=f"patch{k}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=f"patch{k}",
+            material=f"patch{k}",
+            contype=0,
+            conaffinity=0,
+            group=0,
+        )
+
+    pos, payload_z = spawn_poses(cfg, terrain)
+
+    # payload first: its dofs then come before every robot's, which keeps the constraint
+    # Hessian sparse (robots couple to each other only through the payload, and MuJoCo's
+    # sparse factorisation eliminates dofs from the last to the first).
+    child = mujoco.MjSpec.from_string(_xml_text(str(PAYLOAD_XML)))
+    child.option.timestep = cfg.sim_dt
+    sx, sy, sz = cfg.payload_dims
+    plank = child.geom("plank")
+    plank.size = [sx / 2, sy / 2, sz / 2]
+    plank.mass = cfg.payload_kg
+    frame = world.add_frame(pos=[cfg.start[0], cfg.start[1], payload_z])
+    frame.attach_body(child.body("plank"), PAYLOAD_PREFIX, "")
+
+    # robots
+    quat = _yaw_quat(cfg.yaw0)
+    robot_text = _xml_text(str(ROBOT_XML))
+    for i in range(cfg.n_robots):
+        child = mujoco.MjSpec.from_string(robot_text)
+        child.option.timestep = cfg.sim_dt  # identical options: no attach conflict
+        frame = world.add_frame(pos=pos[i].tolist(), quat=quat)
+        frame.attach_body(child.body("chassis"), robot_prefix(i), "")
+    return spec
+
+
+def build_model(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjModel:
+    """Compile the scene of ``cfg`` into an MjModel."""
+    return build_spec(cfg, terrain).compile()
+
+
+def to_xml(cfg: SceneConfig) -> str:
+    """The whole scene as one self-contained MJCF string (inline hfield and meshes)."""
+    spec = build_spec(cfg)
+    spec.compile()  # to_xml needs a compiled spec
+    return spec.to_xml()

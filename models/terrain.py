@@ -1,0 +1,295 @@
+"""Seeded smooth terrain (heightfield) and the ground friction map.
+
+Pure numpy: nothing here imports mujoco. The scene builder turns a :class:`Terrain` into an
+MJCF ``<hfield>`` with inline elevation data, and the run-time code asks it for the friction
+under each wheel (:meth:`Terrain.friction_at`) and for the ground height
+(:meth:`Terrain.height_at`).
+
+Height model
+    ``h(x, y) = amplitude * sum_j a_j cos(k_j . (x, y) + phi_j) / sum_j a_j``: a sum of
+    ``n_modes`` plane waves with random directions and phases whose wave numbers spread over
+    two octaves around ``2 pi roughness`` and whose amplitudes fall as ``1/|k_j|``. The
+    modes are drawn from the seed only, so the height at a world point does not depend on
+    the extent or resolution of the grid (a bigger terrain only adds ground around the same
+    bumps), and ``|h| <= amplitude`` everywhere (typical peaks reach 50-80 % of it).
+    The steepest possible slope is ``amplitude * sum_j a_j |k_j| / sum_j a_j``
+    (:meth:`Terrain.max_slope_bound`).
+
+Interpolation
+    :meth:`Terrain.height_at` reproduces MuJoCo's heightfield exactly: MuJoCo splits every
+    grid cell into two triangles along the diagonal from node (row r, col c) to
+    (r+1, c+1) and interpolates linearly on each, so the function is piecewise linear
+    (not bilinear; on smooth terrain the two differ by well under a millimetre).
+    Grid layout (model order, as in ``mjModel.hfield_data``): row r is at
+    ``y = -hy + r * dy``, column c at ``x = -hx + c * dx``.
+
+Friction map
+    ``base_friction`` everywhere, overridden inside each :class:`Patch` (circle or
+    rectangle); where patches overlap, the one listed last wins.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Default sliding friction coefficients of the named patch kinds.
+PATCH_FRICTION = {"mud": 0.3, "ice": 0.08}
+#: Default render colours (RGBA) of the named patch kinds; others are drawn grey-violet.
+PATCH_RGBA = {
+    "mud": (0.42, 0.28, 0.15, 1.0),
+    "ice": (0.78, 0.90, 1.00, 1.0),
+}
+_OTHER_RGBA = (0.55, 0.5, 0.65, 1.0)
+
+
+def _pair(value, name: str) -> tuple[float, float]:
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be two numbers (x, y), got {value!r}") from exc
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be two finite numbers (x, y), got {value!r}")
+    return float(arr[0]), float(arr[1])
+
+
+@dataclass(frozen=True)
+class Patch:
+    """A low-friction region of the ground, drawn in the render.
+
+    Give exactly one of ``radius`` (circle) or ``half_size`` (axis-aligned rectangle).
+
+    Attributes:
+        kind: label; "mud" and "ice" have default friction and colour, other labels need
+            an explicit ``friction``.
+        center: (x, y) centre in the world frame [m].
+        radius: circle radius [m].
+        half_size: rectangle half extents (hx, hy) [m].
+        friction: sliding friction coefficient [-], >= 0. Default from :data:`PATCH_FRICTION`.
+        rgba: render colour; default from :data:`PATCH_RGBA`.
+    """
+
+    kind: str
+    center: tuple[float, float]
+    radius: float | None = None
+    half_size: tuple[float, float] | None = None
+    friction: float | None = None
+    rgba: tuple[float, float, float, float] | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", _pair(self.center, "Patch.center"))
+        if (self.radius is None) == (self.half_size is None):
+            raise ValueError(
+                f"Patch {self.kind!r} at {self.center}: give exactly one of radius (circle) "
+                f"or half_size (rectangle), got radius={self.radius!r}, "
+                f"half_size={self.half_size!r}"
+            )
+        if self.radius is not None:
+            if not (math.isfinite(self.radius) and self.radius > 0):
+                raise ValueError(f"Patch {self.kind!r}: radius must be > 0 m, got {self.radius!r}")
+        else:
+            hs = _pair(self.half_size, "Patch.half_size")
+            if min(hs) <= 0:
+                raise ValueError(f"Patch {self.kind!r}: half_size must be > 0 m, got {hs}")
+            object.__setattr__(self, "half_size", hs)
+        if self.friction is None:
+            if self.kind not in PATCH_FRICTION:
+                raise ValueError(
+                    f"Patch kind {self.kind!r} has no default friction; give friction= or "
+                    f"use one of {sorted(PATCH_FRICTION)}"
+                )
+            object.__setattr__(self, "friction", PATCH_FRICTION[self.kind])
+        if not (math.isfinite(self.friction) and self.friction >= 0):
+            raise ValueError(
+                f"Patch {self.kind!r}: friction must be >= 0 (a coefficient, e.g. ice 0.08, "
+                f"mud 0.3), got {self.friction!r}"
+            )
+        if self.rgba is None:
+            object.__setattr__(self, "rgba", PATCH_RGBA.get(self.kind, _OTHER_RGBA))
+        elif len(self.rgba) != 4:
+            raise ValueError(f"Patch {self.kind!r}: rgba must have 4 entries, got {self.rgba}")
+
+    @classmethod
+    def ice(cls, center, radius=None, half_size=None, friction=None) -> Patch:
+        """An ice patch (friction 0.08 unless given)."""
+        return cls("ice", center, radius=radius, half_size=half_size, friction=friction)
+
+    @classmethod
+    def mud(cls, center, radius=None, half_size=None, friction=None) -> Patch:
+        """A mud patch (friction 0.3 unless given)."""
+        return cls("mud", center, radius=radius, half_size=half_size, friction=friction)
+
+    def contains(self, xy: np.ndarray) -> np.ndarray:
+        """Mask of the points inside the patch. xy: (K, 2) [m] -> (K,) bool."""
+        d = np.asarray(xy, dtype=float) - np.asarray(self.center)
+        if self.radius is not None:
+            return np.einsum("ki,ki->k", d, d) <= self.radius**2
+        hx, hy = self.half_size
+        return (np.abs(d[:, 0]) <= hx) & (np.abs(d[:, 1]) <= hy)
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """Axis-aligned bounding box (xmin, xmax, ymin, ymax) [m]."""
+        cx, cy = self.center
+        hx, hy = (self.radius, self.radius) if self.radius is not None else self.half_size
+        return cx - hx, cx + hx, cy - hy, cy + hy
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Parameters of the ground.
+
+    Attributes:
+        half_size: (hx, hy) half extents of the heightfield [m], centred on the world
+            origin; None lets the scene size it to the route (see ``SceneConfig``).
+        resolution: grid spacing [m], > 0. The default 0.2 m follows the default bumps
+            (wavelengths >= 1.4 m) to < 1 mm and keeps contact and rendering cheap.
+        amplitude: bound on |height| [m], >= 0; 0 gives flat ground.
+        roughness: spatial frequency of the bumps [1/m], > 0; the bump wavelength is
+            about 1/roughness (0.5 to 2 times it).
+        n_modes: number of plane waves summed, >= 1.
+        base_friction: sliding friction of the ground outside patches [-], >= 0.
+        patches: low-friction regions, see :class:`Patch`.
+    """
+
+    half_size: tuple[float, float] | None = None
+    resolution: float = 0.2
+    amplitude: float = 0.08
+    roughness: float = 0.35
+    n_modes: int = 16
+    base_friction: float = 1.0
+    patches: tuple[Patch, ...] = field(default_factory=tuple)
+
+    def __post_init__(self):
+        if self.half_size is not None:
+            hs = _pair(self.half_size, "TerrainConfig.half_size")
+            if min(hs) <= 0:
+                raise ValueError(f"TerrainConfig.half_size must be > 0 m, got {hs}")
+            object.__setattr__(self, "half_size", hs)
+        checks = [
+            ("resolution", self.resolution, lambda v: v > 0, "> 0 m"),
+            ("amplitude", self.amplitude, lambda v: v >= 0, ">= 0 m"),
+            ("roughness", self.roughness, lambda v: v > 0, "> 0 1/m"),
+            ("base_friction", self.base_friction, lambda v: v >= 0, ">= 0"),
+        ]
+        for name, value, ok, rng in checks:
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and ok(value)):
+                raise ValueError(f"TerrainConfig.{name} must be {rng}, got {value!r}")
+        if not (isinstance(self.n_modes, int) and self.n_modes >= 1):
+            raise ValueError(f"TerrainConfig.n_modes must be an int >= 1, got {self.n_modes!r}")
+        patches = tuple(self.patches)
+        for p in patches:
+            if not isinstance(p, Patch):
+                raise ValueError(f"TerrainConfig.patches must hold Patch objects, got {p!r}")
+        object.__setattr__(self, "patches", patches)
+
+
+class Terrain:
+    """A sampled heightfield plus friction map, reproducible from (config, seed, extent).
+
+    Args:
+        config: the terrain parameters.
+        seed: random seed of the bump pattern.
+        half_size: (hx, hy) half extents [m]; required if ``config.half_size`` is None.
+
+    Attributes:
+        x: (ncol,) column x coordinates [m]; y: (nrow,) row y coordinates [m].
+        heights: (nrow, ncol) world heights of the grid nodes [m] (model order: row 0 at -hy).
+    """
+
+    def __init__(self, config: TerrainConfig, seed: int = 0, half_size=None):
+        self.config = config
+        hs = config.half_size if half_size is None else _pair(half_size, "half_size")
+        if hs is None:
+            raise ValueError("Terrain needs half_size: set TerrainConfig.half_size or pass it")
+        self.half_size = hs
+        self.seed = int(seed)
+        hx, hy = hs
+        self.ncol = max(2, int(round(2 * hx / config.resolution)) + 1)
+        self.nrow = max(2, int(round(2 * hy / config.resolution)) + 1)
+        self.x = np.linspace(-hx, hx, self.ncol)
+        self.y = np.linspace(-hy, hy, self.nrow)
+        self.dx = 2 * hx / (self.ncol - 1)
+        self.dy = 2 * hy / (self.nrow - 1)
+        self._k, self._phase, self._amp = self._modes()
+        gx, gy = np.meshgrid(self.x, self.y)  # (nrow, ncol)
+        self.heights = self.analytic_height(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(
+            self.nrow, self.ncol
+        )
+
+    # -- bumps -------------------------------------------------------------------------------
+    def _modes(self):
+        c = self.config
+        rng = np.random.default_rng([self.seed, 0x7E88A1])
+        kmag = 2 * np.pi * c.roughness * 2.0 ** rng.uniform(-1.0, 1.0, c.n_modes)
+        ang = rng.uniform(0, 2 * np.pi, c.n_modes)
+        k = kmag[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+        phase = rng.uniform(0, 2 * np.pi, c.n_modes)
+        amp = 1.0 / kmag
+        return k, phase, amp * (c.amplitude / amp.sum())
+
+    def analytic_height(self, xy: np.ndarray) -> np.ndarray:
+        """The smooth height function the grid samples. xy: (K, 2) [m] -> (K,) [m]."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return np.cos(xy @ self._k.T + self._phase) @ self._amp
+
+    def max_slope_bound(self) -> float:
+        """Upper bound on |grad h| of the analytic surface [m/m]."""
+        return float(self._amp @ np.linalg.norm(self._k, axis=1))
+
+    # -- queries -----------------------------------------------------------------------------
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        """Ground height under each point, exactly as MuJoCo's hfield triangles give it.
+
+        Points outside the grid are clamped to its border.
+
+        Args:
+            xy: (K, 2) world positions [m].
+        Returns:
+            (K,) heights [m].
+        """
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        hx, hy = self.half_size
+        fc = np.clip((xy[:, 0] + hx) / self.dx, 0, self.ncol - 1)
+        fr = np.clip((xy[:, 1] + hy) / self.dy, 0, self.nrow - 1)
+        c = np.minimum(fc.astype(int), self.ncol - 2)
+        r = np.minimum(fr.astype(int), self.nrow - 2)
+        u = fc - c  # along x (columns)
+        v = fr - r  # along y (rows)
+        h = self.heights
+        h00, h10 = h[r, c], h[r, c + 1]
+        h01, h11 = h[r + 1, c], h[r + 1, c + 1]
+        lower = u >= v  # triangle (r,c)-(r,c+1)-(r+1,c+1)
+        return np.where(
+            lower,
+            h00 + u * (h10 - h00) + v * (h11 - h10),
+            h00 + u * (h11 - h01) + v * (h01 - h00),
+        )
+
+    def friction_at(self, xy: np.ndarray) -> np.ndarray:
+        """Sliding friction coefficient of the ground at each point.
+
+        Args:
+            xy: (K, 2) world positions [m].
+        Returns:
+            (K,) friction coefficients [-].
+        """
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        mu = np.full(len(xy), self.config.base_friction)
+        for p in self.config.patches:
+            mu[p.contains(xy)] = p.friction
+        return mu
+
+    # -- export ------------------------------------------------------------------------------
+    def hfield_data(self) -> tuple[np.ndarray, float, float]:
+        """Data for an MJCF hfield: (normalised (nrow, ncol) in [0, 1], z_min [m], z_range [m]).
+
+        The hfield geom goes at z = z_min with size[2] = z_range; for flat ground the range
+        is a tiny positive number (MuJoCo needs size[2] > 0) over all-zero data.
+        """
+        zmin = float(self.heights.min())
+        zrange = float(self.heights.max() - zmin)
+        if zrange < 1e-9:
+            return np.zeros_like(self.heights), zmin, 1e-6
+        return (self.heights - zmin) / zrange, zmin, zrange

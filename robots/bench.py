@@ -1,0 +1,88 @@
+"""``detc bench transport``: the closed loop against bare physics, rendering, memory.
+
+For N = 4, 8, 16, 32, 64 robots the same scene is stepped twice in one process: bare
+``mj_step`` (wheels held at a constant command) and the full closed loop (sensors, observer,
+trigger, network, law, drive, pushes, friction map) at the default rates; the ratio of their
+physics-step throughputs is the controller's cost. Then the software renderer's frame rate
+at 640x480, and the peak memory of a 20 s ``transport`` run with video in a subprocess.
+"""
+
+from __future__ import annotations
+
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+import mujoco
+import numpy as np
+
+from .run import build
+from .scenario import load_transport
+
+
+def _bare(plant, seconds: float) -> float:
+    """Physics steps per second of bare mj_step on the plant's model [1/s]."""
+    m, d = plant.model, plant.data
+    k = int(round(plant.ctrl_dt / plant.sim_dt))
+    n = int(round(seconds / plant.ctrl_dt))
+    d.ctrl[:] = 2.0
+    t0 = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(m, d, nstep=k)
+    return n * k / (time.perf_counter() - t0)
+
+
+def _closed(loop, seconds: float) -> float:
+    n = int(round(seconds / loop.ctrl_dt))
+    k = int(round(loop.ctrl_dt / loop.plant.sim_dt))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        loop.step()
+    return n * k / (time.perf_counter() - t0)
+
+
+def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -> dict:
+    out = {"sizes": {}}
+    log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} {'loop x real time':>17}")
+    for n in sizes:
+        sc = load_transport("transport", robots=n, seconds=seconds)
+        plant, loop = build(sc)
+        plant.reset()
+        bare = _bare(plant, seconds)
+        plant2, loop2 = build(sc)
+        closed = _closed(loop2, seconds)
+        rt = closed * plant.sim_dt
+        out["sizes"][n] = {"bare_steps_per_s": bare, "loop_steps_per_s": closed,
+                           "ratio": closed / bare, "real_time_factor": rt}
+        log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {closed / bare:>7.2f} {rt:>17.1f}")
+    from .video import OffscreenRenderer
+
+    for n in (4, 8):
+        sc = load_transport("transport", robots=n)
+        plant, loop = build(sc)
+        with OffscreenRenderer(plant.model, 640, 480) as r:
+            r.render(plant.data)
+            frames, t0 = 30, time.perf_counter()
+            for _ in range(frames):
+                loop.step()
+                r.render(plant.data)
+            fps = frames / (time.perf_counter() - t0)
+        out[f"render_fps_640x480_N{n}"] = fps
+        log(f"rendering 640x480, N = {n}: {fps:.1f} frames/s (one control step between frames)")
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "detc.cli", "run", "--out", tmp, "--quiet",
+                        "--seconds", "20"], check=False, capture_output=True)
+        wall = time.perf_counter() - t0
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    out["run20_with_video_peak_mib"] = peak
+    out["run20_with_video_wall_s"] = wall
+    log(f"20 s transport run with video: peak memory {peak:.0f} MiB, wall {wall:.1f} s")
+    return out
+
+
+if __name__ == "__main__":
+    bench_transport()
+    np.set_printoptions()

@@ -1,0 +1,91 @@
+"""Robot subcommands of ``detc``: run, model (and view, when the viewer is installed)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from controllers.errors import ConfigError
+from controllers.triggers import TRIGGER_NAMES
+
+
+def _overrides(args) -> dict:
+    out = {}
+    for key in ("robots", "seed", "seconds"):
+        if getattr(args, key, None) is not None:
+            out[key] = getattr(args, key)
+    if getattr(args, "trigger", None) is not None:
+        out["mechanism"] = args.trigger
+    if getattr(args, "no_compensation", False):
+        out["compensate"] = False
+    return out
+
+
+def _cmd_run(args) -> int:
+    from .run import RunStopped, run_transport
+    from .scenario import load_transport
+
+    sc = load_transport(args.scenario, **_overrides(args))
+    try:
+        s = run_transport(sc, args.out, video=not args.no_video, progress=not args.quiet)
+    except RunStopped as exc:
+        print(f"error: {exc}; partial results in {args.out}")
+        return 4
+    team, pay = s["team"], s["payload"]
+    print(f"{sc.name}: {sc.n} robots, trigger {s['trigger']}, compensation "
+          f"{'on' if s['compensation'] else 'off'}, {s['seconds_simulated']:.1f} s simulated in "
+          f"{s['wall_time_s']:.1f} s")
+    print(f"  transmissions {team['transmissions_total']} "
+          f"({team['transmissions_per_robot_per_second']:.2f} per robot per second), "
+          f"RMS consensus error {team['rms_consensus_error']:.3f} m, RMS disturbance-estimate "
+          f"error {team['rms_disturbance_estimation_error']:.3f} m/s")
+    print(f"  payload {'delivered' if pay['delivered'] else 'NOT delivered'}: "
+          f"{pay['final_distance_to_goal_m']:.3f} m from the goal, max tilt "
+          f"{pay['max_tilt_deg']:.1f} deg")
+    print(f"wrote {args.out}/summary.json, log.npz, figures"
+          + ("" if args.no_video else ", video.mp4"))
+    return 0
+
+
+def _cmd_model(args) -> int:
+    from models import to_xml
+
+    from .scenario import load_transport
+
+    sc = load_transport(args.scenario, **_overrides(args))
+    xml = to_xml(sc.plant_config.scene)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(xml)
+    print(f"wrote {args.out} ({len(xml) / 1024:.0f} KiB, {sc.n} robots)")
+    return 0
+
+
+def add_commands(sub) -> None:
+    q = sub.add_parser("run", help="MuJoCo transport demo: video, logs, figures, summary")
+    q.add_argument("scenario", nargs="?", default="transport")
+    q.add_argument("--out", default="out/transport")
+    q.add_argument("--trigger", choices=TRIGGER_NAMES, default=None)
+    q.add_argument("--robots", type=int, default=None)
+    q.add_argument("--seconds", type=float, default=None)
+    q.add_argument("--seed", type=int, default=None)
+    q.add_argument("--no-video", action="store_true")
+    q.add_argument("--no-compensation", action="store_true",
+                   help="drop the -E1 dhat term of the law (3.15)")
+    q.add_argument("--quiet", action="store_true", help="no progress bar")
+    q.set_defaults(func=_cmd_run)
+
+    q = sub.add_parser("model", help="write the whole MuJoCo scene as one MJCF file")
+    q.add_argument("scenario", nargs="?", default="transport")
+    q.add_argument("--out", default="scene.xml")
+    q.add_argument("--robots", type=int, default=None)
+    q.add_argument("--seed", type=int, default=None)
+    q.set_defaults(func=_cmd_model)
+
+    try:
+        from .viewer_cli import add_view_command
+    except ImportError:
+        return
+    add_view_command(sub)
+
+
+__all__ = ["add_commands", "ConfigError", "json"]

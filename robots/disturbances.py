@@ -1,0 +1,127 @@
+"""Physical disturbances: sinusoidal pushes on the chassis and ground-dependent wheel grip.
+
+Pushes
+    ``F_i(t) = a_i sin(w_i t + phi_i) (cos psi_i, sin psi_i, 0)`` [N], a horizontal force at
+    the chassis centre of mass of robot i. :func:`force_at` is the pure formula;
+    :meth:`Disturbances.write` puts it into ``data.xfrc_applied`` (which persists across
+    physics steps), once per control step: the force is held constant over each control
+    interval (zero-order hold at the interval's start time).
+
+Slip
+    Every control step each wheel geom's sliding friction (``model.geom_friction[:, 0]``) is
+    set from the terrain's friction map at the wheel centre's ground position. The wheels'
+    contact priority is above the terrain's, so MuJoCo uses exactly this coefficient for
+    the wheel-ground contact, and slip then comes from the contact solver itself, not from
+    a formula.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _per_robot(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite scalar or have shape ({n},), got {value!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """Sinusoidal pushes. Each field is a scalar (same for all robots) or a length-N sequence.
+
+    Attributes:
+        amplitude: a_i [N], >= 0 (0 disables the pushes).
+        frequency: w_i [rad/s], >= 0.
+        phase: phi_i [rad]; None -> 2 pi i / N (robots pushed out of step).
+        direction: psi_i, direction of the force in the world x-y plane [rad];
+            None -> pi/2 (sideways to a team driving along x).
+    """
+
+    amplitude: float | tuple[float, ...] = 0.0
+    frequency: float | tuple[float, ...] = 1.0
+    phase: float | tuple[float, ...] | None = None
+    direction: float | tuple[float, ...] | None = None
+
+    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(amplitude, frequency, phase, direction), each (n,), validated."""
+        a = _per_robot(self.amplitude, n, "PushConfig.amplitude")
+        w = _per_robot(self.frequency, n, "PushConfig.frequency")
+        if np.any(a < 0):
+            raise ValueError(f"PushConfig.amplitude must be >= 0 N, got {self.amplitude!r}")
+        if np.any(w < 0):
+            raise ValueError(f"PushConfig.frequency must be >= 0 rad/s, got {self.frequency!r}")
+        phi = 2 * np.pi * np.arange(n) / n if self.phase is None else self.phase
+        psi = np.pi / 2 if self.direction is None else self.direction
+        return (
+            a,
+            w,
+            _per_robot(phi, n, "PushConfig.phase"),
+            _per_robot(psi, n, "PushConfig.direction"),
+        )
+
+
+def force_at(t: float, amplitude, frequency, phase, direction) -> np.ndarray:
+    """Push forces at time t.
+
+    Args:
+        t: time [s].
+        amplitude, frequency, phase, direction: (N,) arrays, see :class:`PushConfig`
+            ([N], [rad/s], [rad], [rad]).
+    Returns:
+        (N, 3) world-frame forces [N] (z = 0).
+    """
+    mag = amplitude * np.sin(frequency * t + phase)
+    return np.stack([mag * np.cos(direction), mag * np.sin(direction), np.zeros_like(mag)], 1)
+
+
+class Disturbances:
+    """Writes pushes and wheel frictions into MuJoCo, vectorised over robots.
+
+    Args:
+        model: the MjModel (its ``geom_friction`` is modified).
+        chassis_body: (N,) chassis body ids.
+        wheel_geom: (N, 2) wheel geom ids [left, right].
+        wheel_body: (N, 2) wheel body ids [left, right].
+        terrain: object with ``friction_at(xy (K, 2)) -> (K,)``.
+        push: the pushes.
+    """
+
+    def __init__(self, model, chassis_body, wheel_geom, wheel_body, terrain, push: PushConfig):
+        self.model = model
+        self.chassis_body = np.asarray(chassis_body, dtype=int)
+        self.wheel_geom = np.asarray(wheel_geom, dtype=int).reshape(-1)
+        self.wheel_body = np.asarray(wheel_body, dtype=int).reshape(-1)
+        self.n = len(self.chassis_body)
+        self.terrain = terrain
+        self.amplitude, self.frequency, self.phase, self.direction = push.arrays(self.n)
+        self._push_on = bool(np.any(self.amplitude > 0))
+
+    def force_at(self, t: float) -> np.ndarray:
+        """(N, 3) push forces at time t [N]."""
+        return force_at(t, self.amplitude, self.frequency, self.phase, self.direction)
+
+    def write(self, data, t: float) -> None:
+        """Set the pushes for time t and the wheel frictions under the wheels' current spots.
+
+        The wheel spot is the wheel centre's x, y from ``data.xpos`` (one physics step old
+        after ``mj_step``: < 2 mm at 1 m/s, irrelevant for a friction map).
+        """
+        if self._push_on:
+            data.xfrc_applied[self.chassis_body, :3] = self.force_at(t)
+        self.write_friction(data)
+
+    def write_friction(self, data) -> None:
+        """Set each wheel's friction from the map at its centre's x, y (``data.xpos``)."""
+        self.model.geom_friction[self.wheel_geom, 0] = self.terrain.friction_at(
+            data.xpos[self.wheel_body, :2]
+        )
+
+    def wheel_friction(self) -> np.ndarray:
+        """(N, 2) current wheel friction coefficients [left, right]."""
+        return self.model.geom_friction[self.wheel_geom, 0].reshape(self.n, 2)

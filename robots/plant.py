@@ -1,0 +1,469 @@
+"""RobotPlant: the MuJoCo carrier team seen as the paper's multi-agent linear system.
+
+Paper model of follower i (B = I, task frame = world frame)::
+
+    x_i' = A x_i + u_i + E1 d_i,        y_i = C x_i + E2 d_i
+
+with, for the robots,
+
+- state ``x_i = p_i - c_i - g`` in R^2 (n1 = 2): p_i the robot's controlled point (chassis
+  origin = deck centre, l ahead of the wheel axle), c_i its formation slot offset, g the goal;
+- disturbance ``d_i = (dx, dy, qx, qy)`` in R^4 (m = 4): (dx, dy) is the velocity
+  disturbance (every way the world departs from ``p' = A x + u``: slip, pushes, slopes, the
+  payload's pull, servo lag), (qx, qy) the second state of its exosystem (a sinusoid
+  needs two states per axis); ``E1 = [I 0]``;
+- measurement ``y_i = [x_i ; v_i - u_i]`` in R^4 (n2 = 4), v_i the measured velocity of p_i
+  and u_i the last input applied. Since v_i = A x_i + u_i + (dx, dy),
+  ``C = [[I], [A]]`` and ``E2 = [[0, 0], [I, 0]]``.
+
+How the robot realises the model: ``apply(u)`` commands ``v_cmd = A x_meas + u`` through the
+feedback-linearising drive (robots.drive), so p' = v_cmd up to the disturbance.
+
+Loop (vectorised over robots; only ``advance`` calls into MuJoCo)::
+
+    y = plant.measure()        # (N, 4)
+    u = controller(y, ...)     # (N, 2)
+    plant.apply(u)
+    plant.advance(ctrl_dt)     # writes pushes and wheel frictions, then one mj_step(nstep=k)
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from models import SceneConfig, build_model, make_terrain, robot_geometry, robot_prefix
+from models.scene import PAYLOAD_PREFIX
+
+from .disturbances import Disturbances, PushConfig
+from .drive import (
+    DriveParams,
+    point_velocity_to_unicycle,
+    unicycle_to_wheels,
+    wheel_speeds,
+)
+from .sensors import SensorNoise, Sensors
+
+#: RGBA of a deck whose robot broadcast this step (see RobotPlant.set_flash).
+FLASH_RGBA = np.array([1.0, 0.85, 0.1, 1.0])
+#: A robot counts as tipped over when its chassis up axis has world z below this.
+TIPPED_UP_Z = 0.3
+#: Largest kv * sim_dt / wheel inertia accepted (explicit Euler is stable below 2).
+MAX_SERVO_STEP = 1.5
+#: Denominator floor of the slip ratio [m/s].
+SLIP_EPS = 0.05
+
+
+def steps_per(dt: float, sim_dt: float, name: str = "dt") -> int:
+    """Number of physics steps in dt; ValueError unless dt is a positive multiple of sim_dt."""
+    k = dt / sim_dt
+    n = round(k)
+    if not (math.isfinite(k) and n >= 1 and abs(k - n) <= 1e-9 * max(1.0, k)):
+        lo = max(1, math.floor(k)) * sim_dt
+        raise ValueError(
+            f"{name}={dt!r} s must be a positive integer multiple of sim_dt={sim_dt} s "
+            f"(e.g. {lo:g} or {lo + sim_dt:g})"
+        )
+    return n
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """Optional overrides of robot.xml's wheel servos (None keeps the MJCF value).
+
+    Attributes:
+        kv: velocity-servo gain [N m s/rad], > 0 (lower = softer drive, pushes show more).
+        max_wheel_speed: command limit [rad/s], > 0.
+        max_wheel_torque: torque limit [N m], > 0.
+    """
+
+    kv: float | None = None
+    max_wheel_speed: float | None = None
+    max_wheel_torque: float | None = None
+
+    def __post_init__(self):
+        for name in ("kv", "max_wheel_speed", "max_wheel_torque"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"DriveConfig.{name} must be > 0 (or None), got {v!r}")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Everything that defines a RobotPlant.
+
+    Attributes:
+        scene: the world (team size, terrain, patches, slots, start, goal, sim_dt...).
+        A: (2, 2) system matrix of the paper model (the leader's dynamics x0' = A x0), e.g.
+            -a I to drive to the goal; the robots command ``A x + u``.
+        ctrl_dt: control period [s], a positive integer multiple of ``scene.sim_dt``.
+        drive: wheel servo overrides.
+        push: sinusoidal pushes on the chassis.
+        noise: sensor noise.
+        seed: seed of the sensor noise.
+        settle_time: physics time run at construction with the wheels held, so the robots
+            and payload rest in contact at t = 0 [s], >= 0 (multiple of sim_dt).
+    """
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    A: tuple[tuple[float, float], tuple[float, float]] = ((-0.2, 0.0), (0.0, -0.2))
+    ctrl_dt: float = 0.02
+    drive: DriveConfig = field(default_factory=DriveConfig)
+    push: PushConfig = field(default_factory=PushConfig)
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    seed: int = 0
+    settle_time: float = 1.0
+
+    def __post_init__(self):
+        a = np.asarray(self.A, dtype=float)
+        if a.shape != (2, 2) or not np.all(np.isfinite(a)):
+            raise ValueError(f"A must be a finite 2 x 2 matrix, got {self.A!r}")
+        object.__setattr__(self, "A", tuple(map(tuple, a.tolist())))
+        steps_per(self.ctrl_dt, self.scene.sim_dt, "ctrl_dt")
+        if self.settle_time:
+            steps_per(self.settle_time, self.scene.sim_dt, "settle_time")
+        elif self.settle_time != 0:
+            raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time!r}")
+        self.push.arrays(self.scene.n_robots)  # validates shapes and signs
+        if self.drive.kv is not None:
+            # The scene integrates with explicit Euler (see models.scene); a free-spinning
+            # wheel's servo is stable for kv * sim_dt / I < 2; keep a margin.
+            geo = robot_geometry()
+            kv_max = MAX_SERVO_STEP * geo.wheel_inertia / self.scene.sim_dt
+            if self.drive.kv > kv_max:
+                raise ValueError(
+                    f"DriveConfig.kv={self.drive.kv} N m s/rad is too stiff for sim_dt="
+                    f"{self.scene.sim_dt} s (explicit Euler, wheel inertia "
+                    f"{geo.wheel_inertia:.4f} kg m^2): use kv <= {kv_max:.2f} or a smaller sim_dt"
+                )
+
+
+class RobotPlant:
+    """The N-robot carrier team as the paper's plant. See the module docstring.
+
+    Attributes:
+        A (2, 2), C (4, 2), E1 (2, 4), E2 (4, 4): paper-model matrices.
+        n_agents: N; n1 = 2 (state), n2 = 4 (output), m = 4 (disturbance).
+        slots: (N, 2) formation offsets c_i [m]; goal: (2,) goal g [m].
+        model, data: the MuJoCo model and data (read freely; write through the methods).
+        terrain: the terrain (height_at, friction_at).
+        drive: drive parameters (l, wheel radius, half track, wheel speed limit).
+        ctrl_dt: control period [s]; sim_dt: physics step [s].
+    """
+
+    n1 = 2
+    n2 = 4
+    m = 4
+
+    def __init__(self, config: PlantConfig | None = None):
+        cfg = PlantConfig() if config is None else config
+        self.config = cfg
+        sc = cfg.scene
+        n = sc.n_robots
+        self.n_agents = n
+        self.sim_dt = sc.sim_dt
+        self.ctrl_dt = cfg.ctrl_dt
+        self.A = np.array(cfg.A, dtype=float)
+        eye, zero = np.eye(2), np.zeros((2, 2))
+        self.C = np.vstack([eye, self.A])
+        self.E1 = np.hstack([eye, zero])
+        self.E2 = np.block([[zero, zero], [eye, zero]])
+        self.slots = sc.slot_array
+        self.goal = np.asarray(sc.goal, dtype=float)
+        self._offset = self.slots + self.goal
+
+        self.terrain = make_terrain(sc)
+        self.model = build_model(sc, self.terrain)
+        self.data = mujoco.MjData(self.model)
+        self._index(n)
+        self._apply_drive_overrides(cfg.drive)
+        self.sensors = Sensors(self._qadr, self._dadr, cfg.noise, cfg.seed)
+        self.disturbances = Disturbances(
+            self.model, self._chassis, self._wheel_geom, self._wheel_body, self.terrain, cfg.push
+        )
+        self._flash_rgba = self.model.geom_rgba[self._flash_geoms].copy()
+
+        self._u = np.zeros((n, 2))
+        self._v_cmd = np.zeros((n, 2))
+        self._saturated = np.zeros(n, dtype=bool)
+        self._d_true = np.zeros((n, 2))
+        self._meas = None  # (step, p, v, theta) of the last measurement
+        self._step = 0
+        self._settle(cfg.settle_time)
+        self._snapshot = copy.copy(self.data)
+
+    # -- setup ---------------------------------------------------------------------------
+    def _index(self, n: int) -> None:
+        m = self.model
+
+        def ids(kind, suffix):
+            return np.array([getattr(m, kind)(robot_prefix(i) + suffix).id for i in range(n)])
+
+        self._chassis = ids("body", "chassis")
+        root_jnt = ids("joint", "root")
+        self._qadr = m.jnt_qposadr[root_jnt]
+        self._dadr = m.jnt_dofadr[root_jnt]
+        self._wheel_geom = np.stack([ids("geom", "wheel_left"), ids("geom", "wheel_right")], 1)
+        self._wheel_body = np.stack([ids("body", "wheel_left"), ids("body", "wheel_right")], 1)
+        self._act = np.stack([ids("actuator", "wheel_left"), ids("actuator", "wheel_right")], 1)
+        self._act_flat = self._act.ravel()
+        self._deck = ids("geom", "deck")
+        self._flash_geoms = np.stack([self._deck, ids("geom", "chassis")], 1)  # (N, 2)
+        self._payload_body = m.body(PAYLOAD_PREFIX + "plank").id
+        self._payload_geom = m.geom(PAYLOAD_PREFIX + "plank").id
+        pj = m.joint(PAYLOAD_PREFIX + "root").id
+        self._payload_qadr = int(m.jnt_qposadr[pj])
+        self._terrain_geom = m.geom("terrain").id
+
+    def _apply_drive_overrides(self, dc: DriveConfig) -> None:
+        m, a = self.model, self._act_flat
+        if dc.kv is not None:
+            m.actuator_gainprm[a, 0] = dc.kv
+            m.actuator_biasprm[a, 2] = -dc.kv
+        if dc.max_wheel_speed is not None:
+            m.actuator_ctrlrange[a] = [-dc.max_wheel_speed, dc.max_wheel_speed]
+        if dc.max_wheel_torque is not None:
+            m.actuator_forcerange[a] = [-dc.max_wheel_torque, dc.max_wheel_torque]
+        geo = robot_geometry()
+        self.drive = DriveParams(
+            l=geo.axle_offset,
+            wheel_radius=geo.wheel_radius,
+            half_track=geo.half_track,
+            max_wheel_speed=float(m.actuator_ctrlrange[a[0], 1]),
+        )
+
+    def _settle(self, settle_time: float) -> None:
+        if settle_time:
+            self.data.ctrl[:] = 0.0
+            self.disturbances.write_friction(self.data)  # no pushes while settling
+            mujoco.mj_step(self.model, self.data, nstep=steps_per(settle_time, self.sim_dt))
+        self.data.xfrc_applied[:] = 0.0
+        self.data.time = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def reset(self) -> None:
+        """Return to the settled state of t = 0 (same as a fresh plant of the same config)."""
+        mujoco.mj_copyData(self.data, self.model, self._snapshot)
+        self.model.geom_rgba[self._flash_geoms] = self._flash_rgba
+        self._u[:] = 0.0
+        self._v_cmd[:] = 0.0
+        self._saturated[:] = False
+        self._d_true[:] = 0.0
+        self._meas = None
+        self._step = 0
+        self.sensors = Sensors(self._qadr, self._dadr, self.config.noise, self.config.seed)
+        self.disturbances.write_friction(self.data)
+
+    # -- the loop ------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time since the settled start [s]."""
+        return self._step * self.sim_dt
+
+    def _measurement(self):
+        if self._meas is None or self._meas[0] != self._step:
+            p, v, th = self.sensors.measure(self.data)
+            self._meas = (self._step, p, v, th)
+        return self._meas
+
+    def measure(self) -> np.ndarray:
+        """What each robot's own sensors give it: y_i = [x_i ; v_i - u_i].
+
+        One noise draw per control step: measure() and apply() at the same time see the
+        same measurement.
+
+        Returns:
+            (N, 4): x_i = p_i - c_i - g [m] and v_i - u_i [m/s] (u_i the last input applied).
+        """
+        _, p, v, _ = self._measurement()
+        return np.hstack([p - self._offset, v - self._u])
+
+    def apply(self, u: np.ndarray) -> None:
+        """Set the paper input u (N, 2) [m/s]: the robots command v_cmd = A x_meas + u.
+
+        v_cmd goes through the drive (robots.drive.wheel_speeds) into the wheel servos;
+        robots whose wheels would exceed their speed limit are slowed keeping direction
+        (see :attr:`saturated`). Held until the next apply().
+        """
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.n_agents, 2):
+            raise ValueError(f"u must have shape ({self.n_agents}, 2), got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
+            raise ValueError(f"u is not finite for robots {bad.tolist()}")
+        _, p, _, th = self._measurement()
+        x_meas = p - self._offset
+        self._v_cmd = x_meas @ self.A.T + u
+        w, self._saturated = wheel_speeds(self._v_cmd, th, self.drive)
+        self.data.ctrl[self._act_flat] = w.ravel()
+        # saturation scales a robot's command keeping its direction: what is realised is
+        # scale * v_cmd, i.e. the input actually applied is scale * v_cmd - A x_meas
+        scale = np.ones(self.n_agents)
+        if self._saturated.any():
+            fwd, yaw = point_velocity_to_unicycle(self._v_cmd, th, self.drive.l)
+            peak = np.abs(unicycle_to_wheels(fwd, yaw, self.drive)).max(axis=1)
+            scale = np.where(self._saturated, np.abs(w).max(axis=1) / np.maximum(peak, 1e-300),
+                             1.0)
+        self._u = scale[:, None] * self._v_cmd - x_meas @ self.A.T
+
+    def applied_input(self) -> np.ndarray:
+        """(N, 2) the paper input the wheels realise after saturation [m/s].
+
+        Equal to the u of :meth:`apply` unless robot i saturated, in which case its command
+        was scaled down and ``u_applied = scale * v_cmd - A x_meas``. The robot knows its own
+        actuator, so the control loop feeds this to its observer (anti-windup), and
+        ``measure`` reports ``v - u_applied``.
+        """
+        return self._u.copy()
+
+    def advance(self, dt: float | None = None) -> None:
+        """Simulate dt seconds (default ctrl_dt) with the held input.
+
+        Writes the pushes (at the interval's start time) and the wheel frictions once, then
+        runs ``mj_step(model, data, nstep=dt/sim_dt)`` in one call. Afterwards
+        :meth:`ground_truth_disturbance` holds the disturbance felt over the interval.
+
+        Raises:
+            ValueError: dt is not a positive integer multiple of sim_dt.
+        """
+        k = steps_per(self.ctrl_dt if dt is None else dt, self.sim_dt)
+        dt = k * self.sim_dt
+        d = self.data
+        self.disturbances.write(d, self.time)
+        p0 = self.sensors.true_position(d)
+        mujoco.mj_step(self.model, d, nstep=k)
+        self._step += k
+        p1 = self.sensors.true_position(d)
+        x_mid = 0.5 * (p0 + p1) - self._offset
+        self._d_true = (p1 - p0) / dt - (x_mid @ self.A.T + self._u)
+
+    def ground_truth_disturbance(self) -> np.ndarray:
+        """The disturbance actually felt over the last advance(): p' - (A x + u).
+
+        p' is the finite difference (p(t + dt) - p(t)) / dt of the true (noise-free)
+        controlled point over the interval and x is taken at the interval's midpoint, so
+        this is the interval average of the lumped (dx, dy) to second order in dt.
+
+        Returns:
+            (N, 2) [m/s]; zeros before the first advance().
+        """
+        return self._d_true.copy()
+
+    # -- ground truth and diagnostics --------------------------------------------------------
+    def true_state(self) -> np.ndarray:
+        """(N, 2) noise-free x_i = p_i - c_i - g [m]."""
+        return self.sensors.true_position(self.data) - self._offset
+
+    def positions(self) -> np.ndarray:
+        """(N, 2) noise-free controlled-point positions p_i [m]."""
+        return self.sensors.true_position(self.data)
+
+    def velocities(self) -> np.ndarray:
+        """(N, 2) noise-free velocities of the controlled points [m/s]."""
+        return self.sensors.true_velocity(self.data)
+
+    def headings(self) -> np.ndarray:
+        """(N,) noise-free headings [rad]."""
+        return self.sensors.true_heading(self.data)
+
+    @property
+    def chassis_ids(self) -> np.ndarray:
+        """(N,) body ids of the robots' chassis (e.g. for a tracking camera)."""
+        return self._chassis.copy()
+
+    @property
+    def u(self) -> np.ndarray:
+        """(N, 2) the input last applied [m/s]."""
+        return self._u.copy()
+
+    @property
+    def v_cmd(self) -> np.ndarray:
+        """(N, 2) the velocity commanded to the drive, A x_meas + u, before saturation."""
+        return self._v_cmd.copy()
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """(N,) bool: robot's wheel command was scaled down at the last apply()."""
+        return self._saturated.copy()
+
+    def payload_xy(self) -> np.ndarray:
+        """(2,) payload centre x, y [m]."""
+        return self.data.qpos[self._payload_qadr : self._payload_qadr + 2].copy()
+
+    def payload_goal_distance(self) -> float:
+        """Planar distance of the payload centre from the goal [m]."""
+        return float(np.linalg.norm(self.payload_xy() - self.goal))
+
+    def payload_tilt_deg(self) -> float:
+        """Angle between the payload's normal and the vertical [deg]."""
+        w, x, y, z = self.data.qpos[self._payload_qadr + 3 : self._payload_qadr + 7]
+        nz = (w * w + z * z - x * x - y * y) / (w * w + x * x + y * y + z * z)
+        return float(np.degrees(np.arccos(np.clip(nz, -1.0, 1.0))))
+
+    def wheel_friction(self) -> np.ndarray:
+        """(N, 2) friction coefficient in force at each wheel [left, right]."""
+        return self.disturbances.wheel_friction()
+
+    def slip_ratio(self) -> np.ndarray:
+        """Longitudinal slip of each wheel, (N, 2) [left, right], in [-2, 2].
+
+        ``(w r - v) / max(|w r|, |v|, SLIP_EPS)`` with w r the wheel's surface speed
+        relative to its centre (absolute spin about the axle times radius) and v the
+        ground speed of the wheel centre along the heading. 0 = rolling, > 0 = spinning
+        (traction slip), < 0 = skidding. From ``cvel``/``xpos`` (one physics step old).
+        """
+        d = self.data
+        wb = self._wheel_body.ravel()
+        root = self.model.body_rootid[wb]
+        cv = d.cvel[wb]
+        r_off = d.xpos[wb] - d.subtree_com[root]
+        v_lin = cv[:, 3:] + np.cross(cv[:, :3], r_off)
+        rot = d.xmat[wb].reshape(-1, 3, 3)
+        axis = rot[:, :, 1]  # wheel axle (body y) in world
+        fwd = np.cross(axis, [0.0, 0.0, 1.0])  # heading direction, horizontal
+        fwd /= np.maximum(np.linalg.norm(fwd, axis=1, keepdims=True), 1e-12)
+        surf = np.einsum("ki,ki->k", cv[:, :3], axis) * self.drive.wheel_radius
+        ground = np.einsum("ki,ki->k", v_lin, fwd)
+        den = np.maximum(np.maximum(np.abs(surf), np.abs(ground)), SLIP_EPS)
+        return ((surf - ground) / den).reshape(self.n_agents, 2)
+
+    def status(self) -> str | None:
+        """None while healthy, else a message: non-finite state, a robot tipped over, or the
+        payload on the ground (touching the terrain, or its centre below the wheel axles)."""
+        d = self.data
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            return f"non-finite simulation state at t={self.time:.3f} s"
+        up_z = d.xmat[self._chassis, 8]
+        bad = np.flatnonzero(up_z < TIPPED_UP_Z)
+        if len(bad):
+            return (
+                f"robot {bad[0]} tipped over at t={self.time:.3f} s "
+                f"(chassis up-axis z = {up_z[bad[0]]:.2f} < {TIPPED_UP_Z})"
+            )
+        nc = d.ncon
+        if nc:
+            g1, g2 = d.contact.geom1[:nc], d.contact.geom2[:nc]
+            pg, tg = self._payload_geom, self._terrain_geom
+            if np.any(((g1 == pg) & (g2 == tg)) | ((g1 == tg) & (g2 == pg))):
+                return f"payload touches the ground at t={self.time:.3f} s"
+        pxy = d.qpos[self._payload_qadr : self._payload_qadr + 3]
+        ground = float(self.terrain.height_at(pxy[None, :2])[0])
+        geo = robot_geometry()
+        if pxy[2] - ground < geo.ride_height:
+            return (
+                f"payload fell off the decks at t={self.time:.3f} s (centre "
+                f"{pxy[2] - ground:.3f} m above ground, below the wheel axles at "
+                f"{geo.ride_height:.3f} m; decks at ~{geo.ride_height + geo.deck_top:.2f} m)"
+            )
+        return None
+
+    def set_flash(self, mask: np.ndarray) -> None:
+        """Light up the robots in mask (N,) bool (e.g. those that broadcast this step):
+        their deck and chassis turn FLASH_RGBA, the others keep their own colours (the
+        chassis shows under the payload from any side). Affects rendering only."""
+        mask = np.asarray(mask, dtype=bool).reshape(self.n_agents, 1, 1)
+        self.model.geom_rgba[self._flash_geoms] = np.where(mask, FLASH_RGBA, self._flash_rgba)

@@ -1,0 +1,272 @@
+"""Read a robot scenario (``plant = "robots"``, e.g. the built-in ``transport``).
+
+The scenario fixes the world (team, terrain, patches, pushes), the paper-form agents that drive
+it (observer gains, coupling gains, graph, trigger) and the run settings. Every table rejects
+unknown keys, naming the valid ones; physical values are validated by the models/robots
+dataclasses, whose ``ValueError`` is re-raised as :class:`ConfigError` with the table named.
+
+Observer design (the paper gives no recipe): the gains ``[G_i1; G_i2]`` place the poles of the
+nominal error dynamics ``[[A, E1], [0, D0]] - [G1; G2] [C, E2]`` at ``[observer] poles``, with
+``D0`` the nominal exosystem: a harmonic oscillator per planar axis at ``nominal_frequency``
+(d = (dx, dy, qx, qy), ``dx' = w qx``, ``qx' = -w dx``). ``Dhat_i(0) = D0``, and the adaptive
+law ``Dhat' = P ytilde dhat^T`` with ``P = adaptation * E2^T`` refines it online.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.signal import place_poles
+
+from controllers.errors import ConfigError
+from controllers.gains import CouplingGains
+from controllers.graph import Graph
+from controllers.observer import ObserverGains
+from controllers.system import LinearSystem
+from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger, trigger_params
+from scenarios import check_keys, load, number
+
+TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
+            "push", "drive", "sensors", "observer", "coupling", "trigger", "run", "_source")
+
+
+def paper_matrices(A: np.ndarray) -> LinearSystem:
+    """The robots' paper-form matrices (see robots.plant): C = [I; A], E1 = [I 0], E2."""
+    eye, zero = np.eye(2), np.zeros((2, 2))
+    return LinearSystem(np.asarray(A, float), np.vstack([eye, A]), np.hstack([eye, zero]),
+                        np.block([[zero, zero], [eye, zero]]))
+
+
+def nominal_exosystem(w: float) -> np.ndarray:
+    """(4, 4) D0 for d = (dx, dy, qx, qy): one harmonic oscillator per axis at ``w`` [rad/s]."""
+    D = np.zeros((4, 4))
+    D[0, 2] = D[1, 3] = w
+    D[2, 0] = D[3, 1] = -w
+    return D
+
+
+def design_observer(system: LinearSystem, D0: np.ndarray, poles, n: int,
+                    adaptation: float) -> ObserverGains:
+    """Pole-placement observer gains, the same for every robot."""
+    n1, m = system.n1, system.m
+    Aaug = np.block([[system.A, system.E1], [np.zeros((m, n1)), D0]])
+    Caug = np.hstack([system.C, system.E2])
+    poles = np.asarray(poles, dtype=float)
+    if poles.shape != (n1 + m,):
+        raise ConfigError(f"[observer] poles needs {n1 + m} values, got {poles.size}")
+    if np.any(poles >= 0):
+        raise ConfigError(f"[observer] poles must be negative, got {poles.tolist()}")
+    try:
+        L = place_poles(Aaug.T, Caug.T, poles).gain_matrix.T
+    except ValueError as exc:
+        raise ConfigError(f"[observer] poles {poles.tolist()} cannot be placed: {exc}") from None
+    G1, G2 = L[:n1], L[n1:]
+    P = adaptation * system.E2.T
+    return ObserverGains.from_values(system, n, G1, G2, P)
+
+
+def _graph(team: dict, n: int) -> Graph:
+    kind = team.get("graph", "ring")
+    pinned = team.get("pinned", [0])
+    if not isinstance(pinned, list) or not all(isinstance(p, int) for p in pinned):
+        raise ConfigError(f"[team] pinned must be a list of robot indices, got {pinned!r}")
+    gamma = np.zeros(n)
+    for p in pinned:
+        if not 0 <= p < n:
+            raise ConfigError(f"[team] pinned robot {p} is outside 0..{n - 1}")
+        gamma[p] = number(team, "pinning_gain", "team", 1.0, positive=True)
+    if isinstance(kind, list):
+        return Graph.from_edges(n, [tuple(e) for e in kind], gamma)
+    if kind == "ring":
+        edges = [(i, (i + 1) % n) for i in range(n)] if n > 2 else [(0, 1)][: n - 1]
+    elif kind == "path":
+        edges = [(i, i + 1) for i in range(n - 1)]
+    elif kind == "complete":
+        edges = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    else:
+        raise ConfigError(f"[team] graph {kind!r} is unknown; valid: ring, path, complete, "
+                          "or a list of edges [[i, j], ...]")
+    return Graph.from_edges(n, edges, gamma)
+
+
+@dataclass(frozen=True)
+class TransportScenario:
+    """A validated robot scenario; see the module docstring."""
+
+    name: str
+    plant_config: object  # robots.plant.PlantConfig
+    system: LinearSystem
+    graph: Graph
+    observer: ObserverGains
+    Dhat0: np.ndarray
+    observer_substeps: int
+    coupling: CouplingGains
+    compensate: bool
+    compensation_limit: float | None
+    mechanism: str
+    triggers: dict
+    seconds: float
+    ctrl_dt: float
+    seed: int
+    video: dict
+    raw: dict
+
+    @property
+    def n(self) -> int:
+        return self.graph.n
+
+    def trigger(self, name: str | None = None, **overrides) -> Trigger:
+        name = self.mechanism if name is None else name
+        params = dict(self.triggers.get(name, {}))
+        params.update(overrides)
+        return make_trigger(name, self.n, **params)
+
+
+def _pairs(value, where: str):
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ConfigError(f"{where} must be a list of [x, y] pairs, got {value!r}")
+    return tuple(map(tuple, arr.tolist()))
+
+
+def parse(data: dict, robots: int | None = None, seed: int | None = None,
+          seconds: float | None = None, mechanism: str | None = None,
+          compensate: bool | None = None) -> TransportScenario:
+    """Validate a robot scenario table; the keyword arguments override it (command line)."""
+    from models import Patch, SceneConfig, TerrainConfig
+    from robots.disturbances import PushConfig
+    from robots.plant import DriveConfig, PlantConfig
+    from robots.sensors import SensorNoise
+
+    check_keys(data, TOP_KEYS, "scenario")
+    if data.get("plant") != "robots":
+        raise ConfigError(f"scenario {data.get('name')!r} is not a robot scenario "
+                          "(plant = \"robots\")")
+    team = data.get("team", {})
+    check_keys(team, ("robots", "graph", "pinned", "pinning_gain", "slots"), "team")
+    n = robots if robots is not None else number(team, "robots", "team", 4, integer=True)
+    if n < 1:
+        raise ConfigError(f"the team needs at least one robot, got {n}")
+    lead = data.get("leader", {})
+    check_keys(lead, ("a", "A"), "leader")
+    if "A" in lead:
+        A = np.asarray(lead["A"], float)
+        if A.shape != (2, 2):
+            raise ConfigError(f"[leader] A must be 2 x 2, got shape {A.shape}")
+    else:
+        A = -number(lead, "a", "leader", 0.2) * np.eye(2)
+    system = paper_matrices(A)
+    run = data.get("run", {})
+    check_keys(run, ("seconds", "ctrl_dt", "seed", "video_fps", "video_width", "video_height"),
+               "run")
+    seed = int(seed if seed is not None else number(run, "seed", "run", 0, integer=True))
+    scene_t = data.get("scene", {})
+    check_keys(scene_t, ("seed", "start", "goal", "sim_dt", "payload_size", "payload_mass",
+                         "start_yaw"), "scene")
+    terr = data.get("terrain", {})
+    check_keys(terr, ("half_size", "resolution", "amplitude", "roughness", "n_modes",
+                      "base_friction"), "terrain")
+    patches = data.get("patches", [])
+    if not isinstance(patches, list):
+        raise ConfigError("[[patches]] must be an array of tables")
+    try:
+        pts = []
+        for k, p in enumerate(patches):
+            check_keys(p, ("kind", "center", "radius", "half_size", "friction", "rgba"),
+                       f"patches[{k}]", required=("kind", "center"))
+            pts.append(Patch(**{key: (tuple(v) if isinstance(v, list) else v)
+                                for key, v in p.items()}))
+        terrain = TerrainConfig(patches=tuple(pts), **{
+            k: (tuple(v) if isinstance(v, list) else v) for k, v in terr.items()})
+        slots = team.get("slots")
+        scene = SceneConfig(
+            n_robots=n, terrain=terrain,
+            seed=int(scene_t.get("seed", seed)),
+            slots=None if slots in (None, "auto") else _pairs(slots, "[team] slots"),
+            **{k: (tuple(v) if isinstance(v, list) else v) for k, v in scene_t.items()
+               if k != "seed"},
+        )
+        push_t = data.get("push", {})
+        check_keys(push_t, ("amplitude", "frequency", "phase", "direction"), "push")
+        push = PushConfig(**{k: (tuple(v) if isinstance(v, list) else v)
+                             for k, v in push_t.items()})
+        drive_t = data.get("drive", {})
+        check_keys(drive_t, ("kv", "max_wheel_speed", "max_wheel_torque"), "drive")
+        sens_t = data.get("sensors", {})
+        check_keys(sens_t, ("pos_std", "vel_std", "heading_std"), "sensors")
+        ctrl_dt = number(run, "ctrl_dt", "run", 0.02, positive=True)
+        plant_config = PlantConfig(scene=scene, A=tuple(map(tuple, A.tolist())), ctrl_dt=ctrl_dt,
+                                   drive=DriveConfig(**drive_t), push=push,
+                                   noise=SensorNoise(**sens_t), seed=seed)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"scenario {data.get('name')!r}: {exc}") from None
+    graph = _graph(team, n)
+    ob = data.get("observer", {})
+    check_keys(ob, ("poles", "nominal_frequency", "adaptation", "substeps"), "observer")
+    w0 = number(ob, "nominal_frequency", "observer", 1.0)
+    D0 = nominal_exosystem(w0)
+    gains = design_observer(system, D0, ob.get("poles", [-2.0, -2.5, -3.0, -3.5, -4.0, -4.5]),
+                            n, number(ob, "adaptation", "observer", 0.0))
+    co = data.get("coupling", {})
+    check_keys(co, ("k", "compensate", "compensation_limit"), "coupling")
+    ks = co.get("k", 1.0)
+    ks = ks if isinstance(ks, list) else [ks] * n
+    if len(ks) != n:
+        raise ConfigError(f"[coupling] k lists {len(ks)} gains for {n} robots")
+    trig = data.get("trigger", {})
+    check_keys(trig, (*TRIGGER_NAMES, "mechanism"), "trigger")
+    mech = mechanism or trig.get("mechanism", "dynamic")
+    if mech not in TRIGGER_NAMES:
+        raise ConfigError(f"unknown trigger {mech!r}; valid triggers: {', '.join(TRIGGER_NAMES)}")
+    triggers = {}
+    for tname, params in trig.items():
+        if tname == "mechanism":
+            continue
+        check_keys(params, trigger_params(tname), f"trigger.{tname}")
+        make_trigger(tname, n, **params)
+        triggers[tname] = dict(params)
+    t_probe = make_trigger(mech, n, **triggers.get(mech, {}))
+    if ctrl_dt > t_probe.max_dt():
+        raise ConfigError(f"[run] ctrl_dt = {ctrl_dt} s exceeds {t_probe.max_dt():.4g} s, the "
+                          f"longest period for which the sampled {mech} rule keeps eta > 0")
+    video = {
+        "fps": number(run, "video_fps", "run", 30, integer=True, positive=True),
+        "width": number(run, "video_width", "run", 640, integer=True, positive=True),
+        "height": number(run, "video_height", "run", 480, integer=True, positive=True),
+    }
+    if plant_config.scene.render_width < video["width"] or (
+            plant_config.scene.render_height < video["height"]):
+        plant_config = replace(plant_config, scene=replace(
+            plant_config.scene, render_width=video["width"], render_height=video["height"]))
+    secs = seconds if seconds is not None else number(run, "seconds", "run", 20.0, positive=True)
+    if not math.isfinite(secs) or secs <= 0:
+        raise ConfigError(f"seconds must be > 0, got {secs}")
+    return TransportScenario(
+        name=str(data.get("name", "robots")), plant_config=plant_config, system=system,
+        graph=graph, observer=gains, Dhat0=np.broadcast_to(D0, (n, 4, 4)).copy(),
+        observer_substeps=number(ob, "substeps", "observer", 2, integer=True, positive=True),
+        coupling=CouplingGains(ks),
+        compensate=bool(co.get("compensate", True)) if compensate is None else compensate,
+        compensation_limit=(number(co, "compensation_limit", "coupling", positive=True)
+                            if "compensation_limit" in co else None),
+        mechanism=mech, triggers=triggers, seconds=float(secs), ctrl_dt=ctrl_dt, seed=seed,
+        video=video, raw=data,
+    )
+
+
+def load_transport(name_or_path="transport", **overrides) -> TransportScenario:
+    return parse(load(name_or_path), **overrides)
+
+
+def condition_report(data: dict):
+    """The paper's conditions for a robot scenario (``detc check transport``)."""
+    from controllers.conditions import check_all
+
+    sc = parse(data)
+    d = float(np.linalg.norm(sc.Dhat0[0], 2))  # the nominal exosystem's norm bounds D
+    return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.seconds,
+                     sc.trigger("dynamic") if "dynamic" in sc.triggers else None)

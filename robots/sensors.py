@@ -1,0 +1,103 @@
+"""What each robot measures: its controlled point's position and planar velocity, heading.
+
+The controlled point p of robot i is the origin of its chassis body (robot.xml puts it l
+ahead of the wheel axle, at the deck centre), which is where the chassis free joint sits.
+So everything is read straight from the free joint, vectorised over robots and without an
+extra ``mj_forward``:
+
+- position p = ``qpos[adr : adr + 2]`` (world x, y of the body origin),
+- velocity p' = ``qvel[dadr : dadr + 2]`` (MuJoCo's free-joint linear velocity is the
+  world-frame velocity of the body origin; tests check it against ``mj_objectVelocity``),
+- heading theta = yaw of the chassis x axis, from the free-joint quaternion.
+
+These are exact at the current ``data`` state, unlike ``xpos``/``cvel``/sensordata, which
+``mj_step`` leaves one physics step behind.
+
+Noise (optional) is zero-mean Gaussian with the given standard deviations, from a seeded
+generator, so runs are reproducible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of the measurement noise (all >= 0; 0 = exact).
+
+    Attributes:
+        pos_std: position noise per axis [m].
+        vel_std: velocity noise per axis [m/s].
+        heading_std: heading noise [rad].
+    """
+
+    pos_std: float = 0.0
+    vel_std: float = 0.0
+    heading_std: float = 0.0
+
+    def __post_init__(self):
+        for name in ("pos_std", "vel_std", "heading_std"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"SensorNoise.{name} must be >= 0, got {v!r}")
+
+    @property
+    def any(self) -> bool:
+        return bool(self.pos_std or self.vel_std or self.heading_std)
+
+
+def quat_yaw(q: np.ndarray) -> np.ndarray:
+    """Yaw of the body x axis projected on the ground. q: (N, 4) (w, x, y, z) -> (N,) [rad]."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+
+class Sensors:
+    """Reads the robots' own sensors from a MuJoCo ``data``.
+
+    Args:
+        qpos_adr: (N,) qpos address of each chassis free joint.
+        qvel_adr: (N,) qvel address of each chassis free joint.
+        noise: measurement noise.
+        seed: seed of the noise generator.
+    """
+
+    def __init__(self, qpos_adr, qvel_adr, noise: SensorNoise = SensorNoise(), seed: int = 0):
+        qa = np.asarray(qpos_adr, dtype=int)
+        va = np.asarray(qvel_adr, dtype=int)
+        self.n = len(qa)
+        self._ip = qa[:, None] + np.arange(2)  # (N, 2) x, y
+        self._iq = qa[:, None] + np.arange(3, 7)  # (N, 4) quaternion
+        self._iv = va[:, None] + np.arange(2)  # (N, 2) linear vx, vy
+        self.noise = noise
+        self._rng = np.random.default_rng([int(seed), 0x5E45])
+
+    def true_position(self, data) -> np.ndarray:
+        """(N, 2) exact positions of the controlled points [m]."""
+        return data.qpos[self._ip]
+
+    def true_velocity(self, data) -> np.ndarray:
+        """(N, 2) exact planar velocities of the controlled points [m/s]."""
+        return data.qvel[self._iv]
+
+    def true_heading(self, data) -> np.ndarray:
+        """(N,) exact headings [rad]."""
+        return quat_yaw(data.qpos[self._iq])
+
+    def measure(self, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Noisy measurement of every robot.
+
+        Returns:
+            (p (N, 2) [m], v (N, 2) [m/s], theta (N,) [rad]).
+        """
+        p, v, th = self.true_position(data), self.true_velocity(data), self.true_heading(data)
+        if self.noise.any:
+            nz = self.noise
+            g = self._rng.standard_normal((self.n, 5))
+            p = p + nz.pos_std * g[:, :2]
+            v = v + nz.vel_std * g[:, 2:4]
+            th = th + nz.heading_std * g[:, 4]
+        return p, v, th

@@ -1,0 +1,215 @@
+"""MJCF world: standalone files, scene assembly, terrain and friction map, config validation."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from models import (
+    PAYLOAD_XML,
+    ROBOT_XML,
+    Patch,
+    SceneConfig,
+    Terrain,
+    TerrainConfig,
+    build_model,
+    build_spec,
+    default_slots,
+    make_terrain,
+    robot_geometry,
+    to_xml,
+)
+
+PATCHES = (Patch.ice((0.0, 0.3), radius=0.8), Patch.mud((1.8, -0.5), half_size=(0.6, 1.0)))
+
+
+def test_robot_xml_loads_standalone_and_matches_geometry():
+    m = mujoco.MjModel.from_xml_path(str(ROBOT_XML))
+    assert m.nu == 2
+    geo = robot_geometry()
+    assert geo.mass == pytest.approx(8.0)
+    assert geo.wheel_radius == pytest.approx(0.08)
+    assert geo.axle_offset == pytest.approx(0.2)
+    assert geo.max_wheel_speed == pytest.approx(15.0) and geo.max_wheel_torque == pytest.approx(6)
+    # deck clears the wheel tops, so the payload rests on decks only
+    assert geo.ride_height + geo.deck_top + geo.deck_travel[0] > 2 * geo.wheel_radius
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, nstep=200)  # settles on its floor without blowing up
+    assert np.all(np.isfinite(d.qpos)) and abs(d.qpos[2] - geo.ride_height) < 0.01
+
+
+def test_payload_xml_loads_standalone():
+    m = mujoco.MjModel.from_xml_path(str(PAYLOAD_XML))
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, nstep=400)
+    assert m.nbody == 2 and m.body_subtreemass[1] == pytest.approx(10.0)
+    assert d.qpos[2] == pytest.approx(0.025, abs=2e-3)  # resting on its floor
+
+
+@pytest.mark.parametrize("n", range(1, 9))
+def test_scene_compiles_for_small_teams(n):
+    m = build_model(SceneConfig(n_robots=n, terrain=TerrainConfig(patches=PATCHES)))
+    # world + (chassis, 2 wheels, bogie, deck) per robot + payload
+    assert m.nbody == 1 + 5 * n + 1
+    assert m.nu == 2 * n
+    assert m.opt.timestep == pytest.approx(0.002)
+    for i in range(n):
+        assert m.geom(f"robot{i}_deck").id >= 0
+        assert (
+            m.geom_priority[m.geom(f"robot{i}_wheel_left").id]
+            > m.geom_priority[m.geom("terrain").id]
+        )
+    assert m.vis.quality.shadowsize == 0 and m.vis.quality.offsamples == 0
+    assert m.vis.global_.offwidth >= 640 and m.vis.global_.offheight >= 480
+
+
+def test_large_team_compiles_and_settles_briefly():
+    cfg = SceneConfig(n_robots=64)
+    m = build_model(cfg)
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, nstep=50)
+    assert m.nu == 128 and np.all(np.isfinite(d.qpos))
+    assert cfg.payload_dims[0] > 5.0  # the payload grew to cover the 8 x 8 grid
+
+
+def test_to_xml_is_self_contained_and_equivalent():
+    cfg = SceneConfig(n_robots=3, seed=5, terrain=TerrainConfig(patches=PATCHES))
+    xml = to_xml(cfg)
+    m1 = build_model(cfg)
+    m2 = mujoco.MjModel.from_xml_string(xml)
+    for attr in ("nbody", "ngeom", "nq", "nv", "nu", "nmesh", "nhfield"):
+        assert getattr(m2, attr) == getattr(m1, attr), attr
+    np.testing.assert_allclose(m2.hfield_data, m1.hfield_data, atol=1e-6)
+    np.testing.assert_allclose(m2.geom_friction, m1.geom_friction)
+    np.testing.assert_allclose(m2.body_mass, m1.body_mass, rtol=1e-6)
+
+
+def test_height_at_matches_mujoco_heightfield():
+    cfg = SceneConfig(n_robots=1, seed=2, terrain=TerrainConfig(amplitude=0.1))
+    terrain = make_terrain(cfg)
+    m = build_model(cfg, terrain)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    hx, hy = terrain.half_size
+    # a strip beside the team (robots and payload lie within |y| < 1 m)
+    xy = np.random.default_rng(0).uniform([-hx + 0.01, 1.2], [hx - 0.01, hy - 0.01], (200, 2))
+    gid = np.zeros(1, np.int32)
+    ray, hit = [], []
+    for x, y in xy:
+        ray.append(5.0 - mujoco.mj_ray(m, d, [x, y, 5.0], [0, 0, -1.0], None, 1, -1, gid))
+        hit.append(gid[0])
+    assert set(hit) == {m.geom("terrain").id}
+    np.testing.assert_allclose(terrain.height_at(xy), ray, atol=1e-5)
+    # and the grid follows the smooth function it samples
+    assert np.abs(terrain.height_at(xy) - terrain.analytic_height(xy)).max() < 3e-3
+
+
+def test_terrain_is_seeded_bounded_and_extent_independent():
+    tc = TerrainConfig(amplitude=0.05, half_size=(4.0, 3.0))
+    a, b, c = Terrain(tc, seed=1), Terrain(tc, seed=1), Terrain(tc, seed=2)
+    np.testing.assert_array_equal(a.heights, b.heights)
+    assert np.abs(a.heights - c.heights).max() > 1e-3
+    assert np.abs(a.heights).max() <= 0.05 + 1e-12
+    assert np.abs(a.heights).max() > 0.01  # visibly uneven
+    big = Terrain(TerrainConfig(amplitude=0.05, half_size=(6.0, 5.0)), seed=1)
+    pts = np.array([[0.3, -0.7], [2.0, 1.0]])
+    np.testing.assert_allclose(a.analytic_height(pts), big.analytic_height(pts))
+    flat = Terrain(TerrainConfig(amplitude=0.0, half_size=(3.0, 3.0)), seed=0)
+    assert np.all(flat.heights == 0) and flat.hfield_data()[2] > 0
+
+
+def test_friction_map_patches():
+    t = Terrain(TerrainConfig(patches=PATCHES, base_friction=0.9, half_size=(4.0, 3.0)), seed=0)
+    mu = t.friction_at(np.array([[0.0, 0.3], [0.7, 0.3], [1.8, -1.4], [2.3, -0.5], [-3, -2]]))
+    np.testing.assert_allclose(mu, [0.08, 0.08, 0.3, 0.3, 0.9])
+    assert t.friction_at(np.array([[0.0, 1.2]]))[0] == pytest.approx(0.9)  # just outside
+
+
+def test_patches_are_visual_meshes_draped_above_the_ground():
+    cfg = SceneConfig(n_robots=2, terrain=TerrainConfig(patches=PATCHES))
+    terrain = make_terrain(cfg)
+    m = build_model(cfg, terrain)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    for k, patch in enumerate(PATCHES):
+        g = m.geom(f"patch{k}")
+        assert g.contype[0] == 0 and g.conaffinity[0] == 0
+        np.testing.assert_allclose(m.mat_rgba[g.matid[0]], patch.rgba)
+        mid = m.mesh(f"patch{k}")
+        v = m.mesh_vert[mid.vertadr[0] : mid.vertadr[0] + mid.vertnum[0]]
+        world = d.geom_xpos[g.id] + v @ d.geom_xmat[g.id].reshape(3, 3).T
+        lift = world[:, 2] - terrain.height_at(world[:, :2])
+        assert np.all((lift > 0.003) & (lift < 0.01))
+
+
+def test_default_slots_fit_and_do_not_overlap():
+    geo = robot_geometry()
+    for n in (1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 64):
+        c = default_slots(n)
+        assert c.shape == (n, 2)
+        if n > 1:
+            dist = np.linalg.norm(c[:, None] - c[None], axis=2) + np.eye(n) * 9
+            assert dist.min() >= 2 * geo.footprint_radius
+        SceneConfig(n_robots=n)  # validates (fit under the payload, terrain size)
+
+
+def test_spawned_team_rests_on_the_ground_with_payload_on_decks():
+    cfg = SceneConfig(n_robots=4, terrain=TerrainConfig(patches=PATCHES))
+    m = build_model(cfg)
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, nstep=300)
+    pz = d.xpos[m.body("payload_plank").id, 2]
+    chassis_z = np.array([d.xpos[m.body(f"robot{i}_chassis").id, 2] for i in range(4)])
+    assert np.all(pz > chassis_z + 0.1)  # above the robots
+    touching = {
+        m.geom(int(g)).name
+        for g1, g2 in zip(d.contact.geom1, d.contact.geom2, strict=True)
+        for g in (g1, g2)
+        if m.geom("payload_plank").id in (g1, g2)
+    }
+    assert any(name.endswith("_deck") for name in touching)
+    assert "terrain" not in touching
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"n_robots": 0}, "n_robots must be an int >= 1"),
+        ({"n_robots": 2, "slots": [[0.0, 0.0], [0.3, 0.0]]}, "slots 0 and 1 overlap"),
+        (
+            {"n_robots": 2, "slots": [[0.0, 0.0], [0.9, 0.0]], "payload_size": (1.2, 1.2, 0.05)},
+            "slot 1 at .* does not fit under",
+        ),
+        ({"n_robots": 2, "slots": [[0.0, 0.0]]}, r"shape \(n_robots, 2\)"),
+        ({"sim_dt": 0.0}, "sim_dt must be in"),
+        ({"payload_mass": -1.0}, "payload_mass must be > 0"),
+        ({"goal": (40.0, 0.0), "terrain": TerrainConfig(half_size=(5.0, 5.0))}, "goal .* off the"),
+    ],
+)
+def test_bad_scene_config_raises_with_message(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SceneConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: Patch.ice((0, 0), radius=0.5, friction=-0.1), "friction must be >= 0"),
+        (lambda: Patch("sand", (0, 0), radius=0.5), "no default friction"),
+        (lambda: Patch.mud((0, 0)), "exactly one of radius"),
+        (lambda: Patch.mud((0, 0), half_size=(0.5, -1)), "half_size must be > 0"),
+        (lambda: TerrainConfig(base_friction=-1.0), "base_friction must be >= 0"),
+        (lambda: TerrainConfig(amplitude=-0.01), "amplitude must be >= 0"),
+        (lambda: TerrainConfig(resolution=0), "resolution must be > 0"),
+    ],
+)
+def test_bad_terrain_config_raises_with_message(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_build_spec_is_editable_before_compile():
+    spec = build_spec(SceneConfig(n_robots=2))
+    spec.option.timestep = 0.001
+    assert spec.compile().opt.timestep == pytest.approx(0.001)

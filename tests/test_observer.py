@@ -1,0 +1,227 @@
+"""Adaptive observer (3.4)-(3.5): convergence, the sampled stepper against a plain loop, shapes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+from scipy.signal import place_poles
+
+from controllers.errors import ConfigError
+from controllers.gains import CouplingGains
+from controllers.graph import Graph
+from controllers.hybrid import ClosedLoop, simulate
+from controllers.observer import Observer, ObserverGains, observer_rhs
+from controllers.system import LinearSystem
+from controllers.triggers import make_trigger
+from scenarios.linear import load_linear
+
+# A small 2-state system with a 2-dimensional sinusoidal disturbance (D_i a rotation at w_i).
+A2 = np.array([[0.0, 1.0], [-2.0, -1.0]])
+C2 = np.eye(2)
+E1_2 = np.eye(2)
+E2_2 = np.array([[0.0, 0.0], [1.0, 0.0]])
+OMEGAS = (1.0, 2.0, 0.5)
+POLES = (-4.0, -5.0, -6.0, -7.0)
+
+
+def _known_d_setup():
+    """Per-agent gains placing the poles of the (known-D) error dynamics at POLES.
+
+    With Dhat = D and P = 0 the error e = (x - xhat, d - dhat) obeys e' = U_i e, with
+    U_i = [[A - G1 C, E1 - G1 E2], [-G2 C, D_i - G2 E2]], whatever the input u.
+    """
+    system = LinearSystem.from_values(A2, C2, E1_2, E2_2)
+    Ds = np.array([[[0.0, w], [-w, 0.0]] for w in OMEGAS])
+    G1, G2, U = [], [], []
+    for D in Ds:
+        Aa = np.block([[A2, E1_2], [np.zeros((2, 2)), D]])
+        Ca = np.hstack([C2, E2_2])
+        G = place_poles(Aa.T, Ca.T, POLES).gain_matrix.T
+        G1.append(G[:2])
+        G2.append(G[2:])
+        U.append(Aa - G @ Ca)
+    gains = ObserverGains.from_values(system, 3, np.array(G1), np.array(G2), np.zeros((3, 2, 2)))
+    return system, gains, Ds, U
+
+
+def test_known_d_observer_rhs_error_dynamics_are_exact():
+    """observer_rhs alone: plant + observer integrated tightly, errors equal expm(U t) e(0)."""
+    system, gains, Ds, U = _known_d_setup()
+    for i in range(3):
+        np.testing.assert_allclose(np.sort(np.linalg.eigvals(U[i]).real), sorted(POLES), atol=1e-8)
+    rng = np.random.default_rng(11)
+    x0, d0 = rng.uniform(-2, 2, (3, 2)), rng.uniform(-2, 2, (3, 2))
+
+    def f(t, z):
+        x, d, xh, dh = z.reshape(4, 3, 2)
+        u = np.array([[np.sin(3 * t), np.cos(t)]] * 3) * np.arange(1, 4)[:, None]  # any input
+        y = x @ C2.T + d @ E2_2.T
+        dx = x @ A2.T + u + d @ E1_2.T
+        dd = np.einsum("iab,ib->ia", Ds, d)
+        dxh, ddh, dDh = observer_rhs(system, gains, xh, dh, Ds, y, u)
+        assert np.all(dDh == 0.0)  # P = 0: no adaptation
+        return np.concatenate([dx, dd, dxh, ddh]).ravel()
+
+    z0 = np.concatenate([x0, d0, np.zeros((3, 2)), np.zeros((3, 2))]).ravel()
+    ts = np.linspace(0.0, 3.0, 7)
+    sol = solve_ivp(f, (0, 3.0), z0, method="DOP853", t_eval=ts, rtol=1e-11, atol=1e-12)
+    x, d, xh, dh = sol.y.T.reshape(len(ts), 4, 3, 2).transpose(1, 0, 2, 3)
+    e = np.concatenate([x - xh, d - dh], axis=2)  # (K, N, 4)
+    for k, t in enumerate(ts):
+        pred = np.array([expm(U[i] * t) @ e[0, i] for i in range(3)])
+        # DOP853 at rtol 1e-11 on states of size ~2: deviation measured ~1e-11
+        np.testing.assert_allclose(e[k], pred, rtol=0, atol=1e-8)
+    # the decay itself: |e(3)| <= ||expm(3 U_i)|| |e(0)|, with ||expm(3 U_i)|| <= 1e-3
+    for i in range(3):
+        bound = np.linalg.norm(expm(U[i] * 3.0), 2) * np.linalg.norm(e[0, i])
+        assert np.linalg.norm(e[-1, i]) <= bound * (1 + 1e-6) + 1e-8
+        assert bound < 5e-3
+    assert np.abs(e[0]).max() > 0.5  # started far off
+
+
+def test_known_d_closed_loop_estimation_errors_decay():
+    """The same through the closed-loop simulator (fast right-hand side), with Dhat0 = D."""
+    system, gains, Ds, U = _known_d_setup()
+    rng = np.random.default_rng(0)
+    loop = ClosedLoop(
+        system, Graph.ring(3, pinned=(0,)), gains, CouplingGains([1.0, "1 + sin(t)/2", 2.0]), Ds,
+        rng.uniform(-2, 2, (3, 2)), rng.uniform(-2, 2, (3, 2)), rng.uniform(-2, 2, 2),
+        np.zeros((3, 2)), np.zeros((3, 2)), Ds.copy(),
+    )
+    tr = simulate(loop, make_trigger("continuous", 3), 3.0, dt_out=0.05)
+    np.testing.assert_array_equal(tr.Dhat, np.broadcast_to(Ds, tr.Dhat.shape))  # P = 0
+    e = np.concatenate([tr.state_error, tr.disturbance_error], axis=2)
+    for k in range(0, len(tr.t), 10):
+        pred = np.array([expm(U[i] * tr.t[k]) @ e[0, i] for i in range(3)])
+        # Radau at rtol 1e-9: measured deviation from the exact error dynamics ~5e-10
+        np.testing.assert_allclose(e[k], pred, rtol=0, atol=1e-7)
+    # slowest pole -4 (with transient growth): ||expm(3 U_i)|| < 1e-3, |e(0)| < 4
+    assert np.abs(e[0]).max() > 0.5
+    assert np.abs(e[-1]).max() < 4e-3
+
+
+@pytest.mark.parametrize("mechanism", ["continuous", "dynamic"])
+def test_unknown_d_paper_observer_converges(mechanism):
+    """Paper Section 4, D unknown (Dhat0 = 0): errors fall by orders of magnitude, Dhat -> D."""
+    sc = load_linear("paper")
+    tr = simulate(sc.closed_loop(), sc.trigger(mechanism), 5.0, dt_out=0.05, rtol=1e-8,
+                  atol=1e-10)
+    se = np.abs(tr.state_error).max(axis=(1, 2))
+    de = np.abs(tr.disturbance_error).max(axis=(1, 2))
+    dD = np.abs(tr.Dhat[:, :, 0, 0] - sc.D[None, :, 0, 0]).max(axis=1)
+    assert se[0] > 1.0 and de[0] > 1.0 and dD[0] == pytest.approx(0.912)
+    # seed 1 at t = 5 s, measured (both mechanisms): |x - xhat| 1.7e-6, |d - dhat| 1.7e-5,
+    # |Dhat - D| 9.6e-6 (from 1.8, 1.9, 0.91); the bounds leave a factor ~50-100.
+    assert se[-1] < 1e-4
+    assert de[-1] < 1e-3
+    assert dD[-1] < 1e-3
+    # ... while the disturbance itself has grown like exp(0.8 t): it is tracked, not small
+    assert np.abs(tr.d[-1]).max() > 10.0
+    # and most of the way there already: at t = 4 s, |Dhat - D| < 0.1 (measured 0.059)
+    assert dD[np.searchsorted(tr.t, 4.0)] < 0.1
+
+
+def _random_observer(seed: int, n=4, n1=2, n2=3, m=2):
+    rng = np.random.default_rng(seed)
+    system = LinearSystem.from_values(
+        rng.normal(size=(n1, n1)) - 2 * np.eye(n1), rng.normal(size=(n2, n1)),
+        rng.normal(size=(n1, m)), rng.normal(size=(n2, m)),
+    )
+    gains = ObserverGains.from_values(
+        system, n, rng.normal(size=(n, n1, n2)), rng.normal(size=(n, m, n2)),
+        rng.normal(size=(n, m, n2)) * 0.3,
+    )
+    obs = Observer(system, gains, rng.normal(size=(n, n1)), rng.normal(size=(n, m)),
+                   rng.normal(size=(n, m, m)) * 0.5)
+    return system, gains, obs, rng
+
+
+def _plain_step(system, gains, xhat, dhat, Dhat, y, u, dt, substeps):
+    """Reference: RK4 over each agent separately, numpy per agent, y and u held."""
+    s = system
+    out_x, out_d, out_D = [], [], []
+    for i in range(xhat.shape[0]):
+        G1, G2, P = gains.G1[i], gains.G2[i], gains.P[i]
+
+        def f(x, d, D, i=i, G1=G1, G2=G2, P=P):
+            ytil = y[i] - s.C @ x - s.E2 @ d
+            return (s.A @ x + u[i] + s.E1 @ d + G1 @ ytil, D @ d + G2 @ ytil,
+                    np.outer(P @ ytil, d))
+
+        x, d, D = xhat[i].copy(), dhat[i].copy(), Dhat[i].copy()
+        h = dt / substeps
+        for _ in range(substeps):
+            k1 = f(x, d, D)
+            k2 = f(x + h / 2 * k1[0], d + h / 2 * k1[1], D + h / 2 * k1[2])
+            k3 = f(x + h / 2 * k2[0], d + h / 2 * k2[1], D + h / 2 * k2[2])
+            k4 = f(x + h * k3[0], d + h * k3[1], D + h * k3[2])
+            x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            d = d + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            D = D + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+        out_x.append(x)
+        out_d.append(d)
+        out_D.append(D)
+    return np.array(out_x), np.array(out_d), np.array(out_D)
+
+
+@pytest.mark.parametrize(("seed", "substeps"), [(0, 1), (1, 3), (2, 10)])
+def test_step_inplace_matches_plain_per_agent_loop(seed, substeps):
+    system, gains, obs, rng = _random_observer(seed)
+    xhat, dhat, Dhat = obs.xhat.copy(), obs.dhat.copy(), obs.Dhat.copy()
+    for _ in range(5):
+        y = rng.normal(size=(obs.n, system.n2))
+        u = rng.normal(size=(obs.n, system.n1))
+        obs.step_inplace(y, u, 0.01, substeps)
+        xhat, dhat, Dhat = _plain_step(system, gains, xhat, dhat, Dhat, y, u, 0.01, substeps)
+        # same arithmetic in a different order: agreement to round-off (~1e-15 measured)
+        np.testing.assert_allclose(obs.xhat, xhat, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(obs.dhat, dhat, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(obs.Dhat, Dhat, rtol=0, atol=1e-12)
+    assert np.abs(obs.Dhat - _random_observer(seed)[2].Dhat).max() > 1e-3  # it did adapt
+
+
+def test_output_error_and_observer_rhs_shapes():
+    system, gains, obs, rng = _random_observer(5)
+    y = rng.normal(size=(4, 3))
+    ytil = obs.output_error(y)
+    for i in range(4):
+        np.testing.assert_allclose(
+            ytil[i], y[i] - system.C @ obs.xhat[i] - system.E2 @ obs.dhat[i], atol=1e-14)
+    dx, dd, dD = observer_rhs(system, gains, obs.xhat, obs.dhat, obs.Dhat, y,
+                              np.zeros((4, 2)))
+    assert dx.shape == (4, 2) and dd.shape == (4, 2) and dD.shape == (4, 2, 2)
+    np.testing.assert_allclose(dD[2], np.outer(gains.P[2] @ ytil[2], obs.dhat[2]), atol=1e-14)
+
+
+def test_gains_accept_shared_and_per_agent_scalars():
+    scalar = LinearSystem.from_values(-12.0, -8.9142, 1.17, 14.2628)
+    g = ObserverGains.from_values(scalar, 3, [1.0, 2.0, 3.0], 0.5, [[0.1]])
+    assert g.G1.shape == (3, 1, 1) and g.G1[2, 0, 0] == 3.0
+    np.testing.assert_array_equal(g.G2[:, 0, 0], [0.5, 0.5, 0.5])
+    np.testing.assert_array_equal(g.P[:, 0, 0], [0.1, 0.1, 0.1])
+    assert g.n == 3
+
+
+def test_gain_shape_errors_name_matrix_and_shapes():
+    scalar = LinearSystem.from_values(-12.0, -8.9142, 1.17, 14.2628)
+    with pytest.raises(ConfigError, match=r"G1 must have shape \(5, 1, 1\) .* got shape \(4,\)"):
+        ObserverGains.from_values(scalar, 5, [1, 2, 3, 4], [1] * 5, [1] * 5)
+    with pytest.raises(ConfigError, match=r"G2 must have shape \(5, 1, 1\) .* got shape \(6,\)"):
+        ObserverGains.from_values(scalar, 5, [1] * 5, [1] * 6, [1] * 5)
+    system = LinearSystem.from_values(A2, C2, E1_2, E2_2)
+    with pytest.raises(ConfigError, match=r"P must have shape \(3, 2, 2\) .* or \(2, 2\) "
+                                          r"\(shared\), got shape \(3, 2\)"):
+        ObserverGains.from_values(system, 3, np.zeros((2, 2)), np.zeros((2, 2)),
+                                  np.zeros((3, 2)))
+    with pytest.raises(ConfigError, match=r"G1 has a non-finite entry at index \(1,\)"):
+        ObserverGains.from_values(scalar, 3, [1, np.nan, 1], 1, 1)
+
+
+def test_observer_initial_state_shape_errors():
+    system, gains, _, _ = _random_observer(0)
+    with pytest.raises(ConfigError, match=r"xhat0 must have shape \(4, 2\), got shape \(4, 3\)"):
+        Observer(system, gains, np.zeros((4, 3)), np.zeros((4, 2)), np.zeros((4, 2, 2)))
+    with pytest.raises(ConfigError, match=r"Dhat0 must have shape \(4, 2, 2\), got shape \(4, 2\)"):
+        Observer(system, gains, np.zeros((4, 2)), np.zeros((4, 2)), np.zeros((4, 2)))
