@@ -52,8 +52,9 @@ def build(sc: TransportScenario, trigger: str | None = None):
     y0 = plant.measure()
     n = sc.n
     obs = Observer(sc.system, sc.observer, y0[:, :2], np.zeros((n, 4)), sc.Dhat0)
+    # the leader starts where the payload is (plus an optional offset, to watch convergence)
     leader = Leader(sc.system.A, np.asarray(sc.plant_config.scene.start, float)
-                    - np.asarray(sc.plant_config.scene.goal, float))
+                    - np.asarray(sc.plant_config.scene.goal, float) + sc.leader_offset)
     law = ConsensusLaw(sc.system, sc.graph, sc.coupling, sc.compensate, sc.compensation_limit)
     loop = SampledLoop(plant, obs, sc.trigger(trigger), law, leader, sc.ctrl_dt,
                        observer_substeps=sc.observer_substeps)

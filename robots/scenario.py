@@ -102,6 +102,7 @@ class TransportScenario:
     observer: ObserverGains
     Dhat0: np.ndarray
     observer_substeps: int
+    leader_offset: np.ndarray
     coupling: CouplingGains
     compensate: bool
     compensation_limit: float | None
@@ -150,7 +151,10 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
     if n < 1:
         raise ConfigError(f"the team needs at least one robot, got {n}")
     lead = data.get("leader", {})
-    check_keys(lead, ("a", "A"), "leader")
+    check_keys(lead, ("a", "A", "offset"), "leader")
+    offset = np.asarray(lead.get("offset", [0.0, 0.0]), dtype=float)
+    if offset.shape != (2,) or not np.all(np.isfinite(offset)):
+        raise ConfigError(f"[leader] offset must be [dx, dy] in metres, got {lead['offset']!r}")
     if "A" in lead:
         A = np.asarray(lead["A"], float)
         if A.shape != (2, 2):
@@ -249,6 +253,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
         name=str(data.get("name", "robots")), plant_config=plant_config, system=system,
         graph=graph, observer=gains, Dhat0=np.broadcast_to(D0, (n, 4, 4)).copy(),
         observer_substeps=number(ob, "substeps", "observer", 2, integer=True, positive=True),
+        leader_offset=offset,
         coupling=CouplingGains(ks),
         compensate=bool(co.get("compensate", True)) if compensate is None else compensate,
         compensation_limit=(number(co, "compensation_limit", "coupling", positive=True)

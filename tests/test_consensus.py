@@ -168,3 +168,22 @@ def test_broadcast_reaches_exactly_the_neighbours():
     assert rb["fire"].tolist() == [False, True, False, False, False] and not ra["fire"][1]
     changed = [not np.array_equal(ra["u"][i], rb["u"][i]) for i in range(5)]
     assert changed == [False, True, True, False, True]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compensation_limit_vectorised_equals_loop_and_caps(seed):
+    rng, graph, system, gains = _random_setup(seed)
+    law = ConsensusLaw(system, graph, gains, compensation_limit=0.5)
+    free = ConsensusLaw(system, graph, gains)
+    n, n1, m = graph.n, system.n1, system.m
+    held, x0 = rng.normal(size=(n, n1)), rng.normal(size=n1)
+    dhat = rng.normal(size=(n, m)) * np.where(rng.random(n) < 0.5, 0.01, 10.0)[:, None]
+    u = law(0.4, held, x0, dhat)
+    ref = np.array([law.input_of(i, 0.4, held, x0, dhat[i]) for i in range(n)])
+    np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)
+    cancel = free(0.4, held, x0, np.zeros_like(dhat)) - u  # the subtracted E1 dhat term
+    norms = np.linalg.norm(cancel, axis=1)
+    raw = np.linalg.norm(dhat @ system.E1.T, axis=1)
+    np.testing.assert_allclose(norms, np.minimum(raw, 0.5), rtol=1e-10, atol=1e-14)
+    with pytest.raises(ConfigError, match="compensation_limit must be > 0 or None, got 0"):
+        ConsensusLaw(system, graph, gains, compensation_limit=0)

@@ -134,7 +134,8 @@ def test_no_pinned_follower():
 
 
 def test_wrong_pinning_shape():
-    with pytest.raises(ConfigError, match=r"pinning must have shape \(5,\) for 5 followers, got \(4,\)"):
+    with pytest.raises(ConfigError,
+                       match=r"pinning must have shape \(5,\) for 5 followers, got \(4,\)"):
         Graph.from_laplacian(PAPER_L, [1, 0, 1, 1])
 
 

@@ -305,7 +305,7 @@ def dynamic_params(draw):
     return dict(xi=np.array(xi), r1=r1, r2=r2, r3=r3, r4=r4, alpha=alpha, eta0=eta0)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True, database=None)
 @given(p=dynamic_params(), dt_frac=st.floats(0.01, 0.99), data=st.data())
 def test_proposition2_sampled_eta_stays_positive_random_eps(p, dt_frac, data):
     n = len(p["xi"])
@@ -320,7 +320,7 @@ def test_proposition2_sampled_eta_stays_positive_random_eps(p, dt_frac, data):
         assert np.all(trig.state[:, 0] > 0)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True, database=None)
 @given(p=dynamic_params(), dt_frac=st.floats(0.01, 0.99), data=st.data())
 def test_proposition2_sampled_eta_stays_positive_adversarial_eps(p, dt_frac, data):
     """eps_sq drawn as a fraction of the current threshold: often just below it (worst case)."""
@@ -340,7 +340,7 @@ def test_proposition2_sampled_eta_stays_positive_adversarial_eps(p, dt_frac, dat
 
 
 @settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow],
-          derandomize=True)
+          derandomize=True, database=None)
 @given(seed=st.integers(0, 10_000), r4=st.floats(1.0, 30.0), eta0=st.floats(0.01, 1.0))
 def test_proposition2_continuous_eta_stays_positive(seed, r4, eta0):
     sc = load_linear("paper")

@@ -1,0 +1,119 @@
+"""The sampled control loop on the paper plant: bookkeeping, convergence, agreement with the
+continuous-time simulator, and its argument checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.errors import ConfigError, SimulationDiverged
+from controllers.hybrid import simulate
+from controllers.loop import Leader, SampledLoop, stack_records
+from controllers.observer import Observer
+from controllers.paper_plant import PaperPlant
+from controllers.triggers import make_trigger
+from scenarios.linear import load_linear
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_linear("paper")
+
+
+def _make(paper, trigger, ctrl_dt, D=None):
+    cl = paper.closed_loop()
+    plant = PaperPlant(paper.system, paper.D if D is None else D, cl.x_init, cl.d_init)
+    obs = Observer(paper.system, paper.observer, cl.xhat_init, cl.dhat_init, cl.Dhat_init)
+    return SampledLoop(plant, obs, trigger, cl.law(), Leader(paper.system.A, cl.x0_init),
+                       ctrl_dt)
+
+
+def _run(loop, t_end):
+    recs, xs = [], []
+    for _ in range(int(round(t_end / loop.ctrl_dt))):
+        xs.append(loop.plant.true_state())
+        recs.append(loop.step())
+    out = stack_records(recs)
+    out["x"] = np.array(xs)
+    return out
+
+
+def test_sampled_loop_bookkeeping_and_convergence(paper):
+    loop = _make(paper, paper.trigger("static", threshold=0.01), 1e-3)
+    r = _run(loop, 1.0)
+    assert r["t"].shape == (1000,) and r["t"][-1] == pytest.approx(0.999)
+    for key in ("xhat", "dhat", "Dhat", "u", "x", "trigger_state"):
+        assert np.all(np.isfinite(r[key])), key
+    # consensus error x_i - x0 falls (measured 1.75 at t = 0 to 2.4e-3 at t = 0.999 s)
+    ce = np.abs(r["x"] - r["x0"][:, None, :]).max(axis=(1, 2))
+    assert ce[0] > 1.0 and ce[-1] < 1e-2 and ce[-100:].max() < ce[:100].min()
+    # every transmission is counted once, by the network and by the trigger alike
+    counts = loop.network.counts
+    assert counts.sum() >= 10  # measured [14, 0, 0, 6, 0]
+    np.testing.assert_array_equal(counts, loop.trigger.counts)
+    np.testing.assert_array_equal(counts, r["fire"].sum(axis=0))
+    assert loop.network.instants == loop.trigger.instants
+    for i in range(5):  # instants lie on the control grid, the first is the t = 0 broadcast
+        ts = np.array(loop.network.instants[i])
+        assert ts[0] == 0.0
+        np.testing.assert_allclose(ts / 1e-3, np.round(ts / 1e-3), atol=1e-6)
+    # the held estimate is the estimate at the agent's last broadcast
+    k_last = np.flatnonzero(r["fire"][:, 0])[-1]
+    np.testing.assert_array_equal(r["held"][-1, 0], r["xhat"][k_last, 0])
+    # no inter-event time equal to ctrl_dt: no Zeno suspect (min measured 5 ms)
+    assert not loop.zeno_suspects().any()
+
+
+def test_continuous_rule_broadcasts_every_step(paper):
+    loop = _make(paper, make_trigger("continuous", 5), 1e-3)
+    r = _run(loop, 0.05)
+    assert loop.network.counts.tolist() == [49] * 5
+    np.testing.assert_array_equal(r["held"][1:], r["xhat"][1:])  # held = live estimate
+    assert loop.zeno_suspects().all()  # every inter-event time equals ctrl_dt
+
+
+def test_sampled_loop_agrees_with_continuous_simulation_to_first_order(paper):
+    ref = simulate(paper.closed_loop(), paper.trigger("dynamic"), 1.0, dt_out=1e-2)
+    errs = {}
+    for dt in (1e-3, 5e-4):
+        r = _run(_make(paper, paper.trigger("dynamic"), dt), 1.0)
+        stride = int(round(1e-2 / dt))
+        errs[dt] = max(np.abs(r["xhat"][::stride] - ref.xhat[:-1]).max(),
+                       np.abs(r["x"][::stride] - ref.x[:-1]).max())
+    # the sampled loop holds y and u over each period, a first-order method: measured
+    # |xhat - xhat_ref| 2.78e-3 at ctrl_dt = 1e-3 and 1.39e-3 at 5e-4 (ratio 2.007).
+    assert errs[1e-3] < 5e-3
+    assert 1.8 < errs[1e-3] / errs[5e-4] < 2.2
+
+
+def test_ctrl_dt_longer_than_max_dt_is_rejected(paper):
+    trig = paper.trigger("dynamic")
+    assert trig.max_dt() == pytest.approx(0.0608, abs=1e-4)
+    with pytest.raises(ConfigError, match=r"ctrl_dt = 0.1 s is too long for the sampled dynamic "
+                                          r"rule, which keeps eta > 0 only for steps <= 0.06077"):
+        _make(paper, trig, 0.1)
+    _make(paper, paper.trigger("dynamic"), 0.06)  # just below the bound is accepted
+    _make(paper, paper.trigger("static"), 0.1)  # the static rule has no such bound
+    for bad in (0.0, -1e-3, float("nan")):
+        with pytest.raises(ConfigError, match="ctrl_dt must be > 0"):
+            _make(paper, paper.trigger("static"), bad)
+
+
+def test_agent_count_mismatch_is_rejected(paper):
+    with pytest.raises(ConfigError, match="the trigger has 3 agents but the observer has 5"):
+        _make(paper, make_trigger("static", 3), 1e-3)
+
+
+def test_sampled_loop_divergence_names_the_agent(paper):
+    D = paper.D.copy()
+    D[3] = 5e3  # d_3 overflows within a few 10 ms periods (measured: at t = 0.03 s)
+    loop = _make(paper, paper.trigger("static"), 1e-2, D=D)
+    with pytest.warns(RuntimeWarning), pytest.raises(SimulationDiverged, match=r"agent 3") as ei:
+        _run(loop, 1.0)
+    assert ei.value.agent == 3 and 0 < ei.value.time < 1.0
+
+
+def test_leader_is_exact(paper):
+    leader = Leader(paper.system.A, [1.5])
+    for t in (0.0, 0.1, 0.7):
+        assert leader(t)[0] == pytest.approx(1.5 * np.exp(-12.0 * t), rel=1e-13)

@@ -1,0 +1,112 @@
+"""The transport closed loop: short rollouts of the robots driven by the paper's agents."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import scenarios
+from controllers.errors import ConfigError
+from robots.run import RunStopped, build, run_transport
+from robots.scenario import load_transport, parse
+
+
+def _rollout(seconds=3.0, **kw):
+    data = scenarios.load("transport")
+    data["leader"]["offset"] = [0.3, -0.2]  # the leader starts 0.36 m away from the team
+    sc = parse(data, seconds=seconds, **kw)
+    plant, loop = build(sc)
+    recs = [loop.step() for _ in range(int(round(seconds / sc.ctrl_dt)))]
+    e = np.array([np.linalg.norm(plant_x - r["x0"], axis=1) for r, plant_x in
+                  zip(recs, _true_states(plant, loop, recs), strict=True)])
+    return sc, plant, loop, recs, e
+
+
+def _true_states(plant, loop, recs):
+    # the state at each record's time is the measured position part of y (noise-free here)
+    return [r["y"][:, :2] for r in recs]
+
+
+def test_closed_loop_is_finite_deterministic_and_error_falls():
+    _, plant, loop, recs, e = _rollout()
+    xhat = np.array([r["xhat"] for r in recs])
+    assert np.all(np.isfinite(xhat)) and np.all(np.isfinite(e))
+    assert plant.status() is None
+    # from 0.36 m the error falls (consensus rate ~ a + k lambda_min(L + Gamma) ~ 0.6 1/s,
+    # so exp(-0.6 * 3) ~ 0.17 without disturbance; the pushes and the mud keep some)
+    assert e[0].min() > 0.3
+    assert e[-10:].mean() < 0.5 * e[0].mean(), (e[0].mean(), e[-10:].mean())
+    # transmissions are counted by the network and agree with the trigger's own record
+    np.testing.assert_array_equal(loop.network.counts, loop.trigger.counts)
+    # same seed, same everything
+    _, _, _, recs2, _ = _rollout()
+    np.testing.assert_array_equal(xhat, np.array([r["xhat"] for r in recs2]))
+    np.testing.assert_array_equal(np.array([r["fire"] for r in recs]),
+                                  np.array([r["fire"] for r in recs2]))
+
+
+def test_observer_tracks_the_felt_disturbance():
+    sc = load_transport("transport", seconds=3.0)
+    plant, loop = build(sc)
+    err = []
+    for k in range(150):
+        r = loop.step()
+        if k >= 50:  # after the observer's transient (poles at -4 .. -9 1/s)
+            err.append(np.linalg.norm(r["dhat"][:, :2] - plant.ground_truth_disturbance(), axis=1))
+    truth_scale = 0.05  # m/s: the pushes alone make the felt disturbance ~0.1 m/s
+    assert np.sqrt(np.mean(np.square(err))) < 2 * truth_scale
+
+
+def test_run_writes_summary_log_and_figures(tmp_path):
+    sc = load_transport("transport", seconds=1.0)
+    s = run_transport(sc, tmp_path, video=False, progress=False, log=lambda *a: None)
+    data = json.loads((tmp_path / "summary.json").read_text())
+    assert data == json.loads(json.dumps(s))
+    assert len(data["robots"]) == 4
+    for key in ("transmissions", "min_inter_event_time", "rms_consensus_error",
+                "rms_disturbance_estimation_error"):
+        assert key in data["robots"][0]
+    assert set(data["payload"]) >= {"delivered", "max_tilt_deg", "final_distance_to_goal_m"}
+    assert data["scenario"] == "transport" and data["seed"] == sc.seed
+    log = np.load(tmp_path / "log.npz")
+    assert log["t"].shape == (50,) and log["xhat"].shape == (50, 4, 2)
+    for name in ("consensus_error.png", "disturbance.png", "eta.png", "triggers.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_diverging_run_stops_with_a_message_and_keeps_its_logs(tmp_path):
+    data = scenarios.load("transport")
+    data["push"]["amplitude"] = 400.0  # a shove no robot survives
+    data["push"]["direction"] = 1.5707963
+    sc = parse(data, seconds=4.0)
+    with pytest.raises(RunStopped) as info:
+        run_transport(sc, tmp_path, video=False, progress=False, log=lambda *a: None)
+    msg = str(info.value)
+    assert "t = " in msg and ("tipped" in msg or "ground" in msg or "non-finite" in msg)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stopped"] == msg
+    assert summary["seconds_simulated"] < 4.0
+    assert summary["payload"]["delivered"] is False
+    assert np.load(tmp_path / "log.npz")["t"].size > 0
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda d: d["team"].__setitem__("slots", [[0, 0], [0.05, 0], [0, 0.5], [0.5, 0.5]]),
+         "overlap"),
+        (lambda d: d["patches"][0].__setitem__("friction", -0.2), "friction"),
+        (lambda d: d["run"].__setitem__("ctrl_dt", 0.003), "multiple"),
+        (lambda d: d["trigger"].__setitem__("mechanism", "sometimes"), "valid triggers"),
+        (lambda d: d["push"].__setitem__("amplitud", 3.0), "unknown key 'amplitud'"),
+        (lambda d: d.__setitem__("robot", {}), "unknown key 'robot'"),
+        (lambda d: d["team"].__setitem__("pinned", []), "pinned"),
+    ],
+)
+def test_bad_scenarios_fail_before_the_run(edit, match):
+    data = scenarios.load("transport")
+    edit(data)
+    with pytest.raises(ConfigError, match=match):
+        parse(data)
