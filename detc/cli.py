@@ -56,7 +56,12 @@ def _cmd_bench(args) -> int:
 
         bench_transport()
         return 0
-    raise ConfigError(f"unknown benchmark {args.what!r}; valid: paper, transport")
+    if args.what == "sweep":
+        from experiments.bench_sweep import bench_sweep
+
+        bench_sweep()
+        return 0
+    raise ConfigError(f"unknown benchmark {args.what!r}; valid: paper, transport, sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -75,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_cmd_check)
 
     q = sub.add_parser("bench", help="benchmarks that print their figures")
-    q.add_argument("what", choices=["paper", "transport"])
+    q.add_argument("what", choices=["paper", "transport", "sweep"])
     q.add_argument("--seconds", type=float, default=None, help="simulated horizon")
     q.set_defaults(func=_cmd_bench)
 
@@ -85,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
         add_commands = None
     if add_commands is not None:
         add_commands(sub)
+    from experiments.sweep_cli import add_commands as add_sweep_commands
+
+    add_sweep_commands(sub)
     return p
 
 

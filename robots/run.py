@@ -152,8 +152,12 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
 
 
 def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = None,
-                  video: bool = True, progress: bool = True, log=print) -> dict:
-    """Run a robot scenario headless and write its outputs; returns the summary."""
+                  video: bool = True, progress: bool = True, figures: bool = True,
+                  log=print) -> dict:
+    """Run a robot scenario headless and write its outputs; returns the summary.
+
+    ``figures=False`` skips the PNGs (sweeps run thousands of these and want only numbers).
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     trigger = sc.mechanism if trigger is None else trigger
@@ -213,7 +217,7 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
     summary = summarize(sc, arr, loop, plant, stopped, wall, trigger)
     with open(out / "summary.json", "w") as fh:
         json.dump(summary, fh, indent=2)
-    if arr:
+    if arr and figures:
         from .figures import save_run_figures
 
         save_run_figures(arr, loop.network.instants, out)

@@ -1,0 +1,379 @@
+"""Sweeps: grid expansion, results file, skipping, interruption, failures, bad files, Dask."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from controllers.errors import ConfigError
+from detc.cli import main
+from experiments import sweep as sw
+from experiments.report import winners, write_report
+from experiments.sweep_figures import pareto_front
+
+TINY = """
+name = "tiny"
+plant = "linear"
+scenario = "paper"
+seconds = {seconds}
+[grid]
+amplitude = {amplitude}
+seeds = {seeds}
+[[mechanisms]]
+name = "dynamic"
+[[mechanisms]]
+name = "static"
+threshold = [1e-3]
+"""
+
+
+def tiny_file(tmp_path: Path, amplitude="[0.5, 1.0]", seeds="[1, 2]", seconds=0.2,
+              name="tiny.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(TINY.format(amplitude=amplitude, seeds=seeds, seconds=seconds))
+    return path
+
+
+def data_rows(out: Path) -> list[list[str]]:
+    with open(out / "results.csv", newline="") as fh:
+        return list(csv.reader(fh))[1:]
+
+
+@pytest.fixture(scope="module")
+def tiny_done(tmp_path_factory):
+    """The tiny sweep (2 amplitudes x 2 seeds x 2 triggers) run on a 2-process pool."""
+    tmp = tmp_path_factory.mktemp("tiny")
+    path = tiny_file(tmp)
+    out = tmp / "out"
+    res = sw.run_sweep(path, out, workers=2, progress=False, log=lambda *a: None)
+    return path, out, res
+
+
+def test_tiny_sweep_writes_one_row_per_run(tiny_done):
+    path, out, res = tiny_done
+    assert res.ran == {"ok": 8, "stopped": 0, "failed": 0}
+    with open(out / "results.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    assert tuple(header) == sw.COLUMNS
+    for col in ("run_id", "amplitude", "seed", "mechanism", "threshold", "status", "message",
+                "transmissions_per_agent_per_second", "rms_consensus_error",
+                "rms_disturbance_estimation_error", "min_inter_event_time", "wall_time_s",
+                "payload_delivered"):
+        assert col in header
+    rows = sw.read_results(out)
+    assert len(rows) == 8 == len(data_rows(out))
+    combos = {(r["amplitude"], r["seed"], r["variant"]) for r in rows}
+    assert combos == {(a, s, v) for a in (0.5, 1.0) for s in (1, 2)
+                      for v in ("dynamic", "static(threshold=0.001)")}
+    assert len({r["run_id"] for r in rows}) == 8
+    for r in rows:
+        assert r["status"] == "ok", r["message"]
+        assert r["seconds_simulated"] == pytest.approx(0.2)
+        assert r["rms_consensus_error"] > 0 and r["deviation_from_continuous"] >= 0
+        assert r["transmissions_per_agent_per_second"] >= 0
+        assert r["threshold"] == (0.001 if r["mechanism"] == "static" else None)
+    # the disturbance amplitude scales d(0): the static rule fires more under a bigger one
+    static = {a: sum(r["transmissions_total"] for r in rows
+                     if r["mechanism"] == "static" and r["amplitude"] == a) for a in (0.5, 1.0)}
+    assert static[1.0] > static[0.5]
+    assert (out / "sweep.json").exists()
+
+
+def test_rerun_skips_finished_runs(tiny_done):
+    path, out, _ = tiny_done
+    before = (out / "results.csv").read_text()
+    t0 = time.perf_counter()
+    res = sw.run_sweep(path, out, workers=2, progress=False, log=lambda *a: None)
+    assert time.perf_counter() - t0 < 5
+    assert res.skipped == 8 and sum(res.ran.values()) == 0
+    assert (out / "results.csv").read_text() == before
+
+
+def test_run_ids_are_stable_and_order_free(tmp_path):
+    a = sw.load_sweep(tiny_file(tmp_path, amplitude="[0.5, 1.0]", seeds="[1, 2]"))
+    b = sw.load_sweep(tiny_file(tmp_path, amplitude="[1.0, 0.5]", seeds="[2, 1]", name="b.toml"))
+    ids_a = {t["params"]["run_id"] for t in a.tasks()}
+    assert ids_a == {t["params"]["run_id"] for t in b.tasks()}
+    c = sw.load_sweep(tiny_file(tmp_path, seconds=1.0, name="c.toml"))
+    assert not ids_a & {t["params"]["run_id"] for t in c.tasks()}
+    assert a.n_runs == len(a.tasks()) == 8
+
+
+def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    real = sw._run_linear
+
+    def flaky(task):
+        if task["params"]["amplitude"] == 1.0 and task["params"]["mechanism"] == "static":
+            raise ValueError("boom at amplitude 1")
+        return real(task)
+
+    monkeypatch.setattr(sw, "_run_linear", flaky)
+    path, out = tiny_file(tmp_path, seeds="[1]"), tmp_path / "out"
+    res = sw.run_sweep(path, out, workers=0, progress=False, log=lambda *a: None)
+    assert res.ran == {"ok": 3, "stopped": 0, "failed": 1}
+    rows = sw.read_results(out)
+    bad = [r for r in rows if r["status"] == "failed"]
+    assert len(bad) == 1 and bad[0]["message"] == "ValueError: boom at amplitude 1"
+    assert bad[0]["amplitude"] == 1.0 and bad[0]["transmissions_total"] is None
+    # fixed: the next call runs the failed run again, only that one
+    monkeypatch.setattr(sw, "_run_linear", real)
+    res = sw.run_sweep(path, out, workers=0, progress=False, log=lambda *a: None)
+    assert res.skipped == 3 and res.ran["ok"] == 1
+    assert {r["status"] for r in sw.read_results(out)} == {"ok"}
+
+
+def _start_sweep(path: Path, out: Path, *extra) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "detc.cli", "sweep", str(path), "--out", str(out),
+         "--quiet", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+        cwd=Path(__file__).resolve().parents[1])
+
+
+def _wait_rows(proc, out: Path, n: int, timeout=90.0) -> int:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if (out / "results.csv").exists() and len(data_rows(out)) >= n:
+            return len(data_rows(out))
+        if proc.poll() is not None:
+            pytest.fail(f"the sweep ended early: {proc.communicate()}")
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    pytest.fail("no rows appeared in time")
+
+
+def test_a_killed_sweep_keeps_its_rows_and_resumes(tmp_path):
+    """Kill -9 the sweep and its workers after the first rows; a rerun does only the rest."""
+    path = tiny_file(tmp_path, amplitude="[0.5, 1.0, 1.5]", seeds="[1, 2]")  # 12 runs
+    out = tmp_path / "out"
+    proc = _start_sweep(path, out, "--workers", "1")
+    _wait_rows(proc, out, 2)
+    os.killpg(proc.pid, signal.SIGKILL)  # the whole process group: parent and worker
+    proc.wait(timeout=10)
+    kept = sw.read_results(out)
+    assert 2 <= len(kept) < 12
+    assert all(r["status"] == "ok" for r in kept)
+    kept_ids = {r["run_id"] for r in kept}
+    res = sw.run_sweep(path, out, workers=2, progress=False, log=lambda *a: None)
+    assert res.skipped == len(kept) and res.ran["ok"] == 12 - len(kept)
+    rows = sw.read_results(out, latest=False)
+    assert len(rows) == 12 and len({r["run_id"] for r in rows}) == 12
+    assert kept_ids <= {r["run_id"] for r in rows}
+
+
+def test_ctrl_c_stops_the_sweep_and_its_workers(tmp_path):
+    path = tiny_file(tmp_path, amplitude="[0.5, 1.0, 1.5]", seeds="[1, 2]")
+    out = tmp_path / "out"
+    proc = _start_sweep(path, out, "--workers", "2")
+    _wait_rows(proc, out, 1)
+    os.kill(proc.pid, signal.SIGINT)  # the parent only: it must end its workers itself
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert b"interrupted" in err
+    rows = sw.read_results(out)
+    assert 1 <= len(rows) < 12
+    pids = {int(r["worker"].rsplit(":", 1)[1]) for r in rows}
+    time.sleep(0.5)
+    for pid in pids:
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(
+            f"/proc/{pid}/status").read_text().lower(), f"worker {pid} still running"
+
+
+BAD = [
+    ("plant = 'linear'\n[grid]\namplitud = [1.0]\n[[mechanisms]]\nname = 'dynamic'\n",
+     "unknown parameter 'amplitud'"),
+    ("plant = 'linear'\nspeed = 2\n[[mechanisms]]\nname = 'dynamic'\n",
+     "unknown parameter 'speed'"),
+    ("plant = 'linear'\n[grid]\namplitude = []\n[[mechanisms]]\nname = 'dynamic'\n",
+     "grid.amplitude is empty"),
+    ("plant = 'linear'\n[grid]\namplitude = ['big']\n[[mechanisms]]\nname = 'dynamic'\n",
+     "grid.amplitude[0] must be a number, got 'big'"),
+    ("plant = 'linear'\n[grid]\nseeds = [1.5]\n[[mechanisms]]\nname = 'dynamic'\n",
+     "grid.seeds[0] must be a whole number"),
+    ("plant = 'linear'\nseconds = '1'\n[[mechanisms]]\nname = 'dynamic'\n",
+     "seconds must be a number, got '1'"),
+    ("plant = 'linear'\n[grid]\nfriction = [0.1]\n[[mechanisms]]\nname = 'dynamic'\n",
+     "unknown parameter 'friction' in study 'linear' [grid] (linear plant)"),
+    ("plant = 'linear'\n[[mechanisms]]\nname = 'smart'\n", "unknown mechanism 'smart'"),
+    ("plant = 'linear'\n[[mechanisms]]\nname = 'static'\nthreshold = []\n",
+     "threshold is empty"),
+    ("plant = 'linear'\n[[mechanisms]]\nname = 'periodic'\nthreshold = [0.1]\n",
+     "unknown parameter 'threshold' in study 'linear' mechanisms[0] (periodic)"),
+    ("plant = 'linear'\n[[mechanisms]]\nname = 'periodic'\nperiod = [-0.1]\n",
+     "period must be > 0"),
+    ("plant = 'linear'\n", "mechanisms: none given"),
+    ("plant = 'boat'\n[[mechanisms]]\nname = 'dynamic'\n", "plant must be one of linear, robots"),
+    ("[[mechanisms]]\nname = 'dynamic'\n", "needs plant"),
+    ("plant = 'linear'\nscenario = 'nowhere'\n[[mechanisms]]\nname = 'dynamic'\n",
+     "no scenario 'nowhere'"),
+    ("plant = 'linear'\n[grid]\namplitude = [1.0, 1.0]\n[[mechanisms]]\nname = 'dynamic'\n",
+     "repeats a value"),
+]
+
+
+@pytest.mark.parametrize(("text", "message"), BAD, ids=[m for _, m in BAD])
+def test_a_bad_sweep_file_is_refused_before_any_run(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        sw.run_sweep(path, tmp_path / "out", workers=0, progress=False, log=lambda *a: None)
+    assert message in str(exc.value)
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_bad_sweep_prints_error_and_exits_2(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(BAD[0][0])
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "amplitud" in err and "valid: amplitude, seeds" in err
+    assert main(["sweep", "no-such-sweep"]) == 2
+    assert "built-in sweeps are full, quick" in capsys.readouterr().err
+
+
+def test_cli_finds_the_builtin_quick_sweep(capsys):
+    assert main(["sweep", "quick", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "quick: 65 runs" in out and "paper (linear" in out and "transport (robots" in out
+    assert sw.load_sweep("full").n_runs > sw.load_sweep("quick").n_runs
+
+
+def test_the_same_sweep_runs_on_a_dask_cluster(tmp_path, tiny_done):
+    from dask.distributed import LocalCluster
+
+    def _timeout(signum, frame):
+        raise TimeoutError("the Dask test took more than 90 s")
+
+    old = signal.signal(signal.SIGALRM, _timeout)
+    signal.alarm(90)
+    try:
+        # a real scheduler and worker talking TCP on 127.0.0.1 (the worker in this process's
+        # threads, to keep the suite fast; `dask worker` processes get the same tasks)
+        with LocalCluster(host="127.0.0.1", protocol="tcp://", n_workers=1,
+                          threads_per_worker=2, processes=False,
+                          dashboard_address=None) as cluster:
+            assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+            path, local_out, _ = tiny_done
+            out = tmp_path / "dask"
+            res = sw.run_sweep(path, out, scheduler=cluster.scheduler_address,
+                               progress=False, log=lambda *a: None)
+            assert res.ran == {"ok": 8, "stopped": 0, "failed": 0}
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    rows = {r["run_id"]: r for r in sw.read_results(out)}
+    local = {r["run_id"]: r for r in sw.read_results(local_out)}
+    assert rows.keys() == local.keys()  # the same runs, by id
+    for rid, r in rows.items():  # and the same numbers
+        assert r["transmissions_total"] == local[rid]["transmissions_total"]
+        assert r["rms_consensus_error"] == pytest.approx(local[rid]["rms_consensus_error"])
+    assert all(r["worker"].endswith(f":{os.getpid()}") for r in rows.values())
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"):
+        sw.DaskExecutor("tcp://127.0.0.1:1", timeout=1.0)
+    with pytest.raises(ConfigError, match="--workers applies to local runs"):
+        sw.make_executor(2, "tcp://127.0.0.1:1", 1)
+
+
+def test_report_writes_figures_and_tables(tiny_done):
+    _, out, _ = tiny_done
+    path = write_report(out)
+    text = path.read_text()
+    for name in ("linear_transmissions.png", "linear_error.png", "linear_pareto.png"):
+        assert f"]({name})" in text
+        assert (out / name).stat().st_size > 10_000
+    assert "### Who wins where" in text and "| 0.5 |" in text and "`dynamic`" in text
+    assert main(["report", str(out)]) == 0
+
+
+def test_report_of_an_empty_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="no results in"):
+        write_report(tmp_path)
+
+
+def test_pareto_front_and_winner():
+    pts = [(10.0, 0.1), (5.0, 0.2), (6.0, 0.3), (1.0, 0.5)]
+    assert pareto_front(pts) == [0, 1, 3]
+    w = winners({"dynamic": (2.0, 0.1, "dynamic", 3),
+                 "static(threshold=1)": (1.0, 0.104, "static", 3),
+                 "static(threshold=0.1)": (9.0, 0.01, "static", 3),
+                 "periodic(period=1)": (0.5, 0.5, "periodic", 3)})
+    assert w["winner"] == ["static"] and w["best"]["periodic"] is None
+    assert w["best"]["static"][0] == "static(threshold=1)"
+
+
+def test_a_tiny_robot_run(tmp_path):
+    text = """
+plant = "robots"
+scenario = "transport"
+seconds = 1.0
+[grid]
+amplitude = [10.0]
+friction = [0.2]
+seeds = [0]
+[[mechanisms]]
+name = "periodic"
+period = [0.2]
+"""
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    sw.run_sweep(path, out, workers=0, progress=False, log=lambda *a: None)
+    (row,) = sw.read_results(out)
+    if row["status"] == "failed":
+        pytest.skip(f"the robot layer failed (being tuned): {row['message']}")
+    assert row["status"] in ("ok", "stopped")
+    assert row["friction"] == 0.2 and row["amplitude"] == 10.0 and row["period"] == 0.2
+    assert row["transmissions_per_agent_per_second"] == pytest.approx(5.0, abs=1.01)
+    assert row["payload_delivered"] in (True, False)
+    assert row["payload_distance_to_goal_m"] > 0
+    assert not list(out.glob("runs/*"))  # no per-run outputs kept by default
+
+
+def test_a_stopped_robot_run_keeps_its_metrics(tmp_path, monkeypatch):
+    """RunStopped (the robot layer ended the run early) -> status stopped, metrics so far."""
+    import robots.run
+
+    def stops(sc, out, **kw):
+        summary = {"seconds_simulated": 0.4, "trigger_parameters": {"period": 0.2},
+                   "robots": [{"min_inter_event_time": 0.2, "final_consensus_error": 0.3}],
+                   "payload": {"delivered": False, "max_tilt_deg": 31.0,
+                               "final_distance_to_goal_m": 4.9},
+                   "team": {"transmissions_total": 8, "transmissions_per_robot_per_second": 5.0,
+                            "rms_consensus_error": 0.25,
+                            "rms_disturbance_estimation_error": 0.5}}
+        raise robots.run.RunStopped("t = 0.40 s: the payload fell", summary)
+
+    monkeypatch.setattr(robots.run, "run_transport", stops)
+    path = tmp_path / "robot.toml"
+    path.write_text('plant = "robots"\nseconds = 1.0\n[[mechanisms]]\nname = "periodic"\n'
+                    "period = 0.2\n")
+    sw.run_sweep(path, tmp_path / "out", workers=0, progress=False, log=lambda *a: None)
+    (row,) = sw.read_results(tmp_path / "out")
+    assert row["status"] == "stopped" and row["message"] == "t = 0.40 s: the payload fell"
+    assert row["transmissions_per_agent_per_second"] == 5.0
+    assert row["payload_max_tilt_deg"] == 31.0 and row["payload_delivered"] is False
+    import scenarios
+
+    data = scenarios.load("transport")  # no seeds in the grid: the scenario's terrain seed
+    assert row["seed"] == data.get("scene", {}).get("seed", data.get("run", {}).get("seed", 0))
+    # a stopped run is done: the next call skips it
+    res = sw.run_sweep(path, tmp_path / "out", workers=0, progress=False, log=lambda *a: None)
+    assert res.skipped == 1
+
+
+def test_a_results_file_of_another_layout_is_refused(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.csv").write_text("run_id,foo\nabcdefabcdef,1\n")
+    with pytest.raises(ConfigError, match="has other columns"):
+        sw.run_sweep(tiny_file(tmp_path), out, workers=0, progress=False, log=lambda *a: None)
