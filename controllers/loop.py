@@ -50,10 +50,27 @@ class Leader:
     def __init__(self, A: np.ndarray, x0_init: np.ndarray):
         self.A = np.asarray(A, dtype=float)
         self.x0_init = np.asarray(x0_init, dtype=float).reshape(self.A.shape[0])
+        self._last = (0.0, self.x0_init.copy())
+        self._step = (None, None)  # (dt, expm(A dt)) of the last forward step
 
     def __call__(self, t: float) -> np.ndarray:
-        """(n1,) leader state at time ``t`` [s]."""
-        return expm(self.A * t) @ self.x0_init
+        """(n1,) leader state at time ``t`` [s].
+
+        A call at a later time than the previous one propagates by ``expm(A dt)``, cached for
+        a repeated ``dt`` (the control loop's case), so a step costs a matrix-vector product.
+        """
+        t_prev, x_prev = self._last
+        dt = t - t_prev
+        if dt == 0.0:
+            return x_prev.copy()
+        if dt > 0.0:
+            if self._step[0] != dt:
+                self._step = (dt, expm(self.A * dt))
+            x = self._step[1] @ x_prev
+        else:
+            x = expm(self.A * t) @ self.x0_init
+        self._last = (t, x)
+        return x.copy()
 
 
 class SampledLoop:

@@ -1,10 +1,11 @@
 """``detc bench transport``: the closed loop against bare physics, rendering, memory.
 
-For N = 4, 8, 16, 32, 64 robots the same scene is stepped twice in one process: bare
-``mj_step`` (wheels held at a constant command) and the full closed loop (sensors, observer,
-trigger, network, law, drive, pushes, friction map) at the default rates; the ratio of their
-physics-step throughputs is the controller's cost. Then the software renderer's frame rate
-at 640x480, and the peak memory of a 20 s ``transport`` run with video in a subprocess.
+For N = 4, 8, 16, 32, 64 robots the same scene is stepped twice in one process: the full
+closed loop (sensors, observer, trigger, network, law, drive, pushes, friction map) at the
+default rates, and bare ``mj_step`` replaying exactly the inputs the loop wrote, from the
+same state; the ratio of their physics-step throughputs is the controller's cost. Then the
+software renderer's frame rate at 640x480, and the peak memory of a 20 s ``transport`` run
+with video in a subprocess.
 """
 
 from __future__ import annotations
@@ -22,25 +23,35 @@ from .run import build
 from .scenario import load_transport
 
 
-def _bare(plant, seconds: float) -> float:
-    """Physics steps per second of bare mj_step on the plant's model [1/s]."""
+def _closed_then_replayed(sc) -> tuple[float, float]:
+    """Physics steps per second of the closed loop, and of bare ``mj_step`` replaying it.
+
+    The closed loop runs first and records, per control period, everything it wrote into
+    MuJoCo (wheel commands, push forces, wheel frictions); then the plant is reset and the
+    same inputs are replayed with bare ``mj_step`` from the same state, so both do the same
+    physics (same contacts) and the difference is the cost of our control stack.
+    """
+    plant, loop = build(sc)
     m, d = plant.model, plant.data
-    k = int(round(plant.ctrl_dt / plant.sim_dt))
-    n = int(round(seconds / plant.ctrl_dt))
-    d.ctrl[:] = 2.0
-    t0 = time.perf_counter()
-    for _ in range(n):
-        mujoco.mj_step(m, d, nstep=k)
-    return n * k / (time.perf_counter() - t0)
-
-
-def _closed(loop, seconds: float) -> float:
-    n = int(round(seconds / loop.ctrl_dt))
-    k = int(round(loop.ctrl_dt / loop.plant.sim_dt))
+    k = int(round(loop.ctrl_dt / plant.sim_dt))
+    n = int(round(sc.seconds / loop.ctrl_dt))
+    ctrl, xfrc, fric = [], [], []
     t0 = time.perf_counter()
     for _ in range(n):
         loop.step()
-    return n * k / (time.perf_counter() - t0)
+        ctrl.append(d.ctrl.copy())
+        xfrc.append(d.xfrc_applied.copy())
+        fric.append(m.geom_friction.copy())
+    closed = n * k / (time.perf_counter() - t0)
+    plant.reset()
+    t0 = time.perf_counter()
+    for i in range(n):
+        d.ctrl[:] = ctrl[i]
+        d.xfrc_applied[:] = xfrc[i]
+        m.geom_friction[:] = fric[i]
+        mujoco.mj_step(m, d, nstep=k)
+    bare = n * k / (time.perf_counter() - t0)
+    return closed, bare
 
 
 def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -> dict:
@@ -48,12 +59,8 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
     log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} {'loop x real time':>17}")
     for n in sizes:
         sc = load_transport("transport", robots=n, seconds=seconds)
-        plant, loop = build(sc)
-        plant.reset()
-        bare = _bare(plant, seconds)
-        plant2, loop2 = build(sc)
-        closed = _closed(loop2, seconds)
-        rt = closed * plant.sim_dt
+        closed, bare = _closed_then_replayed(sc)
+        rt = closed * sc.plant_config.scene.sim_dt
         out["sizes"][n] = {"bare_steps_per_s": bare, "loop_steps_per_s": closed,
                            "ratio": closed / bare, "real_time_factor": rt}
         log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {closed / bare:>7.2f} {rt:>17.1f}")
