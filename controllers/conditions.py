@@ -150,7 +150,7 @@ def check_all(
             ms.append(trigger.r4 - trigger.r1 - 1 / c2)
         return ms
 
-    grid = np.linspace(-12, 12, 97)
+    grid = np.linspace(-12, 12, 41)
     best = max(((min(margins((a, b))), (a, b)) for a in grid for b in grid), key=lambda p: p[0])
     res = optimize.minimize(lambda p: -min(margins(p)), np.array(best[1]), method="Nelder-Mead",
                             options={"xatol": 1e-9, "fatol": 1e-12})
