@@ -118,8 +118,9 @@ def test_theorem3_certified_on_a_well_conditioned_scenario():
     # measured: Theorem 1 value -6.97 per follower; the joint (c1, c2) margin is capped
     # by r4 - r1 - 1/c2 < 2 of the dynamic rule (measured 1.99)
     assert all(by_name[f"Theorem 1 (3.8), follower {i}"].margin > 6.0 for i in (1, 2, 3))
-    assert 1.5 < by_name["Theorem 3 (3.22)"].margin <= 2.0
-    assert 1.5 < by_name["Theorem 3 (3.23)"].margin <= 2.0
+    joint = min(by_name["Theorem 3 (3.22)"].margin, by_name["Theorem 3 (3.23)"].margin,
+                by_name["constraint under (3.16): r1 + 1/c2 < r4"].margin)
+    assert 1.5 < joint <= 2.0  # the search maximises the smallest of the three
     assert by_name["k_i(t) >= 0 on [0, T] (3.15)"].margin == pytest.approx(0.025, abs=1e-7)
 
 
