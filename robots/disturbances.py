@@ -17,6 +17,7 @@ Slip
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,6 +102,29 @@ class Disturbances:
         self.terrain = terrain
         self.amplitude, self.frequency, self.phase, self.direction = push.arrays(self.n)
         self._push_on = bool(np.any(self.amplitude > 0))
+
+    def set_push(self, amplitude: float | None = None, frequency: float | None = None,
+                 t: float = 0.0) -> None:
+        """Change the pushes of all robots alike while the plant runs.
+
+        ``amplitude`` [N] and ``frequency`` [rad/s] overwrite the per-robot arrays in place;
+        a frequency change at time ``t`` [s] shifts the phases so that the force is
+        continuous (``w t + phi`` unchanged). From then on the pushes are written every step,
+        so an amplitude of 0 really removes the force (``xfrc_applied`` persists in MuJoCo).
+
+        Raises:
+            ValueError: a negative or non-finite value.
+        """
+        for name, v in (("amplitude", amplitude), ("frequency", frequency)):
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"push {name} must be a finite number >= 0, got {v!r}")
+        if frequency is not None:
+            w_new = float(frequency)
+            self.phase[:] = self.phase + (self.frequency - w_new) * t
+            self.frequency[:] = w_new
+        if amplitude is not None:
+            self.amplitude[:] = float(amplitude)
+        self._push_on = True
 
     def force_at(self, t: float) -> np.ndarray:
         """(N, 3) push forces at time t [N]."""

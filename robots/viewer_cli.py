@@ -1,0 +1,69 @@
+"""``detc view``: the live browser viewer (viser) of a robot scenario, or a replay."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from controllers.errors import ConfigError
+from controllers.triggers import TRIGGER_NAMES
+
+
+def _speed(text: str) -> float:
+    """--speed: a positive factor (sim seconds per wall second) or ``max``."""
+    if text.strip().lower() == "max":
+        return math.inf
+    try:
+        v = float(text)
+    except ValueError:
+        v = -1.0
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a factor > 0 or 'max', got {text!r}")
+    return v
+
+
+def _cmd_view(args) -> int:
+    import scenarios
+
+    from .viewer import Viewer
+    from .viewer_sim import ReplaySession, SimSession
+
+    if not 0 < args.fps <= 30:
+        raise ConfigError(f"--fps must be in (0, 30], got {args.fps:g}")
+
+    if args.replay:
+        data = scenarios.load(args.scenario) if args.scenario else None
+        session = ReplaySession(args.replay, data=data, robots=args.robots, seed=args.seed)
+    else:
+        data = scenarios.load(args.scenario or "transport")
+        session = SimSession(data, robots=args.robots, seed=args.seed, trigger=args.trigger,
+                             compensate=False if args.no_compensation else None)
+    viewer = Viewer(session, host=args.host, port=args.port, fps=args.fps, speed=args.speed,
+                    paused=args.paused)
+    viewer.run(duration=args.seconds)
+    return 0
+
+
+def add_view_command(sub) -> None:
+    """Add ``view`` to the ``detc`` subcommands (``sub``: argparse subparsers)."""
+    q = sub.add_parser("view", help="live browser viewer (viser) of a robot scenario, "
+                                    "or --replay of a recorded run")
+    q.add_argument("scenario", nargs="?", default=None,
+                   help="robot scenario name or TOML path (default transport; with --replay, "
+                        "the one in summary.json beside the log)")
+    q.add_argument("--host", default="127.0.0.1", help="interface to serve on (127.0.0.1)")
+    q.add_argument("--port", type=int, default=8080, help="port (8080)")
+    q.add_argument("--replay", default=None, metavar="DIR/log.npz",
+                   help="play a log written by `detc run` instead of simulating")
+    q.add_argument("--robots", type=int, default=None)
+    q.add_argument("--seed", type=int, default=None)
+    q.add_argument("--trigger", choices=TRIGGER_NAMES, default=None)
+    q.add_argument("--no-compensation", action="store_true",
+                   help="start with the -E1 dhat term of the law off")
+    q.add_argument("--speed", type=_speed, default=1.0,
+                   help="playback speed: sim seconds per wall second, or max (default 1)")
+    q.add_argument("--fps", type=float, default=30.0, help="scene updates per second (<= 30)")
+    q.add_argument("--paused", action="store_true", help="start paused")
+    q.add_argument("--seconds", type=float, default=None,
+                   help="stop serving after this many wall seconds (default: until Ctrl-C)")
+    q.set_defaults(func=_cmd_view)

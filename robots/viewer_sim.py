@@ -1,0 +1,642 @@
+"""The simulation side of the browser viewer: live and replayed runs, pacing, chart history.
+
+Threads
+    One background thread (:class:`SimRunner`) owns the simulation: it alone steps it and
+    changes it. Everything else (GUI callbacks, the render thread) talks to it through
+    :meth:`SimRunner.submit` (a command run between two control steps) and
+    :meth:`SimRunner.request_frame` (the thread publishes a :class:`Frame`, a copy of what
+    the scene needs, at its next chance). So the simulation never waits for a browser, and a
+    GUI callback never sees a half-stepped plant.
+
+Pacing
+    Real time by default: sim time follows ``speed * wall time`` from an anchor that moves on
+    pause, resume, reset and speed changes. When stepping falls more than ``max_lag`` wall
+    seconds behind, the backlog is dropped (the anchor moves) instead of being caught up in a
+    burst, and :attr:`SimRunner.behind` reports it, with the measured real-time factor, so the
+    page can say that the machine cannot keep up.
+
+Sources
+    :class:`SimSession` runs a scenario live (robots.run.build) and takes the GUI's changes:
+    reset with a seed, trigger mechanism (rebuilds the loop), push amplitude and frequency,
+    compensation. :class:`ReplaySession` plays a ``log.npz`` written by ``detc run``.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import queue
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers.errors import ConfigError, SimulationDiverged
+
+from .run import FLASH_SECONDS  # a robot stays lit this long after it broadcasts [s]
+from .viewer_geometry import Batch, body_batches
+
+#: Default chart window [s] and sample period [s].
+CHART_WINDOW = 20.0
+CHART_DT = 0.05
+
+
+@dataclass
+class Frame:
+    """What the scene shows at one instant (copies; safe to read in another thread).
+
+    Attributes:
+        seq: increases with every new frame of a source (a new simulation state).
+        t: simulated time [s].
+        body_pos: (B, 3) world positions of the drawn bodies [m] (``Source.body_ids``
+            order), or None when the source has no body poses (replay without qpos).
+        body_quat: (B, 4) their orientations, quaternions w, x, y, z; or None.
+        positions: (N, 2) controlled points p_i of the robots [m].
+        heights: (N,) ground height under each p_i [m].
+        payload_pos: (3,) payload centre [m]; payload_quat: (4,) w, x, y, z.
+        x0: (2,) virtual leader state [m] (task frame: world = x0 + slot + goal).
+        flash: (N,) bool, robots that broadcast within the last FLASH_SECONDS.
+        fire: (N,) bool, robots that broadcast at the last control step.
+        d_true: (N, 2) disturbance actually felt over the last step [m/s].
+        dhat: (N, 2) the observers' estimate of it [m/s].
+        counts: (N,) transmissions so far.
+        status: None while healthy, else why the run stopped.
+        generation: the source's plant generation the frame belongs to.
+    """
+
+    seq: int
+    t: float
+    body_pos: np.ndarray | None
+    body_quat: np.ndarray | None
+    positions: np.ndarray
+    heights: np.ndarray
+    payload_pos: np.ndarray
+    payload_quat: np.ndarray
+    x0: np.ndarray
+    flash: np.ndarray
+    fire: np.ndarray
+    d_true: np.ndarray
+    dhat: np.ndarray
+    counts: np.ndarray
+    status: str | None
+    generation: int = 0
+
+
+class ChartHistory:
+    """Ring buffer of chart samples: time, per-robot consensus error, transmissions, eta.
+
+    Args:
+        n: robots N.
+        window: seconds kept [s]; sample_dt: seconds between samples [s].
+    """
+
+    def __init__(self, n: int, window: float = CHART_WINDOW, sample_dt: float = CHART_DT):
+        self.n, self.window, self.sample_dt = n, float(window), float(sample_dt)
+        self.capacity = int(math.ceil(window / sample_dt)) + 2
+        self._lock = threading.Lock()
+        self.version = 0  # changes with every append or clear (never repeats)
+        self.clear()
+
+    def clear(self) -> None:
+        with self._lock:
+            k, n = self.capacity, self.n
+            self._t = np.zeros(k)
+            self._err = np.zeros((k, n))
+            self._cnt = np.zeros((k, n))
+            self._eta = np.full((k, n), np.nan)
+            self._size = 0
+            self._head = 0  # next write slot
+            self._next_t = -np.inf
+            self.version += 1
+
+    def due(self, t: float) -> bool:
+        """True when a sample at time t [s] is due."""
+        return t >= self._next_t - 1e-9
+
+    def append(self, t: float, err, counts, eta) -> None:
+        """Add one sample: t [s], err (N,) [m], counts (N,), eta (N,) (NaN when undefined)."""
+        with self._lock:
+            h = self._head
+            self._t[h], self._err[h], self._cnt[h], self._eta[h] = t, err, counts, eta
+            self._head = (h + 1) % self.capacity
+            self._size = min(self._size + 1, self.capacity)
+            self._next_t = t + self.sample_dt
+            self.version += 1
+
+    def data(self) -> dict[str, np.ndarray]:
+        """The samples of the last ``window`` seconds, oldest first: ``t`` (K,), ``err``,
+        ``counts``, ``eta`` (K, N)."""
+        with self._lock:
+            idx = (self._head - self._size + np.arange(self._size)) % self.capacity
+            t = self._t[idx]
+            keep = t >= (t[-1] - self.window - 1e-9) if len(t) else np.zeros(0, bool)
+            idx = idx[keep]
+            return {"t": self._t[idx].copy(), "err": self._err[idx].copy(),
+                    "counts": self._cnt[idx].copy(), "eta": self._eta[idx].copy(),
+                    "version": self.version}
+
+
+def set_push(disturbances, amplitude: float | None = None, frequency: float | None = None,
+             t: float = 0.0) -> None:
+    """Change the sinusoidal pushes of a running plant; see ``Disturbances.set_push``."""
+    disturbances.set_push(amplitude=amplitude, frequency=frequency, t=t)
+
+
+def payload_qpos_address(model) -> int:
+    """Index in qpos of the payload's free joint (x, y, z, qw, qx, qy, qz follow)."""
+    body = model.body("payload_plank").id
+    return int(model.jnt_qposadr[model.body_jntadr[body]])
+
+
+def _error_text(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
+
+
+class SimSession:
+    """A live transport run the viewer can steer. Used from the simulation thread only.
+
+    Args:
+        data: the scenario table (``scenarios.load(name)``); a copy is kept.
+        robots, seed, trigger, compensate: overrides as on the command line (None keeps the
+            scenario's value).
+        chart_window, chart_dt: chart history window and sample period [s].
+
+    Attributes:
+        sc, plant, loop: the current scenario, plant and loop (replaced on reset).
+        trigger_name, seed, compensate, amplitude [N], frequency [rad/s]: current settings,
+            kept across resets.
+        stopped: None while running, else the message of why the run stopped.
+        generation: increases whenever the plant is rebuilt (the scene then re-reads the
+            static geometry).
+    """
+
+    mode = "live"
+
+    def __init__(self, data: dict, robots: int | None = None, seed: int | None = None,
+                 trigger: str | None = None, compensate: bool | None = None,
+                 chart_window: float = CHART_WINDOW, chart_dt: float = CHART_DT):
+        from .scenario import parse
+
+        self._data = dict(data)
+        self._robots = robots
+        self._parse = parse
+        sc = parse(self._data, robots=robots, seed=seed, mechanism=trigger,
+                   compensate=compensate)
+        self.trigger_name = sc.mechanism
+        self.seed = sc.seed
+        self.compensate = sc.compensate
+        a, w = sc.plant_config.push.arrays(sc.n)[:2]
+        self.amplitude = float(np.mean(a))
+        self.frequency = float(np.mean(w))
+        self._push_default = (self.amplitude, self.frequency)
+        self.history = ChartHistory(sc.n, chart_window, chart_dt)
+        self.chart_window = float(chart_window)
+        self.generation = 0
+        self._seq = 0
+        self._build(sc)
+
+    # -- building ------------------------------------------------------------------------
+    def _build(self, sc) -> None:
+        from .run import build
+
+        plant, loop = build(sc, self.trigger_name)
+        self.sc, self.plant, self.loop = sc, plant, loop
+        self.n = sc.n
+        self.name = sc.name
+        self.ctrl_dt = sc.ctrl_dt
+        self.batches: list[Batch] = body_batches(plant.model, sc.n)
+        self.body_ids = np.array(sorted({b for bt in self.batches for b in bt.bodies}), int)
+        self._payload_qadr = payload_qpos_address(plant.model)
+        loop.law.compensate = bool(self.compensate)
+        if (self.amplitude, self.frequency) != self._push_default:
+            set_push(plant.disturbances, self.amplitude, self.frequency, 0.0)
+        self.stopped: str | None = None
+        self._flash_until = np.full(sc.n, -np.inf)
+        self._fire = np.zeros(sc.n, bool)
+        self._dhat = np.zeros((sc.n, 2))
+        self._d_true = np.zeros((sc.n, 2))
+        self.history.clear()
+        self._sample()
+        self.generation += 1
+
+    @property
+    def model(self):
+        return self.plant.model
+
+    @property
+    def data(self):
+        return self.plant.data
+
+    @property
+    def terrain(self):
+        return self.plant.terrain
+
+    @property
+    def slots(self) -> np.ndarray:
+        return self.plant.slots
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self.plant.goal
+
+    @property
+    def t(self) -> float:
+        """Simulated time [s]."""
+        return float(self.loop.t)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(N,) transmissions so far."""
+        return np.asarray(self.loop.network.counts).copy()
+
+    def can_step(self) -> bool:
+        return self.stopped is None
+
+    # -- commands (simulation thread) ----------------------------------------------------
+    def reset(self, seed: int | None = None, trigger: str | None = None) -> None:
+        """Start again from t = 0; a new seed or trigger rebuilds the scenario.
+
+        Raises:
+            ConfigError: unknown trigger or a seed the scenario rejects.
+        """
+        if trigger is not None:
+            from controllers.triggers import TRIGGER_NAMES
+
+            if trigger not in TRIGGER_NAMES:
+                raise ConfigError(f"unknown trigger {trigger!r}; valid: "
+                                  + ", ".join(TRIGGER_NAMES))
+            self.trigger_name = trigger
+        if seed is not None:
+            self.seed = int(seed)
+        sc = self._parse(self._data, robots=self._robots, seed=self.seed,
+                         mechanism=self.trigger_name, compensate=self.compensate)
+        self._build(sc)
+
+    def set_compensation(self, on: bool) -> None:
+        """Switch the -E1 dhat term of the law on or off (kept across resets)."""
+        self.compensate = bool(on)
+        self.loop.law.compensate = self.compensate
+
+    def set_push(self, amplitude: float | None = None, frequency: float | None = None) -> None:
+        """Change the pushes of every robot: amplitude [N], frequency [rad/s]."""
+        set_push(self.plant.disturbances, amplitude, frequency, self.plant.time)
+        if amplitude is not None:
+            self.amplitude = float(amplitude)
+        if frequency is not None:
+            self.frequency = float(frequency)
+
+    # -- stepping ------------------------------------------------------------------------
+    def step(self) -> bool:
+        """One control period; False (and ``stopped`` set) when the run cannot go on."""
+        if self.stopped is not None:
+            return False
+        try:
+            rec = self.loop.step()
+        except SimulationDiverged as exc:
+            self.stopped = f"the run diverged: {exc}"
+            return False
+        except Exception as exc:  # noqa: BLE001 - shown in the page, the viewer lives on
+            traceback.print_exc()
+            self.stopped = f"t = {self.t:.2f} s: the simulation failed: {_error_text(exc)}"
+            return False
+        self._fire = np.asarray(rec["fire"], bool)
+        self._flash_until[self._fire] = float(rec["t"]) + FLASH_SECONDS
+        self._dhat = np.asarray(rec["dhat"])[:, :2]
+        self._d_true = self.plant.ground_truth_disturbance()
+        msg = self.plant.status()
+        if msg is not None:
+            self.stopped = f"t = {self.t:.2f} s: {msg}"
+        if self.history.due(self.t):
+            self._sample()
+        self._seq += 1
+        return self.stopped is None
+
+    def _sample(self) -> None:
+        t = self.t
+        x0 = self.loop.leader(t)
+        err = np.linalg.norm(self.plant.true_state() - x0, axis=1)
+        ts = np.asarray(self.loop.trigger.state)
+        eta = ts[:, 0] if ts.ndim == 2 and ts.shape[1] > 0 else np.full(self.n, np.nan)
+        self.history.append(t, err, self.loop.network.counts, eta)
+
+    def chart_data(self) -> dict[str, np.ndarray]:
+        return self.history.data()
+
+    def frame(self) -> Frame:
+        """The current state for the scene (copies)."""
+        d = self.plant.data
+        pos = self.plant.positions()
+        qa = self._payload_qadr
+        return Frame(
+            seq=self._seq, t=self.t,
+            body_pos=d.xpos[self.body_ids].copy(), body_quat=d.xquat[self.body_ids].copy(),
+            positions=pos, heights=self.plant.terrain.height_at(pos),
+            payload_pos=d.qpos[qa:qa + 3].copy(), payload_quat=d.qpos[qa + 3:qa + 7].copy(),
+            x0=np.asarray(self.loop.leader(self.t), float),
+            flash=self._flash_until > self.t + 1e-9, fire=self._fire.copy(),
+            d_true=self._d_true.copy(), dhat=self._dhat.copy(), counts=self.counts,
+            status=self.stopped, generation=self.generation,
+        )
+
+
+class ReplaySession:
+    """Plays a ``log.npz`` of ``detc run`` (see robots.run for its keys).
+
+    The log has no body poses (no qpos), so the robots are drawn as simple markers at the
+    logged controlled points and the payload as a level plank at ``payload_xy``; the
+    terrain, patches, slots and goal come from the scenario, rebuilt from the
+    ``summary.json`` beside the log (or the scenario given).
+
+    Args:
+        path: the log file.
+        data: scenario table to rebuild the world from; None reads ``summary.json``.
+        robots, seed: overrides (None: from summary.json).
+    """
+
+    mode = "replay"
+
+    def __init__(self, path: str | Path, data: dict | None = None, robots: int | None = None,
+                 seed: int | None = None, chart_window: float = CHART_WINDOW,
+                 chart_dt: float = CHART_DT):
+        from .run import build
+        from .scenario import parse
+
+        path = Path(path)
+        if not path.exists():
+            raise ConfigError(f"no replay log {str(path)!r}")
+        try:
+            with np.load(path) as z:
+                self.log = {k: z[k] for k in z.files}
+        except Exception as exc:  # noqa: BLE001
+            raise ConfigError(f"{path}: not a readable log.npz: {_error_text(exc)}") from None
+        need = ("t", "positions", "x0", "fire", "dhat", "d_true", "payload_xy", "x_true")
+        missing = [k for k in need if k not in self.log]
+        if missing:
+            raise ConfigError(f"{path}: the log lacks {', '.join(missing)}; write it with "
+                              "`detc run`")
+        summary = {}
+        sp = path.with_name("summary.json")
+        if sp.exists():
+            summary = json.loads(sp.read_text())
+        if data is None:
+            import scenarios
+
+            src = summary.get("source") or summary.get("scenario") or "transport"
+            try:
+                data = scenarios.load(src)
+            except ConfigError:
+                data = scenarios.load(summary.get("scenario", "transport"))
+        n = int(self.log["positions"].shape[1])
+        if robots is not None and robots != n:
+            raise ConfigError(f"the log has {n} robots, --robots says {robots}")
+        seed = seed if seed is not None else summary.get("seed")
+        self.sc = parse(data, robots=n, seed=seed, mechanism=summary.get("trigger"))
+        self.plant, _ = build(self.sc)
+        self.n, self.name, self.ctrl_dt = n, f"{self.sc.name} (replay)", self.sc.ctrl_dt
+        self.trigger_name = summary.get("trigger", self.sc.mechanism)
+        self.batches: list[Batch] = []
+        self.body_ids = np.zeros(0, int)
+        self.path = path
+        self.generation = 1
+        self._t = np.asarray(self.log["t"], float)
+        self.K = len(self._t)
+        if self.K == 0:
+            raise ConfigError(f"{path}: the log is empty")
+        fire = np.asarray(self.log["fire"], bool)
+        self._counts = np.cumsum(fire, axis=0)
+        self._last_fire_t = np.full((self.K, n), -np.inf)
+        last = np.full(n, -np.inf)
+        for k in range(self.K):
+            last = np.where(fire[k], self._t[k], last)
+            self._last_fire_t[k] = last
+        x0 = np.asarray(self.log["x0"], float)
+        self._err = np.linalg.norm(self.log["x_true"] - x0[:, None, :], axis=-1)
+        ts = self.log.get("trigger_state")
+        self._eta = (ts[:, :, 0] if ts is not None and ts.ndim == 3 and ts.shape[2] > 0
+                     else np.full((self.K, n), np.nan))
+        self._stride = max(1, int(round(chart_dt / self.ctrl_dt)))
+        self.chart_window = chart_window
+        self.k = 0
+        self.stopped = None
+        self._seq = 0
+        self._plank_z = float(self.plant.data.qpos[payload_qpos_address(self.plant.model) + 2])
+
+    model = property(lambda self: self.plant.model)
+    data = property(lambda self: self.plant.data)
+    terrain = property(lambda self: self.plant.terrain)
+    slots = property(lambda self: np.asarray(self.log.get("slots", self.plant.slots)))
+    goal = property(lambda self: np.asarray(self.log.get("goal", self.plant.goal)))
+
+    @property
+    def duration(self) -> float:
+        """Time of the last logged step [s]."""
+        return float(self._t[-1])
+
+    @property
+    def t(self) -> float:
+        return float(self._t[self.k])
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self._counts[self.k].astype(int)
+
+    def can_step(self) -> bool:
+        return self.k < self.K - 1
+
+    def step(self) -> bool:
+        if self.k >= self.K - 1:
+            return False
+        self.k += 1
+        self._seq += 1
+        return True
+
+    def seek(self, t: float) -> None:
+        """Jump to the logged step nearest to t [s]."""
+        self.k = int(np.clip(np.searchsorted(self._t, t - 1e-9), 0, self.K - 1))
+        self._seq += 1
+
+    def chart_data(self) -> dict[str, np.ndarray]:
+        k = self.k
+        k0 = int(np.searchsorted(self._t, self._t[k] - self.chart_window - 1e-9))
+        idx = np.arange(k0, k + 1)[::-1][:: self._stride][::-1]
+        return {"t": self._t[idx], "err": self._err[idx], "counts": self._counts[idx],
+                "eta": self._eta[idx], "version": self._seq}
+
+    def frame(self) -> Frame:
+        k, lg = self.k, self.log
+        pos = np.asarray(lg["positions"][k], float)
+        pxy = np.asarray(lg["payload_xy"][k], float)
+        ground = self.plant.terrain.height_at(pos)
+        return Frame(
+            seq=self._seq, t=self.t, body_pos=None, body_quat=None, positions=pos,
+            heights=ground,
+            payload_pos=np.array([pxy[0], pxy[1], self._plank_z]),
+            payload_quat=np.array([1.0, 0.0, 0.0, 0.0]),
+            x0=np.asarray(lg["x0"][k], float),
+            flash=self._last_fire_t[k] > self._t[k] - FLASH_SECONDS,
+            fire=np.asarray(lg["fire"][k], bool),
+            d_true=np.asarray(lg["d_true"][k], float),
+            dhat=np.asarray(lg["dhat"][k][:, :2], float), counts=self.counts,
+            status=None, generation=self.generation,
+        )
+
+
+class SimRunner:
+    """The simulation thread: paces a session (SimSession or ReplaySession) in real time.
+
+    Args:
+        session: what to step.
+        speed: sim seconds per wall second (``math.inf``: as fast as possible).
+        max_lag: wall seconds of backlog after which it is dropped [s].
+        paused: start paused.
+
+    Attributes (read from any thread):
+        paused, speed, rtf (measured sim s / wall s over the last ~2 s), behind (True while
+        the machine cannot keep the requested speed), steps (total steps), error (message of
+        the last failed command, or None), step_wall (EMA of seconds per step).
+    """
+
+    def __init__(self, session, speed: float = 1.0, max_lag: float = 0.25,
+                 paused: bool = False):
+        self.session = session
+        self.speed = float(speed)
+        self.max_lag = float(max_lag)
+        self.paused = bool(paused)
+        self.rtf = 0.0
+        self.behind = False
+        self.steps = 0
+        self.step_wall = 0.0
+        self.error: str | None = None
+        self._cmds: queue.SimpleQueue = queue.SimpleQueue()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._frame_wanted = threading.Event()
+        self._frame: Frame | None = None
+        self._thread: threading.Thread | None = None
+        self._hist: collections.deque = collections.deque()
+        self._anchor()
+
+    # -- any thread ----------------------------------------------------------------------
+    def submit(self, fn, *args, **kwargs) -> None:
+        """Run ``fn(*args, **kwargs)`` in the simulation thread before its next step."""
+        self._cmds.put((fn, args, kwargs))
+        self._wake.set()
+
+    def request_frame(self) -> None:
+        """Ask for a fresh :attr:`frame` (published between two steps)."""
+        self._frame_wanted.set()
+        self._wake.set()
+
+    @property
+    def frame(self) -> Frame | None:
+        """The last published frame (None before the first)."""
+        return self._frame
+
+    def set_paused(self, paused: bool) -> None:
+        self.submit(self._set_paused, bool(paused))
+
+    def set_speed(self, speed: float) -> None:
+        if not (speed > 0):
+            raise ValueError(f"speed must be > 0, got {speed!r}")
+        self.submit(self._set_speed, float(speed))
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._thread = threading.Thread(target=self._run, name="detc-sim", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the thread and wait for it (at most ``timeout`` seconds)."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    # -- simulation thread ---------------------------------------------------------------
+    def _anchor(self) -> None:
+        self._wall0 = time.perf_counter()
+        self._sim0 = self.session.t
+        self._hist.clear()
+
+    def _set_paused(self, paused: bool) -> None:
+        self.paused = paused
+        self._anchor()
+        if paused:
+            self.rtf, self.behind = 0.0, False
+
+    def _set_speed(self, speed: float) -> None:
+        self.speed = speed
+        self._anchor()
+        self.behind = False
+
+    def run_pending(self) -> None:
+        """Run the submitted commands now (simulation thread, or tests without a thread)."""
+        while True:
+            try:
+                fn, args, kwargs = self._cmds.get_nowait()
+            except queue.Empty:
+                return
+            t_before = self.session.t
+            try:
+                fn(*args, **kwargs)
+                self.error = None
+            except Exception as exc:  # noqa: BLE001 - reported in the page
+                self.error = _error_text(exc)
+            if self.session.t != t_before:  # reset or seek: time jumped
+                self._anchor()
+
+    def publish(self) -> None:
+        """Publish the session's current frame (simulation thread)."""
+        self._frame_wanted.clear()
+        self._frame = self.session.frame()
+
+    def _measure(self, now: float) -> None:
+        h = self._hist
+        h.append((now, self.session.t))
+        while len(h) > 2 and now - h[0][0] > 2.0:
+            h.popleft()
+        if len(h) >= 2 and h[-1][0] - h[0][0] > 0.25:
+            self.rtf = (h[-1][1] - h[0][1]) / (h[-1][0] - h[0][0])
+            if math.isfinite(self.speed):
+                self.behind = (h[-1][0] - h[0][0] > 0.9) and self.rtf < 0.9 * self.speed
+
+    def _run(self) -> None:
+        s = self.session
+        while not self._stop.is_set():
+            self.run_pending()
+            if self._frame_wanted.is_set() or self._frame is None:
+                self.publish()
+            if self.paused or not s.can_step():
+                self.rtf, self.behind = 0.0, False
+                self._anchor()
+                self._wake.wait(0.05)
+                self._wake.clear()
+                continue
+            now = time.perf_counter()
+            target = self._sim0 + self.speed * (now - self._wall0) if math.isfinite(
+                self.speed) else math.inf
+            if s.t + 0.5 * s.ctrl_dt <= target:
+                t0 = time.perf_counter()
+                s.step()
+                self.steps += 1
+                dt = time.perf_counter() - t0
+                self.step_wall = dt if self.step_wall == 0 else 0.95 * self.step_wall + 0.05 * dt
+                now = time.perf_counter()
+                self._measure(now)
+                if math.isfinite(self.speed) and (target - s.t) / self.speed > self.max_lag:
+                    self._wall0, self._sim0 = now, s.t  # drop the backlog, say so
+                    self.behind = True
+                continue
+            wait = (s.t + 0.5 * s.ctrl_dt - target) / self.speed
+            self._wake.wait(min(max(wait, 0.0), 0.05))
+            self._wake.clear()
+        self.publish()

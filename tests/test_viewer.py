@@ -1,0 +1,711 @@
+"""The browser viewer without a browser: scene sync against a fake viser server, the GUI's
+effect on the simulation, pacing, replay, and the ``detc view`` command."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import scenarios
+from robots.viewer import FLASH_RGB, MAX_ARROW, Viewer, robot_colors
+from robots.viewer_geometry import FLASH_GEOMS, body_batches, terrain_grid, terrain_meshes
+from robots.viewer_sim import (
+    FLASH_SECONDS,
+    ChartHistory,
+    Frame,
+    ReplaySession,
+    SimRunner,
+    SimSession,
+    set_push,
+)
+
+
+# -- a fake viser server: the subset of the API the viewer calls, recording every call -------
+class FakeNode:
+    """A scene node or GUI handle: attribute writes are recorded with the atomic block."""
+
+    def __init__(self, server, kind, name, **props):
+        d = self.__dict__
+        d["_server"], d["kind"], d["name"] = server, kind, name
+        d["props"] = dict(props)
+        d["updates"] = []  # (block id or None, prop, value)
+        d["removed"] = False
+        d["_callbacks"] = []
+
+    def __getattr__(self, key):
+        props = self.__dict__["props"]
+        if key in props:
+            return props[key]
+        raise AttributeError(key)
+
+    def __setattr__(self, key, value):
+        if self.removed:
+            raise RuntimeError(f"{self.name} was removed")
+        self.props[key] = value
+        self.updates.append((self._server.block, key, value))
+
+    def remove(self):
+        self.__dict__["removed"] = True
+
+    # GUI handle behaviour
+    def on_update(self, cb):
+        self._callbacks.append(cb)
+        return cb
+
+    on_click = on_update
+
+    def user_sets(self, value=None):
+        """What a browser does: set the value (buttons: none) and run the callbacks."""
+        if value is not None:
+            self.props["value"] = value
+        for cb in list(self._callbacks):
+            cb(SimpleNamespace(client=object(), client_id=1, target=self))
+
+    # containers
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def add_tab(self, label, icon=None):
+        return FakeNode(self._server, "tab", label)
+
+    def dock_left(self):
+        pass
+
+    def dock_right(self):
+        pass
+
+    def set_width(self, width):
+        pass
+
+
+class _Api:
+    def __init__(self, server, kind):
+        self._server, self._kind = server, kind
+
+    def __getattr__(self, method):
+        def call(*args, **kwargs):
+            self._server.calls.append((self._kind, method, args, kwargs))
+            if method.startswith("add_"):
+                name = args[0] if args and isinstance(args[0], str) else method
+                node = FakeNode(self._server, method[4:], name, **kwargs)
+                if method == "add_uplot":
+                    node.props["data"] = args[0]
+                    node.props.setdefault("visible", True)
+                if "initial_value" in kwargs:
+                    node.props["value"] = kwargs["initial_value"]
+                if method == "add_button":
+                    node.props["label"] = args[0]
+                self._server.nodes.setdefault(name, []).append(node)
+                return node
+            return None
+
+        return call
+
+
+class _Gui(_Api):
+    @property
+    def main_panel(self):
+        return FakeNode(self._server, "panel", "main")
+
+
+class FakeServer:
+    def __init__(self, clients: int = 1):
+        self.calls, self.nodes = [], {}
+        self.block = None
+        self.blocks = 0
+        self.clients = {i: object() for i in range(clients)}
+        self.scene = _Api(self, "scene")
+        self.gui = _Gui(self, "gui")
+        self.initial_camera = SimpleNamespace(position=None, look_at=None)
+        self.stopped = False
+
+    @contextlib.contextmanager
+    def atomic(self):
+        assert self.block is None, "nested atomic block"
+        self.blocks += 1
+        self.block = self.blocks
+        try:
+            yield
+        finally:
+            self.block = None
+
+    def get_clients(self):
+        return dict(self.clients)
+
+    def stop(self):
+        self.stopped = True
+
+    def node(self, name):
+        live = [n for n in self.nodes.get(name, []) if not n.removed]
+        assert len(live) == 1, f"{name}: {len(live)} live nodes"
+        return live[0]
+
+    def gui_node(self, label):
+        return self.node(label)
+
+
+# -- fixtures ----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def data():
+    return scenarios.load("transport")
+
+
+@pytest.fixture
+def session(data):
+    return SimSession(data, robots=3)
+
+
+@pytest.fixture
+def viewer(session):
+    v = Viewer(session, server=FakeServer(), paused=True)
+    yield v
+    v.stop()
+
+
+def _advance(v: Viewer, steps: int) -> None:
+    for _ in range(steps):
+        v.session.step()
+    v.runner.publish()
+
+
+# -- geometry ----------------------------------------------------------------------------
+def test_body_batches_cover_every_visible_robot_geom(session):
+    m, n = session.model, session.n
+    batches = body_batches(m, n)
+    per_robot_bodies = {b for bt in batches for b, r in zip(bt.bodies, bt.robots, strict=True)
+                        if r >= 0}
+    visible = [g for g in range(m.ngeom) if m.geom_bodyid[g] in per_robot_bodies
+               and m.geom_group[g] < 3]
+    assert visible, "no robot geometry found"
+    # every instance count is a multiple of N (one per robot, or two for the two wheels)
+    for bt in batches:
+        robots = [r for r in bt.robots if r >= 0]
+        if robots:
+            assert len(robots) % n == 0 and sorted(set(robots)) == list(range(n)), bt.key
+    payload = [bt for bt in batches if bt.robots == [-1]]
+    assert len(payload) == 1 and payload[0].opacity < 1.0
+    # fewer nodes than geoms: the left and right tyres share one batch
+    assert len(batches) < len(visible) / n
+    assert any(len(bt.bodies) == 2 * n for bt in batches)
+
+
+def test_flash_batches_are_the_geoms_set_flash_lights(session):
+    from robots.plant import FLASH_RGBA
+
+    plant = session.plant
+    base = plant.model.geom_rgba.copy()
+    plant.set_flash(np.ones(session.n, bool))
+    lit = {g for g in range(plant.model.ngeom)
+           if not np.allclose(plant.model.geom_rgba[g], base[g])}
+    plant.set_flash(np.zeros(session.n, bool))
+    names = {plant.model.geom(g).name.split("_", 1)[1] for g in lit}
+    assert names == set(FLASH_GEOMS)
+    assert np.allclose(np.array(FLASH_RGB) / 255, FLASH_RGBA[:3], atol=0.01)
+    flash = [bt for bt in body_batches(plant.model, session.n) if bt.flash]
+    assert {bt.key.split("_")[0] for bt in flash} == {"chassis", "deck"}
+
+
+def test_terrain_mesh_follows_mujocos_triangles(session):
+    terr = session.terrain
+    v, f = terrain_grid(terr)
+    tri = v[f]  # (F, 3, 3)
+    rng = np.random.default_rng(0)
+    w = rng.dirichlet(np.ones(3), size=len(f))
+    pts = np.einsum("fk,fkd->fd", w, tri.astype(float))
+    assert np.allclose(terr.height_at(pts[:, :2]), pts[:, 2], atol=1e-5)
+    # faces point up (counter-clockwise seen from above)
+    nz = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2]
+    assert np.all(nz > 0)
+    parts = terrain_meshes(terr)
+    assert len(parts["light"][1]) + len(parts["dark"][1]) == len(f)
+    assert len(parts["light"][1]) > 0 and len(parts["dark"][1]) > 0
+
+
+# -- scene sync --------------------------------------------------------------------------
+def test_scene_has_terrain_patches_robots_and_markers(viewer):
+    srv, s = viewer.server, viewer.session
+    names = set(srv.nodes)
+    for part in ("light", "dark", "sides"):
+        assert f"/world/terrain/{part}" in names
+    patches = [nm for nm in names if nm.startswith("/world/terrain/patch")]
+    assert len(patches) == len(s.sc.plant_config.scene.terrain.patches) == 2
+    # the patches keep their material colours (mud brown, ice pale blue), not MuJoCo grey
+    colors = {tuple(srv.node(p).props["color"]) for p in patches}
+    assert (128, 128, 128) not in colors and len(colors) == 2
+    batched = [nm for nm in names if nm.startswith("/world/robots/")]
+    assert len(batched) == len(s.batches)
+    for nm in ("/world/markers/slots", "/world/markers/robots", "/world/markers/leader",
+               "/world/markers/arrows"):
+        assert nm in names
+    assert srv.initial_camera.position is not None
+
+
+def test_one_atomic_block_per_frame_with_every_pose(viewer):
+    srv, s = viewer.server, viewer.session
+    blocks0 = srv.blocks
+    sent = 0
+    for k in range(5):
+        _advance(viewer, 3)
+        sent += viewer.render_once(now=100.0 + k)
+    assert sent == 5 and srv.blocks - blocks0 == 5
+    # all pose updates happened inside atomic blocks, the last one matches MuJoCo
+    for bt in s.batches:
+        node = srv.node(f"/world/robots/{bt.key}")
+        ups = [(b, p) for b, p, _ in node.updates if p in ("batched_positions",
+                                                           "batched_wxyzs")]
+        assert ups and all(b is not None for b, _ in ups)
+        assert node.props["batched_positions"].shape == (len(bt.bodies), 3)
+        assert np.allclose(node.props["batched_positions"], s.data.xpos[bt.bodies], atol=1e-5)
+        assert np.allclose(node.props["batched_wxyzs"], s.data.xquat[bt.bodies], atol=1e-5)
+    # an unchanged frame is not sent again
+    assert not viewer.render_once(now=200.0)
+    assert srv.blocks - blocks0 == 5
+
+
+def test_nothing_is_sent_while_no_browser_is_connected(session):
+    srv = FakeServer(clients=0)
+    v = Viewer(session, server=srv, paused=True)
+    blocks0 = srv.blocks
+    _advance(v, 2)
+    assert not v.render_once(now=1.0) and srv.blocks == blocks0
+    srv.clients[0] = object()
+    assert v.render_once(now=2.0) and srv.blocks == blocks0 + 1
+
+
+def _frame(v: Viewer, **over) -> Frame:
+    f = v.runner.frame
+    kw = {k: getattr(f, k) for k in f.__dataclass_fields__}
+    kw.update(over)
+    kw["seq"] = f.seq + 1000 + len(over)
+    return Frame(**kw)
+
+
+def test_flash_follows_fire(viewer):
+    srv, n = viewer.server, viewer.session.n
+    mask = np.zeros(n, bool)
+    mask[1] = True
+    viewer.runner._frame = _frame(viewer, flash=mask)
+    viewer.render_once(now=10.0)
+    dots = srv.node("/world/markers/robots")
+    assert np.array_equal(dots.props["batched_colors"][1], FLASH_RGB)
+    assert np.array_equal(dots.props["batched_colors"][0], robot_colors(n)[0])
+    assert dots.props["batched_scales"][1] > dots.props["batched_scales"][0]
+    for bt in viewer.session.batches:
+        if bt.flash:
+            cols = srv.node(f"/world/robots/{bt.key}").props["batched_colors"]
+            lit = np.all(cols == np.array(FLASH_RGB, np.uint8), axis=1)
+            assert np.array_equal(lit, np.asarray(bt.robots) == 1)
+    viewer.runner._frame = _frame(viewer, flash=np.zeros(n, bool), t=5.0)
+    viewer.render_once(now=11.0)
+    assert np.array_equal(dots.props["batched_colors"], robot_colors(n))
+
+
+def test_session_flash_lasts_flash_seconds(session):
+    last_fire = np.full(session.n, -np.inf)  # start time of the step of the last broadcast
+    fired = 0
+    for _ in range(300):
+        session.step()
+        f = session.frame()
+        last_fire[f.fire] = f.t - session.ctrl_dt
+        fired += int(f.fire.sum())
+        assert np.array_equal(f.flash, last_fire + FLASH_SECONDS > f.t + 1e-9), f.t
+    assert fired > 0, "no robot broadcast in 6 s"
+
+
+def test_arrows_follow_the_true_and_estimated_disturbances(viewer):
+    srv, n = viewer.server, viewer.session.n
+    d_true = np.tile([0.2, -0.1], (n, 1))
+    dhat = np.tile([0.0, 0.3], (n, 1))
+    dhat[0] = (5.0, 0.0)  # too long: clipped to MAX_ARROW
+    viewer.runner._frame = _frame(viewer, d_true=d_true, dhat=dhat)
+    viewer.render_once(now=10.0)
+    pts = np.asarray(srv.node("/world/markers/arrows").props["points"])
+    assert pts.shape == (2 * n, 2, 3)
+    vec = pts[:, 1] - pts[:, 0]
+    assert np.allclose(vec[:n, :2], d_true * viewer.scene.arrow_scale, atol=1e-5)
+    assert np.allclose(vec[n + 1:, :2], dhat[1:] * viewer.scene.arrow_scale, atol=1e-5)
+    assert np.isclose(np.linalg.norm(vec[n]), MAX_ARROW, atol=1e-4)
+    assert np.allclose(vec[:, 2], 0)
+    assert np.allclose(pts[:n, 0, :2], viewer.runner.frame.positions, atol=1e-5)
+    # the arrow scale slider changes the length
+    viewer.controls.arrow_scale.user_sets(3.0)
+    viewer.runner._frame = _frame(viewer, d_true=d_true, dhat=dhat, t=9.0)
+    viewer.render_once(now=11.0)
+    vec = np.diff(np.asarray(srv.node("/world/markers/arrows").props["points"]), axis=1)[:, 0]
+    assert np.allclose(vec[:n, :2], d_true * 3.0, atol=1e-5)
+
+
+def test_markers_follow_leader_and_slots(viewer):
+    srv, s = viewer.server, viewer.session
+    x0 = np.array([-1.0, 0.5])
+    viewer.runner._frame = _frame(viewer, x0=x0)
+    viewer.render_once(now=10.0)
+    slots = srv.node("/world/markers/slots").props["batched_positions"]
+    assert np.allclose(slots[:, :2], x0 + s.slots + s.goal, atol=1e-5)
+    lead = srv.node("/world/markers/leader").props["position"]
+    assert np.allclose(lead[:2], x0 + s.goal)
+
+
+def test_the_view_follows_the_payload(viewer):
+    srv = viewer.server
+    world = srv.node("/world")
+    viewer.runner._frame = _frame(viewer, payload_pos=np.array([1.5, -0.5, 0.3]))
+    viewer.render_once(now=10.0)
+    assert np.allclose(world.props["position"], (-1.5, 0.5, 0.0))
+    assert all(b is not None for b, p, _ in world.updates if p == "position")
+    viewer.controls.follow.user_sets(False)
+    viewer.runner._frame = _frame(viewer, payload_pos=np.array([2.0, 0.0, 0.3]), t=7.0)
+    viewer.render_once(now=11.0)
+    assert np.allclose(world.props["position"], (0.0, 0.0, 0.0))
+    # every scene node hangs under /world
+    assert all(nm == "/world" or nm.startswith("/world/") or nm.startswith("/lights")
+               for nm in srv.nodes if nm.startswith("/"))
+
+
+def test_charts_get_a_rolling_window(viewer):
+    srv = viewer.server
+    uplots = [c for c in srv.calls if c[1] == "add_uplot"]
+    assert len(uplots) == 3
+    charts = viewer.charts
+    n0 = len(charts.err.props["data"][0])
+    assert n0 >= 1  # never empty: viser's client would not draw it
+    _advance(viewer, 20)
+    viewer.render_once(now=50.0)
+    t = charts.err.props["data"][0]
+    assert len(t) > n0 and len(charts.err.props["data"]) == viewer.session.n + 1
+    assert len(charts.tx.props["data"][1]) == len(t) == len(charts.eta.props["data"][2])
+    assert np.all(np.diff(t) > 0)
+    # charts are refreshed at chart_hz, not every frame
+    ups = charts.updates
+    _advance(viewer, 3)
+    viewer.render_once(now=50.01)
+    assert charts.updates == ups
+    # the window stays bounded
+    hist = ChartHistory(2, window=1.0, sample_dt=0.1)
+    for k in range(50):
+        hist.append(0.1 * k, np.zeros(2), np.zeros(2), np.zeros(2))
+    d = hist.data()
+    assert d["t"][-1] - d["t"][0] <= 1.0 + 1e-9 and len(d["t"]) <= hist.capacity
+
+
+# -- controls change the simulation ------------------------------------------------------
+def test_pause_stops_time(session):
+    v = Viewer(session, server=FakeServer(), speed=math.inf)
+    try:
+        v.start()
+        deadline = time.monotonic() + 20
+        while session.t < 0.2 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert session.t >= 0.2, "the simulation did not run"
+        pause = v.controls.pause
+        pause.user_sets()
+        time.sleep(0.3)
+        assert v.runner.paused and pause.props["label"] == "Resume"
+        t1 = session.t
+        time.sleep(0.4)
+        assert session.t == t1
+        pause.user_sets()
+        time.sleep(0.4)
+        assert session.t > t1 and pause.props["label"] == "Pause"
+    finally:
+        v.stop()
+    assert not v.runner.alive and v.server.stopped
+
+
+def _run_pending(v):
+    v.runner.run_pending()
+
+
+def test_amplitude_and_frequency_sliders_change_the_push(data):
+    d = {**data, "push": {**data["push"], "amplitude": 0.0}}
+    s = SimSession(d, robots=3)
+    v = Viewer(s, server=FakeServer(), paused=True)
+    dist = s.plant.disturbances
+    s.step()
+    assert np.allclose(s.data.xfrc_applied[dist.chassis_body, :3], 0)
+    v.controls.amplitude.user_sets(60.0)
+    v.controls.frequency.user_sets(3.0)
+    _run_pending(v)
+    assert np.allclose(dist.amplitude, 60.0) and np.allclose(dist.frequency, 3.0)
+    for _ in range(10):
+        s.step()
+    f = s.data.xfrc_applied[dist.chassis_body, :3]
+    assert np.max(np.abs(f)) > 1.0
+    assert np.allclose(f, dist.force_at(s.plant.time - s.ctrl_dt))  # held from the step start
+    # back to 0: the force is really gone (MuJoCo keeps xfrc_applied otherwise)
+    v.controls.amplitude.user_sets(0.0)
+    _run_pending(v)
+    s.step()
+    assert np.allclose(s.data.xfrc_applied[dist.chassis_body, :3], 0)
+    # settings survive a reset
+    v.controls.amplitude.user_sets(40.0)
+    v.controls.reset.user_sets()
+    _run_pending(v)
+    assert s.t == 0 and np.allclose(s.plant.disturbances.amplitude, 40.0)
+    assert np.allclose(s.plant.disturbances.frequency, 3.0)
+
+
+def test_set_push_keeps_the_force_continuous(session):
+    dist = session.plant.disturbances
+    t = 3.7
+    before = dist.force_at(t)
+    set_push(dist, frequency=2.5, t=t)
+    assert np.allclose(dist.force_at(t), before)
+    assert not np.allclose(dist.force_at(t + 0.3), before)
+    with pytest.raises(ValueError, match="amplitude"):
+        set_push(dist, amplitude=-1.0)
+
+
+def test_compensation_checkbox(viewer):
+    s = viewer.session
+    assert s.loop.law.compensate
+    viewer.controls.compensate.user_sets(False)
+    _run_pending(viewer)
+    assert s.loop.law.compensate is False and s.compensate is False
+
+
+def test_trigger_dropdown_rebuilds_the_loop(viewer):
+    s = viewer.session
+    _advance(viewer, 5)
+    gen = s.generation
+    viewer.controls.trigger.user_sets("static")
+    _run_pending(viewer)
+    assert s.trigger_name == "static" and s.loop.trigger.name == "static"
+    assert s.t == 0 and s.generation == gen + 1
+    s.step()
+    assert np.all(np.isnan(s.chart_data()["eta"]))  # no eta for the static rule
+    viewer.charts.update(s.chart_data())
+    assert viewer.charts.eta.props["visible"] is False
+    # the scene re-reads the plant but keeps its nodes (same geometry)
+    nodes_before = {k: len(vs) for k, vs in viewer.server.nodes.items()}
+    viewer.runner.publish()
+    viewer.render_once(now=99.0)
+    assert {k: len(vs) for k, vs in viewer.server.nodes.items()} == nodes_before
+    viewer.controls.trigger.user_sets("nonsense")
+    _run_pending(viewer)
+    assert "nonsense" in viewer.runner.error
+
+
+def test_reset_with_seed(viewer):
+    s = viewer.session
+    _advance(viewer, 5)
+    viewer.controls.seed.user_sets(7)
+    viewer.controls.reset.user_sets()
+    _run_pending(viewer)
+    assert s.t == 0 and s.seed == 7 and s.sc.seed == 7
+    assert int(np.sum(s.counts)) == 0
+
+
+def test_a_stopped_run_is_shown_and_can_be_reset(viewer, monkeypatch):
+    s = viewer.session
+    monkeypatch.setattr(s.plant, "status", lambda: "robot 1 tipped over")
+    assert s.step() is False and "tipped over" in s.stopped
+    assert not s.step() and not s.can_step()
+    viewer.runner.publish()
+    viewer.render_once(now=10.0)
+    assert "tipped over" in viewer.controls.warning.props["content"]
+    assert "Reset" in viewer.controls.warning.props["content"]
+    viewer.controls.reset.user_sets()
+    _run_pending(viewer)
+    assert s.stopped is None and s.step()
+
+
+def test_an_exception_in_the_step_stops_the_run_not_the_viewer(viewer, monkeypatch, capsys):
+    s = viewer.session
+
+    def boom():
+        raise ValueError("u is not finite for robots [2]")
+
+    monkeypatch.setattr(s.loop, "step", boom)
+    assert s.step() is False
+    assert "u is not finite" in s.stopped
+    assert "ValueError" in capsys.readouterr().err
+
+
+# -- pacing ------------------------------------------------------------------------------
+class _ClockSession:
+    """Minimal source for the pacer: t advances by ctrl_dt per step, which takes cost [s]."""
+
+    mode = "live"
+
+    def __init__(self, ctrl_dt=0.01, cost=0.0):
+        self.t, self.ctrl_dt, self.cost, self.n = 0.0, ctrl_dt, cost, 1
+
+    def can_step(self):
+        return True
+
+    def step(self):
+        if self.cost:
+            time.sleep(self.cost)
+        self.t = round(self.t + self.ctrl_dt, 9)
+        return True
+
+    def frame(self):
+        return None
+
+
+@pytest.mark.parametrize("speed", [1.0, 2.0])
+def test_pacing_follows_the_wall_clock(speed):
+    s = _ClockSession()
+    r = SimRunner(s, speed=speed)
+    r.start()
+    time.sleep(1.0)
+    t = s.t
+    r.stop()
+    assert abs(t - speed) < 0.15 * speed, t
+    assert not r.behind
+
+
+def test_a_slow_machine_is_reported_not_hidden():
+    s = _ClockSession(ctrl_dt=0.01, cost=0.02)  # steps take twice their sim time
+    r = SimRunner(s, speed=1.0)
+    r.start()
+    time.sleep(1.6)
+    r.stop()
+    assert r.behind and 0.3 < r.rtf < 0.7
+    assert s.t < 1.0  # no catching up in bursts
+
+
+def test_behind_warning_in_the_page(viewer):
+    viewer.runner.behind, viewer.runner.rtf, viewer.runner.paused = True, 0.6, False
+    viewer.controls.refresh(viewer.runner.frame)
+    text = viewer.controls.warning.props["content"]
+    assert "cannot keep up" in text and "0.60x" in text
+
+
+# -- replay ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    from robots.run import RunStopped, run_transport
+    from robots.scenario import load_transport
+
+    out = tmp_path_factory.mktemp("run")
+    sc = load_transport(robots=3, seconds=1.0)
+    with contextlib.suppress(RunStopped):
+        run_transport(sc, out, video=False, progress=False, log=lambda *_: None)
+    return out
+
+
+def test_replay_plays_a_log(run_dir):
+    s = ReplaySession(run_dir / "log.npz")
+    v = Viewer(s, server=FakeServer(), paused=True)
+    srv = v.server
+    assert s.n == 3 and s.duration > 0.5
+    assert "/world/robots/puck" in srv.nodes and "/world/robots/payload" in srv.nodes
+    for _ in range(10):
+        s.step()
+    v.runner.publish()
+    assert v.render_once(now=10.0)
+    puck = srv.node("/world/robots/puck").props["batched_positions"]
+    assert np.allclose(puck[:, :2], s.log["positions"][10], atol=1e-5)
+    assert np.array_equal(v.runner.frame.counts, s.log["fire"][:11].sum(axis=0))
+    assert len(v.charts.err.props["data"][0]) >= 2
+    # the time slider seeks (user events only; our own updates are ignored)
+    v.controls.time.user_sets(0.5)
+    _run_pending(v)
+    assert abs(s.t - 0.5) <= s.ctrl_dt
+    v.controls.time.props["value"] = 0.9
+    v.controls._on_seek(SimpleNamespace(client=None))
+    _run_pending(v)
+    assert abs(s.t - 0.5) <= s.ctrl_dt
+    while s.step():
+        pass
+    assert not s.can_step() and s.t == s.duration
+
+
+def test_replay_errors_are_clear(tmp_path):
+    from controllers.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="no replay log"):
+        ReplaySession(tmp_path / "nope.npz")
+    np.savez(tmp_path / "log.npz", t=np.zeros(3))
+    with pytest.raises(ConfigError, match="lacks"):
+        ReplaySession(tmp_path / "log.npz")
+
+
+# -- a real viser server, clients coming and going; the command --------------------------
+def _free_port() -> int:
+    with socket.socket() as sk:
+        sk.bind(("127.0.0.1", 0))
+        return int(sk.getsockname()[1])
+
+
+def test_browsers_come_and_go_without_stalling_the_simulation(data):
+    from experiments.bench_viewer import DrainClient
+
+    s = SimSession(data, robots=3)
+    port = _free_port()
+    v = Viewer(s, host="127.0.0.1", port=port, speed=math.inf)
+    try:
+        v.start()
+        clients = [DrainClient(f"ws://127.0.0.1:{port}") for _ in range(3)]
+        for c in clients:
+            c.start()
+        time.sleep(1.0)
+        assert len(v.server.get_clients()) == 3
+        f0 = v.scene.frames
+        for c in clients[:2]:
+            c.stop()
+        t0, steps0 = s.t, v.runner.steps
+        time.sleep(1.0)
+        assert v.runner.steps > steps0 + 10 and s.t > t0
+        assert v.scene.frames > f0 + 10
+        assert clients[2].messages > 10
+        clients[2].stop()
+        time.sleep(0.5)
+        steps1 = v.runner.steps
+        time.sleep(0.5)
+        assert v.runner.steps > steps1  # nobody watching: it still runs
+    finally:
+        v.stop()
+    assert not v.runner.alive
+
+
+def test_view_command_is_registered():
+    from detc.cli import build_parser
+
+    args = build_parser().parse_args(["view"])
+    assert args.host == "127.0.0.1" and args.port == 8080 and args.replay is None
+    args = build_parser().parse_args(["view", "transport", "--replay", "out/log.npz",
+                                      "--robots", "8", "--seed", "3", "--trigger", "static"])
+    assert args.replay == "out/log.npz" and args.robots == 8 and args.trigger == "static"
+
+
+def test_view_command_serves_and_stops_on_ctrl_c(tmp_path):
+    port = _free_port()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = subprocess.Popen([sys.executable, "-m", "detc.cli", "view", "--robots", "3",
+                          "--port", str(port)], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, env=env)
+    lines = []
+    try:
+        reader = threading.Thread(target=lambda: lines.extend(iter(p.stdout.readline, "")),
+                                  daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 40
+        while not any(f"http://127.0.0.1:{port}" in ln and "detc view" in ln for ln in lines):
+            assert p.poll() is None, "".join(lines)
+            assert time.monotonic() < deadline, "no URL printed: " + "".join(lines)
+            time.sleep(0.1)
+        with socket.create_connection(("127.0.0.1", port), timeout=5):
+            pass
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=20) == 0, "".join(lines)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)
