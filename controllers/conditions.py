@@ -150,18 +150,32 @@ def check_all(
             ms.append(trigger.r4 - trigger.r1 - 1 / c2)
         return ms
 
-    grid = np.linspace(-12, 12, 41)
-    best = max(((min(margins((a, b))), (a, b)) for a in grid for b in grid), key=lambda p: p[0])
-    res = optimize.minimize(lambda p: -min(margins(p)), np.array(best[1]), method="Nelder-Mead",
-                            options={"xatol": 1e-9, "fatol": 1e-12})
-    logc = res.x if -res.fun > best[0] else np.array(best[1])
-    c1, c2 = np.exp(logc)
-    ms = margins(logc)
-    tag = f"c1 = {c1:.4g}, c2 = {c2:.4g}, kbar = {kbar:.4g}, |L+Gamma| = {hnorm:.4g}"
-    alone = -(_lmax_sym(2 * system.A) + 2 * kbar * hnorm)  # (3.22) alone, c1, c2 -> 0
-    checks.append(Check("Theorem 3 (3.22)", ms[0] > 0, ms[0],
-                        tag + f"; (3.22) alone, c1, c2 -> 0, has margin {alone:+.4g}"))
-    checks.append(Check("Theorem 3 (3.23)", ms[1] > 0, ms[1], tag))
+    # each inequality on its own, at its own best (c1, c2): (3.22) is best as c1, c2 -> 0,
+    # (3.23) as c1, c2 -> infinity
+    alone22 = -(_lmax_sym(2 * system.A) + 2 * kbar * hnorm)
+    checks.append(Check("Theorem 3 (3.22)", alone22 > 0, alone22,
+                        f"on its own, sup over c1, c2 > 0 (c1, c2 -> 0); kbar = {kbar:.4g}, "
+                        f"|L+Gamma| = {hnorm:.4g}"))
+    checks.append(Check("Theorem 3 (3.23)", -F > 0, -F,
+                        "on its own, sup over c1, c2 > 0 (c1, c2 -> infinity): minus the worst "
+                        "Theorem 1 value"))
+    both = "(3.22), (3.23)" + (" and r1 + 1/c2 < r4" if isinstance(trigger, DynamicTrigger)
+                               else "")
+    c2 = None
+    if not np.isfinite(F):
+        checks.append(Check("Theorem 3, jointly", False, -np.inf,
+                            f"{both} at one (c1, c2): impossible, Theorem 1 has no H_i > 0"))
+    else:
+        grid = np.linspace(-12, 12, 41)
+        best = max(((min(margins((a, b))), (a, b)) for a in grid for b in grid),
+                   key=lambda p: p[0])
+        res = optimize.minimize(lambda p: -min(margins(p)), np.array(best[1]),
+                                method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 1e-12})
+        logc = res.x if -res.fun > best[0] else np.array(best[1])
+        c1, c2 = np.exp(logc)
+        joint = min(margins(logc))
+        checks.append(Check("Theorem 3, jointly", joint > 0, joint,
+                            f"{both} at the best single (c1, c2) = ({c1:.4g}, {c2:.4g})"))
     if isinstance(trigger, DynamicTrigger):
         for text, holds, margin in trigger.constraints(c2=c2):
             checks.append(Check(f"constraint under (3.16): {text}", bool(holds), float(margin)))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import ConfigError
 from .gains import CouplingGains
 from .graph import Graph
 from .system import LinearSystem
@@ -52,16 +53,12 @@ class ConsensusLaw:
         compensation_limit: float | None = None,
     ):
         if gains.n != graph.n:
-            from .errors import ConfigError
-
             raise ConfigError(f"{gains.n} coupling gains for {graph.n} followers")
         self.system = system
         self.graph = graph
         self.gains = gains
         self.compensate = compensate
         if compensation_limit is not None and not compensation_limit > 0:
-            from .errors import ConfigError
-
             raise ConfigError(f"compensation_limit must be > 0 or None, got {compensation_limit}")
         self.compensation_limit = compensation_limit
 

@@ -60,6 +60,16 @@ def compile_gain(text: str | float, name: str = "k"):
                 f"{name} = {text!r} names {node.id!r}; valid names are t, pi, e, "
                 + ", ".join(sorted(FUNCTIONS))
             )
+        if isinstance(node, ast.Constant) and (
+            isinstance(node.value, bool) or not isinstance(node.value, int | float)
+        ):
+            raise ConfigError(f"{name} = {text!r} has the constant {node.value!r}; only numbers "
+                              "are allowed")
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow) and not (
+            isinstance(node.right, ast.Constant) and abs(node.right.value) <= 8
+        ):
+            raise ConfigError(f"{name} = {text!r}: an exponent must be a number between -8 and "
+                              "8 (use exp() for growth)")
         if isinstance(node, ast.Call) and not (
             isinstance(node.func, ast.Name) and node.func.id in FUNCTIONS
         ):

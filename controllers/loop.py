@@ -64,7 +64,7 @@ class Leader:
         if dt == 0.0:
             return x_prev.copy()
         if dt > 0.0:
-            if self._step[0] != dt:
+            if self._step[0] is None or abs(self._step[0] - dt) > 1e-12 * max(1.0, dt):
                 self._step = (dt, expm(self.A * dt))
             x = self._step[1] @ x_prev
         else:
@@ -105,8 +105,6 @@ class SampledLoop:
         self.network = Network(law.graph, observer.xhat)
         self.t = 0.0
         self.k = 0
-        self.u = np.zeros_like(observer.xhat)
-        self.last_fire = np.zeros(n, dtype=bool)
 
     def step(self) -> dict:
         """One control period; returns what happened at its start (arrays are copies)."""
@@ -116,6 +114,7 @@ class SampledLoop:
         x0 = self.leader(t)
         eps = obs.xhat - net.held
         z = disagreement(self.law.graph, net.held, x0)
+        state = self.trigger.state.copy()  # at t, before the check advances it to t + dt
         fire = self.trigger.check_inplace(
             t, np.einsum("ij,ij->i", eps, eps), np.einsum("ij,ij->i", z, z), dt)
         net.broadcast_inplace(t, fire, obs.xhat)
@@ -123,7 +122,7 @@ class SampledLoop:
         record = {
             "t": t, "y": y, "xhat": obs.xhat.copy(), "dhat": obs.dhat.copy(),
             "Dhat": obs.Dhat.copy(), "held": np.array(net.held), "u": u, "x0": x0,
-            "fire": fire, "trigger_state": self.trigger.state.copy(),
+            "fire": fire, "trigger_state": state,
         }
         self.plant.apply(u)
         # an actuator that saturates realises less than u; the agent knows its own actuator,
@@ -141,7 +140,6 @@ class SampledLoop:
             raise SimulationDiverged(
                 f"an observer state became non-finite at t = {t + dt:.4g} s"
                 + (f" (agent {agent})" if agent is not None else ""), t + dt, agent)
-        self.u, self.last_fire = u, fire
         self.k += 1
         self.t = self.k * dt
         return record

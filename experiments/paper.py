@@ -26,6 +26,7 @@ import numpy as np
 
 from controllers.conditions import check_all
 from controllers.hybrid import Trajectory, simulate
+from scenarios import json_safe
 from scenarios.linear import LinearScenario, load_linear
 
 from .metrics import deviation, summarize
@@ -63,8 +64,8 @@ class _Pool:
 def condition_report(sc: LinearScenario):
     """The paper's conditions for a scenario (see :mod:`controllers.conditions`)."""
     d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
-    trig = sc.trigger("dynamic") if "dynamic" in sc.triggers else None
-    return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end, trig)
+    return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end,
+                     sc.trigger("dynamic"))
 
 
 def _matched(pool, source, seed, grids: dict, first: dict, target: float, reference, log):
@@ -135,7 +136,7 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
     failed = [c for c in checks if not c.certified]
     if failed:
         msg = ("the paper's sufficient conditions are not all certified for this scenario "
-               f"({len(failed)} of {len(checks)} fail; `detc check {sc.name}` lists them): "
+               f"({len(failed)} of {len(checks)} fail; `detc check {source}` lists them): "
                + "; ".join(c.name for c in failed[:4]) + (" ..." if len(failed) > 4 else ""))
         warnings.warn(msg, stacklevel=2)
         log(f"warning: {msg}")
@@ -159,7 +160,6 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
     finally:
         pool.close()
     (thr, static), (per, periodic) = best["static"], best["periodic"]
-    s_curve, p_curve = curves, []
     runs = {"dynamic": dyn, "static": static, "static_fixed": fixed, "periodic": periodic,
             "continuous": cont}
     mechanisms = {}
@@ -174,7 +174,9 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
         if name == "periodic":
             s["period"] = per
         if name == "dynamic":
-            s["parameters"] = sc.triggers.get("dynamic", {})
+            s["parameters"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                               for k, v in vars(sc.trigger("dynamic")).items()
+                               if k in ("xi", "r1", "r2", "r3", "r4", "alpha", "eta0")}
         mechanisms[name] = s
     summary = {
         "scenario": sc.name,
@@ -184,7 +186,7 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
         "transmissions_counted": "broadcasts after t = 0 (every agent also broadcasts at t = 0)",
         "matched_on": "deviation_from_continuous (RMS over time and agents of |x - x_cont|)",
         "mechanisms": mechanisms,
-        "curves": s_curve + p_curve + [{
+        "curves": curves + [{
             "mechanism": "dynamic", "x": None, "deviation": target,
             "transmissions": int(dyn.counts.sum()),
             "rms_consensus_error": mechanisms["dynamic"]["rms_consensus_error"]}],
@@ -199,14 +201,17 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
                                    (fixed, f"|eps_i|^2 >= {fixed_thr:.3g} (scenario's fixed)")],
                              sc.D, summary["curves"])
         summary["figures"] = [p.name for p in save_figures(figs, out)]
-    np.savez_compressed(out / "trajectories.npz", **{
-        f"{name}_{field}": getattr(tr, field)
-        for name, tr in runs.items()
-        for field in ("t", "x", "x0", "d", "xhat", "dhat", "Dhat", "trigger_state", "u")
-    })
+    arrays = {f"{name}_{field}": getattr(tr, field) for name, tr in runs.items()
+              for field in ("t", "x", "x0", "d", "xhat", "dhat", "Dhat", "trigger_state", "held",
+                            "u")}
+    for name, tr in runs.items():  # event instants, flat: time and follower index (0-based)
+        arrays[f"{name}_event_t"] = np.concatenate(tr.events)
+        arrays[f"{name}_event_agent"] = np.concatenate(
+            [np.full(len(e), i) for i, e in enumerate(tr.events)])
+    np.savez_compressed(out / "trajectories.npz", **arrays)
     summary["wall_time_s"] = time.perf_counter() - wall
     with open(out / "summary.json", "w") as fh:
-        json.dump(summary, fh, indent=2)
+        json.dump(json_safe(summary), fh, indent=2, allow_nan=False)
     log(table(summary))
     return summary
 
@@ -223,7 +228,8 @@ def table(summary: dict) -> str:
         param = s.get("threshold", s.get("period", ""))
         param = f"{param:.3g}" if param != "" else "-"
         counts = [a["transmissions"] for a in s["per_agent"]]
-        mins = [a["min_inter_event_time"] for a in s["per_agent"] if a["min_inter_event_time"]]
+        mins = [a["min_inter_event_time"] for a in s["per_agent"]
+                if a["min_inter_event_time"] is not None]
         cells = "".join(f"{'-' if c is None else c:>6}" for c in counts)
         total = "-" if s["total_transmissions"] is None else s["total_transmissions"]
         gap = f"{min(mins):.3g}" if mins else "-"

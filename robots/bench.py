@@ -17,7 +17,6 @@ import tempfile
 import time
 
 import mujoco
-import numpy as np
 
 from .run import build
 from .scenario import load_transport
@@ -36,13 +35,15 @@ def _closed_then_replayed(sc) -> tuple[float, float]:
     k = int(round(loop.ctrl_dt / plant.sim_dt))
     n = int(round(sc.seconds / loop.ctrl_dt))
     ctrl, xfrc, fric = [], [], []
-    t0 = time.perf_counter()
+    spent = 0.0
     for _ in range(n):
+        t0 = time.perf_counter()
         loop.step()
-        ctrl.append(d.ctrl.copy())
+        spent += time.perf_counter() - t0
+        ctrl.append(d.ctrl.copy())  # the copies for the replay are not timed
         xfrc.append(d.xfrc_applied.copy())
         fric.append(m.geom_friction.copy())
-    closed = n * k / (time.perf_counter() - t0)
+    closed = n * k / spent
     plant.reset()
     t0 = time.perf_counter()
     for i in range(n):
@@ -80,8 +81,10 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
         log(f"rendering 640x480, N = {n}: {fps:.1f} frames/s (one control step between frames)")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "detc.cli", "run", "--out", tmp, "--quiet",
-                        "--seconds", "20"], check=False, capture_output=True)
+        proc = subprocess.run([sys.executable, "-m", "detc.cli", "run", "--out", tmp, "--quiet",
+                               "--seconds", "20"], check=False, capture_output=True, text=True)
+        if proc.returncode != 0:
+            log(f"the 20 s run failed ({proc.returncode}): {proc.stderr.strip()[-300:]}")
         wall = time.perf_counter() - t0
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
     out["run20_with_video_peak_mib"] = peak
@@ -92,4 +95,3 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
 
 if __name__ == "__main__":
     bench_transport()
-    np.set_printoptions()

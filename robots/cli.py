@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from controllers.errors import ConfigError
 from controllers.triggers import TRIGGER_NAMES
 
 
@@ -28,15 +26,14 @@ def _cmd_run(args) -> int:
     sc = load_transport(args.scenario, **_overrides(args))
     try:
         s = run_transport(sc, args.out, video=not args.no_video, progress=not args.quiet)
-    except RunStopped as exc:
-        print(f"error: {exc}; partial results in {args.out}")
-        return 4
+    except RunStopped:
+        return 4  # run_transport has said what happened and where the partial results are
     team, pay = s["team"], s["payload"]
     print(f"{sc.name}: {sc.n} robots, trigger {s['trigger']}, compensation "
           f"{'on' if s['compensation'] else 'off'}, {s['seconds_simulated']:.1f} s simulated in "
           f"{s['wall_time_s']:.1f} s")
     print(f"  transmissions {team['transmissions_total']} "
-          f"({team['transmissions_per_robot_per_second']:.2f} per robot per second), "
+          f"({team['transmissions_per_robot_per_second'] or 0:.2f} per robot per second), "
           f"RMS consensus error {team['rms_consensus_error']:.3f} m, RMS disturbance-estimate "
           f"error {team['rms_disturbance_estimation_error']:.3f} m/s")
     print(f"  payload {'delivered' if pay['delivered'] else 'NOT delivered'}: "
@@ -88,4 +85,3 @@ def add_commands(sub) -> None:
     add_view_command(sub)
 
 
-__all__ = ["add_commands", "ConfigError", "json"]

@@ -29,11 +29,23 @@ from controllers.consensus import ConsensusLaw
 from controllers.errors import SimulationDiverged
 from controllers.loop import Leader, SampledLoop
 from controllers.observer import Observer
+from scenarios import json_safe
 
 from .scenario import TransportScenario
 
 FLASH_SECONDS = 0.15
 DELIVERED_TOLERANCE_M = 0.3
+
+
+def trigger_parameters(trigger) -> dict:
+    """The parameters a trigger object actually runs with (JSON-ready)."""
+    from controllers.triggers import trigger_params
+
+    out = {}
+    for k in trigger_params(trigger.name):
+        v = getattr(trigger, k)
+        out[k] = v.tolist() if isinstance(v, np.ndarray) else v
+    return out
 
 
 class RunStopped(RuntimeError):
@@ -67,16 +79,19 @@ class Log:
     def __init__(self):
         self.rows: list[dict] = []
 
-    def append(self, rec: dict, plant) -> None:
+    def append(self, rec: dict, plant, x_true: np.ndarray, positions: np.ndarray) -> None:
+        """One control period: ``rec`` from ``loop.step()``, ``x_true``/``positions`` taken
+        before that step (at ``rec["t"]``); ``d_true`` is the average over the period that
+        starts there; wheel and payload quantities are read at its end."""
         row = {k: rec[k] for k in ("t", "xhat", "dhat", "held", "u", "x0", "fire",
                                    "trigger_state", "y")}
-        row["x_true"] = plant.true_state()
+        row["x_true"] = x_true
         row["d_true"] = plant.ground_truth_disturbance()
         row["slip_ratio"] = plant.slip_ratio()
         row["wheel_friction"] = plant.wheel_friction()
         row["payload_xy"] = plant.payload_xy()
         row["payload_tilt_deg"] = plant.payload_tilt_deg()
-        row["positions"] = plant.positions()
+        row["positions"] = positions
         row["saturated"] = plant.saturated.copy()
         self.rows.append(row)
 
@@ -123,7 +138,7 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
         "source": sc.raw.get("_source"),
         "seed": sc.seed,
         "trigger": trigger_name,
-        "trigger_parameters": sc.triggers.get(trigger_name, {}),
+        "trigger_parameters": trigger_parameters(loop.trigger),
         "compensation": sc.compensate,
         "robots_n": n,
         "seconds_requested": sc.seconds,
@@ -182,12 +197,13 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
         bar = tqdm(total=n_steps, unit="step", desc=f"{sc.name} ({trigger})", leave=False)
     try:
         for _ in range(n_steps):
+            x_true, positions = plant.true_state(), plant.positions()
             try:
                 rec = loop.step()
             except SimulationDiverged as exc:
                 stopped = f"{exc}"
                 break
-            rec_log.append(rec, plant)
+            rec_log.append(rec, plant, x_true, positions)
             msg = plant.status()
             if msg is not None:
                 stopped = f"t = {loop.t:.2f} s: {msg}"
@@ -216,12 +232,15 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
                         slots=plant.slots, goal=plant.goal)
     summary = summarize(sc, arr, loop, plant, stopped, wall, trigger)
     with open(out / "summary.json", "w") as fh:
-        json.dump(summary, fh, indent=2)
+        json.dump(json_safe(summary), fh, indent=2, allow_nan=False)
     if arr and figures:
         from .figures import save_run_figures
 
         save_run_figures(arr, loop.network.instants, out)
     if stopped is not None:
-        log(f"run stopped: {stopped} (logs and summary so far written to {out})")
+        import sys
+
+        print(f"error: the run stopped: {stopped} (logs and summary so far are in {out})",
+              file=sys.stderr)
         raise RunStopped(stopped, summary)
     return summary

@@ -67,11 +67,15 @@ def design_observer(system: LinearSystem, D0: np.ndarray, poles, n: int,
     return ObserverGains.from_values(system, n, G1, G2, P)
 
 
-def _graph(team: dict, n: int) -> Graph:
+def _graph(team: dict, n: int, resized: bool = False) -> Graph:
+    """The team's graph. ``resized``: the robot count was overridden (``--robots``); pinned
+    robots that no longer exist are dropped then (robot 0 is pinned if none is left)."""
     kind = team.get("graph", "ring")
     pinned = team.get("pinned", [0])
     if not isinstance(pinned, list) or not all(isinstance(p, int) for p in pinned):
         raise ConfigError(f"[team] pinned must be a list of robot indices, got {pinned!r}")
+    if resized:
+        pinned = [p for p in pinned if 0 <= p < n] or [0]
     gamma = np.zeros(n)
     for p in pinned:
         if not 0 <= p < n:
@@ -208,7 +212,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
         raise
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"scenario {data.get('name')!r}: {exc}") from None
-    graph = _graph(team, n)
+    graph = _graph(team, n, resized=robots is not None)
     ob = data.get("observer", {})
     check_keys(ob, ("poles", "nominal_frequency", "adaptation", "substeps"), "observer")
     w0 = number(ob, "nominal_frequency", "observer", 1.0)
@@ -247,8 +251,11 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
         plant_config = replace(plant_config, scene=replace(
             plant_config.scene, render_width=video["width"], render_height=video["height"]))
     secs = seconds if seconds is not None else number(run, "seconds", "run", 20.0, positive=True)
-    if not math.isfinite(secs) or secs <= 0:
-        raise ConfigError(f"seconds must be > 0, got {secs}")
+    steps = secs / ctrl_dt if math.isfinite(secs) else math.nan
+    if not (steps >= 1 - 1e-9 and abs(steps - round(steps)) <= 1e-6 * max(1.0, steps)):
+        near = max(1, round(steps) if math.isfinite(steps) else 1) * ctrl_dt
+        raise ConfigError(f"seconds = {secs} must be a positive multiple of ctrl_dt = {ctrl_dt} s "
+                          f"(e.g. {near:g})")
     return TransportScenario(
         name=str(data.get("name", "robots")), plant_config=plant_config, system=system,
         graph=graph, observer=gains, Dhat0=np.broadcast_to(D0, (n, 4, 4)).copy(),

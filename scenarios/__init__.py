@@ -70,3 +70,23 @@ def number(table: dict, key: str, where: str, default=None, positive=False, inte
     if positive and not value > 0:
         raise ConfigError(f"[{where}] {key} must be > 0, got {value!r}")
     return int(value) if integer else float(value)
+
+
+def json_safe(obj):
+    """A copy of ``obj`` for ``json.dump(..., allow_nan=False)``: NaN and infinities become
+    null, numpy scalars and arrays become Python numbers and lists."""
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

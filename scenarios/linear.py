@@ -79,6 +79,8 @@ class LinearScenario:
 def _per_agent(name: str, value, n: int, shape) -> np.ndarray:
     """Accept per-agent scalars (for 1 x 1 blocks), one shared matrix or a per-agent stack."""
     arr = np.array(value, dtype=float)
+    if shape == (1, 1) and arr.ndim == 0:
+        return np.full((n, 1, 1), float(arr))
     if shape == (1, 1) and arr.shape == (n,):
         return arr.reshape(n, 1, 1)
     if arr.shape == shape:
@@ -91,7 +93,21 @@ def _per_agent(name: str, value, n: int, shape) -> np.ndarray:
 
 
 def parse(data: dict) -> LinearScenario:
-    """Validate a scenario table and build the scenario. Errors name the key at fault."""
+    """Validate a scenario table and build the scenario. Errors name the key at fault.
+
+    Raises:
+        ConfigError: for anything that cannot be used, before anything runs (a value of the
+            wrong type that numpy or a constructor rejects is re-raised as ConfigError).
+    """
+    try:
+        return _parse(data)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ConfigError(f"scenario {data.get('name')!r}: cannot use a value: {exc}") from None
+
+
+def _parse(data: dict) -> LinearScenario:
     check_keys(data, TOP_KEYS, "scenario")
     if data.get("plant", "linear") != "linear":
         raise ConfigError(f"scenario {data.get('name')!r} is not a linear-plant scenario")
@@ -106,6 +122,8 @@ def parse(data: dict) -> LinearScenario:
     elif "adjacency" in g:
         graph = Graph(np.array(g["adjacency"], float), g["pinning"])
     elif "edges" in g:
+        if "n" not in g:
+            raise ConfigError("[graph] edges needs n, the number of followers")
         graph = Graph.from_edges(int(g["n"]), g["edges"], g["pinning"], g.get("weights"))
     else:
         raise ConfigError("[graph] needs one of laplacian, adjacency or edges (with n)")
@@ -149,6 +167,12 @@ def parse(data: dict) -> LinearScenario:
         atol=number(r, "atol", "run", 1e-11, positive=True),
         seed=number(r, "seed", "run", 1, integer=True),
     )
+    steps = run.t_end / run.dt_out
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        raise ConfigError(f"[run] t_end = {run.t_end} must be a multiple of dt_out = {run.dt_out}")
+    if not isinstance(co.get("compensate", True), bool):
+        raise ConfigError(f"[coupling] compensate must be true or false, got "
+                          f"{co['compensate']!r}")
     return LinearScenario(
         name=str(data.get("name", "linear")), system=system, graph=graph, observer=observer,
         coupling=coupling, D=D, initial=initial, triggers=triggers, run=run,

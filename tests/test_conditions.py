@@ -97,7 +97,10 @@ def test_check_all_on_paper_reports_honestly():
     # measured: Theorem 1 holds for follower 2 only (margin +3.5); follower 1 worst (-231)
     assert [c.certified for c in t1] == [False, True, False, False, False]
     assert not by_name["Theorem 3 (3.23)"].certified
-    assert "(3.22) alone, c1, c2 -> 0, has margin +19.87" in by_name["Theorem 3 (3.22)"].detail
+    # (3.22) on its own holds for A = -12 (paper-notes): -(-24 + 2 * 0.5 * 4.127) = 19.87
+    assert by_name["Theorem 3 (3.22)"].certified
+    assert by_name["Theorem 3 (3.22)"].margin == pytest.approx(19.87, abs=0.01)
+    assert not by_name["Theorem 3, jointly"].certified
     assert all(c.certified for c in checks if c.name.startswith("constraint under (3.16)"))
 
 
@@ -118,9 +121,9 @@ def test_theorem3_certified_on_a_well_conditioned_scenario():
     # measured: Theorem 1 value -6.97 per follower; the joint (c1, c2) margin is capped
     # by r4 - r1 - 1/c2 < 2 of the dynamic rule (measured 1.99)
     assert all(by_name[f"Theorem 1 (3.8), follower {i}"].margin > 6.0 for i in (1, 2, 3))
-    joint = min(by_name["Theorem 3 (3.22)"].margin, by_name["Theorem 3 (3.23)"].margin,
-                by_name["constraint under (3.16): r1 + 1/c2 < r4"].margin)
+    joint = by_name["Theorem 3, jointly"].margin
     assert 1.5 < joint <= 2.0  # the search maximises the smallest of the three
+    assert joint <= by_name["constraint under (3.16): r1 + 1/c2 < r4"].margin + 1e-9
     assert by_name["k_i(t) >= 0 on [0, T] (3.15)"].margin == pytest.approx(0.025, abs=1e-7)
 
 
