@@ -48,20 +48,20 @@ def _cmd_bench(args) -> int:
     if args.what == "paper":
         from experiments.bench_paper import bench_paper, bench_paper_job
 
-        bench_paper(t_end=args.seconds or 10.0)
+        bench_paper(t_end=10.0 if args.seconds is None else args.seconds)
         bench_paper_job()
         return 0
     if args.what == "transport":
         from robots.bench import bench_transport
 
-        bench_transport()
+        bench_transport(**({} if args.seconds is None else {"seconds": args.seconds}))
         return 0
-    if args.what == "sweep":
-        from experiments.bench_sweep import bench_sweep
+    if args.seconds is not None:
+        raise ConfigError("--seconds applies to the paper and transport benchmarks only")
+    from experiments.bench_sweep import bench_sweep
 
-        bench_sweep()
-        return 0
-    raise ConfigError(f"unknown benchmark {args.what!r}; valid: paper, transport, sweep")
+    bench_sweep()
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -27,8 +27,8 @@ def deviation(traj: Trajectory, reference: Trajectory) -> float:
 def summarize(traj: Trajectory, reference: Trajectory | None = None) -> dict:
     """Per-agent counts and the error scores of the issue's summary.json.
 
-    ``final_*`` errors are the max over agents (and components) of the absolute value at
-    the final time; ``rms_consensus_error`` is over agents and the whole run.
+    ``final_*`` errors are the max over agents of the Euclidean norm at the final time
+    (the absolute value for the paper's scalar agents); ``rms_consensus_error`` is over agents and the whole run.
     """
     counts = traj.counts
     mins = traj.min_inter_event_times()
@@ -48,9 +48,11 @@ def summarize(traj: Trajectory, reference: Trajectory | None = None) -> dict:
             None if traj.mechanism == "continuous" or duration == 0
             else float(counts.sum() / len(counts) / duration)
         ),
-        "final_consensus_error": float(np.abs(traj.consensus_error[-1]).max()),
-        "final_state_estimation_error": float(np.abs(traj.state_error[-1]).max()),
-        "final_disturbance_estimation_error": float(np.abs(traj.disturbance_error[-1]).max()),
+        "final_consensus_error": float(np.linalg.norm(traj.consensus_error[-1], axis=-1).max()),
+        "final_state_estimation_error": float(
+            np.linalg.norm(traj.state_error[-1], axis=-1).max()),
+        "final_disturbance_estimation_error": float(
+            np.linalg.norm(traj.disturbance_error[-1], axis=-1).max()),
         "rms_consensus_error": float(rms(np.linalg.norm(traj.consensus_error, axis=-1))),
         "integration": {k: v for k, v in traj.stats.items() if k != "wall_s"},
         "wall_time_s": float(traj.stats.get("wall_s", np.nan)),

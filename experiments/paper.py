@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.conditions import check_all
+from controllers.errors import ConfigError
 from controllers.hybrid import Trajectory, simulate
 from scenarios import json_safe
 from scenarios.linear import LinearScenario, load_linear
@@ -45,9 +46,12 @@ def _run(args) -> Trajectory:
 
 
 class _Pool:
-    """A process pool on all cores, or inline when only one core is there (or asked)."""
+    """A process pool (default: one process per core, at most 2: the job has two parallel
+    batches of about a dozen runs), or inline when there is one core or ``workers == 1``."""
 
     def __init__(self, workers: int | None):
+        if workers is not None and workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {workers}")
         self.workers = workers or min(2, os.cpu_count() or 1)
         self.ex = ProcessPoolExecutor(self.workers) if self.workers > 1 else None
 

@@ -279,6 +279,9 @@ def condition_report(data: dict):
     from controllers.conditions import check_all
 
     sc = parse(data)
-    d = float(np.linalg.norm(sc.Dhat0[0], 2))  # the nominal exosystem's norm bounds D
+    # Assumption 1 needs a bound d on ||D_i||. The robots' lumped disturbance is not an
+    # exosystem at all; the check uses the observer's nominal D0 (the pushes' model), so the
+    # verdicts are about that model, not a guarantee for the physics.
+    d = float(np.linalg.norm(sc.Dhat0[0], 2))
     return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.seconds,
                      sc.trigger("dynamic") if "dynamic" in sc.triggers else None)
