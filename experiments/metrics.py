@@ -28,7 +28,8 @@ def summarize(traj: Trajectory, reference: Trajectory | None = None) -> dict:
     """Per-agent counts and the error scores of the issue's summary.json.
 
     ``final_*`` errors are the max over agents of the Euclidean norm at the final time
-    (the absolute value for the paper's scalar agents); ``rms_consensus_error`` is over agents and the whole run.
+    (the absolute value for the paper's scalar agents); ``rms_consensus_error`` is over
+    agents and the whole run.
     """
     counts = traj.counts
     mins = traj.min_inter_event_times()
