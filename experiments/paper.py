@@ -9,7 +9,9 @@ itself), so matching it would say nothing. Each baseline is therefore matched on
 that communication actually costs: the RMS deviation of the followers' trajectories from
 the run with continuous communication. The static threshold (and the periodic period) is
 chosen by interpolation on a curve over its parameter, refined until the deviation is within
-3 % of the dynamic rule's; the whole curve is kept in the summary and drawn in fig9.
+3 % of the dynamic rule's; when several runs match (the deviation is not monotone in the
+parameter), the one with the fewest messages is taken, the baseline's best case. The whole
+curve is kept in the summary and drawn in fig9.
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ from scenarios.linear import LinearScenario, load_linear
 
 from .metrics import deviation, summarize
 
-STATIC_GRID = np.logspace(-4, 0, 5)
-PERIODIC_GRID = np.logspace(-1, 1, 5)
+STATIC_GRID = np.logspace(-3.5, 0, 4)
+PERIODIC_GRID = np.logspace(-2 / 3, 1, 4)
 MATCH_RTOL = 0.03
 
 
@@ -118,7 +120,10 @@ def _matched(pool, source, seed, grids: dict, first: dict, target: float, refere
             pts[m].append((v, deviation(tr, reference), tr))
     best, curves = {}, []
     for m, (key, _) in grids.items():
-        b = min(pts[m], key=score)
+        # the deviation is not monotone in the parameter: of the runs within MATCH_RTOL of the
+        # target, take the one with the fewest messages (the baseline's best case)
+        near = [p for p in pts[m] if score(p) <= math.log1p(MATCH_RTOL)]
+        b = min(near, key=lambda p: int(p[2].counts.sum())) if near else min(pts[m], key=score)
         best[m] = (b[0], b[2])
         curves += [{"mechanism": m, "x": p[0], key: p[0], "deviation": p[1],
                     "transmissions": int(p[2].counts.sum()),
