@@ -13,7 +13,6 @@ from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
 
 from controllers.hybrid import Trajectory  # noqa: E402
 
-
 MAX_POINTS = 2500  # per line: enough for the figures' width, and 4x faster to draw
 
 
