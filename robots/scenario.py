@@ -25,8 +25,8 @@ from controllers.gains import CouplingGains
 from controllers.graph import Graph
 from controllers.observer import ObserverGains
 from controllers.system import LinearSystem
-from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger, trigger_params
-from scenarios import check_keys, load, number
+from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
+from scenarios import check_keys, load, number, trigger_tables
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
             "push", "drive", "sensors", "observer", "coupling", "trigger", "run", "_source")
@@ -226,17 +226,10 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
     if len(ks) != n:
         raise ConfigError(f"[coupling] k lists {len(ks)} gains for {n} robots")
     trig = data.get("trigger", {})
-    check_keys(trig, (*TRIGGER_NAMES, "mechanism"), "trigger")
+    triggers = trigger_tables(trig, n, extra=("mechanism",))
     mech = mechanism or trig.get("mechanism", "dynamic")
     if mech not in TRIGGER_NAMES:
         raise ConfigError(f"unknown trigger {mech!r}; valid triggers: {', '.join(TRIGGER_NAMES)}")
-    triggers = {}
-    for tname, params in trig.items():
-        if tname == "mechanism":
-            continue
-        check_keys(params, trigger_params(tname), f"trigger.{tname}")
-        make_trigger(tname, n, **params)
-        triggers[tname] = dict(params)
     t_probe = make_trigger(mech, n, **triggers.get(mech, {}))
     if ctrl_dt > t_probe.max_dt():
         raise ConfigError(f"[run] ctrl_dt = {ctrl_dt} s exceeds {t_probe.max_dt():.4g} s, the "

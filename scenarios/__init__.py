@@ -56,6 +56,26 @@ def check_keys(table: dict, allowed, where: str, required=()) -> None:
             raise ConfigError(f"[{where}] is missing the key {key!r}")
 
 
+def trigger_tables(trig: dict, n: int, extra=()) -> dict[str, dict]:
+    """Validate a ``[trigger.NAME]`` table for ``n`` agents; returns ``{name: params}``.
+
+    Every rule's parameters are checked by building the rule once, so a bad value (a
+    negative ``xi``, ``r1 >= 0``, an unknown parameter) is reported before anything runs.
+    ``extra`` lists further keys of ``[trigger]`` that are not rules (e.g. ``mechanism``).
+    """
+    from controllers.triggers import TRIGGER_NAMES, make_trigger, trigger_params
+
+    check_keys(trig, (*TRIGGER_NAMES, *extra), "trigger")
+    out = {}
+    for name, params in trig.items():
+        if name in extra:
+            continue
+        check_keys(params, trigger_params(name), f"trigger.{name}")
+        make_trigger(name, n, **params)
+        out[name] = dict(params)
+    return out
+
+
 def number(table: dict, key: str, where: str, default=None, positive=False, integer=False):
     """Read a number, naming the key and the bad value on error."""
     if key not in table:

@@ -12,9 +12,9 @@ from controllers.graph import Graph
 from controllers.hybrid import SOLVERS, ClosedLoop
 from controllers.observer import ObserverGains
 from controllers.system import LinearSystem
-from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger, trigger_params
+from controllers.triggers import Trigger, make_trigger
 
-from . import check_keys, load, number
+from . import check_keys, load, number, trigger_tables
 
 TOP_KEYS = ("name", "description", "plant", "system", "graph", "observer", "disturbance",
             "coupling", "initial", "trigger", "run", "_source")
@@ -147,13 +147,7 @@ def _parse(data: dict) -> LinearScenario:
                              ("Dhat", 0.0))}
     if initial["high"] < initial["low"]:
         raise ConfigError(f"[initial] high = {initial['high']} < low = {initial['low']}")
-    trig = data.get("trigger", {})
-    check_keys(trig, TRIGGER_NAMES, "trigger")
-    triggers = {}
-    for tname, params in trig.items():
-        check_keys(params, trigger_params(tname), f"trigger.{tname}")
-        make_trigger(tname, n, **params)  # validate now, before anything runs
-        triggers[tname] = dict(params)
+    triggers = trigger_tables(data.get("trigger", {}), n)
     r = data.get("run", {})
     check_keys(r, ("t_end", "dt_out", "method", "rtol", "atol", "seed"), "run")
     method = r.get("method", "Radau")
