@@ -11,6 +11,23 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def _log_lines(t, values, ylabel: str, title: str, path: Path, size) -> Path:
+    """One line per robot of ``values (K, N)`` on a log axis, saved to ``path``."""
+    fig, ax = plt.subplots(figsize=size)
+    for i in range(values.shape[1]):
+        ax.plot(t, values[:, i], color=f"C{i % 10}", lw=1.2, label=f"robot {i}")
+    ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def save_run_figures(arr: dict, instants: list[list[float]], out: Path) -> list[Path]:
     """consensus_error.png, disturbance.png, eta.png, triggers.png; returns the paths."""
     out = Path(out)
@@ -18,20 +35,10 @@ def save_run_figures(arr: dict, instants: list[list[float]], out: Path) -> list[
     n = arr["xhat"].shape[1]
     paths = []
 
-    fig, ax = plt.subplots(figsize=(8, 4))
     e = np.linalg.norm(arr["x_true"] - arr["x0"][:, None, :], axis=-1)
-    for i in range(n):
-        ax.plot(t, e[:, i], color=f"C{i % 10}", lw=1.2, label=f"robot {i}")
-    ax.set_yscale("log")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("|x_i - x_0| [m]")
-    ax.set_title("Consensus error (distance of each robot from its slot on the leader)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, ncol=4)
-    fig.tight_layout()
-    paths.append(out / "consensus_error.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    paths.append(_log_lines(t, e, "|x_i - x_0| [m]",
+                            "Consensus error (distance of each robot from its slot on the leader)",
+                            out / "consensus_error.png", (8, 4)))
 
     rows = min(n, 4)
     fig, axes = plt.subplots(rows, 2, figsize=(11, 2.2 * rows), sharex=True, squeeze=False)
@@ -55,19 +62,8 @@ def save_run_figures(arr: dict, instants: list[list[float]], out: Path) -> list[
 
     st = arr["trigger_state"]
     if st.size:
-        fig, ax = plt.subplots(figsize=(8, 3.5))
-        for i in range(n):
-            ax.plot(t, st[:, i, 0], color=f"C{i % 10}", lw=1.2, label=f"robot {i}")
-        ax.set_yscale("log")
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("eta_i")
-        ax.set_title("Dynamic trigger variables eta_i(t)")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8, ncol=4)
-        fig.tight_layout()
-        paths.append(out / "eta.png")
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
+        paths.append(_log_lines(t, st[:, :, 0], "eta_i", "Dynamic trigger variables eta_i(t)",
+                                out / "eta.png", (8, 3.5)))
 
     fig, ax = plt.subplots(figsize=(8, 0.5 * n + 1.5))
     for i, ev in enumerate(instants):
