@@ -27,7 +27,7 @@ import numpy as np
 
 from controllers.consensus import ConsensusLaw
 from controllers.errors import SimulationDiverged
-from controllers.loop import Leader, SampledLoop
+from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
 from scenarios import json_safe
 
@@ -96,9 +96,7 @@ class Log:
         self.rows.append(row)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        if not self.rows:
-            return {}
-        return {k: np.array([r[k] for r in self.rows]) for k in self.rows[0]}
+        return stack_records(self.rows)
 
 
 def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stopped,
