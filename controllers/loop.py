@@ -105,6 +105,7 @@ class SampledLoop:
         self.network = Network(law.graph, observer.xhat)
         self.t = 0.0
         self.k = 0
+        self._zeros = np.zeros(n)
 
     def step(self) -> dict:
         """One control period; returns what happened at its start (arrays are copies)."""
@@ -112,11 +113,15 @@ class SampledLoop:
         y = self.plant.measure()
         obs, net = self.observer, self.network
         x0 = self.leader(t)
-        eps = obs.xhat - net.held
-        z = disagreement(self.law.graph, net.held, x0)
+        held = net.held
+        eps = obs.xhat - held
+        if self.trigger.uses_disagreement:
+            z = disagreement(self.law.graph, held, x0)
+            z_sq = np.einsum("ij,ij->i", z, z)
+        else:
+            z_sq = self._zeros
         state = self.trigger.state.copy()  # at t, before the check advances it to t + dt
-        fire = self.trigger.check_inplace(
-            t, np.einsum("ij,ij->i", eps, eps), np.einsum("ij,ij->i", z, z), dt)
+        fire = self.trigger.check_inplace(t, np.einsum("ij,ij->i", eps, eps), z_sq, dt)
         net.broadcast_inplace(t, fire, obs.xhat)
         u = self.law(t, net.held, x0, obs.dhat)
         record = {

@@ -112,6 +112,19 @@ class Observer:
         self.xhat = as_matrix("xhat0", xhat0, (n, system.n1)).copy()
         self.dhat = as_matrix("dhat0", dhat0, (n, system.m)).copy()
         self.Dhat = as_matrix("Dhat0", Dhat0, (n, system.m, system.m)).copy()
+        # the three injection gains stacked, so one batched product serves them all
+        self._gains = np.concatenate([gains.G1, gains.G2, gains.P], axis=1)
+        self._T = (system.A.T, system.C.T, system.E1.T, system.E2.T)
+
+    def _rhs(self, x, d, D, y, u):
+        """:func:`observer_rhs` with the gains stacked (the per-step path)."""
+        AT, CT, E1T, E2T = self._T
+        n1, m = self.system.n1, self.system.m
+        g = mat_vec(self._gains, y - x @ CT - d @ E2T)
+        dx = x @ AT + u + d @ E1T + g[:, :n1]
+        dd = mat_vec(D, d) + g[:, n1 : n1 + m]
+        dD = g[:, n1 + m :, None] * d[:, None, :]
+        return dx, dd, dD
 
     @property
     def n(self) -> int:
@@ -124,15 +137,13 @@ class Observer:
     def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> None:
         """Advance all estimates by ``dt`` [s] with ``y (N, n2)`` and ``u (N, n1)`` held."""
         h = dt / substeps
-        s, g = self.system, self.gains
+        rhs = self._rhs
         x, d, D = self.xhat, self.dhat, self.Dhat
         for _ in range(substeps):
-            k1 = observer_rhs(s, g, x, d, D, y, u)
-            k2 = observer_rhs(s, g, x + 0.5 * h * k1[0], d + 0.5 * h * k1[1],
-                              D + 0.5 * h * k1[2], y, u)
-            k3 = observer_rhs(s, g, x + 0.5 * h * k2[0], d + 0.5 * h * k2[1],
-                              D + 0.5 * h * k2[2], y, u)
-            k4 = observer_rhs(s, g, x + h * k3[0], d + h * k3[1], D + h * k3[2], y, u)
+            k1 = rhs(x, d, D, y, u)
+            k2 = rhs(x + 0.5 * h * k1[0], d + 0.5 * h * k1[1], D + 0.5 * h * k1[2], y, u)
+            k3 = rhs(x + 0.5 * h * k2[0], d + 0.5 * h * k2[1], D + 0.5 * h * k2[2], y, u)
+            k4 = rhs(x + h * k3[0], d + h * k3[1], D + h * k3[2], y, u)
             x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
             d = d + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
             D = D + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])

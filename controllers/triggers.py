@@ -71,6 +71,8 @@ class Trigger:
     """
 
     n: int
+    #: whether the margin reads ``z_sq`` (callers may pass zeros otherwise)
+    uses_disagreement = False
     n_state: int = field(init=False, default=0)
     continuous: bool = field(init=False, default=False)
     name: str = field(init=False, default="")
@@ -267,6 +269,7 @@ class RelativeTrigger(Trigger):
 
     sigma: float = 0.05
     offset: float = 1e-4
+    uses_disagreement = True
 
     def __post_init__(self):
         self.name = "relative"
