@@ -24,7 +24,7 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import integrate, optimize
+from scipy import integrate, linalg, optimize
 
 from .consensus import ConsensusLaw
 from .errors import ConfigError, SimulationDiverged
@@ -163,6 +163,11 @@ class _Loop:
         return self.pack(x=lp.x_init, x0=lp.x0_init, d=lp.d_init, xhat=lp.xhat_init,
                          dhat=lp.dhat_init, Dhat=lp.Dhat_init, s=self.trigger.initial_state())
 
+    def xhat_view_all(self, ys: np.ndarray) -> np.ndarray:
+        """(K, N, n1) the estimates in states ``ys (size, K)``."""
+        sl, shape = self.slices["xhat"]
+        return ys[sl].T.reshape((ys.shape[1], *shape))
+
     def view(self, y: np.ndarray, name: str) -> np.ndarray:
         sl, shape = self.slices[name]
         return y[sl].reshape(shape)
@@ -185,7 +190,7 @@ class _Loop:
         comp = 1.0 if lp.compensate else 0.0
 
         def bdiag(stack):
-            return _block_diag(stack)
+            return linalg.block_diag(*stack)
 
         blk("x", "x", np.kron(eye, s.A))
         blk("x", "d", np.kron(eye, s.E1))
@@ -277,7 +282,7 @@ class _Loop:
             J[ix, ixh] += du_dxh
             J[ixh, ixh] += du_dxh
         # dhat_i' += Dhat_i dhat_i  (d/d dhat: Dhat_i; d/d Dhat_i[a, b]: dhat_i[b])
-        J[idh, idh] += _block_diag(Dhat)
+        J[idh, idh] += linalg.block_diag(*Dhat)
         J[self._j_dh_Dh] = np.repeat(dhat, m, axis=0).ravel()
         # Dhat_i' = (P_i ytil_i) dhat_i^T with ytil = C (x - xhat) + E2 (d - dhat)
         P = lp.observer.P
@@ -415,21 +420,6 @@ def _constant(y: np.ndarray):
     return lambda ts: np.repeat(y[:, None], len(ts), axis=1)
 
 
-def _block_diag(stack: np.ndarray) -> np.ndarray:
-    """Block-diagonal matrix of a stack (N, a, b) -> (N a, N b)."""
-    n, a, b = stack.shape
-    out = np.zeros((n * a, n * b))
-    for i in range(n):
-        out[i * a : (i + 1) * a, i * b : (i + 1) * b] = stack[i]
-    return out
-
-
-def _xhat_view_all(self: _Loop, ys: np.ndarray) -> np.ndarray:
-    sl, shape = self.slices["xhat"]
-    return ys[sl].T.reshape((ys.shape[1], *shape))
-
-
-_Loop.xhat_view_all = _xhat_view_all
 
 SOLVERS = {"Radau": integrate.Radau, "DOP853": integrate.DOP853, "RK45": integrate.RK45,
            "BDF": integrate.BDF, "LSODA": integrate.LSODA}
