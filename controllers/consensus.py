@@ -55,7 +55,9 @@ class ConsensusLaw:
         if gains.n != graph.n:
             raise ConfigError(f"{gains.n} coupling gains for {graph.n} followers")
         self.system = system
+        self._E1T = system.E1.T
         self.graph = graph
+        self._terms = None  # what __call__ precomputes from the graph and the gains
         self.gains = gains
         self.compensate = compensate
         if compensation_limit is not None and not compensation_limit > 0:
@@ -64,6 +66,18 @@ class ConsensusLaw:
 
     def cancellation(self, dhat: np.ndarray) -> np.ndarray:
         """(N, n1) the term ``E1 dhat_i`` that the law subtracts (capped if configured)."""
+        c = dhat @ self._E1T
+        lim = self.compensation_limit
+        if lim is not None:
+            # c * min(1, lim / |c|), skipped when no row is over the cap (every factor would
+            # be exactly 1): the same values as cancellation_reference
+            norm = np.sqrt(np.einsum("ij,ij->i", c, c))
+            if (norm > lim).any():
+                c *= np.minimum(1.0, lim / np.maximum(norm, 1e-300))[:, None]
+        return c
+
+    def cancellation_reference(self, dhat: np.ndarray) -> np.ndarray:
+        """:meth:`cancellation` written plainly (the reference)."""
         c = dhat @ self.system.E1.T
         if self.compensation_limit is not None:
             norm = np.linalg.norm(c, axis=1, keepdims=True)
@@ -73,10 +87,39 @@ class ConsensusLaw:
     def __call__(
         self, t: float, held: np.ndarray, x0: np.ndarray, dhat: np.ndarray
     ) -> np.ndarray:
-        """(N, n1) inputs at time ``t`` [s] from ``held (N, n1)``, ``x0 (n1,)``, ``dhat (N, m)``."""
+        """(N, n1) inputs at time ``t`` [s] from ``held (N, n1)``, ``x0 (n1,)``, ``dhat (N, m)``.
+
+        The disagreement is computed as ``-(L + Gamma) held + gamma x0`` (one product with a
+        matrix made once per graph): :func:`disagreement` up to rounding, which
+        :meth:`reference` keeps (tests/test_consensus.py).
+        """
+        terms = self._terms
+        if terms is None or terms[0] is not self.graph or terms[1] is not self.gains:
+            # the graph is frozen (read-only arrays) and constant gains are read-only, so
+            # these hold while the same objects are in use
+            g, k = self.graph, self.gains.constant
+            terms = self._terms = (
+                g, self.gains, g.adjacency - np.diag(g.adjacency.sum(axis=1) + g.pinning),
+                g.pinning[:, None], k is not None, None if k is None or np.all(k == 1.0)
+                else k[:, None])
+        _, _, lap, pin, constant, kcol = terms
+        z = lap @ held
+        z += pin * x0
+        if not constant:
+            z *= self.gains(t)[:, None]
+        elif kcol is not None:
+            z *= kcol
+        if self.compensate:
+            z -= self.cancellation(dhat)
+        return z
+
+    def reference(
+        self, t: float, held: np.ndarray, x0: np.ndarray, dhat: np.ndarray
+    ) -> np.ndarray:
+        """:meth:`__call__` written plainly with :func:`disagreement` (the reference)."""
         u = self.gains(t)[:, None] * disagreement(self.graph, held, x0)
         if self.compensate:
-            u = u - self.cancellation(dhat)
+            u = u - self.cancellation_reference(dhat)
         return u
 
     def input_of(self, i: int, t: float, held: np.ndarray, x0: np.ndarray, dhat_i: np.ndarray):

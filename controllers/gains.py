@@ -110,6 +110,16 @@ class CouplingGains:
                 uniq[key] = (len(uniq), compile_gain(e, f"k[{i}]"))
             self._index[i] = uniq[key][0]
         self._funcs = [f for _, f in sorted(uniq.values(), key=lambda p: p[0])]
+        # all gains constant: the (N,) vector once
+        self._const = (np.array([float(e) for e in self.expressions])
+                       if all(isinstance(e, float) for e in self.expressions) else None)
+        if self._const is not None:
+            self._const.setflags(write=False)
+
+    @property
+    def constant(self) -> np.ndarray | None:
+        """(N,) the gains when every one is a number (read-only), else None."""
+        return self._const
 
     @property
     def n(self) -> int:
@@ -117,6 +127,8 @@ class CouplingGains:
 
     def __call__(self, t: float) -> np.ndarray:
         """(N,) gains at time ``t``."""
+        if self._const is not None:
+            return self._const.copy()
         vals = np.array([f(t) for f in self._funcs])
         return vals[self._index]
 

@@ -113,7 +113,7 @@ class SampledLoop:
         y = self.plant.measure()
         obs, net = self.observer, self.network
         x0 = self.leader(t)
-        held = net.held
+        held = net.held  # a read-only view: it shows the broadcasts below
         eps = obs.xhat - held
         if self.trigger.uses_disagreement:
             z = disagreement(self.law.graph, held, x0)
@@ -123,10 +123,10 @@ class SampledLoop:
         state = self.trigger.state.copy()  # at t, before the check advances it to t + dt
         fire = self.trigger.check_inplace(t, np.einsum("ij,ij->i", eps, eps), z_sq, dt)
         net.broadcast_inplace(t, fire, obs.xhat)
-        u = self.law(t, net.held, x0, obs.dhat)
+        u = self.law(t, held, x0, obs.dhat)
         record = {
             "t": t, "y": y, "xhat": obs.xhat.copy(), "dhat": obs.dhat.copy(),
-            "Dhat": obs.Dhat.copy(), "held": np.array(net.held), "u": u, "x0": x0,
+            "Dhat": obs.Dhat.copy(), "held": held.copy(), "u": u, "x0": x0,
             "fire": fire, "trigger_state": state,
         }
         self.plant.apply(u)
@@ -138,8 +138,7 @@ class SampledLoop:
         record["u_applied"] = u_obs
         obs.step_inplace(y, u_obs, dt, self.observer_substeps)
         self.plant.advance(dt)
-        if not (np.all(np.isfinite(obs.xhat)) and np.all(np.isfinite(obs.dhat))
-                and np.all(np.isfinite(obs.Dhat))):
+        if not obs.all_finite():
             bad = np.flatnonzero(~np.isfinite(obs.xhat).all(1) | ~np.isfinite(obs.dhat).all(1))
             agent = int(bad[0]) if len(bad) else None
             raise SimulationDiverged(

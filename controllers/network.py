@@ -42,13 +42,14 @@ class Network:
 
     def broadcast_inplace(self, t: float, fire: np.ndarray, xhat: np.ndarray) -> None:
         """Agents with ``fire[i]`` publish ``xhat[i]`` at time ``t`` [s]."""
-        fire = np.asarray(fire, dtype=bool)
-        if not fire.any():
+        idx = np.asarray(fire, dtype=bool).reshape(-1).nonzero()[0]
+        if not idx.size:
             return
-        self._held[fire] = xhat[fire]
-        self.counts += fire
-        for i in np.flatnonzero(fire):
-            self.instants[i].append(float(t))
+        self._held[idx] = xhat[idx]
+        self.counts[idx] += 1
+        t = float(t)
+        for i in idx.tolist():
+            self.instants[i].append(t)
 
     def min_inter_event_times(self) -> np.ndarray:
         """(N,) shortest time between two broadcasts of each agent (inf with fewer than two)."""

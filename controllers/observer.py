@@ -96,6 +96,16 @@ class Observer:
     ``y`` and the input ``u`` are held (zero-order hold) and the observer ODE is integrated by
     ``substeps`` classical Runge-Kutta steps. The paper plant's continuous-time simulation
     uses :func:`observer_rhs` directly.
+
+    :meth:`step_inplace` is the fast path: the estimates live in one packed state
+    ``s = [xhat, dhat, vec(Dhat)]``, stored agent-last as ``(n1 + m + m^2, N)``, and the
+    right-hand side is a single product of a precomputed matrix with the features
+    ``[s, y, u, dhat (x) [s, y]]`` (:func:`packed_rhs_matrix`; the observer is affine in them
+    with y and u held), so an RK4 stage costs two numpy calls on preallocated buffers.
+    :meth:`step_reference` is the same RK4 written plainly; both agree to floating-point
+    rounding (tests/test_observer.py). ``xhat``, ``dhat``, ``Dhat`` are (writable) views of
+    the packed state; every step makes a new one, so arrays read before a step keep their
+    values.
     """
 
     def __init__(
@@ -107,17 +117,85 @@ class Observer:
         Dhat0: np.ndarray,
     ):
         n = gains.n
+        n1, m = system.n1, system.m
         self.system = system
         self.gains = gains
-        self.xhat = as_matrix("xhat0", xhat0, (n, system.n1)).copy()
-        self.dhat = as_matrix("dhat0", dhat0, (n, system.m)).copy()
-        self.Dhat = as_matrix("Dhat0", Dhat0, (n, system.m, system.m)).copy()
+        self._n1, self._m = n1, m
+        self._set_state(
+            as_matrix("xhat0", xhat0, (n, n1)),
+            as_matrix("dhat0", dhat0, (n, m)),
+            as_matrix("Dhat0", Dhat0, (n, m, m)),
+        )
         # the three injection gains stacked, so one batched product serves them all
         self._gains = np.concatenate([gains.G1, gains.G2, gains.P], axis=1)
         self._T = (system.A.T, system.C.T, system.E1.T, system.E2.T)
+        M = packed_rhs_matrix(system, gains)  # (K, S) shared or (N, K, S) per agent
+        self._shared = M.ndim == 2
+        self._MT = np.ascontiguousarray(M.T if self._shared else np.swapaxes(M, 1, 2))
+        self._buffers = None
 
+    # -- state -------------------------------------------------------------------------------
+    def __getstate__(self) -> dict:
+        # the buffers and the estimate views are views of each other: rebuilt, not copied
+        return {k: v for k, v in self.__dict__.items()
+                if k not in ("_buffers", "_xhat", "_dhat", "_Dhat")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._buffers = None
+        self._adopt(self._sT)
+
+    def _set_state(self, xhat, dhat, Dhat) -> None:
+        n, n1, m = xhat.shape[0], self._n1, self._m
+        sT = np.empty((n1 + m + m * m, n))
+        sT[:n1], sT[n1 : n1 + m] = np.transpose(xhat), np.transpose(dhat)
+        sT[n1 + m :] = np.reshape(Dhat, (n, m * m)).T
+        self._adopt(sT)
+
+    def _adopt(self, sT: np.ndarray) -> None:
+        n1, m, n = self._n1, self._m, sT.shape[1]
+        self._sT = sT
+        self._xhat, self._dhat = sT[:n1].T, sT[n1 : n1 + m].T
+        self._Dhat = sT[n1 + m :].T.reshape(n, m, m)  # a view: the row axis is contiguous
+
+    @property
+    def xhat(self) -> np.ndarray:
+        """(N, n1) state estimates."""
+        return self._xhat
+
+    @xhat.setter
+    def xhat(self, value) -> None:
+        self._set_state(np.asarray(value, float), self._dhat, self._Dhat)
+
+    @property
+    def dhat(self) -> np.ndarray:
+        """(N, m) disturbance estimates."""
+        return self._dhat
+
+    @dhat.setter
+    def dhat(self, value) -> None:
+        self._set_state(self._xhat, np.asarray(value, float), self._Dhat)
+
+    @property
+    def Dhat(self) -> np.ndarray:
+        """(N, m, m) exosystem estimates."""
+        return self._Dhat
+
+    @Dhat.setter
+    def Dhat(self, value) -> None:
+        self._set_state(self._xhat, self._dhat, np.asarray(value, float))
+
+    def all_finite(self) -> bool:
+        """True while every estimate is finite (one check over the packed state)."""
+        return bool(np.isfinite(self._sT).all())
+
+    @property
+    def n(self) -> int:
+        return self._sT.shape[1]
+
+    # -- dynamics ----------------------------------------------------------------------------
     def _rhs(self, x, d, D, y, u):
-        """:func:`observer_rhs` with the gains stacked (the per-step path)."""
+        """:func:`observer_rhs` with the gains stacked (the reference path)."""
         AT, CT, E1T, E2T = self._T
         n1, m = self.system.n1, self.system.m
         g = mat_vec(self._gains, y - x @ CT - d @ E2T)
@@ -126,16 +204,13 @@ class Observer:
         dD = g[:, n1 + m :, None] * d[:, None, :]
         return dx, dd, dD
 
-    @property
-    def n(self) -> int:
-        return self.xhat.shape[0]
-
     def output_error(self, y: np.ndarray) -> np.ndarray:
         """(N, n2) innovation ``y - yhat``."""
         return y - self.xhat @ self.system.C.T - self.dhat @ self.system.E2.T
 
-    def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> None:
-        """Advance all estimates by ``dt`` [s] with ``y (N, n2)`` and ``u (N, n1)`` held."""
+    def step_reference(self, y: np.ndarray, u: np.ndarray, dt: float,
+                       substeps: int = 1) -> None:
+        """:meth:`step_inplace` written plainly (a new array per operation): the reference."""
         h = dt / substeps
         rhs = self._rhs
         x, d, D = self.xhat, self.dhat, self.Dhat
@@ -147,4 +222,103 @@ class Observer:
             x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
             d = d + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
             D = D + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-        self.xhat, self.dhat, self.Dhat = x, d, D
+        self._set_state(x, d, D)
+
+    def _make_buffers(self) -> dict:
+        n, n1, n2, m = self.n, self._n1, self.system.n2, self._m
+        S = n1 + m + m * m
+        head = S + n2 + n1
+        XT = np.zeros((head + m * (S + n2), n))  # features x agents, see packed_rhs_matrix
+        K4 = np.empty((4, S, n))  # the RK4 stages, each times its step (h/2, h/2, h, h/6)
+        st = np.empty((S, n))
+        b = {
+            "n": n, "XT": XT, "K4": K4, "K4flat": K4.reshape(4, -1),
+            "Xs": XT[:S], "XyT": XT[S : S + n2].T, "XuT": XT[S + n2 : head].T,
+            # the products dhat_j * [s, y]_c, written by one broadcast multiply
+            "Xd": XT[n1 : n1 + m, None, :], "Xsy": XT[None, : S + n2, :],
+            "Xq": XT[head:].reshape(m, S + n2, n),
+            "st": st, "st_flat": st.reshape(1, -1), "scratch": np.empty((S, n)),
+            "h": None, "MTs": None,
+            # RK4: s + h/6 (k1 + 2 k2 + 2 k3 + k4) from the scaled stages (h/2 k1, h/2 k2,
+            # h k3, h/6 k4)
+            "weights": np.array([[1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0]]),
+        }
+        if self._shared:
+            b["lhs"], b["outs"] = XT, list(K4)
+        else:  # one (S, K) @ (K, 1) product per agent
+            b["lhs"], b["outs"] = XT.T[:, :, None], [k.T[:, :, None] for k in K4]
+        return b
+
+    def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> None:
+        """Advance all estimates by ``dt`` [s] with ``y (N, n2)`` and ``u (N, n1)`` held.
+
+        Each RK4 stage is two numpy calls: the products ``dhat_j [s, y]_c`` and one matrix
+        product giving the stage's derivative already multiplied by its step (the matrix is
+        scaled once per step size), so the next stage's state is one addition.
+        """
+        b = self._buffers
+        if b is None or b["n"] != self.n:
+            b = self._buffers = self._make_buffers()
+        h = dt / substeps
+        if b["h"] != h:
+            b["h"] = h
+            b["MTs"] = [self._MT * a for a in (0.5 * h, 0.5 * h, h, h / 6)]
+        Xs, Xd, Xsy, Xq = b["Xs"], b["Xd"], b["Xsy"], b["Xq"]
+        lhs, outs, MTs = b["lhs"], b["outs"], b["MTs"]
+        b["XyT"][...] = y
+        b["XuT"][...] = u
+        k1, k2, k3, _ = b["K4"]
+        s = self._sT
+        for j in range(substeps):
+            np.copyto(Xs, s)
+            for i, k_prev in enumerate((None, k1, k2, k3)):
+                if k_prev is not None:  # the stage's state s + a k_prev, in place
+                    np.add(s, k_prev, out=Xs)
+                np.multiply(Xd, Xsy, out=Xq)  # dhat_j * [s, y]_c
+                np.matmul(MTs[i], lhs, out=outs[i])  # a_i f(stage) = (a_i M)^T features
+            incr = np.matmul(b["weights"], b["K4flat"], out=b["st_flat"])
+            # the last substep writes a fresh array: estimates read before keep their values
+            out = np.empty_like(s) if j == substeps - 1 else b["scratch"]
+            s = np.add(s, incr.reshape(s.shape), out=out)
+        self._adopt(s)
+
+
+def packed_rhs_matrix(system: LinearSystem, gains: ObserverGains) -> np.ndarray:
+    """The observer's right-hand side as one linear map of ``[s, y, u, dhat (x) [s, y]]``.
+
+    ``s = [xhat, dhat, vec(Dhat)]`` (width ``S = n1 + m + m^2``, ``vec`` row-major); the
+    features are ``s``, the held ``y`` and ``u``, then the products ``dhat_j [s, y]_c``
+    ordered by ``(j, c)``. With ``ytilde = y - C xhat - E2 dhat``::
+
+        xhat' = A xhat + u + E1 dhat + G1 ytilde          (linear in the features)
+        dhat' = G2 ytilde + sum_j Dhat_ij dhat_j          (linear + products dhat_j Dhat_ij)
+        Dhat_ij' = (P ytilde)_i dhat_j                    (products with dhat_j only)
+
+    so ``f = features @ M``. Returns ``M`` as ``(K, S)`` when every agent has the same gains,
+    else ``(N, K, S)``.
+    """
+    n1, n2, m = system.n1, system.n2, system.m
+    S = n1 + m + m * m
+    head = S + n2 + n1
+    H = np.hstack([system.C, system.E2])  # (n2, n1 + m): yhat = H [x; d]
+    G = np.concatenate([gains.G1, gains.G2, gains.P], axis=1)  # (N, n1 + 2m, n2)
+    shared = bool(np.all(G == G[:1]))
+    Gs = G[:1] if shared else G
+    out = np.zeros((Gs.shape[0], head + m * (S + n2), S))
+    for a in range(Gs.shape[0]):
+        G1, G2, P = Gs[a, :n1], Gs[a, n1 : n1 + m], Gs[a, n1 + m :]
+        M = out[a]  # rows: features; columns: derivative entries
+        M[: n1 + m, :n1] = (np.hstack([system.A, system.E1]) - G1 @ H).T
+        M[S : S + n2, :n1] = G1.T
+        M[S + n2 : head, :n1] = np.eye(n1)
+        M[: n1 + m, n1 : n1 + m] = (-G2 @ H).T
+        M[S : S + n2, n1 : n1 + m] = G2.T
+        PH = P @ H
+        for j in range(m):
+            base = head + j * (S + n2)  # the features dhat_j * [s, y]
+            for i in range(m):
+                col = n1 + m + i * m + j  # Dhat_ij'
+                M[base + n1 + m + i * m + j, n1 + i] += 1.0  # dhat_i' += Dhat_ij dhat_j
+                M[base : base + n1 + m, col] = -PH[i]
+                M[base + S : base + S + n2, col] = P[i]
+    return out[0] if shared else out

@@ -136,10 +136,13 @@ class Trigger:
             fire = self.margin(t, self.state, eps_sq, z_sq, t - self.last) <= 0.0
             if t <= 0:
                 fire[:] = False
-        for i in np.flatnonzero(fire):
-            self.instants[i].append(float(t))
-        self.last = np.where(fire, t, self.last)
-        self.state = self.step_state(t, dt, self.state, np.where(fire, 0.0, eps_sq))
+        firing = fire.nonzero()[0].tolist()
+        if firing:
+            for i in firing:
+                self.instants[i].append(float(t))
+            self.last = np.where(fire, t, self.last)
+            eps_sq = np.where(fire, 0.0, eps_sq)
+        self.state = self.step_state(t, dt, self.state, eps_sq)
         return fire
 
     def step_state(self, t: float, dt: float, state: np.ndarray, eps_sq: np.ndarray) -> np.ndarray:
@@ -182,6 +185,7 @@ class DynamicTrigger(Trigger):
         if not (math.isfinite(self.alpha) and self.alpha >= 0):
             raise ConfigError(f"alpha must be >= 0, got {self.alpha}")
         self.xi, self.eta0 = xi, eta0
+        self._dt_cache = None
         super().__post_init__()
 
     def initial_state(self) -> np.ndarray:
@@ -199,7 +203,31 @@ class DynamicTrigger(Trigger):
         return self.xi * state[..., 0] - self.r3 * np.exp(-self.alpha * t) - self.r4 * eps_sq
 
     def step_state(self, t, dt, state, eps_sq):
-        """Exact solution of (3.17) over [t, t+dt] with ``eps_sq`` held (zero-order hold)."""
+        """Exact solution of (3.17) over [t, t+dt] with ``eps_sq`` held (zero-order hold).
+
+        The factors that depend only on ``dt`` (and the parameters) are computed once per
+        ``dt``; the result is the same, bit for bit, as :meth:`step_state_reference`.
+        """
+        key = (dt, self.alpha, self.r1, self.r2, id(self.xi))
+        c = self._dt_cache
+        if c is None or c[0] != key:
+            xi, a = self.xi, self.alpha
+            decay = np.exp(-xi * dt)
+            diff = xi - a
+            with np.errstate(divide="ignore", invalid="ignore"):
+                psi0 = np.where(
+                    np.abs(diff) > 1e-12,
+                    (math.exp(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
+                    dt * decay,
+                )
+            c = self._dt_cache = (key, decay, (1.0 - decay) / xi * self.r1, psi0)
+        _, decay, phi_r1, psi0 = c
+        psi = psi0 * math.exp(-self.alpha * t)
+        eta = decay * state[:, 0] + phi_r1 * eps_sq + self.r2 * psi
+        return eta[:, None]
+
+    def step_state_reference(self, t, dt, state, eps_sq):
+        """:meth:`step_state` computed from scratch (the reference)."""
         xi, a = self.xi, self.alpha
         decay = np.exp(-xi * dt)
         phi = (1.0 - decay) / xi

@@ -19,9 +19,10 @@ Physics options: ``sim_dt`` from the config, explicit Euler (MuJoCo's ``implicit
 makes the wheel velocity servos creep against the contact solver: a rolling wheel's rim
 then runs ~2 % slow of its centre while accelerating; Euler shows only the physical creep,
 and robot.xml's motor armature keeps the servo stable, see robots.plant.MAX_SERVO_STEP),
-elliptic friction cones (isotropic sliding on ice). The payload's body comes first so its
-dofs precede the robots': that keeps the constraint solve sparse when every deck carries
-(N = 64: ~2 ms a step instead of ~30 ms).
+elliptic friction cones (isotropic sliding on ice), Newton solver tolerance
+``SOLVER_TOLERANCE``, no island discovery (``DISABLE_ISLANDS``). The payload's body comes
+first so its dofs precede the robots': that keeps the constraint solve sparse when every deck
+carries (N = 64: ~2 ms a step instead of ~30 ms).
 
 Rendering is set up for fast software (Mesa llvmpipe) offscreen rendering: no shadows,
 no multisampling, no reflections, coarse curved geoms (numslices 12); the gradient skybox
@@ -47,6 +48,17 @@ HFIELD_BASE = 0.2
 SPAWN_GAP = 0.002
 #: Name prefix of the payload's elements.
 PAYLOAD_PREFIX = "payload_"
+#: Termination tolerance of MuJoCo's Newton constraint solver (its default is 1e-8). The
+#: carrying team is one constraint island through the payload; with 1e-5 it needs ~20 % fewer
+#: Newton iterations, so a step costs ~9 % less at N = 64 (~6 % at N = 8), while the constraint
+#: forces stay within ~0.7 N of a 1e-12 solve (of up to ~2 kN; 1e-8 itself is within 0.03 N)
+#: and the slip, tracking and push measurements of tests/test_robots.py do not change in their
+#: first four digits. The friction model (elliptic cones, per-wheel friction) is untouched.
+SOLVER_TOLERANCE = 1e-5
+#: MuJoCo's constraint-island discovery is switched off: the payload joins every robot into
+#: one island anyway, so splitting costs time (~3 % of a step at N = 8 and 64) and saves none.
+#: The constraint problem solved is the same.
+DISABLE_ISLANDS = True
 
 
 def robot_prefix(i: int) -> str:
@@ -191,6 +203,9 @@ def build_spec(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjSpe
     spec.option.timestep = cfg.sim_dt
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.tolerance = SOLVER_TOLERANCE
+    if DISABLE_ISLANDS:
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND
     _add_visual_settings(spec, cfg)
 
     # terrain

@@ -213,6 +213,11 @@ class Terrain:
         self.dx = 2 * hx / (self.ncol - 1)
         self.dy = 2 * hy / (self.nrow - 1)
         self._k, self._phase, self._amp = self._modes()
+        self._patch_tests = tuple(
+            (np.asarray(p.center, dtype=float), p.radius**2 if p.radius is not None else None,
+             None if p.radius is not None else np.asarray(p.half_size, dtype=float), p.friction)
+            for p in config.patches
+        )
         gx, gy = np.meshgrid(self.x, self.y)  # (nrow, ncol)
         self.heights = self.analytic_height(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(
             self.nrow, self.ncol
@@ -267,6 +272,22 @@ class Terrain:
             h00 + u * (h11 - h01) + v * (h01 - h00),
         )
 
+    def height_at_point(self, x: float, y: float) -> float:
+        """:meth:`height_at` of one point in plain float arithmetic (the same operations, so
+        the same value; for per-step checks, where numpy's call overhead dominates)."""
+        hx, hy = self.half_size
+        fc = min(max((x + hx) / self.dx, 0.0), self.ncol - 1.0)
+        fr = min(max((y + hy) / self.dy, 0.0), self.nrow - 1.0)
+        c = min(int(fc), self.ncol - 2)
+        r = min(int(fr), self.nrow - 2)
+        u, v = fc - c, fr - r
+        h = self.heights
+        h00, h10 = float(h[r, c]), float(h[r, c + 1])
+        h01, h11 = float(h[r + 1, c]), float(h[r + 1, c + 1])
+        if u >= v:
+            return h00 + u * (h10 - h00) + v * (h11 - h10)
+        return h00 + u * (h11 - h01) + v * (h01 - h00)
+
     def friction_at(self, xy: np.ndarray) -> np.ndarray:
         """Sliding friction coefficient of the ground at each point.
 
@@ -275,6 +296,20 @@ class Terrain:
         Returns:
             (K,) friction coefficients [-].
         """
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        mu = np.full(len(xy), self.config.base_friction)
+        # = Patch.contains for each patch (same arithmetic), with the patch data prepared once
+        for center, r2, half, friction in self._patch_tests:
+            d = xy - center
+            if r2 is not None:
+                inside = np.einsum("ki,ki->k", d, d) <= r2
+            else:
+                inside = (np.abs(d) <= half).all(axis=1)
+            mu[inside] = friction
+        return mu
+
+    def friction_at_reference(self, xy: np.ndarray) -> np.ndarray:
+        """:meth:`friction_at` through :meth:`Patch.contains` (the reference)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         mu = np.full(len(xy), self.config.base_friction)
         for p in self.config.patches:

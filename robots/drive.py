@@ -22,6 +22,7 @@ motion of p is kept, only its speed drops.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,3 +115,37 @@ def wheel_speeds(v: np.ndarray, theta: np.ndarray, p: DriveParams) -> tuple[np.n
     saturated = peak > p.max_wheel_speed
     scale = np.where(saturated, p.max_wheel_speed / np.maximum(peak, 1e-300), 1.0)
     return w * scale[:, None], saturated
+
+
+@functools.lru_cache(maxsize=16)
+def _body_to_wheels(p: DriveParams) -> np.ndarray:
+    """(2, 2): ``[s, l omega] @ it = [w_left, w_right]`` (s forward speed, l omega the
+    controlled point's lateral speed in the body frame)."""
+    r, b, l = p.wheel_radius, p.half_track, p.l
+    out = np.array([[1.0 / r, 1.0 / r], [-b / (l * r), b / (l * r)]])
+    out.setflags(write=False)
+    return out
+
+
+def wheel_speeds_fast(v, theta, p: DriveParams, out: np.ndarray | None = None):
+    """:func:`wheel_speeds` in a handful of numpy calls, also returning the unsaturated peak.
+
+    The body-frame velocity ``(s, l omega) = (v . h, v . h_perp)`` is one complex product
+    ``(vx + i vy) exp(-i theta)``, and the wheel speeds one (2, 2) matrix product; the same
+    quantities as :func:`wheel_speeds` up to rounding (tests/test_robots.py).
+
+    Args:
+        v: (N, 2) commanded velocity [m/s]; theta: (N,) headings [rad].
+        out: optional (N, 2) array for the wheel speeds (e.g. a view of MuJoCo's ``ctrl``).
+    Returns:
+        (w (N, 2) saturated wheel speeds [rad/s], peak (N,) largest unsaturated wheel speed
+        magnitude [rad/s], saturated (N,) bool).
+    """
+    v = np.ascontiguousarray(v, dtype=float).reshape(-1, 2)
+    body = v.view(np.complex128)[:, 0] * np.exp(-1j * np.asarray(theta, dtype=float))
+    w = np.matmul(body.view(np.float64).reshape(-1, 2), _body_to_wheels(p), out=out)
+    peak = np.abs(w).max(axis=1)
+    saturated = peak > p.max_wheel_speed
+    if saturated.any():
+        w *= np.where(saturated, p.max_wheel_speed / np.maximum(peak, 1e-300), 1.0)[:, None]
+    return w, peak, saturated

@@ -40,12 +40,7 @@ from models import SceneConfig, build_model, make_terrain, robot_geometry, robot
 from models.scene import PAYLOAD_PREFIX
 
 from .disturbances import Disturbances, PushConfig
-from .drive import (
-    DriveParams,
-    point_velocity_to_unicycle,
-    unicycle_to_wheels,
-    wheel_speeds,
-)
+from .drive import DriveParams, wheel_speeds_fast
 from .sensors import SensorNoise, Sensors
 
 #: RGBA of a deck whose robot broadcast this step (see RobotPlant.set_flash).
@@ -167,7 +162,10 @@ class RobotPlant:
         self.n_agents = n
         self.sim_dt = sc.sim_dt
         self.ctrl_dt = cfg.ctrl_dt
+        self._ctrl_steps = steps_per(cfg.ctrl_dt, sc.sim_dt, "ctrl_dt")
         self.A = np.array(cfg.A, dtype=float)
+        self.A.setflags(write=False)  # A x is cached as x @ _AT
+        self._AT = self.A.T
         eye, zero = np.eye(2), np.zeros((2, 2))
         self.C = np.vstack([eye, self.A])
         self.E1 = np.hstack([eye, zero])
@@ -179,6 +177,7 @@ class RobotPlant:
         self.terrain = make_terrain(sc)
         self.model = build_model(sc, self.terrain)
         self.data = mujoco.MjData(self.model)
+        self._ctrl = self.data.ctrl  # a view of MuJoCo's buffer (fixed for the data's life)
         self._index(n)
         self._apply_drive_overrides(cfg.drive)
         self.sensors = Sensors(self._qadr, self._dadr, cfg.noise, cfg.seed)
@@ -211,6 +210,11 @@ class RobotPlant:
         self._wheel_body = np.stack([ids("body", "wheel_left"), ids("body", "wheel_right")], 1)
         self._act = np.stack([ids("actuator", "wheel_left"), ids("actuator", "wheel_right")], 1)
         self._act_flat = self._act.ravel()
+        # the wheel commands as an (N, 2) view of data.ctrl when the actuators are in order
+        a0 = int(self._act_flat[0])
+        self._wheel_ctrl = (
+            self.data.ctrl[a0 : a0 + 2 * n].reshape(n, 2)
+            if np.array_equal(self._act_flat, np.arange(a0, a0 + 2 * n)) else None)
         self._deck = ids("geom", "deck")
         self._flash_geoms = np.stack([self._deck, ids("geom", "chassis")], 1)  # (N, 2)
         self._payload_body = m.body(PAYLOAD_PREFIX + "plank").id
@@ -249,10 +253,10 @@ class RobotPlant:
         """Return to the settled state of t = 0 (same as a fresh plant of the same config)."""
         mujoco.mj_copyData(self.data, self.model, self._snapshot)
         self.model.geom_rgba[self._flash_geoms] = self._flash_rgba
-        self._u[:] = 0.0
+        self._u = np.zeros((self.n_agents, 2))
         self._v_cmd[:] = 0.0
         self._saturated[:] = False
-        self._d_true[:] = 0.0
+        self._d_true = np.zeros((self.n_agents, 2))
         self._meas = None
         self._step = 0
         self.sensors = Sensors(self._qadr, self._dadr, self.config.noise, self.config.seed)
@@ -280,7 +284,10 @@ class RobotPlant:
             (N, 4): x_i = p_i - c_i - g [m] and v_i - u_i [m/s] (u_i the last input applied).
         """
         _, p, v, _ = self._measurement()
-        return np.hstack([p - self._offset, v - self._u])
+        y = np.empty((self.n_agents, 4))
+        np.subtract(p, self._offset, out=y[:, :2])
+        np.subtract(v, self._u, out=y[:, 2:])
+        return y
 
     def apply(self, u: np.ndarray) -> None:
         """Set the paper input u (N, 2) [m/s]: the robots command v_cmd = A x_meas + u.
@@ -292,23 +299,24 @@ class RobotPlant:
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n_agents, 2):
             raise ValueError(f"u must have shape ({self.n_agents}, 2), got {u.shape}")
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
             raise ValueError(f"u is not finite for robots {bad.tolist()}")
         _, p, _, th = self._measurement()
-        x_meas = p - self._offset
-        self._v_cmd = x_meas @ self.A.T + u
-        w, self._saturated = wheel_speeds(self._v_cmd, th, self.drive)
-        self.data.ctrl[self._act_flat] = w.ravel()
+        ax = (p - self._offset) @ self._AT  # A x_meas
+        self._v_cmd = ax + u
+        w, peak, self._saturated = wheel_speeds_fast(self._v_cmd, th, self.drive,
+                                                     out=self._wheel_ctrl)
+        if self._wheel_ctrl is None:
+            self._ctrl[self._act_flat] = w.ravel()
         # saturation scales a robot's command keeping its direction: what is realised is
         # scale * v_cmd, i.e. the input actually applied is scale * v_cmd - A x_meas
-        scale = np.ones(self.n_agents)
         if self._saturated.any():
-            fwd, yaw = point_velocity_to_unicycle(self._v_cmd, th, self.drive.l)
-            peak = np.abs(unicycle_to_wheels(fwd, yaw, self.drive)).max(axis=1)
             scale = np.where(self._saturated, np.abs(w).max(axis=1) / np.maximum(peak, 1e-300),
                              1.0)
-        self._u = scale[:, None] * self._v_cmd - x_meas @ self.A.T
+            self._u = scale[:, None] * self._v_cmd - ax
+        else:
+            self._u = self._v_cmd - ax
 
     def applied_input(self) -> np.ndarray:
         """(N, 2) the paper input the wheels realise after saturation [m/s].
@@ -330,16 +338,18 @@ class RobotPlant:
         Raises:
             ValueError: dt is not a positive integer multiple of sim_dt.
         """
-        k = steps_per(self.ctrl_dt if dt is None else dt, self.sim_dt)
-        dt = k * self.sim_dt
+        if dt is None or dt == self.ctrl_dt:
+            k = self._ctrl_steps
+        else:
+            k = steps_per(dt, self.sim_dt)
         d = self.data
         self.disturbances.write(d, self.time)
         p0 = self.sensors.true_position(d)
         mujoco.mj_step(self.model, d, nstep=k)
         self._step += k
-        p1 = self.sensors.true_position(d)
-        x_mid = 0.5 * (p0 + p1) - self._offset
-        self._d_true = (p1 - p0) / dt - (x_mid @ self.A.T + self._u)
+        # the ground truth is computed when asked for (u is replaced, never changed in place)
+        self._d_true = None
+        self._d_true_from = (p0, self.sensors.true_position(d), self._u, k * self.sim_dt)
 
     def ground_truth_disturbance(self) -> np.ndarray:
         """The disturbance actually felt over the last advance(): p' - (A x + u).
@@ -351,6 +361,10 @@ class RobotPlant:
         Returns:
             (N, 2) [m/s]; zeros before the first advance().
         """
+        if self._d_true is None:
+            p0, p1, u, dt = self._d_true_from
+            x_mid = 0.5 * (p0 + p1) - self._offset
+            self._d_true = (p1 - p0) / dt - (x_mid @ self._AT + u)
         return self._d_true.copy()
 
     # -- ground truth and diagnostics --------------------------------------------------------
@@ -435,7 +449,7 @@ class RobotPlant:
         """None while healthy, else a message: non-finite state, a robot tipped over, or the
         payload on the ground (touching the terrain, or its centre below the wheel axles)."""
         d = self.data
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             return f"non-finite simulation state at t={self.time:.3f} s"
         up_z = d.xmat[self._chassis, 8]
         bad = np.flatnonzero(up_z < TIPPED_UP_Z)
@@ -451,7 +465,7 @@ class RobotPlant:
             if np.any(((g1 == pg) & (g2 == tg)) | ((g1 == tg) & (g2 == pg))):
                 return f"payload touches the ground at t={self.time:.3f} s"
         pxy = d.qpos[self._payload_qadr : self._payload_qadr + 3]
-        ground = float(self.terrain.height_at(pxy[None, :2])[0])
+        ground = self.terrain.height_at_point(float(pxy[0]), float(pxy[1]))
         geo = robot_geometry()
         if pxy[2] - ground < geo.ride_height:
             return (

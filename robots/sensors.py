@@ -55,6 +55,14 @@ def quat_yaw(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
 
 
+def _yaw(pq: np.ndarray) -> np.ndarray:
+    """:func:`quat_yaw` from rows ``(px, py, x, w, y, z, y, z)``, bit for bit: one product
+    gives ``(x y, w z, y y, z z)`` and one pairwise sum ``(x y + w z, y y + z z)``."""
+    n = len(pq)
+    two = 2 * np.add.reduce((pq[:, 2:6] * pq[:, 4:8]).reshape(n, 2, 2), axis=2)
+    return np.arctan2(two[:, 0], 1 - two[:, 1])
+
+
 class Sensors:
     """Reads the robots' own sensors from a MuJoCo ``data``.
 
@@ -72,6 +80,9 @@ class Sensors:
         self._ip = qa[:, None] + np.arange(2)  # (N, 2) x, y
         self._iq = qa[:, None] + np.arange(3, 7)  # (N, 4) quaternion
         self._iv = va[:, None] + np.arange(2)  # (N, 2) linear vx, vy
+        # position and quaternion (w, x, y, z) in one read, as (px, py, x, w, y, z, y, z):
+        # the yaw's two arguments are then sums of the products (x, w, y, z) * (y, z, y, z)
+        self._ipq = qa[:, None] + np.array([0, 1, 4, 3, 5, 6, 5, 6])
         self.noise = noise
         self._rng = np.random.default_rng([int(seed), 0x5E45])
 
@@ -84,8 +95,9 @@ class Sensors:
         return data.qvel[self._iv]
 
     def true_heading(self, data) -> np.ndarray:
-        """(N,) exact headings [rad]."""
-        return quat_yaw(data.qpos[self._iq])
+        """(N,) exact headings [rad]: :func:`quat_yaw` of the free joints' quaternions, in
+        fewer numpy calls (the same arithmetic, bit for bit; tests/test_robots.py)."""
+        return _yaw(data.qpos[self._ipq])
 
     def measure(self, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noisy measurement of every robot.
@@ -93,7 +105,8 @@ class Sensors:
         Returns:
             (p (N, 2) [m], v (N, 2) [m/s], theta (N,) [rad]).
         """
-        p, v, th = self.true_position(data), self.true_velocity(data), self.true_heading(data)
+        pq = data.qpos[self._ipq]
+        p, v, th = pq[:, :2], self.true_velocity(data), _yaw(pq)
         if self.noise.any:
             nz = self.noise
             g = self._rng.standard_normal((self.n, 5))

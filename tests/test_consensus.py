@@ -187,3 +187,26 @@ def test_compensation_limit_vectorised_equals_loop_and_caps(seed):
     np.testing.assert_allclose(norms, np.minimum(raw, 0.5), rtol=1e-10, atol=1e-14)
     with pytest.raises(ConfigError, match="compensation_limit must be > 0 or None, got 0"):
         ConsensusLaw(system, graph, gains, compensation_limit=0)
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.7, "1 + sin(t)/4"])
+@pytest.mark.parametrize("limit", [None, 0.5])
+def test_fast_law_matches_the_plain_reference_and_loop(gain, limit):
+    """__call__ (-(L + Gamma) held + gamma x0, constant gains once) against reference()
+    (disagreement() as written) and input_of (a loop over agents): round-off only."""
+    rng, graph, system, _ = _random_setup(5)
+    gains = CouplingGains([gain] * graph.n)
+    for compensate in (True, False):
+        law = ConsensusLaw(system, graph, gains, compensate=compensate,
+                           compensation_limit=limit)
+        n, n1, m = graph.n, system.n1, system.m
+        for t in (0.0, 1.3, 7.0):
+            held, x0 = rng.normal(size=(n, n1)), rng.normal(size=n1)
+            dhat = rng.normal(size=(n, m)) * rng.choice([0.01, 10.0], n)[:, None]
+            u = law(t, held, x0, dhat)
+            np.testing.assert_allclose(u, law.reference(t, held, x0, dhat), rtol=0,
+                                       atol=1e-12)
+            ref = np.array([law.input_of(i, t, held, x0, dhat[i]) for i in range(n)])
+            np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(law.cancellation(dhat),
+                                          law.cancellation_reference(dhat))

@@ -117,3 +117,29 @@ def test_leader_is_exact(paper):
     leader = Leader(paper.system.A, [1.5])
     for t in (0.0, 0.1, 0.7):
         assert leader(t)[0] == pytest.approx(1.5 * np.exp(-12.0 * t), rel=1e-13)
+
+
+@pytest.mark.parametrize("mechanism", ["dynamic", "static"])
+def test_fast_paths_agree_with_their_plain_references_in_the_loop(paper, mechanism):
+    """The sampled loop with the fast observer, law and trigger against the same loop on
+    Observer.step_reference, ConsensusLaw.reference and DynamicTrigger.step_state_reference:
+    the same events, and trajectories equal to round-off (measured <= 3e-15 relative)."""
+    def make():
+        trig = (paper.trigger("static", threshold=0.01) if mechanism == "static"
+                else paper.trigger("dynamic"))
+        return _make(paper, trig, 1e-3)
+
+    fast, plain = make(), make()
+    plain.observer.step_inplace = plain.observer.step_reference
+    plain.law = plain.law.reference
+    if mechanism == "dynamic":
+        plain.trigger.step_state = plain.trigger.step_state_reference
+    a, b = _run(fast, 1.0), _run(plain, 1.0)
+    np.testing.assert_array_equal(a["fire"], b["fire"])
+    if mechanism == "static":
+        assert a["fire"].sum() >= 10  # it does broadcast (measured 20)
+    for key in ("xhat", "dhat", "Dhat", "u", "x", "trigger_state"):
+        if b[key].size:  # (the static rule has no state)
+            scale = np.abs(b[key]).max()
+            np.testing.assert_allclose(a[key], b[key], rtol=0, atol=1e-12 * scale,
+                                       err_msg=key)

@@ -213,3 +213,15 @@ def test_build_spec_is_editable_before_compile():
     spec = build_spec(SceneConfig(n_robots=2))
     spec.option.timestep = 0.001
     assert spec.compile().opt.timestep == pytest.approx(0.001)
+
+
+def test_height_at_point_is_height_at_in_floats():
+    """The scalar path (status checks) gives the vectorised heights bit for bit, also
+    outside the grid (clamped)."""
+    from models.terrain import Terrain
+
+    terrain = Terrain(TerrainConfig(amplitude=0.08), seed=3, half_size=(5.0, 3.0))
+    rng = np.random.default_rng(0)
+    xy = np.column_stack([rng.uniform(-6, 6, 3000), rng.uniform(-4, 4, 3000)])
+    np.testing.assert_array_equal(
+        [terrain.height_at_point(x, y) for x, y in xy], terrain.height_at(xy))

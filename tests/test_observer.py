@@ -225,3 +225,91 @@ def test_observer_initial_state_shape_errors():
         Observer(system, gains, np.zeros((4, 3)), np.zeros((4, 2)), np.zeros((4, 2, 2)))
     with pytest.raises(ConfigError, match=r"Dhat0 must have shape \(4, 2, 2\), got shape \(4, 2\)"):
         Observer(system, gains, np.zeros((4, 2)), np.zeros((4, 2)), np.zeros((4, 2)))
+
+
+# -- the fast per-step path against the plain one -------------------------------------------
+def _transport_observer(n=8, seed=0):
+    """The robots' observer (shared gains), as robots.scenario builds it."""
+    from robots.scenario import design_observer, nominal_exosystem, paper_matrices
+
+    system = paper_matrices(-0.2 * np.eye(2))
+    D0 = nominal_exosystem(0.5)
+    gains = design_observer(system, D0, [-4.0, -5.0, -6.0, -7.0, -8.0, -9.0], n, 0.3)
+    rng = np.random.default_rng(seed)
+    obs = Observer(system, gains, rng.normal(size=(n, 2)), rng.normal(size=(n, 4)) * 0.1,
+                   np.broadcast_to(D0, (n, 4, 4)) + rng.normal(size=(n, 4, 4)) * 0.01)
+    return system, gains, obs, rng
+
+
+def _twin(obs):
+    return Observer(obs.system, obs.gains, obs.xhat, obs.dhat, obs.Dhat)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 3])
+@pytest.mark.parametrize("shared", [True, False])
+def test_fast_step_matches_reference_over_hundreds_of_steps(substeps, shared):
+    """step_inplace (packed, one matrix product per stage) against step_reference (the plain
+    vectorised RK4), a few hundred steps with random held y and u: the same integrator, so
+    the difference is round-off (measured <= 2e-15 relative, shared gains; 5e-16 per agent)."""
+    if shared:
+        system, gains, fast, rng = _transport_observer()
+        steps, dt, scale = 300, 0.02, 0.3
+    else:
+        system, gains, fast, rng = _random_observer(7)
+        steps, dt, scale = 40, 0.01, 0.3  # a random system: short, it need not be stable
+    assert fast._shared is shared
+    ref = _twin(fast)
+    for _ in range(steps):
+        y = rng.normal(size=(fast.n, system.n2)) * scale
+        u = rng.normal(size=(fast.n, system.n1)) * scale
+        fast.step_inplace(y, u, dt, substeps)
+        ref.step_reference(y, u, dt, substeps)
+    for a, b in ((fast.xhat, ref.xhat), (fast.dhat, ref.dhat), (fast.Dhat, ref.Dhat)):
+        assert np.all(np.isfinite(b))
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.abs(b).max()))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_packed_rhs_matrix_is_the_observer_rhs(seed):
+    """[s, y, u, dhat (x) [s, y]] @ M reproduces observer_rhs term by term."""
+    from controllers.observer import packed_rhs_matrix
+
+    for system, gains, obs, rng in (_random_observer(seed), _transport_observer(5, seed)):
+        n, n1, n2, m = obs.n, system.n1, system.n2, system.m
+        M = packed_rhs_matrix(system, gains)
+        y, u = rng.normal(size=(n, n2)), rng.normal(size=(n, n1))
+        x, d, D = obs.xhat, obs.dhat, obs.Dhat
+        s = np.hstack([x, d, D.reshape(n, m * m)])
+        sy = np.hstack([s, y])
+        feats = np.hstack([s, y, u, (d[:, :, None] * sy[:, None, :]).reshape(n, -1)])
+        f = feats @ M if M.ndim == 2 else np.einsum("nk,nks->ns", feats, M)
+        dx, dd, dD = observer_rhs(system, gains, x, d, D, y, u)
+        np.testing.assert_allclose(f, np.hstack([dx, dd, dD.reshape(n, -1)]), rtol=0,
+                                   atol=1e-12)
+
+
+def test_estimates_are_views_that_a_step_replaces():
+    """Arrays read before a step keep their values; the views are writable; setters copy."""
+    system, gains, obs, rng = _transport_observer(3)
+    x_before, D_before = obs.xhat, obs.Dhat
+    kept = x_before.copy(), D_before.copy()
+    obs.step_inplace(rng.normal(size=(3, 4)), rng.normal(size=(3, 2)), 0.02, 2)
+    np.testing.assert_array_equal(x_before, kept[0])
+    np.testing.assert_array_equal(D_before, kept[1])
+    assert not np.array_equal(obs.xhat, kept[0])
+    obs.xhat[1] += 0.5  # in place, as the tests of the consensus law do
+    ref = _twin(obs)
+    assert ref.xhat[1, 0] == obs.xhat[1, 0]
+    obs.dhat = np.zeros((3, 4))
+    assert np.all(obs.dhat == 0.0) and obs.Dhat.shape == (3, 4, 4)
+    assert obs.all_finite()
+    # a copy (pickle, deepcopy) rebuilds its buffers and steps exactly like the original
+    import copy
+
+    twin = copy.deepcopy(obs)
+    y, u = rng.normal(size=(3, 4)), rng.normal(size=(3, 2))
+    twin.step_inplace(y, u, 0.02, 2)
+    obs.step_inplace(y, u, 0.02, 2)
+    np.testing.assert_array_equal(twin.Dhat, obs.Dhat)
+    obs.Dhat[2, 1, 1] = np.nan
+    assert not obs.all_finite()

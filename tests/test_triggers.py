@@ -348,3 +348,18 @@ def test_proposition2_continuous_eta_stays_positive(seed, r4, eta0):
                   dt_out=1e-2)
     assert np.all(np.isfinite(tr.trigger_state))
     assert tr.trigger_state.min() > 0
+
+
+def test_dynamic_step_state_with_cached_factors_is_bitwise_the_reference():
+    """step_state keeps the dt-only factors between calls; the result is the plain formula's
+    bit for bit, also when dt changes and for xi == alpha (the psi limit)."""
+    rng = np.random.default_rng(3)
+    for xi in (2.0, [0.5, 1.0, 3.0, 0.05]):
+        tr = make_trigger("dynamic", 4, xi=xi, r1=-1.0, r2=0.003, r3=-0.0025, r4=1.0,
+                          alpha=0.05, eta0=0.001)
+        for dt in (0.02, 0.02, 0.01, 0.02, 1e-3):
+            for t in rng.uniform(0, 20, 3):
+                state = rng.uniform(1e-4, 1e-2, (4, 1))
+                eps = rng.uniform(0, 1e-3, 4)
+                np.testing.assert_array_equal(tr.step_state(t, dt, state, eps),
+                                              tr.step_state_reference(t, dt, state, eps))
