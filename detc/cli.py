@@ -64,6 +64,14 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_claims(args) -> int:
+    from experiments.claims import run_claims
+
+    run_claims(args.scenario, seeds=args.seeds, periods=args.periods, seconds=args.seconds,
+               tolerance=args.tolerance, workers=args.workers, out=args.out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="detc", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -83,6 +91,19 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("what", choices=["paper", "transport", "sweep"])
     q.add_argument("--seconds", type=float, default=None, help="simulated horizon")
     q.set_defaults(func=_cmd_bench)
+
+    q = sub.add_parser("claims", help="the transport demo's claims across seeds: "
+                       "compensation on/off, dynamic against periodic at comparable error")
+    q.add_argument("scenario", nargs="?", default="transport")
+    q.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    q.add_argument("--periods", type=float, nargs="+", default=[0.1, 0.15, 0.2, 0.25, 0.3, 0.4],
+                   help="periodic rule's periods to try [s]")
+    q.add_argument("--seconds", type=float, default=None, help="simulated time per run")
+    q.add_argument("--tolerance", type=float, default=1.1,
+                   help="comparable error: periodic error <= tolerance x dynamic error")
+    q.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    q.add_argument("--out", default="out/claims", help="output folder (default out/claims)")
+    q.set_defaults(func=_cmd_claims)
 
     try:
         from robots.cli import add_commands

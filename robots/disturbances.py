@@ -39,14 +39,14 @@ class PushConfig:
     Attributes:
         amplitude: a_i [N], >= 0 (0 disables the pushes).
         frequency: w_i [rad/s], >= 0.
-        phase: phi_i [rad]; None -> 2 pi i / N (robots pushed out of step).
+        phase: phi_i [rad]; None or "spread" -> 2 pi i / N (robots pushed out of step).
         direction: psi_i, direction of the force in the world x-y plane [rad];
             None -> pi/2 (sideways to a team driving along x).
     """
 
     amplitude: float | tuple[float, ...] = 0.0
     frequency: float | tuple[float, ...] = 1.0
-    phase: float | tuple[float, ...] | None = None
+    phase: float | tuple[float, ...] | str | None = None
     direction: float | tuple[float, ...] | None = None
 
     def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -57,7 +57,10 @@ class PushConfig:
             raise ValueError(f"PushConfig.amplitude must be >= 0 N, got {self.amplitude!r}")
         if np.any(w < 0):
             raise ValueError(f"PushConfig.frequency must be >= 0 rad/s, got {self.frequency!r}")
-        phi = 2 * np.pi * np.arange(n) / n if self.phase is None else self.phase
+        if isinstance(self.phase, str) and self.phase != "spread":
+            raise ValueError(f"PushConfig.phase must be numbers [rad] or \"spread\" "
+                             f"(2 pi i / N), got {self.phase!r}")
+        phi = 2 * np.pi * np.arange(n) / n if self.phase in (None, "spread") else self.phase
         psi = np.pi / 2 if self.direction is None else self.direction
         return (
             a,
@@ -102,6 +105,11 @@ class Disturbances:
         self.terrain = terrain
         self.amplitude, self.frequency, self.phase, self.direction = push.arrays(self.n)
         self._push_on = bool(np.any(self.amplitude > 0))
+        # the per-step path: the push directions' unit vectors once (direction is fixed,
+        # so it is made read-only) and a reusable (N, 3) force buffer with z = 0
+        self.direction.setflags(write=False)
+        self._dir_xy = np.stack([np.cos(self.direction), np.sin(self.direction)], 1)
+        self._force = np.zeros((self.n, 3))
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
                  t: float = 0.0) -> None:
@@ -137,7 +145,11 @@ class Disturbances:
         after ``mj_step``: < 2 mm at 1 m/s, irrelevant for a friction map).
         """
         if self._push_on:
-            data.xfrc_applied[self.chassis_body, :3] = self.force_at(t)
+            # = force_at(t), fewer numpy calls, same bits (tests/test_robots.py)
+            f = self._force
+            mag = self.amplitude * np.sin(self.frequency * t + self.phase)
+            np.multiply(mag[:, None], self._dir_xy, out=f[:, :2])
+            data.xfrc_applied[self.chassis_body, :3] = f
         self.write_friction(data)
 
     def write_friction(self, data) -> None:

@@ -3,6 +3,11 @@
 A scenario is a TOML table. :func:`load` finds a built-in preset by name or reads a file by
 path; :func:`check_keys` rejects unknown keys with the list of valid ones, so a typo never
 silently falls back to a default.
+
+A scenario may start from another one: ``extends = "transport"`` (a built-in name, or a path
+relative to the file) loads that scenario first and then applies this file on top of it:
+tables merge key by key, every other value (numbers, strings, arrays, arrays of tables such
+as ``[[patches]]``) replaces the base's. So a variant file lists only what it changes.
 """
 
 from __future__ import annotations
@@ -20,8 +25,20 @@ def builtin_names() -> list[str]:
     return sorted(p.stem for p in HERE.glob("*.toml"))
 
 
-def load(name_or_path: str | Path) -> dict:
-    """Read a scenario: a built-in name (``paper``, ``transport``, ...) or a TOML file path."""
+def merged(base: dict, over: dict) -> dict:
+    """``over`` applied on top of ``base`` (tables merge recursively; the rest replaces)."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = merged(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) \
+            else v
+    return out
+
+
+def load(name_or_path: str | Path, _chain: tuple = ()) -> dict:
+    """Read a scenario: a built-in name (``paper``, ``transport``, ...) or a TOML file path.
+
+    Follows ``extends`` (see the module docstring); a cycle of ``extends`` is an error.
+    """
     text = str(name_or_path)
     path = Path(text)
     if not path.suffix and (HERE / f"{text}.toml").exists():
@@ -36,7 +53,19 @@ def load(name_or_path: str | Path) -> dict:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    data.setdefault("name", path.stem)
+    data["name"] = data.get("name", path.stem)
+    if "extends" in data:
+        parent = data.pop("extends")
+        if not isinstance(parent, str):
+            raise ConfigError(f"{path}: extends must be a scenario name or path, got {parent!r}")
+        key = path.resolve()
+        if key in _chain:
+            raise ConfigError(f"{path}: extends forms a cycle: "
+                              + " -> ".join(str(p) for p in (*_chain, key)))
+        rel = path.parent / parent
+        base = load(rel if Path(parent).suffix and rel.exists() else parent, (*_chain, key))
+        base.pop("description", None)  # a variant describes itself or says nothing
+        data = merged(base, data)
     data["_source"] = str(path)
     return data
 

@@ -214,6 +214,7 @@ def test_ground_truth_disturbance_sees_a_sideways_push_on_ice():
         (lambda: PlantConfig(A=((1.0, 2.0),)), "A must be a finite 2 x 2 matrix"),
         (lambda: PlantConfig(push=PushConfig(amplitude=-1.0)), "amplitude must be >= 0"),
         (lambda: PlantConfig(push=PushConfig(amplitude=(1.0, 2.0))), r"shape \(4,\)"),
+        (lambda: PlantConfig(push=PushConfig(phase="random")), 'numbers \\[rad\\] or "spread"'),
         (lambda: DriveConfig(kv=-2.0), "kv must be > 0"),
         (lambda: PlantConfig(drive=DriveConfig(kv=50.0)), "too stiff"),
         (lambda: PlantConfig(noise=SensorNoise(pos_std=-1)), "pos_std must be >= 0"),
@@ -316,3 +317,53 @@ def test_one_second_video_is_a_valid_mp4(tmp_path):
     assert frames.shape == (fps, 480, 640, 3)
     assert frames.std() > 10  # not blank
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 1.0  # frames differ
+
+
+# -- fast per-step paths against their plain references --------------------------------------
+@settings(max_examples=300, deadline=None)
+@given(
+    vx=st.floats(-2.0, 2.0), vy=st.floats(-2.0, 2.0), theta=st.floats(-7.0, 7.0),
+)
+def test_fast_wheel_speeds_match_the_plain_composition(vx, vy, theta):
+    from robots.drive import point_velocity_to_unicycle, unicycle_to_wheels, wheel_speeds_fast
+
+    v, th = np.array([[vx, vy], [0.3, -0.1]]), np.array([theta, 0.2])
+    w_ref, sat_ref = wheel_speeds(v, th, DRIVE)
+    w, peak, sat = wheel_speeds_fast(v, th, DRIVE)
+    # a complex rotation and a 2 x 2 product instead of the unicycle steps: round-off only
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-13 * DRIVE.max_wheel_speed)
+    unsat = unicycle_to_wheels(*point_velocity_to_unicycle(v, th, DRIVE.l), DRIVE)
+    np.testing.assert_allclose(peak, np.abs(unsat).max(axis=1), rtol=1e-13, atol=1e-13)
+    near = np.abs(peak - DRIVE.max_wheel_speed) < 1e-9  # at the limit the flags may differ
+    np.testing.assert_array_equal(sat[~near], sat_ref[~near])
+
+
+def test_plant_heading_force_and_friction_paths_match_their_references():
+    """The plant's per-step reads and writes against the plain formulas they replace."""
+    from robots.sensors import quat_yaw
+
+    plant = RobotPlant(PlantConfig(
+        scene=SceneConfig(n_robots=5, terrain=TerrainConfig(patches=(
+            Patch.ice((0.0, 0.0), radius=0.9), Patch.mud((-2.3, 0.2), half_size=(0.4, 0.6))))),
+        push=PushConfig(amplitude=7.0, frequency=1.3)))
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        y = plant.measure()
+        plant.apply(-0.4 * y[:, :2] + rng.normal(size=(5, 2)) * 0.2)
+        # heading: two 2-term dot products instead of quat_yaw's columns, bit for bit
+        d = plant.data
+        q = d.qpos[plant.sensors._iq]
+        np.testing.assert_array_equal(plant.headings(), quat_yaw(q))
+        np.testing.assert_array_equal(plant._measurement()[3], quat_yaw(q))
+        # wheel commands: the reference drive composition, to round-off
+        w_ref, _ = wheel_speeds(plant.v_cmd, quat_yaw(q), plant.drive)
+        np.testing.assert_allclose(d.ctrl[plant._act], w_ref, rtol=0, atol=1e-12)
+        t = plant.time
+        plant.advance()
+        np.testing.assert_array_equal(d.xfrc_applied[plant.chassis_ids, :3],
+                                      plant.disturbances.force_at(t))
+    xy = np.column_stack([rng.uniform(-3.5, 1.5, 4000), rng.uniform(-1.5, 1.5, 4000)])
+    terr = plant.terrain
+    mu = terr.friction_at(xy)
+    np.testing.assert_array_equal(mu, terr.friction_at_reference(xy))
+    assert {0.08, 0.3, 1.0} <= set(np.unique(mu).tolist())

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import tomli_w
 
+import scenarios
 from controllers.errors import ConfigError
 from scenarios import HERE, builtin_names, load
 from scenarios.linear import load_linear, parse
@@ -210,3 +211,61 @@ def test_trigger_overrides_and_closed_loop_seed():
     a, b = sc.closed_loop(), sc.closed_loop(sc.run.seed)
     np.testing.assert_array_equal(a.x_init, b.x_init)
     assert sc.closed_loop(compensate=False).compensate is False
+
+
+def test_extends_merges_tables_and_replaces_the_rest(tmp_path):
+    base = scenarios.load("transport")
+    (tmp_path / "variant.toml").write_text(
+        'extends = "transport"\nname = "variant"\n[push]\namplitude = 3.0\n'
+        '[[patches]]\nkind = "ice"\ncenter = [0.0, 0.0]\nradius = 0.2\n')
+    data = scenarios.load(tmp_path / "variant.toml")
+    assert data["name"] == "variant" and "extends" not in data
+    # a table merges key by key: the base's frequency and phase survive
+    assert data["push"] == {**base["push"], "amplitude": 3.0}
+    # an array of tables replaces the base's
+    assert data["patches"] == [{"kind": "ice", "center": [0.0, 0.0], "radius": 0.2}]
+    assert data["leader"] == base["leader"] and data["_source"].endswith("variant.toml")
+    # a relative path works too, and the variant parses as a robot scenario
+    (tmp_path / "second.toml").write_text('extends = "variant.toml"\n[run]\nseed = 5\n')
+    second = scenarios.load(tmp_path / "second.toml")
+    assert second["push"]["amplitude"] == 3.0 and second["run"]["seed"] == 5
+    from robots.scenario import parse
+
+    assert parse(second).seed == 5
+
+
+def test_extends_errors_are_named(tmp_path):
+    (tmp_path / "a.toml").write_text('extends = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('extends = "a.toml"\n')
+    with pytest.raises(ConfigError, match="extends forms a cycle"):
+        scenarios.load(tmp_path / "a.toml")
+    (tmp_path / "c.toml").write_text("extends = 3\n")
+    with pytest.raises(ConfigError, match="extends must be a scenario name or path, got 3"):
+        scenarios.load(tmp_path / "c.toml")
+    (tmp_path / "d.toml").write_text('extends = "nowhere"\n')
+    with pytest.raises(ConfigError, match="no scenario 'nowhere'"):
+        scenarios.load(tmp_path / "d.toml")
+
+
+def test_out_of_step_preset_spreads_the_phases():
+    from robots.scenario import parse
+
+    sc = parse(scenarios.load("transport_out_of_step"), robots=6)
+    _, _, phase, _ = sc.plant_config.push.arrays(6)
+    np.testing.assert_allclose(phase, 2 * np.pi * np.arange(6) / 6)
+    assert sc.plant_config.push.amplitude == 20.0
+    # the gusts of the default scenario are in phase
+    base = parse(scenarios.load("transport"))
+    np.testing.assert_array_equal(base.plant_config.push.arrays(4)[2], np.zeros(4))
+
+
+def test_station_preset_holds_still_on_plain_ground():
+    from robots.scenario import parse
+
+    sc = parse(scenarios.load("station"))
+    scene = sc.plant_config.scene
+    assert scene.start == scene.goal == (-2.5, 0.0)
+    # the team's footprint (slots within ~0.5 m of the centre) is clear of every patch
+    for p in scene.terrain.patches:
+        reach = (p.radius if p.radius else p.half_size[0]) + 0.8  # along x
+        assert abs(p.center[0] - scene.start[0]) > reach, p

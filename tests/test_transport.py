@@ -110,3 +110,52 @@ def test_bad_scenarios_fail_before_the_run(edit, match):
     edit(data)
     with pytest.raises(ConfigError, match=match):
         parse(data)
+
+
+def _team_error(tmp_path, name, **kw):
+    sc = load_transport("transport", **kw)
+    s = run_transport(sc, tmp_path / name, video=False, figures=False, progress=False,
+                      log=lambda *a: None)
+    return s
+
+
+def test_compensation_clearly_lowers_the_consensus_error(tmp_path):
+    # Same terrain, same gusts, 6 s (bumps and the mud patch). `detc claims` measured the
+    # ratio (no compensation / compensation) at 1.9 for this seed over 6 s and 1.7-2.0 for
+    # seeds 0-3 over the full 20 s; 1.4 leaves room for platform rounding in the physics.
+    on = _team_error(tmp_path, "on", seconds=6.0, seed=0)
+    off = _team_error(tmp_path, "off", seconds=6.0, seed=0, compensate=False)
+    assert on["compensation"] is True and off["compensation"] is False
+    e_on, e_off = (s["team"]["rms_consensus_error"] for s in (on, off))
+    assert e_off > 1.4 * e_on, (e_on, e_off)
+
+
+def test_the_default_run_delivers_the_payload(tmp_path):
+    s = _team_error(tmp_path, "full")  # 20 s, seed 0, compensated, dynamic trigger
+    assert s["stopped"] is None
+    assert s["payload"]["delivered"] is True
+    assert s["payload"]["final_distance_to_goal_m"] < 0.3
+    assert s["payload"]["max_tilt_deg"] < 10.0
+
+
+def test_fast_control_paths_agree_with_the_plain_ones_on_the_robots():
+    """One second of the MuJoCo closed loop with the fast observer, law and trigger step and
+    with their plain references: the same broadcasts, and trajectories that differ by
+    round-off grown through the contact dynamics (measured <= 2e-13 relative after 1 s)."""
+    sc = load_transport("transport", robots=4, seconds=1.0)
+
+    def run(plain):
+        plant, loop = build(sc)
+        if plain:
+            loop.observer.step_inplace = loop.observer.step_reference
+            loop.law = loop.law.reference
+            if hasattr(loop.trigger, "step_state_reference"):  # the dynamic rule
+                loop.trigger.step_state = loop.trigger.step_state_reference
+        recs = [loop.step() for _ in range(50)]
+        return {k: np.array([r[k] for r in recs]) for k in ("xhat", "dhat", "u", "y", "fire")}
+
+    fast, plain = run(False), run(True)
+    np.testing.assert_array_equal(fast["fire"], plain["fire"])
+    for key in ("xhat", "dhat", "u", "y"):
+        np.testing.assert_allclose(fast[key], plain[key], rtol=0,
+                                   atol=1e-9 * np.abs(plain[key]).max(), err_msg=key)
