@@ -3,13 +3,16 @@
 For N = 4, 8, 16, 32, 64 robots the same scene is stepped twice in one process: the full
 closed loop (sensors, observer, trigger, network, law, drive, pushes, friction map) at the
 default rates, and bare ``mj_step`` replaying exactly the inputs the loop wrote, from the
-same state; the ratio of their physics-step throughputs is the controller's cost. Then the
-software renderer's frame rate at 640x480, and the peak memory of a 20 s ``transport`` run
-with video in a subprocess.
+same state, interleaved with it; the ratio of their physics-step throughputs is the
+controller's cost. Each size is measured twice, in wall time and in this thread's CPU time
+(which other tenants of a shared machine do not disturb). Then the software renderer's
+frame rate at 640x480, and the peak memory of a 20 s ``transport`` run with video in a
+subprocess.
 """
 
 from __future__ import annotations
 
+import copy
 import resource
 import subprocess
 import sys
@@ -22,49 +25,59 @@ from .run import build
 from .scenario import load_transport
 
 
-def _closed_then_replayed(sc) -> tuple[float, float]:
+def _closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10) -> tuple[float, float]:
     """Physics steps per second of the closed loop, and of bare ``mj_step`` replaying it.
 
-    The closed loop runs first and records, per control period, everything it wrote into
-    MuJoCo (wheel commands, push forces, wheel frictions); then the plant is reset and the
-    same inputs are replayed with bare ``mj_step`` from the same state, so both do the same
-    physics (same contacts) and the difference is the cost of our control stack.
+    The closed loop runs on the plant and records, per control period, everything it wrote
+    into MuJoCo (wheel commands, push forces, wheel frictions); a second copy of the model
+    and data, from the same initial state, replays those inputs with bare ``mj_step``, so both
+    do the same physics (same contacts) and the difference is the cost of our control stack.
+    The two are interleaved, ``chunk`` control periods at a time, so that a shared machine's
+    speed changes hit both alike. ``clock`` is wall time by default; ``time.thread_time``
+    (this thread's CPU time) leaves out what other tenants take.
     """
     plant, loop = build(sc)
     m, d = plant.model, plant.data
+    m2 = copy.deepcopy(m)
+    d2 = mujoco.MjData(m2)
+    mujoco.mj_copyData(d2, m2, d)
     k = int(round(loop.ctrl_dt / plant.sim_dt))
     n = int(round(sc.seconds / loop.ctrl_dt))
-    ctrl, xfrc, fric = [], [], []
-    spent = 0.0
-    for _ in range(n):
-        t0 = time.perf_counter()
-        loop.step()
-        spent += time.perf_counter() - t0
-        ctrl.append(d.ctrl.copy())  # the copies for the replay are not timed
-        xfrc.append(d.xfrc_applied.copy())
-        fric.append(m.geom_friction.copy())
-    closed = n * k / spent
-    plant.reset()
-    t0 = time.perf_counter()
-    for i in range(n):
-        d.ctrl[:] = ctrl[i]
-        d.xfrc_applied[:] = xfrc[i]
-        m.geom_friction[:] = fric[i]
-        mujoco.mj_step(m, d, nstep=k)
-    bare = n * k / (time.perf_counter() - t0)
-    return closed, bare
+    spent = bare_spent = 0.0
+    pending = []
+    for start in range(0, n, chunk):
+        for _ in range(min(chunk, n - start)):
+            t0 = clock()
+            loop.step()
+            spent += clock() - t0
+            # the copies for the replay are not timed
+            pending.append((d.ctrl.copy(), d.xfrc_applied.copy(), m.geom_friction.copy()))
+        t0 = clock()
+        for ctrl, xfrc, fric in pending:
+            d2.ctrl[:] = ctrl
+            d2.xfrc_applied[:] = xfrc
+            m2.geom_friction[:] = fric
+            mujoco.mj_step(m2, d2, nstep=k)
+        bare_spent += clock() - t0
+        pending.clear()
+    return n * k / spent, n * k / bare_spent
 
 
 def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -> dict:
     out = {"sizes": {}}
-    log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} {'loop x real time':>17}")
+    log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} "
+        f"{'loop x real time':>17} {'ratio, CPU time':>16}")
     for n in sizes:
         sc = load_transport("transport", robots=n, seconds=seconds)
         closed, bare = _closed_then_replayed(sc)
+        cpu_closed, cpu_bare = _closed_then_replayed(sc, clock=time.thread_time)
         rt = closed * sc.plant_config.scene.sim_dt
         out["sizes"][n] = {"bare_steps_per_s": bare, "loop_steps_per_s": closed,
-                           "ratio": closed / bare, "real_time_factor": rt}
-        log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {closed / bare:>7.2f} {rt:>17.1f}")
+                           "ratio": closed / bare, "real_time_factor": rt,
+                           "ratio_cpu_time": cpu_closed / cpu_bare,
+                           "real_time_factor_cpu_time": cpu_closed * sc.plant_config.scene.sim_dt}
+        log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {closed / bare:>7.2f} {rt:>17.2f} "
+            f"{cpu_closed / cpu_bare:>16.2f}")
     from .video import OffscreenRenderer
 
     for n in (4, 8):

@@ -159,3 +159,14 @@ def test_fast_control_paths_agree_with_the_plain_ones_on_the_robots():
     for key in ("xhat", "dhat", "u", "y"):
         np.testing.assert_allclose(fast[key], plain[key], rtol=0,
                                    atol=1e-9 * np.abs(plain[key]).max(), err_msg=key)
+
+
+def test_bench_measures_loop_and_bare_physics_on_both_clocks():
+    import time
+
+    from robots.bench import _closed_then_replayed
+
+    sc = load_transport("transport", robots=2, seconds=0.2)
+    for clock in (time.perf_counter, time.thread_time):
+        closed, bare = _closed_then_replayed(sc, clock=clock)
+        assert closed > 0 and bare > 0 and np.isfinite(closed / bare)
