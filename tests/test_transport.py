@@ -170,3 +170,23 @@ def test_bench_measures_loop_and_bare_physics_on_both_clocks():
     for clock in (time.perf_counter, time.thread_time):
         closed, bare = _closed_then_replayed(sc, clock=clock)
         assert closed > 0 and bare > 0 and np.isfinite(closed / bare)
+
+
+def test_station_dynamic_trigger_beats_a_clock_of_similar_budget(tmp_path):
+    # Holding still under the gust (preset `station`), 8 s, seed 1: the dynamic rule sent 15
+    # messages at 0.031 m RMS; the 1 s periodic rule sent 28 at 0.094 m (it is too slow for
+    # the loop and the formation starts to break). Fewer messages and a smaller error.
+    def run(trigger, period=None):
+        data = scenarios.load("station")
+        if period is not None:
+            data["trigger"]["periodic"]["period"] = period
+        sc = parse(data, seconds=8.0, seed=1)
+        s = run_transport(sc, tmp_path / f"{trigger}{period}", trigger=trigger, video=False,
+                          figures=False, progress=False, log=lambda *a: None)
+        return s["team"]["transmissions_total"], s["team"]["rms_consensus_error"]
+
+    n_dyn, e_dyn = run("dynamic")
+    n_clock, e_clock = run("periodic", 1.0)
+    assert n_clock == 4 * 7  # t = 1 .. 7 s (t = 0 not counted, the run ends at 8 s)
+    assert n_dyn < 0.75 * n_clock, (n_dyn, n_clock)
+    assert e_dyn < 0.6 * e_clock, (e_dyn, e_clock)
