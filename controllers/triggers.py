@@ -208,7 +208,8 @@ class DynamicTrigger(Trigger):
         The factors that depend only on ``dt`` (and the parameters) are computed once per
         ``dt``; the result is the same, bit for bit, as :meth:`step_state_reference`.
         """
-        key = (dt, self.alpha, self.r1, self.r2, id(self.xi))
+        # the key holds xi's values, so an in-place change of xi (or a new array) is seen
+        key = (dt, self.alpha, self.r1, self.xi.tobytes())
         c = self._dt_cache
         if c is None or c[0] != key:
             xi, a = self.xi, self.alpha

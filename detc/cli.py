@@ -96,8 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "compensation on/off, dynamic against periodic at comparable error")
     q.add_argument("scenario", nargs="?", default="transport")
     q.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
-    q.add_argument("--periods", type=float, nargs="+", default=[0.1, 0.15, 0.2, 0.25, 0.3, 0.4],
-                   help="periodic rule's periods to try [s]")
+    q.add_argument("--periods", type=float, nargs="+", default=[0.1, 0.16, 0.2, 0.26, 0.3, 0.4],
+                   help="periodic rule's periods to try [s], multiples of ctrl_dt")
     q.add_argument("--seconds", type=float, default=None, help="simulated time per run")
     q.add_argument("--tolerance", type=float, default=1.1,
                    help="comparable error: periodic error <= tolerance x dynamic error")

@@ -16,7 +16,10 @@ Two claims of the demo (issue 3), each checked per seed on the same scenario:
 The RMS consensus error is the run summary's team value: over robots and the whole run of
 ``|x_i - x_0|`` [m]. Every run is a plain ``run_transport`` (no video, no figures); runs go to
 ``workers`` processes; the rows are written to ``OUT/claims.csv`` as they finish and the
-table to ``OUT/claims.md``.
+table to ``OUT/claims.md``. A seed whose dynamic or uncompensated run stopped early (a
+dropped payload, a tipped robot) gets no ratios: its errors cover a shorter run. Periods must
+be multiples of the scenario's ``ctrl_dt`` (the periodic rule is checked once per control
+step, so 0.15 s at ``ctrl_dt = 0.02`` would really run as 0.16 s).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import copy
 import csv
 import math
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from controllers.errors import ConfigError
@@ -33,7 +36,7 @@ from controllers.errors import ConfigError
 FIELDS = ("seed", "variant", "trigger", "period", "compensation", "transmissions",
           "rms_consensus_error", "rms_disturbance_estimation_error", "delivered",
           "final_distance_to_goal_m", "max_slip_ratio", "stopped")
-DEFAULT_PERIODS = (0.1, 0.15, 0.2, 0.25, 0.3, 0.4)
+DEFAULT_PERIODS = (0.1, 0.16, 0.2, 0.26, 0.3, 0.4)
 
 
 def _variants(periods) -> list[tuple[str, str, float | None, bool]]:
@@ -87,15 +90,19 @@ def summarize(rows: list[dict], tolerance: float) -> list[dict]:
         dyn = next(r for r in mine if r["variant"] == "dynamic")
         nocomp = next(r for r in mine if r["variant"] == "dynamic, no compensation")
         per = [r for r in mine if r["trigger"] == "periodic"]
-        match = matched_periodic(dyn, per, tolerance)
+        stopped = "; ".join(f"{r['variant']} stopped: {r['stopped']}" for r in (dyn, nocomp)
+                            if r["stopped"])
+        match = None if stopped else matched_periodic(dyn, per, tolerance)
         e_c, e_n = dyn["rms_consensus_error"], nocomp["rms_consensus_error"]
-        out.append({
-            "seed": seed,
-            "dynamic": dyn, "nocomp": nocomp, "match": match,
-            "compensation_ratio": e_n / e_c if e_c > 0 else math.inf,
-            "message_ratio": (match["transmissions"] / dyn["transmissions"]
-                              if match and dyn["transmissions"] else None),
-        })
+        comp_ratio = msg_ratio = None
+        if not stopped:
+            comp_ratio = e_n / e_c if e_c > 0 else math.inf
+            if match:
+                msg_ratio = (match["transmissions"] / dyn["transmissions"]
+                             if dyn["transmissions"] else math.inf)
+        out.append({"seed": seed, "dynamic": dyn, "nocomp": nocomp, "match": match,
+                    "stopped": stopped, "compensation_ratio": comp_ratio,
+                    "message_ratio": msg_ratio})
     return out
 
 
@@ -112,6 +119,10 @@ def markdown(verdicts: list[dict], rows: list[dict], tolerance: float, header: s
              "| --- | --- | --- | --- | --- | --- |"]
     for v in verdicts:
         m = v["match"]
+        if v["stopped"]:
+            lines.append(f"| {v['seed']} | {run(v['dynamic'])} | {run(v['nocomp'])} | - | "
+                         f"no verdict: {v['stopped']} | - |")
+            continue
         lines.append(
             f"| {v['seed']} | {run(v['dynamic'])} | {run(v['nocomp'])} | "
             f"{v['compensation_ratio']:.2f} | "
@@ -144,32 +155,51 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
                           f"got {tolerance}")
     if not seeds:
         raise ConfigError("give at least one seed")
+    bad = [s for s in seeds if int(s) != s or s < 0]
+    if bad:
+        raise ConfigError(f"seeds must be integers >= 0, got {bad}")
     data = load(scenario)
-    parse(copy.deepcopy(data), seconds=seconds)  # every scenario error before any run
+    if data.get("plant") != "robots":
+        raise ConfigError(f"detc claims needs a robot scenario (plant = \"robots\"); "
+                          f"{scenario!r} has plant = {data.get('plant')!r}")
+    sc = parse(copy.deepcopy(data), seconds=seconds)  # every scenario error before any run
+    off = [p for p in periods if abs(p / sc.ctrl_dt - round(p / sc.ctrl_dt)) > 1e-9]
+    if off:
+        raise ConfigError(f"periods {off} are not multiples of ctrl_dt = {sc.ctrl_dt} s (the "
+                          "periodic rule is checked once per control step)")
     tasks = [{"data": data, "seed": int(s), "seconds": seconds, "variant": lab,
               "trigger": trig, "period": per, "compensation": comp}
              for s in seeds for lab, trig, per, comp in _variants(periods)]
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fh = open(out / "claims.csv", "w", newline="")
+    except OSError as exc:
+        raise ConfigError(f"cannot write the results to {out}: {exc}") from None
     rows = []
-    with open(out / "claims.csv", "w", newline="") as fh:
+
+    def record(r, w):
+        rows.append(r)
+        w.writerow(r)
+        fh.flush()
+        log(f"  seed {r['seed']} {r['variant']}: {r['transmissions']} messages, "
+            f"RMS error {r['rms_consensus_error']:.3f} m")
+
+    with fh:
         w = csv.DictWriter(fh, fieldnames=FIELDS)
         w.writeheader()
         if workers and workers > 1:
-            with ProcessPoolExecutor(workers) as ex:
-                results = ex.map(_run, tasks)
-                for r in results:
-                    rows.append(r)
-                    w.writerow(r)
-                    fh.flush()
-                    log(f"  seed {r['seed']} {r['variant']}: {r['transmissions']} messages, "
-                        f"RMS error {r['rms_consensus_error']:.3f} m")
+            ex = ProcessPoolExecutor(workers)
+            try:
+                for fut in as_completed([ex.submit(_run, t) for t in tasks]):
+                    record(fut.result(), w)
+            finally:
+                ex.shutdown(cancel_futures=True)
         else:
             for t in tasks:
-                r = _run(t)
-                rows.append(r)
-                w.writerow(r)
-                fh.flush()
+                record(_run(t), w)
+    order = {(t["seed"], t["variant"]): i for i, t in enumerate(tasks)}
+    rows.sort(key=lambda r: order[(r["seed"], r["variant"])])
     verdicts = summarize(rows, tolerance)
     secs = f"{seconds:g} s" if seconds else "the scenario's duration"
     text = markdown(verdicts, rows, tolerance,

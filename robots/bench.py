@@ -25,7 +25,8 @@ from .run import build
 from .scenario import load_transport
 
 
-def _closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10) -> tuple[float, float]:
+def _closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10,
+                          states: list | None = None) -> tuple[float, float]:
     """Physics steps per second of the closed loop, and of bare ``mj_step`` replaying it.
 
     The closed loop runs on the plant and records, per control period, everything it wrote
@@ -34,7 +35,8 @@ def _closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10) -> tuple
     do the same physics (same contacts) and the difference is the cost of our control stack.
     The two are interleaved, ``chunk`` control periods at a time, so that a shared machine's
     speed changes hit both alike. ``clock`` is wall time by default; ``time.thread_time``
-    (this thread's CPU time) leaves out what other tenants take.
+    (this thread's CPU time) leaves out what other tenants take. If ``states`` is a list, the
+    final ``qpos`` of the loop and of the replay are appended to it (they must be equal).
     """
     plant, loop = build(sc)
     m, d = plant.model, plant.data
@@ -60,6 +62,8 @@ def _closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10) -> tuple
             mujoco.mj_step(m2, d2, nstep=k)
         bare_spent += clock() - t0
         pending.clear()
+    if states is not None:
+        states += [d.qpos.copy(), d2.qpos.copy()]
     return n * k / spent, n * k / bare_spent
 
 

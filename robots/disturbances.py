@@ -57,10 +57,11 @@ class PushConfig:
             raise ValueError(f"PushConfig.amplitude must be >= 0 N, got {self.amplitude!r}")
         if np.any(w < 0):
             raise ValueError(f"PushConfig.frequency must be >= 0 rad/s, got {self.frequency!r}")
-        if isinstance(self.phase, str) and self.phase != "spread":
+        spread = self.phase is None or (isinstance(self.phase, str) and self.phase == "spread")
+        if isinstance(self.phase, str) and not spread:
             raise ValueError(f"PushConfig.phase must be numbers [rad] or \"spread\" "
                              f"(2 pi i / N), got {self.phase!r}")
-        phi = 2 * np.pi * np.arange(n) / n if self.phase in (None, "spread") else self.phase
+        phi = 2 * np.pi * np.arange(n) / n if spread else self.phase
         psi = np.pi / 2 if self.direction is None else self.direction
         return (
             a,
@@ -107,6 +108,7 @@ class Disturbances:
         self._push_on = bool(np.any(self.amplitude > 0))
         # the per-step path: the push directions' unit vectors once (direction is fixed,
         # so it is made read-only) and a reusable (N, 3) force buffer with z = 0
+        self.direction = self.direction.copy()  # never the caller's array
         self.direction.setflags(write=False)
         self._dir_xy = np.stack([np.cos(self.direction), np.sin(self.direction)], 1)
         self._force = np.zeros((self.n, 3))

@@ -292,9 +292,9 @@ class RobotPlant:
     def apply(self, u: np.ndarray) -> None:
         """Set the paper input u (N, 2) [m/s]: the robots command v_cmd = A x_meas + u.
 
-        v_cmd goes through the drive (robots.drive.wheel_speeds) into the wheel servos;
-        robots whose wheels would exceed their speed limit are slowed keeping direction
-        (see :attr:`saturated`). Held until the next apply().
+        v_cmd goes through the drive (robots.drive.wheel_speeds_fast, whose plain reference is
+        wheel_speeds) into the wheel servos; robots whose wheels would exceed their speed limit
+        are slowed keeping direction (see :attr:`saturated`). Held until the next apply().
         """
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n_agents, 2):

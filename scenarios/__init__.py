@@ -62,11 +62,18 @@ def load(name_or_path: str | Path, _chain: tuple = ()) -> dict:
         if key in _chain:
             raise ConfigError(f"{path}: extends forms a cycle: "
                               + " -> ".join(str(p) for p in (*_chain, key)))
-        rel = path.parent / parent
-        base = load(rel if Path(parent).suffix and rel.exists() else parent, (*_chain, key))
+        if not Path(parent).suffix and (HERE / f"{parent}.toml").exists():
+            target = HERE / f"{parent}.toml"  # a built-in preset by name
+        else:
+            target = path.parent / parent  # a file, relative to this one
+            if not target.exists():
+                raise ConfigError(
+                    f"{path}: extends = {parent!r}: no file {target}, and the built-in "
+                    "scenarios are " + ", ".join(builtin_names()))
+        base = load(target, (*_chain, key))
         base.pop("description", None)  # a variant describes itself or says nothing
         data = merged(base, data)
-    data["_source"] = str(path)
+    data["_source"] = str(path.resolve())
     return data
 
 

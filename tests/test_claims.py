@@ -31,6 +31,28 @@ def test_matching_takes_the_cheapest_periodic_within_tolerance():
     assert v["message_ratio"] == pytest.approx(2.0)
 
 
+def test_stopped_runs_and_silent_dynamic_rule_get_honest_verdicts():
+    from experiments.claims import markdown
+
+    dyn = _row(0, "dynamic", "dynamic", None, True, 0, 0.020)  # never broadcast
+    nocomp = _row(0, "dynamic, no compensation", "dynamic", None, False, 5, 0.05)
+    per = _row(0, "periodic 0.2 s", "periodic", 0.2, True, 400, 0.018)
+    (v,) = summarize([dyn, nocomp, per], 1.1)
+    assert v["message_ratio"] == float("inf") and "inf" in markdown([v], [dyn, nocomp, per],
+                                                                    1.1, "t")
+    # a dynamic run that stopped early gets no ratios: its error covers a shorter run
+    stopped = {**dyn, "transmissions": 50, "stopped": "t = 3.00 s: robot 1 tipped over"}
+    (v,) = summarize([stopped, nocomp, per], 1.1)
+    assert v["compensation_ratio"] is None and v["message_ratio"] is None
+    assert "no verdict: dynamic stopped: t = 3.00 s" in markdown([v], [stopped, nocomp, per],
+                                                                 1.1, "t")
+
+
+def test_claims_needs_a_robot_scenario(tmp_path):
+    with pytest.raises(ConfigError, match="needs a robot scenario"):
+        run_claims("paper", seeds=[0], periods=[0.5], seconds=1.0, workers=0, out=tmp_path)
+
+
 def test_a_tiny_grid_writes_rows_and_table(tmp_path):
     verdicts = run_claims("transport", seeds=[0], periods=[0.5], seconds=1.0, workers=0,
                           out=tmp_path, log=lambda *a: None)
@@ -51,6 +73,8 @@ def test_a_tiny_grid_writes_rows_and_table(tmp_path):
     ({"tolerance": 0.5}, "tolerance must be >= 1"),
     ({"seeds": []}, "at least one seed"),
     ({"seconds": 0.03}, "multiple of ctrl_dt"),
+    ({"periods": [0.15]}, r"periods \[0.15\] are not multiples of ctrl_dt = 0.02"),
+    ({"seeds": [-1]}, "seeds must be integers >= 0"),
 ])
 def test_bad_arguments_fail_before_any_run(tmp_path, kw, match):
     args = {"seeds": [0], "periods": [0.5], "seconds": 1.0, "workers": 0, "out": tmp_path,

@@ -297,7 +297,9 @@ def test_estimates_are_views_that_a_step_replaces():
     np.testing.assert_array_equal(x_before, kept[0])
     np.testing.assert_array_equal(D_before, kept[1])
     assert not np.array_equal(obs.xhat, kept[0])
-    obs.xhat[1] += 0.5  # in place, as the tests of the consensus law do
+    before = obs.xhat[1, 0]
+    obs.xhat[1] += 0.5  # in place, as the tests of the consensus law do: it must stick
+    assert obs.xhat[1, 0] == before + 0.5
     ref = _twin(obs)
     assert ref.xhat[1, 0] == obs.xhat[1, 0]
     obs.dhat = np.zeros((3, 4))
@@ -311,5 +313,7 @@ def test_estimates_are_views_that_a_step_replaces():
     twin.step_inplace(y, u, 0.02, 2)
     obs.step_inplace(y, u, 0.02, 2)
     np.testing.assert_array_equal(twin.Dhat, obs.Dhat)
+    twin.xhat[0] += 1.0  # the deep copy shares nothing with the original
+    assert twin.xhat[0, 0] == obs.xhat[0, 0] + 1.0
     obs.Dhat[2, 1, 1] = np.nan
-    assert not obs.all_finite()
+    assert not obs.all_finite() and twin.all_finite()

@@ -367,3 +367,13 @@ def test_plant_heading_force_and_friction_paths_match_their_references():
     mu = terr.friction_at(xy)
     np.testing.assert_array_equal(mu, terr.friction_at_reference(xy))
     assert {0.08, 0.3, 1.0} <= set(np.unique(mu).tolist())
+
+
+def test_push_phase_accepts_arrays_and_spread():
+    np.testing.assert_array_equal(PushConfig(phase=np.array([0.1, 0.2])).arrays(2)[2], [0.1, 0.2])
+    np.testing.assert_allclose(PushConfig(phase="spread").arrays(4)[2],
+                               [0, np.pi / 2, np.pi, 3 * np.pi / 2])
+    # a plant freezes its own copy of the push directions, never the caller's array
+    direction = np.array([0.0, 1.0, 2.0, 3.0])
+    RobotPlant(PlantConfig(push=PushConfig(amplitude=1.0, direction=direction), settle_time=0.0))
+    assert direction.flags.writeable

@@ -224,7 +224,12 @@ def test_extends_merges_tables_and_replaces_the_rest(tmp_path):
     assert data["push"] == {**base["push"], "amplitude": 3.0}
     # an array of tables replaces the base's
     assert data["patches"] == [{"kind": "ice", "center": [0.0, 0.0], "radius": 0.2}]
-    assert data["leader"] == base["leader"] and data["_source"].endswith("variant.toml")
+    assert data["leader"] == base["leader"] and data["_source"] == str(tmp_path / "variant.toml")
+    # a parent with a suffix is looked up beside the file, never in the working directory
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "v.toml").write_text('extends = "variant.toml"\n')
+    with pytest.raises(ConfigError, match="no file .*sub/variant.toml"):
+        scenarios.load(tmp_path / "sub" / "v.toml")
     # a relative path works too, and the variant parses as a robot scenario
     (tmp_path / "second.toml").write_text('extends = "variant.toml"\n[run]\nseed = 5\n')
     second = scenarios.load(tmp_path / "second.toml")
@@ -243,7 +248,8 @@ def test_extends_errors_are_named(tmp_path):
     with pytest.raises(ConfigError, match="extends must be a scenario name or path, got 3"):
         scenarios.load(tmp_path / "c.toml")
     (tmp_path / "d.toml").write_text('extends = "nowhere"\n')
-    with pytest.raises(ConfigError, match="no scenario 'nowhere'"):
+    with pytest.raises(ConfigError,
+                       match="extends = 'nowhere': no file .*nowhere, and the built-in"):
         scenarios.load(tmp_path / "d.toml")
 
 

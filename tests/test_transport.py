@@ -121,7 +121,7 @@ def _team_error(tmp_path, name, **kw):
 
 def test_compensation_clearly_lowers_the_consensus_error(tmp_path):
     # Same terrain, same gusts, 6 s (bumps and the mud patch). `detc claims` measured the
-    # ratio (no compensation / compensation) at 1.9 for this seed over 6 s and 1.7-2.0 for
+    # ratio (no compensation / compensation) at 1.8 for this seed over 6 s and 1.7-2.0 for
     # seeds 0-3 over the full 20 s; 1.4 leaves room for platform rounding in the physics.
     on = _team_error(tmp_path, "on", seconds=6.0, seed=0)
     off = _team_error(tmp_path, "off", seconds=6.0, seed=0, compensate=False)
@@ -166,10 +166,15 @@ def test_bench_measures_loop_and_bare_physics_on_both_clocks():
 
     from robots.bench import _closed_then_replayed
 
-    sc = load_transport("transport", robots=2, seconds=0.2)
+    sc = load_transport("transport", robots=2, seconds=0.5)
     for clock in (time.perf_counter, time.thread_time):
-        closed, bare = _closed_then_replayed(sc, clock=clock)
+        states = []
+        closed, bare = _closed_then_replayed(sc, clock=clock, chunk=7, states=states)
         assert closed > 0 and bare > 0 and np.isfinite(closed / bare)
+        # the replay did exactly the loop's physics, bit for bit
+        loop_q, replay_q = states
+        assert np.abs(loop_q[:2] - sc.plant_config.scene.start).max() > 0.05  # it moved
+        np.testing.assert_array_equal(loop_q, replay_q)
 
 
 def test_station_dynamic_trigger_beats_a_clock_of_similar_budget(tmp_path):

@@ -363,3 +363,17 @@ def test_dynamic_step_state_with_cached_factors_is_bitwise_the_reference():
                 eps = rng.uniform(0, 1e-3, 4)
                 np.testing.assert_array_equal(tr.step_state(t, dt, state, eps),
                                               tr.step_state_reference(t, dt, state, eps))
+
+
+def test_dynamic_cached_step_follows_parameter_changes():
+    from controllers.triggers import DynamicTrigger
+
+    tr = DynamicTrigger(3, xi=2.0, r1=-1.0, r2=0.6, r3=-0.5, r4=1.0, alpha=0.5, eta0=1.0)
+    state = np.array([[0.5], [1.0], [2.0]])
+    eps = np.array([0.1, 0.0, 0.3])
+    for change in (lambda: None, lambda: tr.xi.__setitem__(1, 5.0),
+                   lambda: setattr(tr, "alpha", 0.1), lambda: setattr(tr, "r1", -3.0),
+                   lambda: setattr(tr, "r2", 0.2), lambda: setattr(tr, "xi", np.full(3, 0.7))):
+        change()
+        np.testing.assert_array_equal(tr.step_state(1.0, 0.02, state, eps),
+                                      tr.step_state_reference(1.0, 0.02, state, eps))
