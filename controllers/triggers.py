@@ -202,6 +202,23 @@ class DynamicTrigger(Trigger):
     def margin(self, t, state, eps_sq, z_sq, since):
         return self.xi * state[..., 0] - self.r3 * np.exp(-self.alpha * t) - self.r4 * eps_sq
 
+    def _zoh_factors(self, dt):
+        """Factors of the exact update over ``dt`` that do not depend on t or the state.
+
+        ``decay = exp(-xi dt)``, ``phi = (1 - decay) / xi`` and ``psi0``, the integral of
+        ``exp(-xi (dt - s)) exp(-alpha s)`` over [0, dt]; each (N,).
+        """
+        xi, a = self.xi, self.alpha
+        decay = np.exp(-xi * dt)
+        diff = xi - a
+        with np.errstate(divide="ignore", invalid="ignore"):
+            psi0 = np.where(
+                np.abs(diff) > 1e-12,
+                (math.exp(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
+                dt * decay,
+            )
+        return decay, (1.0 - decay) / xi, psi0
+
     def step_state(self, t, dt, state, eps_sq):
         """Exact solution of (3.17) over [t, t+dt] with ``eps_sq`` held (zero-order hold).
 
@@ -212,34 +229,17 @@ class DynamicTrigger(Trigger):
         key = (dt, self.alpha, self.r1, self.xi.tobytes())
         c = self._dt_cache
         if c is None or c[0] != key:
-            xi, a = self.xi, self.alpha
-            decay = np.exp(-xi * dt)
-            diff = xi - a
-            with np.errstate(divide="ignore", invalid="ignore"):
-                psi0 = np.where(
-                    np.abs(diff) > 1e-12,
-                    (math.exp(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
-                    dt * decay,
-                )
-            c = self._dt_cache = (key, decay, (1.0 - decay) / xi * self.r1, psi0)
+            decay, phi, psi0 = self._zoh_factors(dt)
+            c = self._dt_cache = (key, decay, phi * self.r1, psi0)
         _, decay, phi_r1, psi0 = c
         psi = psi0 * math.exp(-self.alpha * t)
         eta = decay * state[:, 0] + phi_r1 * eps_sq + self.r2 * psi
         return eta[:, None]
 
     def step_state_reference(self, t, dt, state, eps_sq):
-        """:meth:`step_state` computed from scratch (the reference)."""
-        xi, a = self.xi, self.alpha
-        decay = np.exp(-xi * dt)
-        phi = (1.0 - decay) / xi
-        # integral of exp(-xi (dt - s)) exp(-alpha (t + s)) ds over [0, dt]
-        diff = xi - a
-        with np.errstate(divide="ignore", invalid="ignore"):
-            psi = np.where(
-                np.abs(diff) > 1e-12,
-                (math.exp(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
-                dt * decay,
-            ) * math.exp(-a * t)
+        """:meth:`step_state` with its factors computed afresh every call (the reference)."""
+        decay, phi, psi0 = self._zoh_factors(dt)
+        psi = psi0 * math.exp(-self.alpha * t)
         eta = decay * state[:, 0] + phi * self.r1 * eps_sq + self.r2 * psi
         return eta[:, None]
 
