@@ -1,26 +1,83 @@
 #!/usr/bin/env bash
-# Install what the project needs on a fresh Debian machine (as root or with sudo).
+# Install what the project needs on a fresh Debian/Ubuntu machine.
 #   bash tools/setup.sh          # the package and its runtime system libraries
 #   bash tools/setup.sh --test   # also the test tools: pytest, hypothesis, ruff, playwright,
 #                                # and Debian's chromium for the one real-browser test
+#
+# Where the Python packages go (PEP 668: a system Python is "externally managed" and
+# refuses a plain `pip install`):
+#   - run inside an active virtual environment ($VIRTUAL_ENV set): into that environment;
+#   - DETC_VENV=/path/to/env: into that environment (created if missing);
+#   - otherwise: into the project's own ./.venv, created with ${PYTHON:-python3} -m venv
+#     (Debian's python3-venv is installed first if the venv module cannot make one).
+# In every case ./.venv ends up being (or pointing to) the environment used, so the
+# README's commands `.venv/bin/detc ...` and `.venv/bin/python -m pytest` work unchanged.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 want_test=0
-[ "${1:-}" = "--test" ] && want_test=1
+for a in "$@"; do
+  case "$a" in
+    --test) want_test=1 ;;
+    *) echo "setup.sh: unknown option '$a' (valid: --test)" >&2; exit 2 ;;
+  esac
+done
+
+SUDO=""
+[ "$(id -u)" != 0 ] && SUDO="sudo"
+apt_updated=0
+apt_install() {  # apt_install PKG...: install the Debian packages not yet installed
+  command -v apt-get >/dev/null 2>&1 || return 0
+  local missing=""
+  for p in "$@"; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
+  [ -z "$missing" ] && return 0
+  if [ $apt_updated = 0 ]; then $SUDO apt-get update -qq; apt_updated=1; fi
+  # shellcheck disable=SC2086
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq $missing >/dev/null
+}
 
 apt_pkgs="libegl1 libgl1-mesa-dri libosmesa6"
 [ $want_test = 1 ] && apt_pkgs="$apt_pkgs chromium"
-if command -v apt-get >/dev/null 2>&1; then
-  missing=""
-  for p in $apt_pkgs; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
-  if [ -n "$missing" ]; then
-    SUDO=""; [ "$(id -u)" != 0 ] && SUDO="sudo"
-    $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq $missing >/dev/null
+# shellcheck disable=SC2086
+apt_install $apt_pkgs
+
+PY="${PYTHON:-python3}"
+if [ -n "${VIRTUAL_ENV:-}" ]; then
+  env_dir="$VIRTUAL_ENV"
+elif [ -n "${DETC_VENV:-}" ]; then
+  env_dir="$DETC_VENV"
+else
+  env_dir=".venv"
+fi
+
+if [ ! -x "$env_dir/bin/python" ]; then
+  if ! "$PY" -m venv "$env_dir" >/dev/null 2>&1; then
+    # Debian/Ubuntu split ensurepip out of the interpreter: python3-venv (or python3.X-venv)
+    rm -rf "$env_dir"
+    ver="$("$PY" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')"
+    apt_install python3-venv || true
+    apt_install "python${ver}-venv" 2>/dev/null || true
+    "$PY" -m venv "$env_dir" || {
+      echo "setup.sh: cannot create a virtual environment with $PY" \
+           "(install python3-venv, or run inside an environment of your own)" >&2
+      exit 1
+    }
   fi
 fi
-if [ $want_test = 1 ]; then
-  python3 -m pip install -q -e ".[test]"
-else
-  python3 -m pip install -q -e .
+# ./.venv is the name the README's commands use: point it at the environment in use.
+if [ "$env_dir" != ".venv" ]; then
+  real_env="$(cd "$env_dir" && pwd -P)"
+  if [ -L .venv ] || [ ! -e .venv ]; then
+    ln -sfn "$real_env" .venv
+  elif [ "$(cd .venv && pwd -P)" != "$real_env" ]; then
+    echo "setup.sh: ./.venv exists and is not $real_env; the README's commands use ./.venv" >&2
+  fi
 fi
+
+venv_py="$env_dir/bin/python"
+"$venv_py" -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null 2>&1 || true
+if [ $want_test = 1 ]; then
+  "$venv_py" -m pip install -q --disable-pip-version-check -e ".[test]"
+else
+  "$venv_py" -m pip install -q --disable-pip-version-check -e .
+fi
+echo "setup.sh: installed into $(cd "$env_dir" && pwd -P); run .venv/bin/detc --help"
