@@ -15,6 +15,27 @@ import numpy as np
 from .errors import ConfigError
 
 
+def ring_edges(n: int) -> list[tuple[int, int]]:
+    """Edges of a ring of ``n`` followers (a path for n = 2, none for n = 1)."""
+    if n > 2:
+        return [(i, (i + 1) % n) for i in range(n)]
+    return [(0, 1)] if n == 2 else []
+
+
+def path_edges(n: int) -> list[tuple[int, int]]:
+    """Edges of a path 0 - 1 - ... - (n - 1)."""
+    return [(i, i + 1) for i in range(n - 1)]
+
+
+def complete_edges(n: int) -> list[tuple[int, int]]:
+    """Every pair of the ``n`` followers."""
+    return [(i, j) for i in range(n) for j in range(i + 1, n)]
+
+
+GRAPH_KINDS = {"ring": ring_edges, "path": path_edges, "complete": complete_edges}
+"""Named graph shapes: name -> function of N giving the edge list."""
+
+
 @dataclass(frozen=True)
 class Graph:
     """A validated follower graph.
@@ -102,7 +123,7 @@ class Graph:
     @classmethod
     def ring(cls, n: int, pinned=(0,), weight: float = 1.0, gamma: float = 1.0) -> Graph:
         """A ring (a path for n = 2, a single node for n = 1) with the given followers pinned."""
-        edges = [(i, (i + 1) % n) for i in range(n)] if n > 2 else ([(0, 1)] if n == 2 else [])
+        edges = ring_edges(n)
         pin = np.zeros(n)
         for p in pinned:
             if not 0 <= p < n:

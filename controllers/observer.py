@@ -18,8 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError
-from .system import LinearSystem, as_matrix
+from .system import LinearSystem, as_matrix, per_agent
 
 
 @dataclass(frozen=True)
@@ -41,30 +40,14 @@ class ObserverGains:
         """Accept per-agent stacks, one matrix shared by all, or per-agent scalars (n = 1)."""
         n1, n2, m = system.n1, system.n2, system.m
         return cls(
-            _stack("G1", G1, n_agents, (n1, n2)),
-            _stack("G2", G2, n_agents, (m, n2)),
-            _stack("P", P, n_agents, (m, n2)),
+            per_agent("G1", G1, n_agents, (n1, n2)),
+            per_agent("G2", G2, n_agents, (m, n2)),
+            per_agent("P", P, n_agents, (m, n2)),
         )
 
     @property
     def n(self) -> int:
         return self.G1.shape[0]
-
-
-def _stack(name: str, value, n: int, shape: tuple[int, int]) -> np.ndarray:
-    arr = np.array(value, dtype=float)
-    if arr.shape == (n, *shape):
-        return as_matrix(name, arr, (n, *shape))
-    if arr.shape == shape:
-        return np.broadcast_to(as_matrix(name, arr, shape), (n, *shape)).copy()
-    if shape == (1, 1) and arr.shape == (n,):
-        return as_matrix(name, arr, (n,)).reshape(n, 1, 1)
-    if arr.ndim == 0 and shape == (1, 1):
-        return np.full((n, 1, 1), float(arr))
-    raise ConfigError(
-        f"{name} must have shape ({n}, {shape[0]}, {shape[1]}) (one per agent) or "
-        f"{shape} (shared), got shape {arr.shape}"
-    )
 
 
 def mat_vec(M: np.ndarray, v: np.ndarray) -> np.ndarray:

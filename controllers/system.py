@@ -40,6 +40,29 @@ def as_matrix(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndar
     return arr
 
 
+def per_agent(name: str, value, n: int, shape: tuple[int, int]) -> np.ndarray:
+    """(n, *shape) one matrix per agent, from a per-agent stack, one matrix shared by all, or
+    (for 1 x 1 blocks) one scalar per agent or a single scalar.
+
+    Raises:
+        ConfigError: naming ``name``, the accepted shapes and the shape given, or a
+            non-finite entry.
+    """
+    arr = as_matrix(name, value)
+    if arr.shape == (n, *shape):
+        return as_matrix(name, arr, (n, *shape))
+    if arr.shape == shape:
+        return np.broadcast_to(as_matrix(name, arr, shape), (n, *shape)).copy()
+    if shape == (1, 1) and arr.shape == (n,):
+        return as_matrix(name, arr, (n,)).reshape(n, 1, 1)
+    if arr.ndim == 0 and shape == (1, 1):
+        return np.full((n, 1, 1), float(as_matrix(name, arr)))
+    raise ConfigError(
+        f"{name} must have shape ({n}, {shape[0]}, {shape[1]}) (one per agent) or "
+        f"{shape} (shared), got shape {arr.shape}"
+    )
+
+
 @dataclass(frozen=True)
 class LinearSystem:
     """Matrices of the agent model.

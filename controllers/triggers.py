@@ -66,8 +66,9 @@ def _per_agent(name: str, value, n: int) -> np.ndarray:
 class Trigger:
     """Base class. Subclasses define :meth:`margin` and, if they carry state, its dynamics.
 
-    The state array ``state`` has shape (N, n_state); ``instants[i]`` lists agent i's event
-    times, starting with 0.
+    The state array ``state`` has shape (N, n_state); ``last`` (N,) is each agent's last event
+    time [s] (0 at the start). The record of all event instants and counts is the network's
+    (:class:`controllers.network.Network`), the one place broadcasts are kept.
     """
 
     n: int
@@ -112,7 +113,6 @@ class Trigger:
         """Forget all events and restore the initial state."""
         self.state = self.initial_state()
         self.last = np.zeros(self.n)
-        self.instants: list[list[float]] = [[0.0] for _ in range(self.n)]
         self._t = 0.0
 
     def check_inplace(
@@ -136,10 +136,7 @@ class Trigger:
             fire = self.margin(t, self.state, eps_sq, z_sq, t - self.last) <= 0.0
             if t <= 0:
                 fire[:] = False
-        firing = fire.nonzero()[0].tolist()
-        if firing:
-            for i in firing:
-                self.instants[i].append(float(t))
+        if fire.any():
             self.last = np.where(fire, t, self.last)
             eps_sq = np.where(fire, 0.0, eps_sq)
         self.state = self.step_state(t, dt, self.state, eps_sq)
@@ -148,11 +145,6 @@ class Trigger:
     def step_state(self, t: float, dt: float, state: np.ndarray, eps_sq: np.ndarray) -> np.ndarray:
         """State at ``t + dt`` with ``eps_sq`` held over the step."""
         return state
-
-    @property
-    def counts(self) -> np.ndarray:
-        """(N,) events after t = 0."""
-        return np.array([len(s) - 1 for s in self.instants])
 
 
 @dataclass

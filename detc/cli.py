@@ -1,7 +1,9 @@
-"""The ``detc`` command: one entry point, a subcommand per job.
+"""The ``detc`` command: one entry point, a subcommand per job (also ``python -m detc``).
 
 Bad input (a scenario key that does not exist, a matrix of the wrong shape, a graph that is
-not connected, ...) ends with ``error: <what is wrong>`` and exit status 2, not a traceback.
+not connected, ...) ends with ``error: <what is wrong>`` and exit status 2, not a traceback;
+a missing or broken dependency ends with a line naming it and the install command (exit 5).
+This module imports only the standard library at the top, so that line can always be said.
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ import sys
 import warnings
 from pathlib import Path
 
-from controllers.errors import ConfigError, SimulationDiverged
+from .deps import dependency_message
+
+EXIT_CONFIG, EXIT_DIVERGED, EXIT_DEPENDENCY, EXIT_INTERRUPTED = 2, 3, 5, 130
 
 
 def _cmd_paper(args) -> int:
@@ -44,21 +48,38 @@ def _cmd_check(args) -> int:
     return 0
 
 
+def _seed_arg(text: str) -> int:
+    from scenarios import seed_arg
+
+    return seed_arg(text)
+
+
+_seed_arg.__name__ = "seed"  # argparse names the type in its message
+
+
 def _cmd_bench(args) -> int:
     if args.what == "paper":
-        from experiments.bench_paper import bench_paper, bench_paper_job
+        from benchmarks.paper import bench_paper, bench_paper_job
 
         bench_paper(t_end=10.0 if args.seconds is None else args.seconds)
         bench_paper_job()
         return 0
     if args.what == "transport":
-        from robots.bench import bench_transport
+        from benchmarks.transport import bench_transport
 
         bench_transport(**({} if args.seconds is None else {"seconds": args.seconds}))
         return 0
+    if args.what == "viewer":
+        from benchmarks.viewer import bench_viewer
+
+        bench_viewer(**({} if args.seconds is None else {"seconds": args.seconds}))
+        return 0
     if args.seconds is not None:
-        raise ConfigError("--seconds applies to the paper and transport benchmarks only")
-    from experiments.bench_sweep import bench_sweep
+        from controllers.errors import ConfigError
+
+        raise ConfigError("--seconds applies to the paper, transport and viewer benchmarks, "
+                          "not to sweep")
+    from benchmarks.sweep import bench_sweep
 
     bench_sweep()
     return 0
@@ -78,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("paper", help="the paper's Section 4 example: figures 2-8 and a summary")
     q.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
-    q.add_argument("--seed", type=int, default=None, help="seed of the initial state")
+    q.add_argument("--seed", type=_seed_arg, default=None, help="seed of the initial state")
     q.add_argument("--scenario", default="paper", help="a linear scenario name or TOML path")
     q.add_argument("--workers", type=int, default=None, help="processes (default: 2)")
     q.set_defaults(func=_cmd_paper)
@@ -88,14 +109,14 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_cmd_check)
 
     q = sub.add_parser("bench", help="benchmarks that print their figures")
-    q.add_argument("what", choices=["paper", "transport", "sweep"])
+    q.add_argument("what", choices=["paper", "transport", "sweep", "viewer"])
     q.add_argument("--seconds", type=float, default=None, help="simulated horizon")
     q.set_defaults(func=_cmd_bench)
 
     q = sub.add_parser("claims", help="the transport demo's claims across seeds: "
                        "compensation on/off, dynamic against periodic at comparable error")
     q.add_argument("scenario", nargs="?", default="transport")
-    q.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    q.add_argument("--seeds", type=_seed_arg, nargs="+", default=[0, 1, 2, 3])
     q.add_argument("--periods", type=float, nargs="+", default=[0.1, 0.16, 0.2, 0.26, 0.3, 0.4],
                    help="periodic rule's periods to try [s], multiples of ctrl_dt")
     q.add_argument("--seconds", type=float, default=None, help="simulated time per run")
@@ -105,32 +126,40 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default="out/claims", help="output folder (default out/claims)")
     q.set_defaults(func=_cmd_claims)
 
-    try:
-        from robots.cli import add_commands
-    except ImportError:  # the robot layer is optional for the paper jobs
-        add_commands = None
-    if add_commands is not None:
-        add_commands(sub)
-    from experiments.sweep_cli import add_commands as add_sweep_commands
+    from .robot_commands import add_commands
+    from .sweep_commands import add_commands as add_sweep_commands
 
+    add_commands(sub)
     add_sweep_commands(sub)
     return p
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except ImportError as exc:
+        print(f"error: {dependency_message(exc)}", file=sys.stderr)
+        return EXIT_DEPENDENCY
     args = parser.parse_args(argv)
+    try:
+        from controllers.errors import ConfigError, SimulationDiverged
+    except ImportError as exc:
+        print(f"error: {dependency_message(exc, args.command)}", file=sys.stderr)
+        return EXIT_DEPENDENCY
     try:
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_CONFIG
     except SimulationDiverged as exc:
         print(f"error: the run diverged: {exc}", file=sys.stderr)
-        return 3
+        return EXIT_DIVERGED
+    except ImportError as exc:
+        print(f"error: {dependency_message(exc, args.command)}", file=sys.stderr)
+        return EXIT_DEPENDENCY
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

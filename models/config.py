@@ -34,6 +34,10 @@ PAYLOAD_XML = MODELS_DIR / "payload.xml"
 SLOT_CLEARANCE = 0.03
 #: Margin of ground around the route when the terrain is sized automatically [m].
 TERRAIN_MARGIN = 2.0
+MAX_PAYLOAD_SIDE = 6.0
+"""Longest payload side the scene builds [m]: a plank beyond it is no longer the rigid board
+that rests on the decks (and a team that needs one, more than 64 robots in the default slots,
+runs far below real time on a small machine; ``detc bench transport`` measures N = 64)."""
 
 
 @dataclass(frozen=True)
@@ -183,6 +187,20 @@ def default_slots(n: int, spacing: float | None = None) -> np.ndarray:
     return np.array(out, dtype=float)
 
 
+@functools.cache
+def max_default_team() -> int:
+    """Largest team whose default slots fit under a payload of :data:`MAX_PAYLOAD_SIDE`."""
+    geo = robot_geometry()
+    base = payload_geometry().size
+    n = 1
+    while True:
+        need = 2 * (np.abs(default_slots(n + 1)).max(axis=0) + geo.deck_radius + 0.02)
+        need = np.ceil(need * 100 - 1e-9) / 100
+        if max(base[0], base[1], float(need.max())) > MAX_PAYLOAD_SIDE + 1e-9:
+            return n
+        n += 1
+
+
 def _finite(name, value, ok, valid: str) -> float:
     try:
         v = float(value)
@@ -258,6 +276,7 @@ class SceneConfig:
             object.__setattr__(self, "payload_size", tuple(ps.tolist()))
         if self.payload_mass is not None:
             _finite("payload_mass", self.payload_mass, lambda v: v > 0, "> 0 kg")
+        self._check_payload_side()
         self._check_slots()
         self._check_route()
 
@@ -307,6 +326,18 @@ class SceneConfig:
         return (max(3.0, math.ceil(2 * hx) / 2), max(3.0, math.ceil(2 * hy) / 2))
 
     # -- validation ------------------------------------------------------------------------
+    def _check_payload_side(self):
+        sx, sy, _ = self.payload_dims
+        if max(sx, sy) <= MAX_PAYLOAD_SIDE + 1e-9:
+            return
+        what = "payload_size" if self.payload_size is not None else (
+            f"{self.n_robots} robots in the default slots need a payload of")
+        raise ValueError(
+            f"{what} {sx:.2f} x {sy:.2f} m, larger than the largest payload the scene builds "
+            f"({MAX_PAYLOAD_SIDE:g} m a side); at most {max_default_team()} robots fit under it "
+            "in the default slots"
+        )
+
     def _check_slots(self):
         geo = robot_geometry()
         c = self.slot_array

@@ -50,11 +50,6 @@ class DriveParams:
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"DriveParams.{name} must be > 0, got {v!r}")
 
-    @property
-    def max_speed(self) -> float:
-        """Top forward speed of the robot [m/s]."""
-        return self.max_wheel_speed * self.wheel_radius
-
 
 def heading_vectors(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit heading h and its left normal h_perp. theta: (N,) [rad] -> two (N, 2)."""

@@ -41,6 +41,7 @@ from models.scene import PAYLOAD_PREFIX
 
 from .disturbances import Disturbances, PushConfig
 from .drive import DriveParams, wheel_speeds_fast
+from .paper_form import paper_matrices
 from .sensors import SensorNoise, Sensors
 
 #: RGBA of a deck whose robot broadcast this step (see RobotPlant.set_flash).
@@ -166,10 +167,8 @@ class RobotPlant:
         self.A = np.array(cfg.A, dtype=float)
         self.A.setflags(write=False)  # A x is cached as x @ _AT
         self._AT = self.A.T
-        eye, zero = np.eye(2), np.zeros((2, 2))
-        self.C = np.vstack([eye, self.A])
-        self.E1 = np.hstack([eye, zero])
-        self.E2 = np.block([[zero, zero], [eye, zero]])
+        form = paper_matrices(self.A)
+        self.C, self.E1, self.E2 = form.C, form.E1, form.E2
         self.slots = sc.slot_array
         self.goal = np.asarray(sc.goal, dtype=float)
         self._offset = self.slots + self.goal

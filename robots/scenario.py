@@ -22,21 +22,16 @@ from scipy.signal import place_poles
 
 from controllers.errors import ConfigError
 from controllers.gains import CouplingGains
-from controllers.graph import Graph
+from controllers.graph import GRAPH_KINDS, Graph
 from controllers.observer import ObserverGains
 from controllers.system import LinearSystem
 from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
-from scenarios import check_keys, load, number, trigger_tables
+from scenarios import check_keys, check_seed, load, number, trigger_tables
+
+from .paper_form import paper_matrices
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
             "push", "drive", "sensors", "observer", "coupling", "trigger", "run", "_source")
-
-
-def paper_matrices(A: np.ndarray) -> LinearSystem:
-    """The robots' paper-form matrices (see robots.plant): C = [I; A], E1 = [I 0], E2."""
-    eye, zero = np.eye(2), np.zeros((2, 2))
-    return LinearSystem(np.asarray(A, float), np.vstack([eye, A]), np.hstack([eye, zero]),
-                        np.block([[zero, zero], [eye, zero]]))
 
 
 def nominal_exosystem(w: float) -> np.ndarray:
@@ -83,15 +78,10 @@ def _graph(team: dict, n: int, resized: bool = False) -> Graph:
         gamma[p] = number(team, "pinning_gain", "team", 1.0, positive=True)
     if isinstance(kind, list):
         return Graph.from_edges(n, [tuple(e) for e in kind], gamma)
-    if kind == "ring":
-        edges = [(i, (i + 1) % n) for i in range(n)] if n > 2 else [(0, 1)][: n - 1]
-    elif kind == "path":
-        edges = [(i, i + 1) for i in range(n - 1)]
-    elif kind == "complete":
-        edges = [(i, j) for i in range(n) for j in range(i + 1, n)]
-    else:
-        raise ConfigError(f"[team] graph {kind!r} is unknown; valid: ring, path, complete, "
+    if not isinstance(kind, str) or kind not in GRAPH_KINDS:
+        raise ConfigError(f"[team] graph {kind!r} is unknown; valid: {', '.join(GRAPH_KINDS)}, "
                           "or a list of edges [[i, j], ...]")
+    edges = GRAPH_KINDS[kind](n)
     return Graph.from_edges(n, edges, gamma)
 
 
@@ -169,7 +159,8 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
     run = data.get("run", {})
     check_keys(run, ("seconds", "ctrl_dt", "seed", "video_fps", "video_width", "video_height"),
                "run")
-    seed = int(seed if seed is not None else number(run, "seed", "run", 0, integer=True))
+    seed = (check_seed(seed, "--seed") if seed is not None
+            else check_seed(number(run, "seed", "run", 0, integer=True), "[run] seed"))
     scene_t = data.get("scene", {})
     check_keys(scene_t, ("seed", "start", "goal", "sim_dt", "payload_size", "payload_mass",
                          "start_yaw"), "scene")
@@ -191,7 +182,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
         slots = team.get("slots")
         scene = SceneConfig(
             n_robots=n, terrain=terrain,
-            seed=int(scene_t.get("seed", seed)),
+            seed=check_seed(scene_t.get("seed", seed), "[scene] seed"),
             slots=None if slots in (None, "auto") else _pairs(slots, "[team] slots"),
             **{k: (tuple(v) if isinstance(v, list) else v) for k, v in scene_t.items()
                if k != "seed"},

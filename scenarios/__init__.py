@@ -12,6 +12,7 @@ as ``[[patches]]``) replaces the base's. So a variant file lists only what it ch
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -112,8 +113,9 @@ def trigger_tables(trig: dict, n: int, extra=()) -> dict[str, dict]:
     return out
 
 
-def number(table: dict, key: str, where: str, default=None, positive=False, integer=False):
-    """Read a number, naming the key and the bad value on error."""
+def number(table: dict, key: str, where: str, default=None, positive=False, integer=False,
+           nonneg=False):
+    """Read a finite number, naming the key and the bad value on error."""
     if key not in table:
         if default is None:
             raise ConfigError(f"[{where}] is missing the key {key!r}")
@@ -121,11 +123,37 @@ def number(table: dict, key: str, where: str, default=None, positive=False, inte
     value = table[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"[{where}] {key} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"[{where}] {key} must be a finite number, got {value!r}")
     if integer and int(value) != value:
         raise ConfigError(f"[{where}] {key} must be a whole number, got {value!r}")
     if positive and not value > 0:
         raise ConfigError(f"[{where}] {key} must be > 0, got {value!r}")
+    if nonneg and not value >= 0:
+        raise ConfigError(f"[{where}] {key} must be >= 0, got {value!r}")
     return int(value) if integer else float(value)
+
+
+MAX_SEED = 2**32 - 1
+
+
+def check_seed(value, where: str) -> int:
+    """A seed: a whole number in [0, 2**32 - 1] (numpy's ``default_rng`` takes any
+    non-negative integer; the bound keeps seeds portable to 32-bit generators)."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
+        raise ConfigError(f"{where} must be a whole number in 0..{MAX_SEED}, got {value!r}")
+    return int(value)
+
+
+def seed_arg(text: str) -> int:
+    """argparse ``type=`` for a seed: refuses what :func:`check_seed` refuses, before any run."""
+    import argparse
+
+    try:
+        return check_seed(int(text), "the seed")
+    except (ValueError, ConfigError) as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: a seed is a whole number in 0..{MAX_SEED}"
+                                         ) from exc
 
 
 def json_safe(obj):

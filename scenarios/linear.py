@@ -11,10 +11,10 @@ from controllers.gains import CouplingGains
 from controllers.graph import Graph
 from controllers.hybrid import SOLVERS, ClosedLoop
 from controllers.observer import ObserverGains
-from controllers.system import LinearSystem
+from controllers.system import LinearSystem, per_agent
 from controllers.triggers import Trigger, make_trigger
 
-from . import check_keys, load, number, trigger_tables
+from . import check_keys, check_seed, load, number, trigger_tables
 
 TOP_KEYS = ("name", "description", "plant", "system", "graph", "observer", "disturbance",
             "coupling", "initial", "trigger", "run", "_source")
@@ -54,7 +54,7 @@ class LinearScenario:
 
     def closed_loop(self, seed: int | None = None, compensate: bool | None = None) -> ClosedLoop:
         """The loop with ``x_i(0), d_i(0) ~ U[low, high]`` for i = 0..N drawn from ``seed``."""
-        seed = self.run.seed if seed is None else int(seed)
+        seed = self.run.seed if seed is None else check_seed(seed, "seed")
         rng = np.random.default_rng(seed)
         s, n = self.system, self.n
         lo, hi = self.initial["low"], self.initial["high"]
@@ -74,22 +74,6 @@ class LinearScenario:
         params = dict(self.triggers.get(name, {}))
         params.update(overrides)
         return make_trigger(name, self.n, **params)
-
-
-def _per_agent(name: str, value, n: int, shape) -> np.ndarray:
-    """Accept per-agent scalars (for 1 x 1 blocks), one shared matrix or a per-agent stack."""
-    arr = np.array(value, dtype=float)
-    if shape == (1, 1) and arr.ndim == 0:
-        return np.full((n, 1, 1), float(arr))
-    if shape == (1, 1) and arr.shape == (n,):
-        return arr.reshape(n, 1, 1)
-    if arr.shape == shape:
-        return np.broadcast_to(arr, (n, *shape)).copy()
-    if arr.shape == (n, *shape):
-        return arr
-    raise ConfigError(
-        f"{name} must have shape ({n}, {shape[0]}, {shape[1]}) or {shape}, got {arr.shape}"
-    )
 
 
 def parse(data: dict) -> LinearScenario:
@@ -133,7 +117,7 @@ def _parse(data: dict) -> LinearScenario:
     observer = ObserverGains.from_values(system, n, ob["G1"], ob["G2"], ob["P"])
     dist = data.get("disturbance", {})
     check_keys(dist, ("D",), "disturbance", required=("D",))
-    D = _per_agent("disturbance.D", dist["D"], n, (system.m, system.m))
+    D = per_agent("disturbance.D", dist["D"], n, (system.m, system.m))
     co = data.get("coupling", {})
     check_keys(co, ("k", "compensate"), "coupling", required=("k",))
     ks = co["k"] if isinstance(co["k"], list) else [co["k"]] * n
@@ -159,7 +143,7 @@ def _parse(data: dict) -> LinearScenario:
         method=method,
         rtol=number(r, "rtol", "run", 1e-9, positive=True),
         atol=number(r, "atol", "run", 1e-11, positive=True),
-        seed=number(r, "seed", "run", 1, integer=True),
+        seed=check_seed(number(r, "seed", "run", 1, integer=True), "[run] seed"),
     )
     steps = run.t_end / run.dt_out
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):

@@ -47,12 +47,11 @@ def test_sampled_loop_bookkeeping_and_convergence(paper):
     # consensus error x_i - x0 falls (measured 1.75 at t = 0 to 2.4e-3 at t = 0.999 s)
     ce = np.abs(r["x"] - r["x0"][:, None, :]).max(axis=(1, 2))
     assert ce[0] > 1.0 and ce[-1] < 1e-2 and ce[-100:].max() < ce[:100].min()
-    # every transmission is counted once, by the network and by the trigger alike
+    # every transmission is counted once, by the network, and the trigger knows the last one
     counts = loop.network.counts
     assert counts.sum() >= 10  # measured [14, 0, 0, 6, 0]
-    np.testing.assert_array_equal(counts, loop.trigger.counts)
     np.testing.assert_array_equal(counts, r["fire"].sum(axis=0))
-    assert loop.network.instants == loop.trigger.instants
+    np.testing.assert_array_equal(loop.trigger.last, [ts[-1] for ts in loop.network.instants])
     for i in range(5):  # instants lie on the control grid, the first is the t = 0 broadcast
         ts = np.array(loop.network.instants[i])
         assert ts[0] == 0.0

@@ -230,7 +230,8 @@ def test_observer_initial_state_shape_errors():
 # -- the fast per-step path against the plain one -------------------------------------------
 def _transport_observer(n=8, seed=0):
     """The robots' observer (shared gains), as robots.scenario builds it."""
-    from robots.scenario import design_observer, nominal_exosystem, paper_matrices
+    from robots.paper_form import paper_matrices
+    from robots.scenario import design_observer, nominal_exosystem
 
     system = paper_matrices(-0.2 * np.eye(2))
     D0 = nominal_exosystem(0.5)

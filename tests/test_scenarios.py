@@ -122,7 +122,8 @@ def test_unknown_or_missing_keys_are_named(tmp_path, paper_dict, edit, pattern):
         (lambda d: d["observer"].update(P=[[0.1, 0.2]]),
          r"P must have shape \(5, 1, 1\) .* got shape \(1, 2\)"),
         (lambda d: d["disturbance"].update(D=[0.8] * 6),
-         r"disturbance.D must have shape \(5, 1, 1\) or \(1, 1\), got \(6,\)"),
+         r"disturbance.D must have shape \(5, 1, 1\) \(one per agent\) or \(1, 1\) \(shared\), "
+         r"got shape \(6,\)"),
         (lambda d: d["system"].update(E2=[[1.0, 2.0]]),
          r"E2 must have shape \(1, 1\), got shape \(1, 2\)"),
         (lambda d: d["system"].update(A=[[-12.0, 0.0], [0.0, -12.0]]),

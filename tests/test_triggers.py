@@ -51,8 +51,7 @@ def test_static_fires_at_the_crossing_step_and_not_before():
     assert not fires[:, 1].any()
     assert np.flatnonzero(fires[:, 2]).tolist() == [7, 8, 9]
     assert not fires[:4, 0].any() and not fires[:7, 2].any()
-    assert trig.instants[0][:2] == [0.0, 0.04] and trig.instants[2] == [0.0, 0.07, 0.08, 0.09]
-    np.testing.assert_array_equal(trig.counts, fires.sum(0))
+    np.testing.assert_array_equal(trig.last, [0.09, 0.0, 0.09])  # the last event times
 
 
 def test_relative_fires_when_eps_reaches_sigma_z_plus_offset():
@@ -75,7 +74,7 @@ def test_periodic_fires_every_period():
     steps = np.flatnonzero(fires[:, 0])
     assert steps.tolist() == [5, 10, 15, 20, 25, 30]
     np.testing.assert_array_equal(fires[:, 0], fires[:, 1])
-    np.testing.assert_allclose(np.diff(trig.instants[0]), period, atol=1e-12)
+    assert trig.last[0] == pytest.approx(0.30, abs=1e-12)
     # a period that is not a multiple of dt fires at the first step at or after it
     trig = PeriodicTrigger(n=1, period=0.025)
     fires = _drive(trig, np.zeros((12, 1)), dt=dt)
@@ -86,7 +85,7 @@ def test_continuous_fires_at_every_step_after_zero():
     trig = ContinuousTrigger(n=3)
     fires = _drive(trig, np.zeros((5, 3)))
     assert not fires[0].any() and fires[1:].all()
-    assert trig.counts.tolist() == [4, 4, 4]
+    assert fires.sum(0).tolist() == [4, 4, 4]
 
 
 def _eta_exact(t, dt, eta, eps, p):
@@ -116,7 +115,7 @@ def test_dynamic_fires_at_the_crossing_step_and_eta_follows_317():
         eta = np.array([_eta_exact(t, dt, eta[i], 0.0 if fire[i] else eps[i], p)
                         for i in range(3)])
     assert fired_at == [[3], [6], [20]]
-    assert trig.instants[1] == [0.0, 0.06]
+    assert trig.last[1] == pytest.approx(0.06, abs=1e-15)
 
 
 def test_dynamic_step_state_matches_an_ode_solver():
@@ -159,10 +158,11 @@ def test_dynamic_constraints_report():
 
 def test_reset_restores_initial_state():
     trig = DynamicTrigger(n=2, **PAPER_DYN)
-    _drive(trig, np.full((5, 2), 10.0))
-    assert trig.counts.tolist() == [4, 4]
+    fires = _drive(trig, np.full((5, 2), 10.0))
+    assert fires.sum(0).tolist() == [4, 4]
+    assert trig.last.tolist() == [0.04, 0.04]
     trig.reset()
-    assert trig.counts.tolist() == [0, 0]
+    assert trig.last.tolist() == [0.0, 0.0]
     np.testing.assert_array_equal(trig.state, [[0.1], [0.1]])
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 
 def _cmd_sweep(args) -> int:
-    from .sweep import builtin_sweeps, load_sweep, run_sweep
+    from experiments.sweep import builtin_sweeps, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)  # every error here, before any run
     out = Path(args.out or f"out/sweep-{sweep.name}")
@@ -22,7 +22,7 @@ def _cmd_sweep(args) -> int:
                     progress=not args.quiet)
     print(res.line())
     if args.report:
-        from .report import write_report
+        from experiments.report import write_report
 
         print(f"wrote {write_report(out)}")
     else:
@@ -31,7 +31,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from .report import write_report
+    from experiments.report import write_report
 
     path = write_report(Path(args.dir))
     print(f"wrote {path} and its figures")

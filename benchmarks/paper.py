@@ -65,7 +65,7 @@ def bench_paper_job(scenario: str = "paper", log=print) -> float:
     """Wall time of the whole ``detc paper`` job (figures included) [s]."""
     import tempfile
 
-    from .paper import run_paper
+    from experiments.paper import run_paper
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

@@ -1,5 +1,5 @@
 """``detc bench sweep``: the quick sweep on 1 worker and on 2, in the same call, and the
-speed-up (``python -m experiments.bench_sweep [SWEEP] [K ...]`` for others).
+speed-up (``python -m benchmarks.sweep [SWEEP] [K ...]`` for others).
 
 Each run starts from an empty temporary folder (no run is skipped) and a fresh process pool,
 so the times include the pool's start-up. On a shared machine the speed-up is bounded by the
@@ -14,7 +14,7 @@ import sys
 import tempfile
 import time
 
-from .sweep import load_sweep, read_results, run_sweep
+from experiments.sweep import load_sweep, read_results, run_sweep
 
 
 def _cpu() -> float:

@@ -21,12 +21,12 @@ import time
 
 import mujoco
 
-from .run import build
-from .scenario import load_transport
+from robots.run import build
+from robots.scenario import load_transport
 
 
-def _closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10,
-                          states: list | None = None) -> tuple[float, float]:
+def closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10,
+                         states: list | None = None) -> tuple[float, float]:
     """Physics steps per second of the closed loop, and of bare ``mj_step`` replaying it.
 
     The closed loop runs on the plant and records, per control period, everything it wrote
@@ -73,8 +73,8 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
         f"{'loop x real time':>17} {'ratio, CPU time':>16}")
     for n in sizes:
         sc = load_transport("transport", robots=n, seconds=seconds)
-        closed, bare = _closed_then_replayed(sc)
-        cpu_closed, cpu_bare = _closed_then_replayed(sc, clock=time.thread_time)
+        closed, bare = closed_then_replayed(sc)
+        cpu_closed, cpu_bare = closed_then_replayed(sc, clock=time.thread_time)
         rt = closed * sc.plant_config.scene.sim_dt
         out["sizes"][n] = {"bare_steps_per_s": bare, "loop_steps_per_s": closed,
                            "ratio": closed / bare, "real_time_factor": rt,
@@ -82,7 +82,7 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
                            "real_time_factor_cpu_time": cpu_closed * sc.plant_config.scene.sim_dt}
         log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {closed / bare:>7.2f} {rt:>17.2f} "
             f"{cpu_closed / cpu_bare:>16.2f}")
-    from .video import OffscreenRenderer
+    from robots.video import OffscreenRenderer
 
     for n in (4, 8):
         sc = load_transport("transport", robots=n)

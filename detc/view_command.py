@@ -7,6 +7,7 @@ import math
 
 from controllers.errors import ConfigError
 from controllers.triggers import TRIGGER_NAMES
+from scenarios import seed_arg
 
 
 def _speed(text: str) -> float:
@@ -24,9 +25,8 @@ def _speed(text: str) -> float:
 
 def _cmd_view(args) -> int:
     import scenarios
-
-    from .viewer import Viewer
-    from .viewer_sim import ReplaySession, SimSession
+    from robots.viewer import Viewer
+    from robots.viewer_sim import ReplaySession, SimSession
 
     if not 0 < args.fps <= 30:
         raise ConfigError(f"--fps must be in (0, 30], got {args.fps:g}")
@@ -56,7 +56,7 @@ def add_view_command(sub) -> None:
     q.add_argument("--replay", default=None, metavar="DIR/log.npz",
                    help="play a log written by `detc run` instead of simulating")
     q.add_argument("--robots", type=int, default=None)
-    q.add_argument("--seed", type=int, default=None)
+    q.add_argument("--seed", type=seed_arg, default=None)
     q.add_argument("--trigger", choices=TRIGGER_NAMES, default=None)
     q.add_argument("--no-compensation", action="store_true",
                    help="start with the -E1 dhat term of the law off")

@@ -1,10 +1,17 @@
-"""Robot subcommands of ``detc``: run, model (and view, when the viewer is installed)."""
+"""Robot subcommands of ``detc``: ``run``, ``model`` and ``view``.
+
+Registering them imports nothing heavy (no MuJoCo): a missing dependency shows only when a
+command that needs it runs, and then by name (see :mod:`detc.deps`).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from controllers.triggers import TRIGGER_NAMES
+from scenarios import seed_arg
+
+from .view_command import add_view_command
 
 
 def _overrides(args) -> dict:
@@ -20,8 +27,8 @@ def _overrides(args) -> dict:
 
 
 def _cmd_run(args) -> int:
-    from .run import RunStopped, run_transport
-    from .scenario import load_transport
+    from robots.run import RunStopped, run_transport
+    from robots.scenario import load_transport
 
     sc = load_transport(args.scenario, **_overrides(args))
     try:
@@ -46,8 +53,7 @@ def _cmd_run(args) -> int:
 
 def _cmd_model(args) -> int:
     from models import to_xml
-
-    from .scenario import load_transport
+    from robots.scenario import load_transport
 
     sc = load_transport(args.scenario, **_overrides(args))
     xml = to_xml(sc.plant_config.scene)
@@ -64,7 +70,7 @@ def add_commands(sub) -> None:
     q.add_argument("--trigger", choices=TRIGGER_NAMES, default=None)
     q.add_argument("--robots", type=int, default=None)
     q.add_argument("--seconds", type=float, default=None)
-    q.add_argument("--seed", type=int, default=None)
+    q.add_argument("--seed", type=seed_arg, default=None)
     q.add_argument("--no-video", action="store_true")
     q.add_argument("--no-compensation", action="store_true",
                    help="drop the -E1 dhat term of the law (3.15)")
@@ -75,13 +81,9 @@ def add_commands(sub) -> None:
     q.add_argument("scenario", nargs="?", default="transport")
     q.add_argument("--out", default="scene.xml")
     q.add_argument("--robots", type=int, default=None)
-    q.add_argument("--seed", type=int, default=None)
+    q.add_argument("--seed", type=seed_arg, default=None)
     q.set_defaults(func=_cmd_model)
 
-    try:
-        from .viewer_cli import add_view_command
-    except ImportError:
-        return
     add_view_command(sub)
 
 

@@ -1,0 +1,22 @@
+"""The benchmarks measure what they say (their figures are printed, not asserted here)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from benchmarks.transport import closed_then_replayed
+from robots.scenario import load_transport
+
+
+def test_bench_measures_loop_and_bare_physics_on_both_clocks():
+    sc = load_transport("transport", robots=2, seconds=0.5)
+    for clock in (time.perf_counter, time.thread_time):
+        states = []
+        closed, bare = closed_then_replayed(sc, clock=clock, chunk=7, states=states)
+        assert closed > 0 and bare > 0 and np.isfinite(closed / bare)
+        # the replay did exactly the loop's physics, bit for bit
+        loop_q, replay_q = states
+        assert np.abs(loop_q[:2] - sc.plant_config.scene.start).max() > 0.05  # it moved
+        np.testing.assert_array_equal(loop_q, replay_q)

@@ -1,0 +1,75 @@
+"""The command line: `python -m detc`, missing and broken dependencies, input refused early."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _detc(*args, env_extra=None, timeout=120):
+    env = dict(os.environ)
+    env.update(env_extra or {})
+    return subprocess.run([sys.executable, "-m", "detc", *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _shadow(tmp_path: Path, module: str, error: str) -> dict:
+    """A PYTHONPATH entry whose ``module`` raises ``error`` on import (a missing or broken
+    installation), in front of the real one."""
+    pkg = tmp_path / module
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(error)
+    return {"PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+
+
+def test_python_dash_m_detc_is_the_detc_command():
+    r = _detc("--help")
+    assert r.returncode == 0
+    for cmd in ("paper", "run", "view", "sweep", "claims", "bench", "check", "model"):
+        assert cmd in r.stdout
+
+
+def test_a_missing_dependency_names_itself_and_the_install_command(tmp_path):
+    env = _shadow(tmp_path, "mujoco",
+                  "raise ModuleNotFoundError(\"No module named 'mujoco'\", name='mujoco')\n")
+    r = _detc("run", "--seconds", "0.1", "--no-video", "--out", str(tmp_path / "o"),
+              env_extra=env)
+    assert r.returncode == 5, r.stderr
+    assert "needs the Python package 'mujoco'" in r.stderr
+    assert "tools/setup.sh" in r.stderr and "Traceback" not in r.stderr
+    # the commands that do not need it still work
+    assert _detc("check", "paper", env_extra=env).returncode == 0
+
+
+def test_a_broken_dependency_names_itself(tmp_path):
+    env = _shadow(tmp_path, "mujoco", "raise ImportError('libGL.so.1: cannot open shared "
+                                      "object file', name='mujoco')\n")
+    r = _detc("model", "--out", str(tmp_path / "s.xml"), env_extra=env)
+    assert r.returncode == 5
+    assert "'mujoco' is installed but cannot be imported" in r.stderr
+    assert "libGL.so.1" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("cmd", [["run", "--no-video"], ["paper"], ["model"],
+                                 ["claims", "--seeds", "0"]])
+def test_a_negative_seed_is_refused_before_anything_runs(cmd, tmp_path):
+    args = [cmd[0], *cmd[1:]]
+    args += ["--seeds", "-1"] if cmd[0] == "claims" else ["--seed", "-1"]
+    r = _detc(*args, "--out", str(tmp_path / "o"), timeout=60)
+    assert r.returncode == 2
+    assert "a seed is a whole number in 0..4294967295" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_team_that_does_not_fit_under_the_payload_is_refused_with_the_limit(tmp_path):
+    r = _detc("run", "--robots", "1000", "--no-video", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2
+    assert "1000 robots in the default slots need a payload of 22.75 x 22.75 m" in r.stderr
+    assert "at most 64 robots" in r.stderr
+    assert not (tmp_path / "o").exists()
