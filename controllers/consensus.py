@@ -32,6 +32,21 @@ def disagreement(graph: Graph, held: np.ndarray, x0: np.ndarray) -> np.ndarray:
     )
 
 
+def disagreement_views(graph: Graph, own: np.ndarray, views: np.ndarray,
+                       x0: np.ndarray) -> np.ndarray:
+    """(N, n1) local disagreement when each receiver holds its own copies (lossy channel):
+    ``z_i = sum_j a_ij (views[i, j] - own_i) + gamma_i (x0 - own_i)``.
+
+    Args:
+        own: (N, n1) each agent's own held value (what it sent, carried by the hold).
+        views: (N, N, n1) ``views[i, j]``: what receiver i holds of sender j.
+        x0: (n1,) live leader state.
+    """
+    adj = graph.adjacency
+    return (np.einsum("ij,ijk->ik", adj, views) - adj.sum(axis=1)[:, None] * own
+            + graph.pinning[:, None] * (x0[None, :] - own))
+
+
 class ConsensusLaw:
     """Vectorised (3.15).
 
@@ -112,6 +127,16 @@ class ConsensusLaw:
         if self.compensate:
             z -= self.cancellation(dhat)
         return z
+
+    def with_views(self, t: float, own: np.ndarray, views: np.ndarray, x0: np.ndarray,
+                   dhat: np.ndarray) -> np.ndarray:
+        """(N, n1) inputs when each receiver holds its own copies of its neighbours
+        (:func:`disagreement_views`); equal to :meth:`__call__` up to rounding when every
+        ``views[i, j]`` is ``own[j]``."""
+        u = self.gains(t)[:, None] * disagreement_views(self.graph, own, views, x0)
+        if self.compensate:
+            u -= self.cancellation(dhat)
+        return u
 
     def reference(
         self, t: float, held: np.ndarray, x0: np.ndarray, dhat: np.ndarray
