@@ -20,6 +20,7 @@ possible Zeno symptom in :meth:`SampledLoop.zeno_suspects`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
 from typing import Protocol
 
 import numpy as np
@@ -42,6 +43,36 @@ class Plant(Protocol):
     def apply(self, u: np.ndarray) -> None: ...
 
     def advance(self, dt: float) -> None: ...
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one control period of :class:`SampledLoop` saw and did, at its start ``t``.
+
+    Arrays are copies (N agents, n1 = state size, n2 = measurement size of the plant).
+
+    Attributes:
+        t: start of the period [s].
+        y: (N, n2) the measurements.
+        xhat, dhat: (N, n1) the observers' state and disturbance estimates before the period;
+            Dhat: their adaptive estimates (as ``Observer.Dhat``).
+        held: (N, n1) the broadcast estimates after this step's broadcasts.
+        u: (N, n1) the law's input; x0: (n1,) the leader's state.
+        fire: (N,) bool, who broadcast; trigger_state: the trigger's state before the check.
+        u_applied: (N, n1) what the actuators realised (``u`` when the plant does not say).
+    """
+
+    t: float
+    y: np.ndarray
+    xhat: np.ndarray
+    dhat: np.ndarray
+    Dhat: np.ndarray
+    held: np.ndarray
+    u: np.ndarray
+    x0: np.ndarray
+    fire: np.ndarray
+    trigger_state: np.ndarray
+    u_applied: np.ndarray
 
 
 class Leader:
@@ -107,7 +138,7 @@ class SampledLoop:
         self.k = 0
         self._zeros = np.zeros(n)
 
-    def step(self) -> dict:
+    def step(self) -> StepRecord:
         """One control period; returns what happened at its start (arrays are copies)."""
         t, dt = self.t, self.ctrl_dt
         y = self.plant.measure()
@@ -124,18 +155,16 @@ class SampledLoop:
         fire = self.trigger.check_inplace(t, np.einsum("ij,ij->i", eps, eps), z_sq, dt)
         net.broadcast_inplace(t, fire, obs.xhat)
         u = self.law(t, held, x0, obs.dhat)
-        record = {
-            "t": t, "y": y, "xhat": obs.xhat.copy(), "dhat": obs.dhat.copy(),
-            "Dhat": obs.Dhat.copy(), "held": held.copy(), "u": u, "x0": x0,
-            "fire": fire, "trigger_state": state,
-        }
+        xhat, dhat, Dhat = obs.xhat.copy(), obs.dhat.copy(), obs.Dhat.copy()
+        held_copy = held.copy()
         self.plant.apply(u)
         # an actuator that saturates realises less than u; the agent knows its own actuator,
         # so its observer is fed what was applied (anti-windup): otherwise the deficit looks
         # like a disturbance, gets compensated, and saturates the actuator further.
         applied = getattr(self.plant, "applied_input", None)
         u_obs = applied() if applied is not None else u
-        record["u_applied"] = u_obs
+        record = StepRecord(t=t, y=y, xhat=xhat, dhat=dhat, Dhat=Dhat, held=held_copy, u=u,
+                            x0=x0, fire=fire, trigger_state=state, u_applied=u_obs)
         obs.step_inplace(y, u_obs, dt, self.observer_substeps)
         self.plant.advance(dt)
         if not obs.all_finite():
@@ -154,8 +183,9 @@ class SampledLoop:
         return mins <= self.ctrl_dt * (1 + 1e-9)
 
 
-def stack_records(records: list[dict]) -> dict[str, np.ndarray]:
-    """Stack per-step records into arrays with a leading time axis."""
+def stack_records(records: list) -> dict[str, np.ndarray]:
+    """Stack per-step records (dataclasses of one type, e.g. :class:`StepRecord`) into
+    arrays with a leading time axis, one per field, in field order."""
     if not records:
         return {}
-    return {k: np.array([r[k] for r in records]) for k in records[0]}
+    return {f.name: np.array([getattr(r, f.name) for r in records]) for f in fields(records[0])}

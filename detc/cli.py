@@ -58,6 +58,11 @@ def _cmd_bench(args) -> int:
         return 0
     if args.seconds is not None:
         raise ConfigError("--seconds applies to the paper and transport benchmarks only")
+    if args.what == "viewer":
+        from benchmarks.viewer import bench_viewer
+
+        bench_viewer()
+        return 0
     from experiments.bench_sweep import bench_sweep
 
     bench_sweep()
@@ -88,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_cmd_check)
 
     q = sub.add_parser("bench", help="benchmarks that print their figures")
-    q.add_argument("what", choices=["paper", "transport", "sweep"])
+    q.add_argument("what", choices=["paper", "transport", "sweep", "viewer"])
     q.add_argument("--seconds", type=float, default=None, help="simulated horizon")
     q.set_defaults(func=_cmd_bench)
 
@@ -110,7 +115,10 @@ def build_parser() -> argparse.ArgumentParser:
     except ImportError:  # the robot layer is optional for the paper jobs
         add_commands = None
     if add_commands is not None:
+        from viewer.cli import add_view_command
+
         add_commands(sub)
+        add_view_command(sub)
     from experiments.sweep_cli import add_commands as add_sweep_commands
 
     add_sweep_commands(sub)

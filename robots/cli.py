@@ -1,4 +1,4 @@
-"""Robot subcommands of ``detc``: run, model (and view, when the viewer is installed)."""
+"""Robot subcommands of ``detc``: run, model (``view`` is the viewer package's, viewer.cli)."""
 
 from __future__ import annotations
 
@@ -77,11 +77,5 @@ def add_commands(sub) -> None:
     q.add_argument("--robots", type=int, default=None)
     q.add_argument("--seed", type=int, default=None)
     q.set_defaults(func=_cmd_model)
-
-    try:
-        from .viewer_cli import add_view_command
-    except ImportError:
-        return
-    add_view_command(sub)
 
 

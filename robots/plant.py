@@ -45,12 +45,20 @@ from .sensors import SensorNoise, Sensors
 
 #: RGBA of a deck whose robot broadcast this step (see RobotPlant.set_flash).
 FLASH_RGBA = np.array([1.0, 0.85, 0.1, 1.0])
+#: How long a robot is shown lit after it broadcasts, in the video and the viewer [s].
+FLASH_SECONDS = 0.15
 #: A robot counts as tipped over when its chassis up axis has world z below this.
 TIPPED_UP_Z = 0.3
 #: Largest kv * sim_dt / wheel inertia accepted (explicit Euler is stable below 2).
 MAX_SERVO_STEP = 1.5
 #: Denominator floor of the slip ratio [m/s].
 SLIP_EPS = 0.05
+
+
+def payload_qpos_address(model) -> int:
+    """Index in ``qpos`` of the payload's free joint: x, y, z [m], then the quaternion
+    qw, qx, qy, qz, occupy ``qpos[a : a + 7]``."""
+    return int(model.jnt_qposadr[model.joint(PAYLOAD_PREFIX + "root").id])
 
 
 def steps_per(dt: float, sim_dt: float, name: str = "dt") -> int:
@@ -219,8 +227,7 @@ class RobotPlant:
         self._flash_geoms = np.stack([self._deck, ids("geom", "chassis")], 1)  # (N, 2)
         self._payload_body = m.body(PAYLOAD_PREFIX + "plank").id
         self._payload_geom = m.geom(PAYLOAD_PREFIX + "plank").id
-        pj = m.joint(PAYLOAD_PREFIX + "root").id
-        self._payload_qadr = int(m.jnt_qposadr[pj])
+        self._payload_qadr = payload_qpos_address(m)
         self._terrain_geom = m.geom("terrain").id
 
     def _apply_drive_overrides(self, dc: DriveConfig) -> None:

@@ -31,9 +31,10 @@ from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
 from scenarios import json_safe
 
+from .plant import FLASH_SECONDS
 from .scenario import TransportScenario
+from .session import TransportRow, step_once
 
-FLASH_SECONDS = 0.15
 DELIVERED_TOLERANCE_M = 0.3
 
 
@@ -74,25 +75,13 @@ def build(sc: TransportScenario, trigger: str | None = None):
 
 
 class Log:
-    """Per-step records of a transport run, stacked on demand."""
+    """Per-step rows of a transport run, stacked on demand."""
 
     def __init__(self):
-        self.rows: list[dict] = []
+        self.rows: list[TransportRow] = []
 
-    def append(self, rec: dict, plant, x_true: np.ndarray, positions: np.ndarray) -> None:
-        """One control period: ``rec`` from ``loop.step()``, ``x_true``/``positions`` taken
-        before that step (at ``rec["t"]``); ``d_true`` is the average over the period that
-        starts there; wheel and payload quantities are read at its end."""
-        row = {k: rec[k] for k in ("t", "xhat", "dhat", "held", "u", "x0", "fire",
-                                   "trigger_state", "y")}
-        row["x_true"] = x_true
-        row["d_true"] = plant.ground_truth_disturbance()
-        row["slip_ratio"] = plant.slip_ratio()
-        row["wheel_friction"] = plant.wheel_friction()
-        row["payload_xy"] = plant.payload_xy()
-        row["payload_tilt_deg"] = plant.payload_tilt_deg()
-        row["positions"] = positions
-        row["saturated"] = plant.saturated.copy()
+    def append(self, row: TransportRow) -> None:
+        """One control period (see :func:`robots.session.step_once`)."""
         self.rows.append(row)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -195,19 +184,18 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
         bar = tqdm(total=n_steps, unit="step", desc=f"{sc.name} ({trigger})", leave=False)
     try:
         for _ in range(n_steps):
-            x_true, positions = plant.true_state(), plant.positions()
             try:
-                rec = loop.step()
+                step = step_once(plant, loop)
             except SimulationDiverged as exc:
                 stopped = f"{exc}"
                 break
-            rec_log.append(rec, plant, x_true, positions)
-            msg = plant.status()
-            if msg is not None:
-                stopped = f"t = {loop.t:.2f} s: {msg}"
+            rec = step.row
+            rec_log.append(rec)
+            if step.stopped is not None:
+                stopped = step.stopped
                 break
             if writer is not None:
-                flash_until = np.where(rec["fire"], rec["t"] + FLASH_SECONDS, flash_until)
+                flash_until = np.where(rec.fire, rec.t + FLASH_SECONDS, flash_until)
                 while next_frame <= loop.t + 1e-9:
                     plant.set_flash(flash_until > next_frame)
                     writer.add_frame(plant.data, overlay=(

@@ -145,13 +145,13 @@ def test_private_state_of_silent_agent_does_not_reach_others():
     diff_own = 0.0
     for _ in range(300):
         ra, rb = ref.step(), per.step()
-        assert not rb["fire"][j]  # the precondition: follower 1 never broadcasts
-        np.testing.assert_array_equal(ra["fire"], rb["fire"])
-        np.testing.assert_array_equal(ra["held"], rb["held"])
+        assert not rb.fire[j]  # the precondition: follower 1 never broadcasts
+        np.testing.assert_array_equal(ra.fire, rb.fire)
+        np.testing.assert_array_equal(ra.held, rb.held)
         others = np.arange(5) != j
-        np.testing.assert_array_equal(ra["u"][others], rb["u"][others])
-        np.testing.assert_array_equal(ra["xhat"][others], rb["xhat"][others])
-        diff_own = max(diff_own, float(np.abs(ra["u"][j] - rb["u"][j]).max()))
+        np.testing.assert_array_equal(ra.u[others], rb.u[others])
+        np.testing.assert_array_equal(ra.xhat[others], rb.xhat[others])
+        diff_own = max(diff_own, float(np.abs(ra.u[j] - rb.u[j]).max()))
     assert diff_own > 1e-3  # the perturbation was real: follower 1's own input changed
     assert ref.network.counts.sum() > 0  # and the others did communicate meanwhile
 
@@ -165,8 +165,8 @@ def test_broadcast_reaches_exactly_the_neighbours():
         per.step()
     per.observer.xhat[1] += 0.2  # eps_1^2 = 0.04 > 0.01
     ra, rb = ref.step(), per.step()
-    assert rb["fire"].tolist() == [False, True, False, False, False] and not ra["fire"][1]
-    changed = [not np.array_equal(ra["u"][i], rb["u"][i]) for i in range(5)]
+    assert rb.fire.tolist() == [False, True, False, False, False] and not ra.fire[1]
+    changed = [not np.array_equal(ra.u[i], rb.u[i]) for i in range(5)]
     assert changed == [False, True, True, False, True]
 
 

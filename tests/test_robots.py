@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from models import Patch, SceneConfig, TerrainConfig
 from robots import DriveConfig, PlantConfig, PushConfig, RobotPlant, SensorNoise, force_at
 from robots.drive import DriveParams, wheel_speeds, wheels_to_point_velocity
+from robots.plant import payload_qpos_address
 from robots.sensors import quat_yaw
 
 DRIVE = DriveParams(l=0.2, wheel_radius=0.08, half_track=0.18, max_wheel_speed=15.0)
@@ -244,7 +245,7 @@ def test_status_detects_failures():
     mujoco.mj_forward(m, d)
     assert "robot 1 tipped over" in plant.status()
     plant.reset()
-    qp = m.jnt_qposadr[m.joint("payload_root").id]
+    qp = payload_qpos_address(m)
     d.qpos[qp : qp + 3] = [0.0, 3.0, 0.0]  # dropped beside the team
     mujoco.mj_forward(m, d)
     mujoco.mj_collision(m, d)

@@ -19,19 +19,19 @@ def _rollout(seconds=3.0, **kw):
     sc = parse(data, seconds=seconds, **kw)
     plant, loop = build(sc)
     recs = [loop.step() for _ in range(int(round(seconds / sc.ctrl_dt)))]
-    e = np.array([np.linalg.norm(plant_x - r["x0"], axis=1) for r, plant_x in
+    e = np.array([np.linalg.norm(plant_x - r.x0, axis=1) for r, plant_x in
                   zip(recs, _true_states(plant, loop, recs), strict=True)])
     return sc, plant, loop, recs, e
 
 
 def _true_states(plant, loop, recs):
     # the state at each record's time is the measured position part of y (noise-free here)
-    return [r["y"][:, :2] for r in recs]
+    return [r.y[:, :2] for r in recs]
 
 
 def test_closed_loop_is_finite_deterministic_and_error_falls():
     _, plant, loop, recs, e = _rollout()
-    xhat = np.array([r["xhat"] for r in recs])
+    xhat = np.array([r.xhat for r in recs])
     assert np.all(np.isfinite(xhat)) and np.all(np.isfinite(e))
     assert plant.status() is None
     # from 0.36 m the error falls (consensus rate ~ a + k lambda_min(L + Gamma) ~ 0.6 1/s,
@@ -42,9 +42,9 @@ def test_closed_loop_is_finite_deterministic_and_error_falls():
     np.testing.assert_array_equal(loop.network.counts, loop.trigger.counts)
     # same seed, same everything
     _, _, _, recs2, _ = _rollout()
-    np.testing.assert_array_equal(xhat, np.array([r["xhat"] for r in recs2]))
-    np.testing.assert_array_equal(np.array([r["fire"] for r in recs]),
-                                  np.array([r["fire"] for r in recs2]))
+    np.testing.assert_array_equal(xhat, np.array([r.xhat for r in recs2]))
+    np.testing.assert_array_equal(np.array([r.fire for r in recs]),
+                                  np.array([r.fire for r in recs2]))
 
 
 def test_observer_tracks_the_felt_disturbance():
@@ -54,7 +54,7 @@ def test_observer_tracks_the_felt_disturbance():
     for k in range(150):
         r = loop.step()
         if k >= 50:  # after the observer's transient (poles at -4 .. -9 1/s)
-            err.append(np.linalg.norm(r["dhat"][:, :2] - plant.ground_truth_disturbance(), axis=1))
+            err.append(np.linalg.norm(r.dhat[:, :2] - plant.ground_truth_disturbance(), axis=1))
     truth_scale = 0.05  # m/s: the pushes alone make the felt disturbance ~0.1 m/s
     assert np.sqrt(np.mean(np.square(err))) < 2 * truth_scale
 
@@ -152,7 +152,8 @@ def test_fast_control_paths_agree_with_the_plain_ones_on_the_robots():
             if hasattr(loop.trigger, "step_state_reference"):  # the dynamic rule
                 loop.trigger.step_state = loop.trigger.step_state_reference
         recs = [loop.step() for _ in range(50)]
-        return {k: np.array([r[k] for r in recs]) for k in ("xhat", "dhat", "u", "y", "fire")}
+        return {k: np.array([getattr(r, k) for r in recs])
+                for k in ("xhat", "dhat", "u", "y", "fire")}
 
     fast, plain = run(False), run(True)
     np.testing.assert_array_equal(fast["fire"], plain["fire"])

@@ -18,17 +18,13 @@ import numpy as np
 import pytest
 
 import scenarios
-from robots.viewer import FLASH_RGB, MAX_ARROW, Viewer, robot_colors
-from robots.viewer_geometry import FLASH_GEOMS, body_batches, terrain_grid, terrain_meshes
-from robots.viewer_sim import (
-    FLASH_SECONDS,
-    ChartHistory,
-    Frame,
-    ReplaySession,
-    SimRunner,
-    SimSession,
-    set_push,
-)
+from robots.plant import FLASH_SECONDS
+from viewer.geometry import FLASH_GEOMS, body_batches, terrain_grid, terrain_meshes
+from viewer.page import Viewer
+from viewer.runner import SimRunner
+from viewer.scene import FLASH_RGB, MAX_ARROW, robot_colors
+from viewer.session import ChartHistory, ReplaySession, SimSession
+from viewer.source import Frame
 
 
 # -- a fake viser server: the subset of the API the viewer calls, recording every call -------
@@ -403,24 +399,38 @@ def test_charts_get_a_rolling_window(viewer):
 
 
 # -- controls change the simulation ------------------------------------------------------
+def _wait_until(cond, what: str, timeout: float = 30.0) -> None:
+    """Poll ``cond`` until it holds (a liveness deadline, not a timing assertion)."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, f"{what} (waited {timeout:g} s)"
+        time.sleep(0.01)
+
+
+def _passes(runner: SimRunner, k: int = 2) -> None:
+    """Return after the simulation thread has gone through ``k`` more passes of its loop
+    (each runs the submitted commands first)."""
+    for _ in range(k):
+        done = threading.Event()
+        runner.submit(done.set)
+        assert done.wait(30), "the simulation thread does not run commands"
+
+
 def test_pause_stops_time(session):
     v = Viewer(session, server=FakeServer(), speed=math.inf)
     try:
         v.start()
-        deadline = time.monotonic() + 20
-        while session.t < 0.2 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert session.t >= 0.2, "the simulation did not run"
+        _wait_until(lambda: session.t >= 0.2, "the simulation did not run")
         pause = v.controls.pause
         pause.user_sets()
-        time.sleep(0.3)
+        _passes(v.runner)
         assert v.runner.paused and pause.props["label"] == "Resume"
-        t1 = session.t
-        time.sleep(0.4)
-        assert session.t == t1
+        t1, steps1 = session.t, v.runner.steps
+        _passes(v.runner, 5)
+        assert session.t == t1 and v.runner.steps == steps1
         pause.user_sets()
-        time.sleep(0.4)
-        assert session.t > t1 and pause.props["label"] == "Pause"
+        _wait_until(lambda: session.t > t1, "no step after Resume")
+        assert pause.props["label"] == "Pause"
     finally:
         v.stop()
     assert not v.runner.alive and v.server.stopped
@@ -463,11 +473,11 @@ def test_set_push_keeps_the_force_continuous(session):
     dist = session.plant.disturbances
     t = 3.7
     before = dist.force_at(t)
-    set_push(dist, frequency=2.5, t=t)
+    dist.set_push(frequency=2.5, t=t)
     assert np.allclose(dist.force_at(t), before)
     assert not np.allclose(dist.force_at(t + 0.3), before)
     with pytest.raises(ValueError, match="amplitude"):
-        set_push(dist, amplitude=-1.0)
+        dist.set_push(amplitude=-1.0)
 
 
 def test_compensation_checkbox(viewer):
@@ -536,21 +546,34 @@ def test_an_exception_in_the_step_stops_the_run_not_the_viewer(viewer, monkeypat
     assert "ValueError" in capsys.readouterr().err
 
 
-# -- pacing ------------------------------------------------------------------------------
+# -- pacing (a fake clock: no sleeping, nothing measured on the wall clock) ---------------
+class FakeClock:
+    """Seconds that pass only when something spends them: ``wait`` and the steps' cost."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def wait(self, seconds: float) -> None:
+        self.now += seconds
+
+
 class _ClockSession:
-    """Minimal source for the pacer: t advances by ctrl_dt per step, which takes cost [s]."""
+    """Minimal source for the pacer: t advances by ctrl_dt per step, which costs ``cost``
+    seconds of the fake clock."""
 
     mode = "live"
 
-    def __init__(self, ctrl_dt=0.01, cost=0.0):
-        self.t, self.ctrl_dt, self.cost, self.n = 0.0, ctrl_dt, cost, 1
+    def __init__(self, clock: FakeClock, ctrl_dt=0.01, cost=0.0):
+        self.clock, self.t, self.ctrl_dt, self.cost, self.n = clock, 0.0, ctrl_dt, cost, 1
 
     def can_step(self):
         return True
 
     def step(self):
-        if self.cost:
-            time.sleep(self.cost)
+        self.clock.now += self.cost
         self.t = round(self.t + self.ctrl_dt, 9)
         return True
 
@@ -558,26 +581,68 @@ class _ClockSession:
         return None
 
 
+def _pace(clock: FakeClock, runner: SimRunner, until: float, max_ticks: int = 100_000) -> int:
+    """Tick the runner until the clock reaches ``until`` [s]; returns the ticks it took."""
+    for k in range(max_ticks):
+        if clock.now >= until:
+            return k
+        runner.tick()
+    raise AssertionError(f"the clock stuck at {clock.now} s: the runner does not wait")
+
+
 @pytest.mark.parametrize("speed", [1.0, 2.0])
-def test_pacing_follows_the_wall_clock(speed):
-    s = _ClockSession()
-    r = SimRunner(s, speed=speed)
-    r.start()
-    time.sleep(1.0)
-    t = s.t
-    r.stop()
-    assert abs(t - speed) < 0.15 * speed, t
+def test_pacing_follows_the_clock(speed):
+    clock = FakeClock()
+    s = _ClockSession(clock)
+    r = SimRunner(s, speed=speed, clock=clock, wait=clock.wait)
+    _pace(clock, r, 1.0)
+    # sim time is the clock times the speed, to within one control step
+    assert abs(s.t - speed * clock.now) <= s.ctrl_dt + 1e-9, (s.t, clock.now)
+    assert r.steps == round(s.t / s.ctrl_dt)
+    assert not r.behind and r.rtf == pytest.approx(speed, rel=0.05)
+
+
+def test_pacing_waits_between_steps_instead_of_spinning():
+    clock = FakeClock()
+    s = _ClockSession(clock, ctrl_dt=0.01)
+    r = SimRunner(s, speed=1.0, clock=clock, wait=clock.wait)
+    ticks = _pace(clock, r, 1.0)
+    # one step and about one wait per control period, not a busy loop
+    assert r.steps <= 101 and ticks <= 3 * r.steps + 3
+
+
+def test_pacing_at_max_speed_never_waits():
+    clock = FakeClock()
+    s = _ClockSession(clock, ctrl_dt=0.01, cost=0.001)
+    r = SimRunner(s, speed=math.inf, clock=clock, wait=clock.wait)
+    for _ in range(500):
+        r.tick()
+    assert r.steps == 500 and clock.now == pytest.approx(0.5)  # only the steps' cost
     assert not r.behind
 
 
 def test_a_slow_machine_is_reported_not_hidden():
-    s = _ClockSession(ctrl_dt=0.01, cost=0.02)  # steps take twice their sim time
-    r = SimRunner(s, speed=1.0)
-    r.start()
-    time.sleep(1.6)
-    r.stop()
-    assert r.behind and 0.3 < r.rtf < 0.7
-    assert s.t < 1.0  # no catching up in bursts
+    clock = FakeClock()
+    s = _ClockSession(clock, ctrl_dt=0.01, cost=0.02)  # steps take twice their sim time
+    r = SimRunner(s, speed=1.0, clock=clock, wait=clock.wait)
+    _pace(clock, r, 1.6)
+    assert r.behind and r.rtf == pytest.approx(0.5, rel=0.01)
+    assert s.t == pytest.approx(0.8)  # one step per 0.02 s: no catching up in bursts
+
+
+def test_pause_and_resume_move_the_anchor():
+    clock = FakeClock()
+    s = _ClockSession(clock)
+    r = SimRunner(s, speed=1.0, clock=clock, wait=clock.wait)
+    _pace(clock, r, 0.5)
+    r.set_paused(True)
+    _pace(clock, r, 2.5)
+    t_paused = s.t
+    assert r.paused and abs(t_paused - 0.5) <= s.ctrl_dt + 1e-9 and r.rtf == 0.0
+    r.set_paused(False)
+    _pace(clock, r, 3.0)
+    # resuming does not catch up the two paused seconds
+    assert abs(s.t - (t_paused + 0.5)) <= 2 * s.ctrl_dt + 1e-9, s.t
 
 
 def test_behind_warning_in_the_page(viewer):
@@ -645,7 +710,7 @@ def _free_port() -> int:
 
 
 def test_browsers_come_and_go_without_stalling_the_simulation(data):
-    from experiments.bench_viewer import DrainClient
+    from benchmarks.viewer import DrainClient
 
     s = SimSession(data, robots=3)
     port = _free_port()
@@ -655,21 +720,19 @@ def test_browsers_come_and_go_without_stalling_the_simulation(data):
         clients = [DrainClient(f"ws://127.0.0.1:{port}") for _ in range(3)]
         for c in clients:
             c.start()
-        time.sleep(1.0)
-        assert len(v.server.get_clients()) == 3
+        _wait_until(lambda: len(v.server.get_clients()) == 3, "three clients")
         f0 = v.scene.frames
         for c in clients[:2]:
             c.stop()
         t0, steps0 = s.t, v.runner.steps
-        time.sleep(1.0)
-        assert v.runner.steps > steps0 + 10 and s.t > t0
-        assert v.scene.frames > f0 + 10
-        assert clients[2].messages > 10
+        # the simulation, the scene and the remaining client all go on (counted, not timed)
+        _wait_until(lambda: v.runner.steps > steps0 + 10 and s.t > t0, "the simulation stalled")
+        _wait_until(lambda: v.scene.frames > f0 + 10, "the scene stalled")
+        _wait_until(lambda: clients[2].messages > 10, "the last client got nothing")
         clients[2].stop()
-        time.sleep(0.5)
+        _wait_until(lambda: not v.server.get_clients(), "the clients did not leave")
         steps1 = v.runner.steps
-        time.sleep(0.5)
-        assert v.runner.steps > steps1  # nobody watching: it still runs
+        _wait_until(lambda: v.runner.steps > steps1, "nobody watching: it stopped")
     finally:
         v.stop()
     assert not v.runner.alive

@@ -62,8 +62,8 @@ def chromium():
 @pytest.fixture
 def viewer():
     import scenarios
-    from robots.viewer import Viewer
-    from robots.viewer_sim import SimSession
+    from viewer.page import Viewer
+    from viewer.session import SimSession
 
     session = SimSession(scenarios.load("transport"), robots=3)
     v = Viewer(session, host="127.0.0.1", port=_free_port())

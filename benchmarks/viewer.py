@@ -1,6 +1,7 @@
 """Benchmark of the browser viewer (``detc view``): frame rate and cost to the simulation.
 
-Run: ``python -m experiments.bench_viewer [--robots 8] [--seconds 6] [--browser]``.
+Run: ``detc bench viewer`` (the defaults), or
+``python -m benchmarks.viewer [--robots 8] [--seconds 6] [--browser]``.
 
 All in one process, one scenario (transport, N robots), one viser server on a free port, with
 one browser connected: by default a minimal websocket client that receives and discards every
@@ -170,8 +171,8 @@ def bench_viewer(robots: int = 8, seconds: float = 3.0, browser: bool = False,
     import os
 
     import scenarios
-    from robots.viewer import Viewer
-    from robots.viewer_sim import SimSession
+    from viewer.page import Viewer
+    from viewer.session import SimSession
 
     session = SimSession(scenarios.load("transport"), robots=robots)
     port = free_port()

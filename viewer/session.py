@@ -1,89 +1,34 @@
-"""The simulation side of the browser viewer: live and replayed runs, pacing, chart history.
+"""The viewer's sources (see viewer.source): a live transport run and a replayed log.
 
-Threads
-    One background thread (:class:`SimRunner`) owns the simulation: it alone steps it and
-    changes it. Everything else (GUI callbacks, the render thread) talks to it through
-    :meth:`SimRunner.submit` (a command run between two control steps) and
-    :meth:`SimRunner.request_frame` (the thread publishes a :class:`Frame`, a copy of what
-    the scene needs, at its next chance). So the simulation never waits for a browser, and a
-    GUI callback never sees a half-stepped plant.
-
-Pacing
-    Real time by default: sim time follows ``speed * wall time`` from an anchor that moves on
-    pause, resume, reset and speed changes. When stepping falls more than ``max_lag`` wall
-    seconds behind, the backlog is dropped (the anchor moves) instead of being caught up in a
-    burst, and :attr:`SimRunner.behind` reports it, with the measured real-time factor, so the
-    page can say that the machine cannot keep up.
-
-Sources
-    :class:`SimSession` runs a scenario live (robots.run.build) and takes the GUI's changes:
-    reset with a seed, trigger mechanism (rebuilds the loop), push amplitude and frequency,
-    compensation. :class:`ReplaySession` plays a ``log.npz`` written by ``detc run``.
+:class:`SimSession` runs a scenario live (robots.run.build, one control period by
+robots.session.step_once, as ``detc run`` does) and takes the GUI's changes: reset with a
+seed, trigger mechanism (rebuilds the loop), push amplitude and frequency, compensation.
+:class:`ReplaySession` plays a ``log.npz`` written by ``detc run``. Both are stepped by the
+runner's thread only (viewer.runner).
 """
 
 from __future__ import annotations
 
-import collections
 import json
 import math
-import queue
 import threading
-import time
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from controllers.errors import ConfigError, SimulationDiverged
+from robots.plant import FLASH_SECONDS, payload_qpos_address
+from robots.run import build
+from robots.scenario import parse
+from robots.session import step_once
 
-from .run import FLASH_SECONDS  # a robot stays lit this long after it broadcasts [s]
-from .viewer_geometry import Batch, body_batches
+from .geometry import Batch, body_batches
+from .source import Frame
 
 #: Default chart window [s] and sample period [s].
 CHART_WINDOW = 20.0
 CHART_DT = 0.05
-
-
-@dataclass
-class Frame:
-    """What the scene shows at one instant (copies; safe to read in another thread).
-
-    Attributes:
-        seq: increases with every new frame of a source (a new simulation state).
-        t: simulated time [s].
-        body_pos: (B, 3) world positions of the drawn bodies [m] (``Source.body_ids``
-            order), or None when the source has no body poses (replay without qpos).
-        body_quat: (B, 4) their orientations, quaternions w, x, y, z; or None.
-        positions: (N, 2) controlled points p_i of the robots [m].
-        heights: (N,) ground height under each p_i [m].
-        payload_pos: (3,) payload centre [m]; payload_quat: (4,) w, x, y, z.
-        x0: (2,) virtual leader state [m] (task frame: world = x0 + slot + goal).
-        flash: (N,) bool, robots that broadcast within the last FLASH_SECONDS.
-        fire: (N,) bool, robots that broadcast at the last control step.
-        d_true: (N, 2) disturbance actually felt over the last step [m/s].
-        dhat: (N, 2) the observers' estimate of it [m/s].
-        counts: (N,) transmissions so far.
-        status: None while healthy, else why the run stopped.
-        generation: the source's plant generation the frame belongs to.
-    """
-
-    seq: int
-    t: float
-    body_pos: np.ndarray | None
-    body_quat: np.ndarray | None
-    positions: np.ndarray
-    heights: np.ndarray
-    payload_pos: np.ndarray
-    payload_quat: np.ndarray
-    x0: np.ndarray
-    flash: np.ndarray
-    fire: np.ndarray
-    d_true: np.ndarray
-    dhat: np.ndarray
-    counts: np.ndarray
-    status: str | None
-    generation: int = 0
 
 
 class ChartHistory:
@@ -140,24 +85,14 @@ class ChartHistory:
                     "version": self.version}
 
 
-def set_push(disturbances, amplitude: float | None = None, frequency: float | None = None,
-             t: float = 0.0) -> None:
-    """Change the sinusoidal pushes of a running plant; see ``Disturbances.set_push``."""
-    disturbances.set_push(amplitude=amplitude, frequency=frequency, t=t)
-
-
-def payload_qpos_address(model) -> int:
-    """Index in qpos of the payload's free joint (x, y, z, qw, qx, qy, qz follow)."""
-    body = model.body("payload_plank").id
-    return int(model.jnt_qposadr[model.body_jntadr[body]])
-
-
-def _error_text(exc: BaseException) -> str:
+def error_text(exc: BaseException) -> str:
+    """``"TypeName: message"`` of an exception, as the page shows it."""
     return f"{type(exc).__name__}: {exc}"
 
 
 class SimSession:
-    """A live transport run the viewer can steer. Used from the simulation thread only.
+    """A live transport run the viewer can steer (a viewer.source.LiveSource). Used from the
+    simulation thread only.
 
     Args:
         data: the scenario table (``scenarios.load(name)``); a copy is kept.
@@ -179,11 +114,8 @@ class SimSession:
     def __init__(self, data: dict, robots: int | None = None, seed: int | None = None,
                  trigger: str | None = None, compensate: bool | None = None,
                  chart_window: float = CHART_WINDOW, chart_dt: float = CHART_DT):
-        from .scenario import parse
-
         self._data = dict(data)
         self._robots = robots
-        self._parse = parse
         sc = parse(self._data, robots=robots, seed=seed, mechanism=trigger,
                    compensate=compensate)
         self.trigger_name = sc.mechanism
@@ -201,8 +133,6 @@ class SimSession:
 
     # -- building ------------------------------------------------------------------------
     def _build(self, sc) -> None:
-        from .run import build
-
         plant, loop = build(sc, self.trigger_name)
         self.sc, self.plant, self.loop = sc, plant, loop
         self.n = sc.n
@@ -213,7 +143,8 @@ class SimSession:
         self._payload_qadr = payload_qpos_address(plant.model)
         loop.law.compensate = bool(self.compensate)
         if (self.amplitude, self.frequency) != self._push_default:
-            set_push(plant.disturbances, self.amplitude, self.frequency, 0.0)
+            plant.disturbances.set_push(amplitude=self.amplitude, frequency=self.frequency,
+                                        t=0.0)
         self.stopped: str | None = None
         self._flash_until = np.full(sc.n, -np.inf)
         self._fire = np.zeros(sc.n, bool)
@@ -272,7 +203,7 @@ class SimSession:
             self.trigger_name = trigger
         if seed is not None:
             self.seed = int(seed)
-        sc = self._parse(self._data, robots=self._robots, seed=self.seed,
+        sc = parse(self._data, robots=self._robots, seed=self.seed,
                          mechanism=self.trigger_name, compensate=self.compensate)
         self._build(sc)
 
@@ -283,7 +214,8 @@ class SimSession:
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None) -> None:
         """Change the pushes of every robot: amplitude [N], frequency [rad/s]."""
-        set_push(self.plant.disturbances, amplitude, frequency, self.plant.time)
+        self.plant.disturbances.set_push(amplitude=amplitude, frequency=frequency,
+                                         t=self.plant.time)
         if amplitude is not None:
             self.amplitude = float(amplitude)
         if frequency is not None:
@@ -295,21 +227,20 @@ class SimSession:
         if self.stopped is not None:
             return False
         try:
-            rec = self.loop.step()
+            step = step_once(self.plant, self.loop)
         except SimulationDiverged as exc:
             self.stopped = f"the run diverged: {exc}"
             return False
         except Exception as exc:  # noqa: BLE001 - shown in the page, the viewer lives on
             traceback.print_exc()
-            self.stopped = f"t = {self.t:.2f} s: the simulation failed: {_error_text(exc)}"
+            self.stopped = f"t = {self.t:.2f} s: the simulation failed: {error_text(exc)}"
             return False
-        self._fire = np.asarray(rec["fire"], bool)
-        self._flash_until[self._fire] = float(rec["t"]) + FLASH_SECONDS
-        self._dhat = np.asarray(rec["dhat"])[:, :2]
-        self._d_true = self.plant.ground_truth_disturbance()
-        msg = self.plant.status()
-        if msg is not None:
-            self.stopped = f"t = {self.t:.2f} s: {msg}"
+        row = step.row
+        self._fire = np.asarray(row.fire, bool)
+        self._flash_until[self._fire] = float(row.t) + FLASH_SECONDS
+        self._dhat = np.asarray(row.dhat)[:, :2]
+        self._d_true = row.d_true
+        self.stopped = step.stopped
         if self.history.due(self.t):
             self._sample()
         self._seq += 1
@@ -344,7 +275,8 @@ class SimSession:
 
 
 class ReplaySession:
-    """Plays a ``log.npz`` of ``detc run`` (see robots.run for its keys).
+    """Plays a ``log.npz`` of ``detc run`` (a viewer.source.ReplaySource; see robots.run for
+    the log's keys).
 
     The log has no body poses (no qpos), so the robots are drawn as simple markers at the
     logged controlled points and the payload as a level plank at ``payload_xy``; the
@@ -362,9 +294,6 @@ class ReplaySession:
     def __init__(self, path: str | Path, data: dict | None = None, robots: int | None = None,
                  seed: int | None = None, chart_window: float = CHART_WINDOW,
                  chart_dt: float = CHART_DT):
-        from .run import build
-        from .scenario import parse
-
         path = Path(path)
         if not path.exists():
             raise ConfigError(f"no replay log {str(path)!r}")
@@ -372,7 +301,7 @@ class ReplaySession:
             with np.load(path) as z:
                 self.log = {k: z[k] for k in z.files}
         except Exception as exc:  # noqa: BLE001
-            raise ConfigError(f"{path}: not a readable log.npz: {_error_text(exc)}") from None
+            raise ConfigError(f"{path}: not a readable log.npz: {error_text(exc)}") from None
         need = ("t", "positions", "x0", "fire", "dhat", "d_true", "payload_xy", "x_true")
         missing = [k for k in need if k not in self.log]
         if missing:
@@ -483,160 +412,3 @@ class ReplaySession:
             dhat=np.asarray(lg["dhat"][k][:, :2], float), counts=self.counts,
             status=None, generation=self.generation,
         )
-
-
-class SimRunner:
-    """The simulation thread: paces a session (SimSession or ReplaySession) in real time.
-
-    Args:
-        session: what to step.
-        speed: sim seconds per wall second (``math.inf``: as fast as possible).
-        max_lag: wall seconds of backlog after which it is dropped [s].
-        paused: start paused.
-
-    Attributes (read from any thread):
-        paused, speed, rtf (measured sim s / wall s over the last ~2 s), behind (True while
-        the machine cannot keep the requested speed), steps (total steps), error (message of
-        the last failed command, or None), step_wall (EMA of seconds per step).
-    """
-
-    def __init__(self, session, speed: float = 1.0, max_lag: float = 0.25,
-                 paused: bool = False):
-        self.session = session
-        self.speed = float(speed)
-        self.max_lag = float(max_lag)
-        self.paused = bool(paused)
-        self.rtf = 0.0
-        self.behind = False
-        self.steps = 0
-        self.step_wall = 0.0
-        self.error: str | None = None
-        self._cmds: queue.SimpleQueue = queue.SimpleQueue()
-        self._wake = threading.Event()
-        self._stop = threading.Event()
-        self._frame_wanted = threading.Event()
-        self._frame: Frame | None = None
-        self._thread: threading.Thread | None = None
-        self._hist: collections.deque = collections.deque()
-        self._anchor()
-
-    # -- any thread ----------------------------------------------------------------------
-    def submit(self, fn, *args, **kwargs) -> None:
-        """Run ``fn(*args, **kwargs)`` in the simulation thread before its next step."""
-        self._cmds.put((fn, args, kwargs))
-        self._wake.set()
-
-    def request_frame(self) -> None:
-        """Ask for a fresh :attr:`frame` (published between two steps)."""
-        self._frame_wanted.set()
-        self._wake.set()
-
-    @property
-    def frame(self) -> Frame | None:
-        """The last published frame (None before the first)."""
-        return self._frame
-
-    def set_paused(self, paused: bool) -> None:
-        self.submit(self._set_paused, bool(paused))
-
-    def set_speed(self, speed: float) -> None:
-        if not (speed > 0):
-            raise ValueError(f"speed must be > 0, got {speed!r}")
-        self.submit(self._set_speed, float(speed))
-
-    def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._thread = threading.Thread(target=self._run, name="detc-sim", daemon=True)
-        self._thread.start()
-
-    def stop(self, timeout: float = 5.0) -> None:
-        """Stop the thread and wait for it (at most ``timeout`` seconds)."""
-        self._stop.set()
-        self._wake.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
-
-    @property
-    def alive(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
-    # -- simulation thread ---------------------------------------------------------------
-    def _anchor(self) -> None:
-        self._wall0 = time.perf_counter()
-        self._sim0 = self.session.t
-        self._hist.clear()
-
-    def _set_paused(self, paused: bool) -> None:
-        self.paused = paused
-        self._anchor()
-        if paused:
-            self.rtf, self.behind = 0.0, False
-
-    def _set_speed(self, speed: float) -> None:
-        self.speed = speed
-        self._anchor()
-        self.behind = False
-
-    def run_pending(self) -> None:
-        """Run the submitted commands now (simulation thread, or tests without a thread)."""
-        while True:
-            try:
-                fn, args, kwargs = self._cmds.get_nowait()
-            except queue.Empty:
-                return
-            t_before = self.session.t
-            try:
-                fn(*args, **kwargs)
-                self.error = None
-            except Exception as exc:  # noqa: BLE001 - reported in the page
-                self.error = _error_text(exc)
-            if self.session.t != t_before:  # reset or seek: time jumped
-                self._anchor()
-
-    def publish(self) -> None:
-        """Publish the session's current frame (simulation thread)."""
-        self._frame_wanted.clear()
-        self._frame = self.session.frame()
-
-    def _measure(self, now: float) -> None:
-        h = self._hist
-        h.append((now, self.session.t))
-        while len(h) > 2 and now - h[0][0] > 2.0:
-            h.popleft()
-        if len(h) >= 2 and h[-1][0] - h[0][0] > 0.25:
-            self.rtf = (h[-1][1] - h[0][1]) / (h[-1][0] - h[0][0])
-            if math.isfinite(self.speed):
-                self.behind = (h[-1][0] - h[0][0] > 0.9) and self.rtf < 0.9 * self.speed
-
-    def _run(self) -> None:
-        s = self.session
-        while not self._stop.is_set():
-            self.run_pending()
-            if self._frame_wanted.is_set() or self._frame is None:
-                self.publish()
-            if self.paused or not s.can_step():
-                self.rtf, self.behind = 0.0, False
-                self._anchor()
-                self._wake.wait(0.05)
-                self._wake.clear()
-                continue
-            now = time.perf_counter()
-            target = self._sim0 + self.speed * (now - self._wall0) if math.isfinite(
-                self.speed) else math.inf
-            if s.t + 0.5 * s.ctrl_dt <= target:
-                t0 = time.perf_counter()
-                s.step()
-                self.steps += 1
-                dt = time.perf_counter() - t0
-                self.step_wall = dt if self.step_wall == 0 else 0.95 * self.step_wall + 0.05 * dt
-                now = time.perf_counter()
-                self._measure(now)
-                if math.isfinite(self.speed) and (target - s.t) / self.speed > self.max_lag:
-                    self._wall0, self._sim0 = now, s.t  # drop the backlog, say so
-                    self.behind = True
-                continue
-            wait = (s.t + 0.5 * s.ctrl_dt - target) / self.speed
-            self._wake.wait(min(max(wait, 0.0), 0.05))
-            self._wake.clear()
-        self.publish()

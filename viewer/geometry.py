@@ -1,4 +1,4 @@
-"""Triangle meshes for the browser viewer, from the MuJoCo model and the terrain (numpy only).
+"""Triangle meshes for the browser viewer, from the MuJoCo model and the terrain.
 
 Everything here returns plain ``(vertices (V, 3) float32 [m], faces (F, 3) uint32)`` pairs,
 with faces counter-clockwise seen from outside (three.js front faces), ready for viser's
@@ -27,12 +27,12 @@ import math
 import re
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
+from viser.transforms import SO3
 
 #: Geom names (robot prefix dropped) that light up when their robot broadcasts.
 FLASH_GEOMS = ("deck", "chassis")
-#: MuJoCo geom type codes (mjtGeom) handled here.
-PLANE, HFIELD, SPHERE, CAPSULE, ELLIPSOID, CYLINDER, BOX, MESH = 0, 1, 2, 3, 4, 5, 6, 7
 #: Geoms in this group or above are hidden (MuJoCo's default visible groups are 0-2).
 HIDDEN_GROUP = 3
 _ROBOT = re.compile(r"^robot(\d+)_(.*)$")
@@ -149,43 +149,24 @@ def merge_meshes(parts) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(vs).astype(np.float32), np.concatenate(fs).astype(np.uint32)
 
 
-# -- rotations --------------------------------------------------------------------------------
-def quat_to_mat(q) -> np.ndarray:
-    """(4,) quaternion w, x, y, z (MuJoCo and viser order) -> (3, 3) rotation matrix."""
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def yaw_quat(yaw: np.ndarray) -> np.ndarray:
-    """(K,) headings [rad] -> (K, 4) quaternions w, x, y, z about +z."""
-    yaw = np.asarray(yaw, float)
-    out = np.zeros((*yaw.shape, 4))
-    out[..., 0] = np.cos(yaw / 2)
-    out[..., 3] = np.sin(yaw / 2)
-    return out
-
-
 # -- MuJoCo geoms -----------------------------------------------------------------------------
 def geom_local_mesh(model, g: int) -> tuple[np.ndarray, np.ndarray] | None:
     """Mesh of geom g in its own frame, or None for types not drawn here (plane, hfield)."""
-    t = int(model.geom_type[g])
+    G = mujoco.mjtGeom
+    t = model.geom_type[g]
     s = model.geom_size[g]
-    if t == BOX:
+    if t == G.mjGEOM_BOX:
         return box_mesh(s)
-    if t == SPHERE:
+    if t == G.mjGEOM_SPHERE:
         return sphere_mesh(float(s[0]))
-    if t == ELLIPSOID:
+    if t == G.mjGEOM_ELLIPSOID:
         v, f = sphere_mesh(1.0)
         return (v * s[:3]).astype(np.float32), f
-    if t == CAPSULE:
+    if t == G.mjGEOM_CAPSULE:
         return sphere_mesh(float(s[0]), half_height=float(s[1]))
-    if t == CYLINDER:
+    if t == G.mjGEOM_CYLINDER:
         return cylinder_mesh(float(s[0]), float(s[1]))
-    if t == MESH:
+    if t == G.mjGEOM_MESH:
         k = int(model.geom_dataid[g])
         va, vn = int(model.mesh_vertadr[k]), int(model.mesh_vertnum[k])
         fa, fn = int(model.mesh_faceadr[k]), int(model.mesh_facenum[k])
@@ -199,7 +180,8 @@ def geom_mesh_in_body(model, g: int) -> tuple[np.ndarray, np.ndarray] | None:
     if m is None:
         return None
     v, f = m
-    R = quat_to_mat(model.geom_quat[g])
+    q = np.asarray(model.geom_quat[g], float)
+    R = SO3(q / np.linalg.norm(q)).as_matrix()  # w, x, y, z (MuJoCo and viser order)
     return (v @ R.T + model.geom_pos[g]).astype(np.float32), f
 
 

@@ -25,8 +25,8 @@ def _speed(text: str) -> float:
 def _cmd_view(args) -> int:
     import scenarios
 
-    from .viewer import Viewer
-    from .viewer_sim import ReplaySession, SimSession
+    from .page import Viewer
+    from .session import ReplaySession, SimSession
 
     if not 0 < args.fps <= 30:
         raise ConfigError(f"--fps must be in (0, 30], got {args.fps:g}")

@@ -1,0 +1,1 @@
+"""Benchmarks that print their figures (``detc bench ...``); ``viewer``: the browser viewer."""
