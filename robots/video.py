@@ -18,7 +18,7 @@ Why this works after ``import mujoco``
 Speed (software rendering, Mesa llvmpipe on 2 cores)
     Shadows, reflections and multisampling are off and curved geoms are coarse (see
     models.scene). Tyres, hubs and every robot geom cost vertex work, so the frame rate
-    falls with team size; see benchmarks/bench_physics.py for the numbers on this machine.
+    falls with team size; ``detc bench transport`` measures it on this machine.
 """
 
 from __future__ import annotations
