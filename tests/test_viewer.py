@@ -24,7 +24,7 @@ from viewer.page import Viewer
 from viewer.runner import SimRunner
 from viewer.scene import FLASH_RGB, MAX_ARROW, robot_colors
 from viewer.session import ChartHistory, ReplaySession, SimSession
-from viewer.source import Frame
+from viewer.source import Frame, LiveSource, ReplaySource, Source
 
 
 # -- a fake viser server: the subset of the API the viewer calls, recording every call -------
@@ -690,6 +690,14 @@ def test_replay_plays_a_log(run_dir):
     while s.step():
         pass
     assert not s.can_step() and s.t == s.duration
+
+
+def test_both_sessions_give_the_viewer_exactly_its_interface(session, run_dir):
+    replay = ReplaySession(run_dir / "log.npz")
+    assert isinstance(session, LiveSource) and session.mode == "live"
+    assert isinstance(replay, ReplaySource) and replay.mode == "replay"
+    assert not isinstance(replay, LiveSource) and not isinstance(session, ReplaySource)
+    assert not isinstance(_ClockSession(FakeClock()), Source)  # a partial source is not one
 
 
 def test_replay_errors_are_clear(tmp_path):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -59,6 +59,7 @@ class Frame:
     generation: int = 0
 
 
+@runtime_checkable
 class Source(Protocol):
     """A simulation the viewer can show; stepped and changed by the runner's thread only.
 
@@ -120,6 +121,7 @@ class Source(Protocol):
         """The chart window: ``t`` (K,), ``err``, ``counts``, ``eta`` (K, N), ``version``."""
 
 
+@runtime_checkable
 class LiveSource(Source, Protocol):
     """A live run the page can steer (``mode == "live"``)."""
 
@@ -139,6 +141,7 @@ class LiveSource(Source, Protocol):
         """Change every robot's push: amplitude [N], frequency [rad/s]."""
 
 
+@runtime_checkable
 class ReplaySource(Source, Protocol):
     """A recorded run played back (``mode == "replay"``)."""
 
