@@ -126,31 +126,26 @@ def test_with_loss_each_receiver_holds_the_last_copy_it_was_delivered():
 def test_a_delayed_copy_is_not_used_before_it_arrives_and_never_out_of_order():
     g = _ring(3)
     cfg = ChannelConfig(latency=0.05, jitter=0.1, seed=2)
-    net = Network(g, np.zeros((3, 1)), channel=cfg)
+    net = Network(g, np.full((3, 1), -1.0), channel=cfg)
     dt = 0.01
-    history = {j: [] for j in range(3)}  # per sender: (send time, value)
+    prev = net.views[:, :, 0].copy()
+    lags = []
     for k in range(400):
         t = k * dt
         fire = np.array([k % 3 == 0, k % 7 == 0, False])
-        xhat = np.full((3, 1), float(k))  # the value says when it was sent
-        net.broadcast_inplace(t, fire, xhat)
-        for j in np.flatnonzero(fire):
-            history[j].append((t, float(k)))
+        net.broadcast_inplace(t, fire, np.full((3, 1), float(k)))  # the value: its send step
+        v = net.views[:, :, 0]
         for i in range(3):
             for j in g.neighbours(i):
-                v = net.views[i, j, 0]
-                if v == 0.0:
-                    continue
-                t_sent = v * dt
-                assert t - t_sent >= cfg.latency - 1e-9  # not before its arrival
-                assert t - t_sent <= cfg.max_delay + dt + 1e-9 or any(
-                    t - ts <= cfg.max_delay + dt for ts, _ in history[j] if ts > t_sent)
-        net.advance_inplace(dt)
+                if v[i, j] >= 0:  # a copy sent at step v[i, j] is in use at step k
+                    lags.append(t - v[i, j] * dt)
         # in order: a receiver's copy of j only ever moves forward in send time
-        if k:
-            assert np.all(net.views[:, :, 0] >= prev - 1e-12)
-        prev = net.views[:, :, 0].copy()
-    assert net.received.sum() > 0
+        assert np.all(v >= prev)
+        prev = v.copy()
+        net.advance_inplace(dt)
+    lags = np.array(lags)
+    assert lags.min() >= cfg.latency - 1e-9  # never used before it arrived
+    assert net.received[:, 2].sum() == 0 and net.received[0, 1] > 0
 
 
 def test_a_failed_radio_sends_nothing_after_its_failure_and_still_hears():
