@@ -15,6 +15,7 @@ import pytest
 from controllers.errors import ConfigError
 from detc.cli import main
 from experiments import sweep as sw
+from experiments.sweep import tasks as sw_tasks
 from experiments.report import winners, write_report
 from experiments.sweep_figures import pareto_front
 
@@ -107,14 +108,14 @@ def test_run_ids_are_stable_and_order_free(tmp_path):
 
 
 def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
-    real = sw._run_linear
+    real = sw_tasks._run_linear
 
     def flaky(task):
         if task["params"]["amplitude"] == 1.0 and task["params"]["mechanism"] == "static":
             raise ValueError("boom at amplitude 1")
         return real(task)
 
-    monkeypatch.setattr(sw, "_run_linear", flaky)
+    monkeypatch.setattr(sw_tasks, "_run_linear", flaky)
     path, out = tiny_file(tmp_path, seeds="[1]"), tmp_path / "out"
     res = sw.run_sweep(path, out, workers=0, progress=False, log=lambda *a: None)
     assert res.ran == {"ok": 3, "stopped": 0, "failed": 1}
@@ -123,7 +124,7 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
     assert len(bad) == 1 and bad[0]["message"] == "ValueError: boom at amplitude 1"
     assert bad[0]["amplitude"] == 1.0 and bad[0]["transmissions_total"] is None
     # fixed: the next call runs the failed run again, only that one
-    monkeypatch.setattr(sw, "_run_linear", real)
+    monkeypatch.setattr(sw_tasks, "_run_linear", real)
     res = sw.run_sweep(path, out, workers=0, progress=False, log=lambda *a: None)
     assert res.skipped == 3 and res.ran["ok"] == 1
     assert {r["status"] for r in sw.read_results(out)} == {"ok"}

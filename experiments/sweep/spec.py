@@ -1,0 +1,374 @@
+"""The sweep file format: studies, grids and mechanisms, parsed and validated before any run.
+
+A sweep file (TOML) describes one or more *studies*. A study is one plant and one scenario,
+a grid of parameters and a list of trigger mechanisms; every combination is one run, and
+every run is one row of ``DIR/results.csv``.
+
+Sweep file
+----------
+One study at top level::
+
+    name = "mine"                  # optional, default: the file name
+    description = "..."            # optional
+    plant = "linear"               # "linear" (the paper plant) | "robots" (MuJoCo transport)
+    scenario = "paper"             # a built-in scenario name or a TOML path (relative to
+                                   # this file); default "paper" / "transport" by plant
+    seconds = 1.0                  # simulated horizon [s]; default: the scenario's
+    dt_out = 0.001                 # linear only: output step [s]; default: the scenario's
+    reference = true               # linear only: also run continuous communication from the
+                                   # same initial state and report the deviation from it
+    robots = 4                     # robots only: team size; default: the scenario's
+    keep_outputs = false           # robots only: keep each run's summary/log/figures in
+                                   # DIR/runs/RUN_ID (default: a temporary folder, no figures)
+
+    [grid]                         # every list expands; a missing key = the scenario's value
+    amplitude = [0.5, 1.0, 2.0]    # linear: scale of d_i(0); robots: push amplitude [N]
+    frequency = [1.5]              # robots only: push frequency [rad/s]
+    friction = [0.08, 0.3]         # robots only: sliding friction of every terrain patch
+    seeds = [1, 2, 3]              # linear: x_i(0), d_i(0); robots: terrain bumps (and noise)
+
+    [[mechanisms]]                 # at least one; each parameter may be a number or a list
+    name = "dynamic"               # dynamic | static | relative | periodic | continuous
+    [[mechanisms]]
+    name = "static"
+    threshold = [1e-4, 1e-2]       # |eps|^2 >= threshold
+    [[mechanisms]]
+    name = "periodic"
+    period = [0.05, 0.2]           # [s]
+
+Several studies in one file: put each under ``[[study]]`` (its grid in ``[study.grid]``, its
+mechanisms in ``[[study.mechanisms]]``); ``name`` and ``description`` stay at top level.
+Trigger parameters not given keep the scenario's values (``[trigger.NAME]``).
+
+What the parameters mean. Paper plant: the disturbance is the exosystem ``d_i' = D_i d_i``
+with ``D_i`` scalar, so it has no frequency to sweep; *amplitude* multiplies the seeded initial
+disturbance ``d_i(0)`` (so every ``d_i(t)``). Robots: *amplitude* and *frequency* are those of
+the sinusoidal side pushes of every robot, *friction* replaces the friction of every patch of
+the scenario (mud, ice), and the *seed* draws the terrain's bumps.
+
+Results go to ``DIR/results.csv`` (see :mod:`experiments.sweep.results`); the runs are
+:mod:`experiments.sweep.tasks`, executed by :mod:`experiments.sweep.run`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from controllers.errors import ConfigError
+from controllers.triggers import TRIGGER_NAMES, trigger_params
+
+from .tasks import robot_scenario_data, study_tasks, task_cost, variant_label
+
+SWEEPS_DIR = Path(__file__).resolve().parent.parent / "sweeps"
+PLANTS = ("linear", "robots")
+DEFAULT_SCENARIO = {"linear": "paper", "robots": "transport"}
+GRID_KEYS = {"linear": ("amplitude", "seeds"),
+             "robots": ("amplitude", "frequency", "friction", "seeds")}
+STUDY_KEYS = {
+    "common": ("name", "plant", "scenario", "seconds", "grid", "mechanisms"),
+    "linear": ("dt_out", "reference"),
+    "robots": ("robots", "keep_outputs"),
+}
+TOP_KEYS = ("name", "description", "study")
+
+
+@dataclass(frozen=True)
+class Study:
+    """One plant and scenario, its grid and its mechanism variants, validated."""
+
+    name: str
+    plant: str
+    scenario: str
+    scenario_data: dict
+    seconds: float
+    grid: dict                      # key -> list of values (GRID_KEYS[plant])
+    variants: tuple                 # ((mechanism, {param: value}), ...)
+    options: dict = field(default_factory=dict)
+
+    @property
+    def n_runs(self) -> int:
+        return math.prod(len(v) for v in self.grid.values()) * len(self.variants)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep file: its studies; :meth:`tasks` lists every run."""
+
+    name: str
+    description: str
+    source: str
+    studies: tuple
+
+    @property
+    def n_runs(self) -> int:
+        return sum(s.n_runs for s in self.studies)
+
+    def tasks(self, out: Path | str | None = None) -> list[dict]:
+        """One picklable task per run (see :func:`run_one`), longest runs first."""
+        out = None if out is None else Path(out).resolve()
+        tasks = []
+        for st in self.studies:
+            tasks.extend(study_tasks(st, out))
+        # longest first keeps the workers busy to the end; the paper plant's runs of one
+        # (amplitude, seed) stay together, so its continuous reference is computed once
+        tasks.sort(key=lambda t: (-task_cost(t), t["params"]["amplitude"] or 0.0,
+                                  t["params"]["seed"]))
+        return tasks
+
+
+def builtin_sweeps() -> list[str]:
+    """Names of the sweep files shipped in ``experiments/sweeps``."""
+    return sorted(p.stem for p in SWEEPS_DIR.glob("*.toml"))
+
+
+def _where(study: str, key: str) -> str:
+    return f"study {study!r}: {key}"
+
+
+def _number(value, where: str, *, positive=False, nonneg=False, integer=False):
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        kind = "a whole number" if integer else "a number"
+        raise ConfigError(f"{where} must be {kind}, got {value!r} ({type(value).__name__})")
+    if not math.isfinite(value):
+        raise ConfigError(f"{where} must be finite, got {value!r}")
+    if integer and int(value) != value:
+        raise ConfigError(f"{where} must be a whole number, got {value!r}")
+    if positive and not value > 0:
+        raise ConfigError(f"{where} must be > 0, got {value!r}")
+    if nonneg and value < 0:
+        raise ConfigError(f"{where} must be >= 0, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _values(value, where: str, **checks) -> list:
+    """A number or a non-empty list of numbers, as a list; errors name ``where``."""
+    items = value if isinstance(value, list) else [value]
+    if not items:
+        raise ConfigError(f"{where} is empty; give at least one value")
+    out = [_number(v, f"{where}[{k}]" if isinstance(value, list) else where, **checks)
+           for k, v in enumerate(items)]
+    if len(set(out)) != len(out):
+        raise ConfigError(f"{where} repeats a value: {value!r}")
+    return out
+
+
+def _check_keys(table, allowed, where: str) -> None:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where} must be a table, got {type(table).__name__}")
+    for key in table:
+        if key not in allowed:
+            raise ConfigError(f"unknown parameter {key!r} in {where}; valid: "
+                              + ", ".join(sorted(allowed)))
+
+
+
+def _scenario_data(spec: str, base: Path | None, plant: str, where: str) -> tuple[str, dict]:
+    import scenarios
+
+    path = Path(spec)
+    if base is not None and path.suffix and not path.is_absolute() and (base / path).exists():
+        path = base / path
+    data = scenarios.load(path if path.suffix else spec)
+    got = data.get("plant", "linear")
+    if got != plant:
+        raise ConfigError(f"{where}: scenario {spec!r} is a {got!r} scenario, not {plant!r}")
+    return spec, data
+
+
+def _scalar_of(table: dict, key: str):
+    v = table.get(key)
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
+def _parse_study(raw: dict, base: Path | None, index: int) -> Study:
+    plant = raw.get("plant")
+    label = raw.get("name", plant if isinstance(plant, str) else f"#{index + 1}")
+    if plant not in PLANTS:
+        raise ConfigError(f"study {label!r}: plant must be one of {', '.join(PLANTS)}, "
+                          f"got {plant!r}")
+    name = raw.get("name", plant)
+    if not isinstance(name, str):
+        raise ConfigError(f"study name must be a string, got {name!r}")
+    _check_keys(raw, STUDY_KEYS["common"] + STUDY_KEYS[plant], f"study {name!r} ({plant})")
+    scen = raw.get("scenario", DEFAULT_SCENARIO[plant])
+    if not isinstance(scen, str):
+        raise ConfigError(f"{_where(name, 'scenario')} must be a name or a path, got {scen!r}")
+    scen, data = _scenario_data(scen, base, plant, f"study {name!r}")
+    options: dict = {}
+    if plant == "linear":
+        from scenarios.linear import parse as parse_linear
+
+        sc = parse_linear(data)
+        seconds = _number(raw.get("seconds", sc.run.t_end), _where(name, "seconds"),
+                          positive=True)
+        options["dt_out"] = _number(raw.get("dt_out", sc.run.dt_out), _where(name, "dt_out"),
+                                    positive=True)
+        steps = seconds / options["dt_out"]
+        if abs(steps - round(steps)) > 1e-6:
+            raise ConfigError(f"{_where(name, 'seconds')} = {seconds} is not a multiple of "
+                              f"dt_out = {options['dt_out']}")
+        ref = raw.get("reference", True)
+        if not isinstance(ref, bool):
+            raise ConfigError(f"{_where(name, 'reference')} must be true or false, got {ref!r}")
+        options["reference"] = ref
+        defaults = {"amplitude": 1.0, "seeds": sc.run.seed}
+    else:
+        from robots.scenario import parse as parse_robots
+
+        if "robots" in raw:
+            options["robots"] = _number(raw["robots"], _where(name, "robots"), positive=True,
+                                        integer=True)
+        keep = raw.get("keep_outputs", False)
+        if not isinstance(keep, bool):
+            raise ConfigError(f"{_where(name, 'keep_outputs')} must be true or false, "
+                              f"got {keep!r}")
+        options["keep_outputs"] = keep
+        sc = parse_robots(data, robots=options.get("robots"))
+        seconds = _number(raw.get("seconds", sc.seconds), _where(name, "seconds"),
+                          positive=True)
+        push = data.get("push", {})
+        patches = data.get("patches", [])
+        frictions = {_scalar_of(p, "friction") for p in patches}
+        scene_seed = data.get("scene", {}).get("seed", sc.seed)
+        defaults = {"amplitude": _scalar_of(push, "amplitude"),
+                    "frequency": _scalar_of(push, "frequency"),
+                    "friction": frictions.pop() if len(frictions) == 1 else None,
+                    "seeds": scene_seed}
+    grid_raw = raw.get("grid", {})
+    _check_keys(grid_raw, GRID_KEYS[plant], f"study {name!r} [grid] ({plant} plant)")
+    checks = {"amplitude": {"nonneg": True}, "frequency": {"nonneg": True},
+              "friction": {"positive": True}, "seeds": {"integer": True, "nonneg": True}}
+    grid = {}
+    for key in GRID_KEYS[plant]:
+        if key in grid_raw:
+            grid[key] = _values(grid_raw[key], f"study {name!r} grid.{key}", **checks[key])
+        else:
+            grid[key] = [defaults[key]]
+    if plant == "robots" and "friction" in grid_raw and not data.get("patches"):
+        raise ConfigError(f"study {name!r} grid.friction: scenario {scen!r} has no patches")
+    variants = _parse_mechanisms(raw.get("mechanisms"), name)
+    study = Study(name=name, plant=plant, scenario=scen, scenario_data=data, seconds=seconds,
+                  grid=grid, variants=variants, options=options)
+    _validate_variants(study)
+    return study
+
+
+def _parse_mechanisms(raw, study: str) -> tuple:
+    where = f"study {study!r} mechanisms"
+    if raw is None:
+        raise ConfigError(f"{where}: none given; add [[mechanisms]] tables with a name, one of "
+                          + ", ".join(TRIGGER_NAMES))
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError(f"{where} must be a non-empty array of tables ([[mechanisms]]), "
+                          f"got {raw!r}")
+    variants = []
+    for k, m in enumerate(raw):
+        w = f"{where}[{k}]"
+        if not isinstance(m, dict):
+            raise ConfigError(f"{w} must be a table, got {m!r}")
+        mech = m.get("name")
+        if mech not in TRIGGER_NAMES:
+            raise ConfigError(f"{w}: unknown mechanism {mech!r}; valid: "
+                              + ", ".join(TRIGGER_NAMES))
+        _check_keys(m, ("name", *trigger_params(mech)), f"{w} ({mech})")
+        keys = [p for p in trigger_params(mech) if p in m]
+        lists = [_values(m[p], f"{w}.{p}") for p in keys]
+        for combo in itertools.product(*lists):
+            params = dict(zip(keys, combo, strict=True))
+            if (mech, params) in variants:
+                raise ConfigError(f"{w}: mechanism {mech} {params} is listed twice")
+            variants.append((mech, params))
+    return tuple(variants)
+
+
+def _validate_variants(st: Study) -> None:
+    """Build every trigger variant with the scenario's defaults, and for the robots parse the
+    scenario with each grid value and each variant once: errors come before any run."""
+    if st.plant == "linear":
+        from scenarios.linear import parse as parse_linear
+
+        sc = parse_linear(st.scenario_data)
+        for mech, params in st.variants:
+            try:
+                sc.trigger(mech, **params)
+            except ConfigError as exc:
+                raise ConfigError(f"study {st.name!r}, {variant_label(mech, params)}: "
+                                  f"{exc}") from None
+        return
+    from robots.scenario import parse as parse_robots
+
+    first = {k: v[0] for k, v in st.grid.items()}
+    probes = [(st.variants[0], dict(first, **{k: v})) for k, vs in st.grid.items()
+              for v in vs[1:]]
+    probes += [(variant, first) for variant in st.variants]
+    for (mech, params), values in probes:
+        p = {"amplitude": values["amplitude"], "frequency": values["frequency"],
+             "friction": values["friction"], "seed": values["seeds"], "mechanism": mech,
+             **params}
+        try:
+            parse_robots(robot_scenario_data(st.scenario_data, p),
+                         robots=st.options.get("robots"), seed=p["seed"], seconds=st.seconds,
+                         mechanism=mech)
+        except ConfigError as exc:
+            raise ConfigError(f"study {st.name!r}, {variant_label(mech, params)}, grid "
+                              f"{values}: {exc}") from None
+
+
+def load_sweep(name_or_path: str | Path) -> Sweep:
+    """Read and validate a sweep file: a built-in name (``quick``, ``full``) or a TOML path.
+
+    Raises :class:`ConfigError` naming the bad key or value before anything runs.
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if not path.suffix and (SWEEPS_DIR / f"{text}.toml").exists():
+        path = SWEEPS_DIR / f"{text}.toml"
+    if not path.is_file():
+        raise ConfigError(f"no sweep {text!r}: not a file, and the built-in sweeps are "
+                          + ", ".join(builtin_sweeps()))
+    try:
+        with open(path, "rb") as fh:
+            raw = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return parse_sweep(raw, source=str(path), name=path.stem)
+
+
+def parse_sweep(raw: dict, source: str = "<table>", name: str = "sweep") -> Sweep:
+    """Validate a sweep table (see the module docstring); relative scenario paths are taken
+    from the folder of ``source``."""
+    base = Path(source).resolve().parent if source != "<table>" else None
+    name = raw.get("name", name)
+    desc = raw.get("description", "")
+    if not isinstance(name, str) or not isinstance(desc, str):
+        raise ConfigError("sweep name and description must be strings")
+    if "study" in raw:
+        _check_keys(raw, TOP_KEYS, "the sweep file (with [[study]] tables)")
+        studies_raw = raw["study"]
+        if not isinstance(studies_raw, list) or not studies_raw:
+            raise ConfigError("[[study]] must be a non-empty array of tables")
+    else:
+        allowed = set(STUDY_KEYS["common"]) | set(STUDY_KEYS["linear"]) | set(
+            STUDY_KEYS["robots"]) | {"description"}
+        _check_keys(raw, allowed, "the sweep file")
+        studies_raw = [{k: v for k, v in raw.items() if k not in ("description",)}]
+        if "plant" not in raw:
+            raise ConfigError("the sweep file needs plant = \"linear\" or \"robots\" "
+                              "(or [[study]] tables)")
+        if "name" in raw:
+            studies_raw[0]["name"] = raw["plant"]
+    studies = [_parse_study(s, base, k) if isinstance(s, dict) else _bad_study(s, k)
+               for k, s in enumerate(studies_raw)]
+    names = [s.name for s in studies]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ConfigError(f"study names must differ; {sorted(dup)[0]!r} is used twice")
+    return Sweep(name=name, description=desc, source=source, studies=tuple(studies))
+
+
+def _bad_study(s, k):
+    raise ConfigError(f"[[study]] entry {k} must be a table, got {s!r}")

@@ -1,0 +1,249 @@
+"""The runs of a sweep: one picklable task per run, and :func:`run_one`, which runs a task of
+either plant and returns its row of ``results.csv``."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import os
+import socket
+import tempfile
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from controllers.errors import SimulationDiverged
+from controllers.triggers import trigger_params
+
+from .results import ID_KEYS, METRIC_COLUMNS, PARAM_COLUMNS
+
+if TYPE_CHECKING:
+    from .spec import Study
+
+
+def _digest(data) -> str:
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def variant_label(mechanism: str, params: dict) -> str:
+    """``static(threshold=0.001)``: a mechanism and the parameters the sweep set."""
+    if not params:
+        return mechanism
+    return mechanism + "(" + ", ".join(f"{k}={v:g}" for k, v in params.items()) + ")"
+
+
+def task_cost(task: dict) -> float:
+    """A run's expected cost (relative): robots are slower per simulated second."""
+    p = task["params"]
+    per_second = 1.0 if p["plant"] == "robots" else 0.3
+    return per_second * p["seconds"]
+
+
+def study_tasks(st: Study, out: Path | None) -> list[dict]:
+    digest = _digest({k: v for k, v in st.scenario_data.items() if k != "_source"})
+    keys = list(st.grid)
+    tasks = []
+    for values in itertools.product(*(st.grid[k] for k in keys)):
+        g = dict(zip(keys, values, strict=True))
+        for mech, params in st.variants:
+            p = {c: None for c in PARAM_COLUMNS}
+            p.update(study=st.name, plant=st.plant, scenario=st.scenario,
+                     scenario_digest=digest, seconds=st.seconds,
+                     dt_out=st.options.get("dt_out"), robots=st.options.get("robots"),
+                     amplitude=g["amplitude"], frequency=g.get("frequency"),
+                     friction=g.get("friction"), seed=g["seeds"], mechanism=mech,
+                     variant=variant_label(mech, params), **params)
+            p["run_id"] = run_id(p)
+            task = {"params": p, "scenario_data": st.scenario_data, "options": st.options,
+                    "cache_dir": None if out is None else str(out / "cache"),
+                    "out_dir": None}
+            if st.options.get("keep_outputs") and out is not None:
+                task["out_dir"] = str(out / "runs" / p["run_id"])
+            tasks.append(task)
+    return tasks
+
+
+def run_id(params: dict) -> str:
+    """A stable 12-hex-digit id: the hash of the parameters in :data:`ID_KEYS`."""
+    return _digest({k: params.get(k) for k in ID_KEYS})
+
+
+def _empty_metrics() -> dict:
+    return {c: None for c in METRIC_COLUMNS}
+
+
+def run_one(task: dict) -> dict:
+    """Run one task and return its row (a dict over :data:`COLUMNS`); never raises on a
+    failed run: the error goes into ``status = "failed"`` and ``message``."""
+    params = task["params"]
+    row = dict(params)
+    row.update(_empty_metrics())
+    wall0 = time.perf_counter()
+    try:
+        runner = _run_linear if params["plant"] == "linear" else _run_robots
+        row.update(runner(task))
+    except SimulationDiverged as exc:
+        row.update(status="stopped", message=f"diverged: {exc}")
+    except Exception as exc:  # noqa: BLE001 - the row records any failure and the sweep goes on
+        row.update(status="failed", message=f"{type(exc).__name__}: {exc}")
+    row["wall_time_s"] = time.perf_counter() - wall0  # the whole run: build, simulate, score
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    row["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+    return row
+
+
+def _trigger_overrides(p: dict) -> dict:
+    return {k: p[k] for k in trigger_params(p["mechanism"]) if p.get(k) is not None}
+
+
+_REFERENCES: dict = {}
+
+
+def _reference_x(task: dict, sc, loop):
+    """Trajectory ``x`` of the continuous-communication run from the same initial state,
+    cached per process and in ``cache_dir`` (shared by the local workers)."""
+    import numpy as np
+
+    from controllers.hybrid import simulate
+
+    p = task["params"]
+    key = _digest({k: p[k] for k in ("scenario_digest", "seconds", "dt_out", "amplitude",
+                                     "seed")})
+    if key in _REFERENCES:
+        return _REFERENCES[key]
+    path = None
+    if task.get("cache_dir"):
+        path = Path(task["cache_dir"]) / f"reference-{key}.npy"
+        try:
+            x = np.load(path)
+            _REFERENCES[key] = x
+            return x
+        except (OSError, ValueError):
+            pass
+    r = sc.run
+    x = simulate(loop, sc.trigger("continuous"), p["seconds"], dt_out=p["dt_out"],
+                 method=r.method, rtol=r.rtol, atol=r.atol).x
+    _REFERENCES[key] = x
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
+            np.save(tmp, x)
+            os.replace(tmp, path)
+        except OSError:
+            pass
+    return x
+
+
+def _run_linear(task: dict) -> dict:
+    from dataclasses import replace
+
+    import numpy as np
+
+    from controllers.hybrid import simulate
+    from scenarios.linear import parse
+
+    from ..metrics import rms, summarize
+
+    p = task["params"]
+    sc = parse(task["scenario_data"])
+    loop = sc.closed_loop(p["seed"])
+    loop = replace(loop, d_init=loop.d_init * p["amplitude"])
+    trig = sc.trigger(p["mechanism"], **_trigger_overrides(p))
+    r = sc.run
+    traj = simulate(loop, trig, p["seconds"], dt_out=p["dt_out"], method=r.method,
+                    rtol=r.rtol, atol=r.atol)
+    s = summarize(traj)
+    mins = [a["min_inter_event_time"] for a in s["per_agent"]
+            if a["min_inter_event_time"] is not None]
+    out = {
+        "status": "ok", "message": "",
+        "transmissions_total": s["total_transmissions"],
+        "transmissions_per_agent_per_second": s["transmissions_per_agent_per_second"],
+        "rms_consensus_error": s["rms_consensus_error"],
+        "final_consensus_error": s["final_consensus_error"],
+        "rms_disturbance_estimation_error":
+            float(rms(np.linalg.norm(traj.disturbance_error, axis=-1))),
+        "min_inter_event_time": min(mins) if mins else None,
+        "seconds_simulated": float(traj.t[-1]),
+        "trigger_parameters": json.dumps(_trigger_params_of(trig, sc.triggers, p)),
+    }
+    if task["options"].get("reference", True):
+        x_ref = _reference_x(task, sc, loop)
+        out["deviation_from_continuous"] = float(rms(np.linalg.norm(traj.x - x_ref, axis=-1)))
+    return out
+
+
+def _trigger_params_of(trig, scenario_triggers: dict, p: dict) -> dict:
+    params = dict(scenario_triggers.get(p["mechanism"], {}))
+    params.update(_trigger_overrides(p))
+    return params
+
+
+def robot_scenario_data(data: dict, p: dict) -> dict:
+    """A copy of a robot scenario table with a run's amplitude, frequency, friction, seed and
+    trigger parameters written in."""
+    data = copy.deepcopy(data)
+    push = data.setdefault("push", {})
+    if p.get("amplitude") is not None:
+        push["amplitude"] = p["amplitude"]
+    if p.get("frequency") is not None:
+        push["frequency"] = p["frequency"]
+    if p.get("friction") is not None:
+        for patch in data.get("patches", []):
+            patch["friction"] = p["friction"]
+    if p.get("seed") is not None:
+        data.setdefault("scene", {})["seed"] = int(p["seed"])
+    trig = data.setdefault("trigger", {})
+    trig[p["mechanism"]] = {**trig.get(p["mechanism"], {}), **_trigger_overrides(p)}
+    trig["mechanism"] = p["mechanism"]
+    return data
+
+
+def _run_robots(task: dict) -> dict:
+    from robots.run import RunStopped, run_transport
+    from robots.scenario import parse
+
+    p = task["params"]
+    data = robot_scenario_data(task["scenario_data"], p)
+    sc = parse(data, robots=task["options"].get("robots"), seed=p["seed"],
+               seconds=p["seconds"], mechanism=p["mechanism"])
+    keep = task.get("out_dir")
+    with tempfile.TemporaryDirectory(prefix="detc-sweep-") as tmp:
+        out = Path(keep) if keep else Path(tmp)
+        try:
+            s = run_transport(sc, out, video=False, progress=False, figures=bool(keep),
+                              log=lambda *a, **k: None)
+            status, message = "ok", ""
+        except RunStopped as exc:
+            s, status, message = exc.summary, "stopped", str(exc)
+    team, pay = s.get("team", {}), s.get("payload", {})
+    mins = [r["min_inter_event_time"] for r in s.get("robots", [])
+            if r.get("min_inter_event_time") is not None]
+    finals = [r["final_consensus_error"] for r in s.get("robots", [])
+              if r.get("final_consensus_error") is not None]
+    return {
+        "status": status, "message": message,
+        "transmissions_total": team.get("transmissions_total"),
+        "transmissions_per_agent_per_second": team.get("transmissions_per_robot_per_second"),
+        "rms_consensus_error": team.get("rms_consensus_error"),
+        "final_consensus_error": max(finals) if finals else None,
+        "rms_disturbance_estimation_error": team.get("rms_disturbance_estimation_error"),
+        "min_inter_event_time": min(mins) if mins else None,
+        "payload_delivered": pay.get("delivered"),
+        "payload_max_tilt_deg": pay.get("max_tilt_deg"),
+        "payload_distance_to_goal_m": pay.get("final_distance_to_goal_m"),
+        "seconds_simulated": s.get("seconds_simulated"),
+        "trigger_parameters": json.dumps(s.get("trigger_parameters", {})),
+    }
+
+
+def failed_row(task: dict, message: str) -> dict:
+    """The row of a task that never returned (a lost worker): ``failed``, ``message``."""
+    row = dict(task["params"])
+    row.update(_empty_metrics())
+    row.update(status="failed", message=message, finished_at=time.strftime("%Y-%m-%dT%H:%M:%S"))
+    return row
