@@ -15,11 +15,13 @@ Two claims of the demo (issue 3), each checked per seed on the same scenario:
 
 The RMS consensus error is the run summary's team value: over robots and the whole run of
 ``|x_i - x_0|`` [m]. Every run is a plain ``run_transport`` (no video, no figures); runs go to
-``workers`` processes; the rows are written to ``OUT/claims.csv`` as they finish and the
-table to ``OUT/claims.md``. A seed whose dynamic or uncompensated run stopped early (a
-dropped payload, a tipped robot) gets no ratios: its errors cover a shorter run. Periods must
-be multiples of the scenario's ``ctrl_dt`` (the periodic rule is checked once per control
-step, so 0.15 s at ``ctrl_dt = 0.02`` would really run as 0.16 s).
+``workers`` processes (the executor of :mod:`experiments.sweep.executors`: its spawn pool,
+Ctrl-C / SIGTERM and orphan policy; ``workers <= 1`` runs inline); the rows are written to
+``OUT/claims.csv`` as they finish and the table to ``OUT/claims.md``. A seed whose dynamic
+or uncompensated run stopped early (a dropped payload, a tipped robot) gets no ratios: its
+errors cover a shorter run. Periods must be multiples of the scenario's ``ctrl_dt`` (the
+periodic rule is checked once per control step, so 0.15 s at ``ctrl_dt = 0.02`` would really
+run as 0.16 s).
 """
 
 from __future__ import annotations
@@ -28,10 +30,11 @@ import copy
 import csv
 import math
 import tempfile
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from controllers.errors import ConfigError
+
+from .sweep.executors import make_executor, supervised
 
 FIELDS = ("seed", "variant", "trigger", "period", "compensation", "transmissions",
           "rms_consensus_error", "rms_disturbance_estimation_error", "delivered",
@@ -188,16 +191,12 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     with fh:
         w = csv.DictWriter(fh, fieldnames=FIELDS)
         w.writeheader()
-        if workers and workers > 1:
-            ex = ProcessPoolExecutor(workers)
-            try:
-                for fut in as_completed([ex.submit(_run, t) for t in tasks]):
-                    record(fut.result(), w)
-            finally:
-                ex.shutdown(cancel_futures=True)
-        else:
-            for t in tasks:
-                record(_run(t), w)
+        executor = make_executor(workers if workers and workers > 1 else 0, None, len(tasks))
+        with supervised(executor):
+            for _, row, error in executor.run(_run, tasks):
+                if error is not None:
+                    raise error
+                record(row, w)
     order = {(t["seed"], t["variant"]): i for i, t in enumerate(tasks)}
     rows.sort(key=lambda r: order[(r["seed"], r["variant"])])
     verdicts = summarize(rows, tolerance)

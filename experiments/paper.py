@@ -21,7 +21,6 @@ import math
 import os
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ from scenarios import json_safe
 from scenarios.linear import LinearScenario, load_linear
 
 from .metrics import deviation, summarize
+from .sweep.executors import make_executor, supervised
 
 STATIC_GRID = np.logspace(-3.5, 0, 4)
 PERIODIC_GRID = np.logspace(-2 / 3, 1, 4)
@@ -47,24 +47,14 @@ def _run(args) -> Trajectory:
                     dt_out=r.dt_out, method=r.method, rtol=r.rtol, atol=r.atol)
 
 
-class _Pool:
-    """A process pool (default: one process per core, at most 2: the job has two parallel
-    batches of about a dozen runs), or inline when there is one core or ``workers == 1``."""
-
-    def __init__(self, workers: int | None):
-        if workers is not None and workers < 1:
-            raise ConfigError(f"workers must be >= 1, got {workers}")
-        self.workers = workers or min(2, os.cpu_count() or 1)
-        self.ex = ProcessPoolExecutor(self.workers) if self.workers > 1 else None
-
-    def map(self, jobs):
-        if self.ex is None:
-            return [_run(j) for j in jobs]
-        return list(self.ex.map(_run, jobs))
-
-    def close(self):
-        if self.ex is not None:
-            self.ex.shutdown()
+def _executor(workers: int | None):
+    """The runs' executor (:mod:`experiments.sweep.executors`): a spawn pool of ``workers``
+    processes (default: one per core, at most 2: the job has two parallel batches of about a
+    dozen runs), or inline when there is one core or ``workers == 1``."""
+    if workers is not None and workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    n = workers or min(2, os.cpu_count() or 1)
+    return make_executor(n if n > 1 else 0, None, n)
 
 
 def condition_report(sc: LinearScenario):
@@ -74,7 +64,7 @@ def condition_report(sc: LinearScenario):
                      sc.trigger("dynamic"))
 
 
-def _matched(pool, source, seed, grids: dict, first: dict, target: float, reference, log):
+def _matched(executor, source, seed, grids: dict, first: dict, target: float, reference, log):
     """Pick each baseline's parameter so its deviation matches ``target``.
 
     ``grids[mech] = (key, values)`` and ``first[mech]`` the runs on those values. Every round
@@ -115,7 +105,7 @@ def _matched(pool, source, seed, grids: dict, first: dict, target: float, refere
             owners.append(m)
         if not jobs:
             break
-        for m, job, tr in zip(owners, jobs, pool.map(jobs), strict=True):
+        for m, job, tr in zip(owners, jobs, executor.map(_run, jobs), strict=True):
             v = next(iter(job[3].values()))
             pts[m].append((v, deviation(tr, reference), tr))
     best, curves = {}, []
@@ -149,14 +139,13 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
                + "; ".join(c.name for c in failed[:4]) + (" ..." if len(failed) > 4 else ""))
         warnings.warn(msg, stacklevel=2)
         log(f"warning: {msg}")
-    pool = _Pool(workers)
     grids = {"static": ("threshold", STATIC_GRID), "periodic": ("period", PERIODIC_GRID)}
-    try:
+    with supervised(_executor(workers)) as executor:
         jobs = [(source, seed, "dynamic", {}), (source, seed, "continuous", {}),
                 (source, seed, "static", {})]
         for m, (key, values) in grids.items():
             jobs += [(source, seed, m, {key: float(v)}) for v in values]
-        done = pool.map(jobs)
+        done = executor.map(_run, jobs)
         dyn, cont, fixed = done[0], done[1], done[2]
         first, k = {}, 3
         for m, (_, values) in grids.items():
@@ -165,9 +154,7 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
         target = deviation(dyn, cont)
         log(f"dynamic: {int(dyn.counts.sum())} transmissions, deviation from continuous "
             f"{target:.3g}")
-        best, curves = _matched(pool, source, seed, grids, first, target, cont, log)
-    finally:
-        pool.close()
+        best, curves = _matched(executor, source, seed, grids, first, target, cont, log)
     (thr, static), (per, periodic) = best["static"], best["periodic"]
     runs = {"dynamic": dyn, "static": static, "static_fixed": fixed, "periodic": periodic,
             "continuous": cont}
