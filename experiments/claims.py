@@ -31,10 +31,14 @@ import csv
 import math
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from controllers.errors import ConfigError
 
 from .sweep.executors import make_executor, supervised
+
+if TYPE_CHECKING:
+    from robots.result import RunResult
 
 FIELDS = ("seed", "variant", "trigger", "period", "compensation", "transmissions",
           "rms_consensus_error", "rms_disturbance_estimation_error", "delivered",
@@ -61,21 +65,21 @@ def _run(task: dict) -> dict:
                compensate=task["compensation"])
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            s = run_transport(sc, tmp, trigger=task["trigger"], video=False, progress=False,
-                              figures=False, log=lambda *a: None)
+            result = run_transport(sc, tmp, trigger=task["trigger"], video=False,
+                                   progress=False, figures=False, log=lambda *a: None)
         except RunStopped as exc:
-            s = exc.summary
-    return {
-        "seed": task["seed"], "variant": task["variant"], "trigger": task["trigger"],
-        "period": task["period"], "compensation": task["compensation"],
-        "transmissions": s["team"]["transmissions_total"],
-        "rms_consensus_error": s["team"]["rms_consensus_error"],
-        "rms_disturbance_estimation_error": s["team"]["rms_disturbance_estimation_error"],
-        "delivered": s["payload"]["delivered"],
-        "final_distance_to_goal_m": s["payload"]["final_distance_to_goal_m"],
-        "max_slip_ratio": s["team"]["max_slip_ratio"],
-        "stopped": s["stopped"] or "",
-    }
+            result = exc.result
+    return claims_row(task, result)
+
+
+def claims_row(task: dict, result: RunResult) -> dict:
+    """One row of ``claims.csv`` (:data:`FIELDS`): the task's labels and the run's metrics
+    (:meth:`robots.result.RunResult.row`); ``stopped`` is empty for a full run."""
+    metrics = result.row()
+    row = {k: task[k] for k in ("seed", "variant", "trigger", "period", "compensation")}
+    row.update({k: metrics[k] for k in FIELDS if k not in row})
+    row["stopped"] = metrics["stopped"] or ""
+    return row
 
 
 def matched_periodic(dynamic: dict, periodic: list[dict], tolerance: float) -> dict | None:

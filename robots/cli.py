@@ -25,20 +25,20 @@ def _cmd_run(args) -> int:
 
     sc = load_transport(args.scenario, **_overrides(args))
     try:
-        s = run_transport(sc, args.out, video=not args.no_video, progress=not args.quiet)
+        r = run_transport(sc, args.out, video=not args.no_video, progress=not args.quiet)
     except RunStopped:
         return 4  # run_transport has said what happened and where the partial results are
-    team, pay = s["team"], s["payload"]
-    print(f"{sc.name}: {sc.n} robots, trigger {s['trigger']}, compensation "
-          f"{'on' if s['compensation'] else 'off'}, {s['seconds_simulated']:.1f} s simulated in "
-          f"{s['wall_time_s']:.1f} s")
-    print(f"  transmissions {team['transmissions_total']} "
-          f"({team['transmissions_per_robot_per_second'] or 0:.2f} per robot per second), "
-          f"RMS consensus error {team['rms_consensus_error']:.3f} m, RMS disturbance-estimate "
-          f"error {team['rms_disturbance_estimation_error']:.3f} m/s")
-    print(f"  payload {'delivered' if pay['delivered'] else 'NOT delivered'}: "
-          f"{pay['final_distance_to_goal_m']:.3f} m from the goal, max tilt "
-          f"{pay['max_tilt_deg']:.1f} deg")
+    team, pay = r.team, r.payload
+    print(f"{sc.name}: {sc.n} robots, trigger {r.trigger}, compensation "
+          f"{'on' if r.compensation else 'off'}, {r.seconds_simulated:.1f} s simulated in "
+          f"{r.wall_time_s:.1f} s")
+    print(f"  transmissions {team.transmissions_total} "
+          f"({team.transmissions_per_robot_per_second or 0:.2f} per robot per second), "
+          f"RMS consensus error {team.rms_consensus_error:.3f} m, RMS disturbance-estimate "
+          f"error {team.rms_disturbance_estimation_error:.3f} m/s")
+    print(f"  payload {'delivered' if pay.delivered else 'NOT delivered'}: "
+          f"{pay.final_distance_to_goal_m:.3f} m from the goal, max tilt "
+          f"{pay.max_tilt_deg:.1f} deg")
     print(f"wrote {args.out}/summary.json, log.npz, figures"
           + ("" if args.no_video else ", video.mp4"))
     return 0

@@ -14,7 +14,9 @@ steps it for ``seconds``. It writes, to the output folder:
 
 A run that diverges (non-finite state, a robot on its back, the payload on the ground) stops
 with a message that says what happened and when; the logs and the summary so far are still
-written, and :class:`RunStopped` is raised after writing them.
+written, and :class:`RunStopped` is raised after writing them. The run's result is one
+:class:`robots.result.RunResult`, returned (or carried by :class:`RunStopped`); summary.json
+is derived from it.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
 from scenarios import json_safe
 
+from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics
 from .scenario import TransportScenario
 
 FLASH_SECONDS = 0.15
@@ -49,11 +52,11 @@ def trigger_parameters(trigger) -> dict:
 
 
 class RunStopped(RuntimeError):
-    """The run ended early; ``summary`` holds what was written."""
+    """The run ended early; ``result`` holds the run so far (its summary.json is written)."""
 
-    def __init__(self, message: str, summary: dict):
+    def __init__(self, message: str, result: RunResult):
         super().__init__(message)
-        self.summary = summary
+        self.result = result
 
 
 def build(sc: TransportScenario, trigger: str | None = None):
@@ -100,10 +103,10 @@ class Log:
 
 
 def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stopped,
-              wall: float, trigger_name: str) -> dict:
-    """The run's summary (see the module docstring)."""
+              wall: float, trigger_name: str) -> RunResult:
+    """The run's result (see the module docstring); ``arr`` the stacked log (empty when the
+    run never stepped), ``wall`` the run's wall time [s]."""
     n = sc.n
-    robots = []
     if arr:
         e = np.linalg.norm(arr["x_true"] - arr["x0"][:, None, :], axis=-1)  # (K, N)
         dhat_xy = arr["dhat"][:, :, :2]
@@ -117,57 +120,57 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
     mins = loop.network.min_inter_event_times()
     zeno = loop.zeno_suspects()
     duration = loop.t
-    for i in range(n):
-        robots.append({
-            "robot": i,
-            "transmissions": int(loop.network.counts[i]),
-            "transmissions_per_second": float(loop.network.counts[i] / duration) if duration
-            else None,
-            "min_inter_event_time": None if not np.isfinite(mins[i]) else float(mins[i]),
-            "zeno_suspect": bool(zeno[i]),
-            "rms_consensus_error": float(rms_e[i]),
-            "final_consensus_error": float(final_e[i]),
-            "rms_disturbance_estimation_error": float(rms_de[i]),
-        })
+    robots = tuple(RobotMetrics(
+        robot=i,
+        transmissions=int(loop.network.counts[i]),
+        transmissions_per_second=float(loop.network.counts[i] / duration) if duration
+        else None,
+        min_inter_event_time=None if not np.isfinite(mins[i]) else float(mins[i]),
+        zeno_suspect=bool(zeno[i]),
+        rms_consensus_error=float(rms_e[i]),
+        final_consensus_error=float(final_e[i]),
+        rms_disturbance_estimation_error=float(rms_de[i]),
+    ) for i in range(n))
     dist = float(plant.payload_goal_distance())
     tilt = float(np.max(arr["payload_tilt_deg"])) if arr else float(plant.payload_tilt_deg())
-    return {
-        "scenario": sc.name,
-        "source": sc.raw.get("_source"),
-        "seed": sc.seed,
-        "trigger": trigger_name,
-        "trigger_parameters": trigger_parameters(loop.trigger),
-        "compensation": sc.compensate,
-        "robots_n": n,
-        "seconds_requested": sc.seconds,
-        "seconds_simulated": float(duration),
-        "ctrl_dt": sc.ctrl_dt,
-        "sim_dt": sc.plant_config.scene.sim_dt,
-        "stopped": stopped,
-        "robots": robots,
-        "payload": {
-            "delivered": bool(stopped is None and dist <= DELIVERED_TOLERANCE_M),
-            "max_tilt_deg": tilt,
-            "final_distance_to_goal_m": dist,
-            "delivery_tolerance_m": DELIVERED_TOLERANCE_M,
-        },
-        "team": {
-            "transmissions_total": int(loop.network.counts.sum()),
-            "transmissions_per_robot_per_second": float(loop.network.counts.sum() / n / duration)
+    return RunResult(
+        scenario=sc.name,
+        source=sc.raw.get("_source"),
+        seed=sc.seed,
+        trigger=trigger_name,
+        trigger_parameters=trigger_parameters(loop.trigger),
+        compensation=sc.compensate,
+        robots_n=n,
+        seconds_requested=sc.seconds,
+        seconds_simulated=float(duration),
+        ctrl_dt=sc.ctrl_dt,
+        sim_dt=sc.plant_config.scene.sim_dt,
+        stopped=stopped,
+        robots=robots,
+        payload=PayloadOutcome(
+            delivered=bool(stopped is None and dist <= DELIVERED_TOLERANCE_M),
+            max_tilt_deg=tilt,
+            final_distance_to_goal_m=dist,
+            delivery_tolerance_m=DELIVERED_TOLERANCE_M,
+        ),
+        team=TeamMetrics(
+            transmissions_total=int(loop.network.counts.sum()),
+            transmissions_per_robot_per_second=float(loop.network.counts.sum() / n / duration)
             if duration else None,
-            "rms_consensus_error": float(np.sqrt(np.mean(np.square(rms_e)))),
-            "rms_disturbance_estimation_error": float(np.sqrt(np.mean(np.square(rms_de)))),
-            "max_slip_ratio": float(np.max(np.abs(arr["slip_ratio"]))) if arr else None,
-        },
-        "wall_time_s": wall,
-        "real_time_factor": float(duration / wall) if wall > 0 else None,
-    }
+            rms_consensus_error=float(np.sqrt(np.mean(np.square(rms_e)))),
+            rms_disturbance_estimation_error=float(np.sqrt(np.mean(np.square(rms_de)))),
+            max_slip_ratio=float(np.max(np.abs(arr["slip_ratio"]))) if arr else None,
+        ),
+        wall_time_s=wall,
+        real_time_factor=float(duration / wall) if wall > 0 else None,
+    )
 
 
 def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = None,
                   video: bool = True, progress: bool = True, figures: bool = True,
-                  log=print) -> dict:
-    """Run a robot scenario headless and write its outputs; returns the summary.
+                  log=print) -> RunResult:
+    """Run a robot scenario headless and write its outputs; returns the run's result
+    (``summary.json`` is its :meth:`~robots.result.RunResult.summary`).
 
     ``figures=False`` skips the PNGs (sweeps run thousands of these and want only numbers).
     """
@@ -228,9 +231,9 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
     ev_i = np.concatenate([np.full(len(e), i) for i, e in enumerate(loop.network.instants)])
     np.savez_compressed(out / "log.npz", **arr, event_times=ev_t, event_robot=ev_i,
                         slots=plant.slots, goal=plant.goal)
-    summary = summarize(sc, arr, loop, plant, stopped, wall, trigger)
+    result = summarize(sc, arr, loop, plant, stopped, wall, trigger)
     with open(out / "summary.json", "w") as fh:
-        json.dump(json_safe(summary), fh, indent=2, allow_nan=False)
+        json.dump(json_safe(result.summary()), fh, indent=2, allow_nan=False)
     if arr and figures:
         from .figures import save_run_figures
 
@@ -240,5 +243,5 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
 
         print(f"error: the run stopped: {stopped} (logs and summary so far are in {out})",
               file=sys.stderr)
-        raise RunStopped(stopped, summary)
-    return summary
+        raise RunStopped(stopped, result)
+    return result

@@ -15,8 +15,8 @@ import pytest
 from controllers.errors import ConfigError
 from detc.cli import main
 from experiments import sweep as sw
-from experiments.sweep import tasks as sw_tasks
 from experiments.report import winners, write_report
+from experiments.sweep import tasks as sw_tasks
 from experiments.sweep_figures import pareto_front
 
 TINY = """
@@ -343,16 +343,22 @@ period = [0.2]
 def test_a_stopped_robot_run_keeps_its_metrics(tmp_path, monkeypatch):
     """RunStopped (the robot layer ended the run early) -> status stopped, metrics so far."""
     import robots.run
+    from robots.result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics
 
     def stops(sc, out, **kw):
-        summary = {"seconds_simulated": 0.4, "trigger_parameters": {"period": 0.2},
-                   "robots": [{"min_inter_event_time": 0.2, "final_consensus_error": 0.3}],
-                   "payload": {"delivered": False, "max_tilt_deg": 31.0,
-                               "final_distance_to_goal_m": 4.9},
-                   "team": {"transmissions_total": 8, "transmissions_per_robot_per_second": 5.0,
-                            "rms_consensus_error": 0.25,
-                            "rms_disturbance_estimation_error": 0.5}}
-        raise robots.run.RunStopped("t = 0.40 s: the payload fell", summary)
+        result = RunResult(
+            scenario="transport", source=None, seed=sc.seed, trigger="periodic",
+            trigger_parameters={"period": 0.2}, compensation=True, robots_n=1,
+            seconds_requested=1.0, seconds_simulated=0.4, ctrl_dt=0.02, sim_dt=0.002,
+            stopped="t = 0.40 s: the payload fell",
+            robots=(RobotMetrics(0, 2, 5.0, 0.2, False, 0.25, 0.3, 0.5),),
+            payload=PayloadOutcome(delivered=False, max_tilt_deg=31.0,
+                                   final_distance_to_goal_m=4.9, delivery_tolerance_m=0.3),
+            team=TeamMetrics(transmissions_total=8, transmissions_per_robot_per_second=5.0,
+                             rms_consensus_error=0.25, rms_disturbance_estimation_error=0.5,
+                             max_slip_ratio=0.1),
+            wall_time_s=0.1, real_time_factor=4.0)
+        raise robots.run.RunStopped("t = 0.40 s: the payload fell", result)
 
     monkeypatch.setattr(robots.run, "run_transport", stops)
     path = tmp_path / "robot.toml"

@@ -63,7 +63,7 @@ def test_run_writes_summary_log_and_figures(tmp_path):
     sc = load_transport("transport", seconds=1.0)
     s = run_transport(sc, tmp_path, video=False, progress=False, log=lambda *a: None)
     data = json.loads((tmp_path / "summary.json").read_text())
-    assert data == json.loads(json.dumps(s))
+    assert data == json.loads(json.dumps(s.summary()))
     assert len(data["robots"]) == 4
     for key in ("transmissions", "min_inter_event_time", "rms_consensus_error",
                 "rms_disturbance_estimation_error"):
@@ -125,17 +125,17 @@ def test_compensation_clearly_lowers_the_consensus_error(tmp_path):
     # seeds 0-3 over the full 20 s; 1.4 leaves room for platform rounding in the physics.
     on = _team_error(tmp_path, "on", seconds=6.0, seed=0)
     off = _team_error(tmp_path, "off", seconds=6.0, seed=0, compensate=False)
-    assert on["compensation"] is True and off["compensation"] is False
-    e_on, e_off = (s["team"]["rms_consensus_error"] for s in (on, off))
+    assert on.compensation is True and off.compensation is False
+    e_on, e_off = (s.team.rms_consensus_error for s in (on, off))
     assert e_off > 1.4 * e_on, (e_on, e_off)
 
 
 def test_the_default_run_delivers_the_payload(tmp_path):
     s = _team_error(tmp_path, "full")  # 20 s, seed 0, compensated, dynamic trigger
-    assert s["stopped"] is None
-    assert s["payload"]["delivered"] is True
-    assert s["payload"]["final_distance_to_goal_m"] < 0.3
-    assert s["payload"]["max_tilt_deg"] < 10.0
+    assert s.stopped is None
+    assert s.payload.delivered is True
+    assert s.payload.final_distance_to_goal_m < 0.3
+    assert s.payload.max_tilt_deg < 10.0
 
 
 def test_fast_control_paths_agree_with_the_plain_ones_on_the_robots():
@@ -188,7 +188,7 @@ def test_station_dynamic_trigger_beats_a_clock_of_similar_budget(tmp_path):
         sc = parse(data, seconds=8.0, seed=1)
         s = run_transport(sc, tmp_path / f"{trigger}{period}", trigger=trigger, video=False,
                           figures=False, progress=False, log=lambda *a: None)
-        return s["team"]["transmissions_total"], s["team"]["rms_consensus_error"]
+        return s.team.transmissions_total, s.team.rms_consensus_error
 
     n_dyn, e_dyn = run("dynamic")
     n_clock, e_clock = run("periodic", 1.0)

@@ -20,6 +20,8 @@ from controllers.triggers import trigger_params
 from .results import ID_KEYS, METRIC_COLUMNS, PARAM_COLUMNS
 
 if TYPE_CHECKING:
+    from robots.result import RunResult
+
     from .spec import Study
 
 
@@ -203,6 +205,22 @@ def robot_scenario_data(data: dict, p: dict) -> dict:
     return data
 
 
+#: the sweep's metric columns of a robot run and the :meth:`robots.result.RunResult.row` keys
+#: they are taken from
+ROBOT_METRICS = {
+    "transmissions_total": "transmissions",
+    "transmissions_per_agent_per_second": "transmissions_per_robot_per_second",
+    "rms_consensus_error": "rms_consensus_error",
+    "final_consensus_error": "final_consensus_error",
+    "rms_disturbance_estimation_error": "rms_disturbance_estimation_error",
+    "min_inter_event_time": "min_inter_event_time",
+    "payload_delivered": "delivered",
+    "payload_max_tilt_deg": "max_tilt_deg",
+    "payload_distance_to_goal_m": "final_distance_to_goal_m",
+    "seconds_simulated": "seconds_simulated",
+}
+
+
 def _run_robots(task: dict) -> dict:
     from robots.run import RunStopped, run_transport
     from robots.scenario import parse
@@ -215,30 +233,20 @@ def _run_robots(task: dict) -> dict:
     with tempfile.TemporaryDirectory(prefix="detc-sweep-") as tmp:
         out = Path(keep) if keep else Path(tmp)
         try:
-            s = run_transport(sc, out, video=False, progress=False, figures=bool(keep),
-                              log=lambda *a, **k: None)
+            result = run_transport(sc, out, video=False, progress=False, figures=bool(keep),
+                                   log=lambda *a, **k: None)
             status, message = "ok", ""
         except RunStopped as exc:
-            s, status, message = exc.summary, "stopped", str(exc)
-    team, pay = s.get("team", {}), s.get("payload", {})
-    mins = [r["min_inter_event_time"] for r in s.get("robots", [])
-            if r.get("min_inter_event_time") is not None]
-    finals = [r["final_consensus_error"] for r in s.get("robots", [])
-              if r.get("final_consensus_error") is not None]
-    return {
-        "status": status, "message": message,
-        "transmissions_total": team.get("transmissions_total"),
-        "transmissions_per_agent_per_second": team.get("transmissions_per_robot_per_second"),
-        "rms_consensus_error": team.get("rms_consensus_error"),
-        "final_consensus_error": max(finals) if finals else None,
-        "rms_disturbance_estimation_error": team.get("rms_disturbance_estimation_error"),
-        "min_inter_event_time": min(mins) if mins else None,
-        "payload_delivered": pay.get("delivered"),
-        "payload_max_tilt_deg": pay.get("max_tilt_deg"),
-        "payload_distance_to_goal_m": pay.get("final_distance_to_goal_m"),
-        "seconds_simulated": s.get("seconds_simulated"),
-        "trigger_parameters": json.dumps(s.get("trigger_parameters", {})),
-    }
+            result, status, message = exc.result, "stopped", str(exc)
+    return {"status": status, "message": message, **robot_metrics(result)}
+
+
+def robot_metrics(result: RunResult) -> dict:
+    """The metric columns of a robot run's row (:data:`ROBOT_METRICS`), from its result."""
+    m = result.row()
+    out = {col: m[key] for col, key in ROBOT_METRICS.items()}
+    out["trigger_parameters"] = json.dumps(m["trigger_parameters"])
+    return out
 
 
 def failed_row(task: dict, message: str) -> dict:

@@ -1,0 +1,101 @@
+"""The result of one transport run: one typed record, from which every report is derived.
+
+:func:`robots.run.summarize` builds a :class:`RunResult` once from the run; ``summary.json`` is
+:meth:`RunResult.summary`, and the flat scalar metrics that the sweep's rows and the claims'
+rows take their columns from are :meth:`RunResult.row`. Units: seconds [s], metres [m],
+consensus errors ``|x_i - x_0|`` [m], disturbance-estimate errors [m/s], tilt [deg].
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True)
+class RobotMetrics:
+    """One robot's messages and errors over the run (RMS over its control steps)."""
+
+    robot: int
+    transmissions: int                      # broadcasts after t = 0
+    transmissions_per_second: float | None  # None for a run that never stepped
+    min_inter_event_time: float | None      # [s]; None with fewer than two events
+    zeno_suspect: bool
+    rms_consensus_error: float              # [m]
+    final_consensus_error: float            # [m], at the last step
+    rms_disturbance_estimation_error: float  # [m/s], against the plant's ground truth
+
+
+@dataclass(frozen=True)
+class TeamMetrics:
+    """The team's totals; errors are the RMS over robots of the robots' RMS errors."""
+
+    transmissions_total: int
+    transmissions_per_robot_per_second: float | None
+    rms_consensus_error: float              # [m]
+    rms_disturbance_estimation_error: float  # [m/s]
+    max_slip_ratio: float | None            # None for a run that never stepped
+
+
+@dataclass(frozen=True)
+class PayloadOutcome:
+    """Where the payload ended: delivered = not stopped and within the tolerance of the goal."""
+
+    delivered: bool
+    max_tilt_deg: float
+    final_distance_to_goal_m: float
+    delivery_tolerance_m: float
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Scenario identity, timing, ``stopped`` (the reason a run ended early, else None), and
+    the per-robot, team and payload metrics. Field order is the key order of summary.json."""
+
+    scenario: str
+    source: str | None
+    seed: int
+    trigger: str
+    trigger_parameters: dict                # the parameters the trigger ran with
+    compensation: bool
+    robots_n: int
+    seconds_requested: float
+    seconds_simulated: float
+    ctrl_dt: float
+    sim_dt: float
+    stopped: str | None
+    robots: tuple[RobotMetrics, ...]
+    payload: PayloadOutcome
+    team: TeamMetrics
+    wall_time_s: float
+    real_time_factor: float | None
+
+    def summary(self) -> dict:
+        """The content of ``summary.json`` (pass it through :func:`scenarios.json_safe`)."""
+        out = asdict(self)
+        out["robots"] = list(out["robots"])
+        return out
+
+    def row(self) -> dict:
+        """The run's scalar metrics, flat: what the sweep's and the claims' rows are made of.
+
+        ``final_consensus_error`` is the largest over robots, ``min_inter_event_time`` the
+        shortest over robots (None when no robot sent twice).
+        """
+        mins = [r.min_inter_event_time for r in self.robots
+                if r.min_inter_event_time is not None]
+        finals = [r.final_consensus_error for r in self.robots]
+        return {
+            "transmissions": self.team.transmissions_total,
+            "transmissions_per_robot_per_second": self.team.transmissions_per_robot_per_second,
+            "rms_consensus_error": self.team.rms_consensus_error,
+            "final_consensus_error": max(finals) if finals else None,
+            "rms_disturbance_estimation_error": self.team.rms_disturbance_estimation_error,
+            "min_inter_event_time": min(mins) if mins else None,
+            "max_slip_ratio": self.team.max_slip_ratio,
+            "delivered": self.payload.delivered,
+            "max_tilt_deg": self.payload.max_tilt_deg,
+            "final_distance_to_goal_m": self.payload.final_distance_to_goal_m,
+            "seconds_simulated": self.seconds_simulated,
+            "trigger_parameters": dict(self.trigger_parameters),
+            "stopped": self.stopped,
+        }

@@ -1,0 +1,38 @@
+"""One result per robot run: summary.json, the sweep's row and the claims' row agree."""
+
+from __future__ import annotations
+
+import json
+
+from experiments.claims import claims_row
+from experiments.sweep.tasks import robot_metrics
+from robots.run import run_transport
+from robots.scenario import load_transport
+from scenarios import json_safe
+
+
+def test_summary_sweep_row_and_claims_row_of_one_run_agree(tmp_path):
+    sc = load_transport("transport", seconds=1.0, seed=0, mechanism="periodic")
+    result = run_transport(sc, tmp_path, video=False, progress=False, figures=False,
+                           log=lambda *a: None)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary == json.loads(json.dumps(json_safe(result.summary())))
+    sweep = robot_metrics(result)
+    claims = claims_row({"seed": 0, "variant": "periodic", "trigger": "periodic",
+                         "period": None, "compensation": True}, result)
+    team, pay = summary["team"], summary["payload"]
+    assert team["transmissions_total"] == sum(r["transmissions"] for r in summary["robots"])
+    assert sweep["transmissions_total"] == claims["transmissions"] == team["transmissions_total"]
+    assert team["transmissions_total"] > 0
+    assert (sweep["rms_consensus_error"] == claims["rms_consensus_error"]
+            == team["rms_consensus_error"])
+    assert (sweep["rms_disturbance_estimation_error"]
+            == claims["rms_disturbance_estimation_error"]
+            == team["rms_disturbance_estimation_error"])
+    assert sweep["payload_delivered"] is claims["delivered"] is pay["delivered"]
+    assert (sweep["payload_distance_to_goal_m"] == claims["final_distance_to_goal_m"]
+            == pay["final_distance_to_goal_m"])
+    assert sweep["final_consensus_error"] == max(r["final_consensus_error"]
+                                                 for r in summary["robots"])
+    assert json.loads(sweep["trigger_parameters"]) == summary["trigger_parameters"]
+    assert claims["stopped"] == "" and summary["stopped"] is None
