@@ -22,7 +22,8 @@ from .tasks import failed_row, run_one, variant_label
 
 
 def _pre_import(sweep: Sweep) -> None:
-    """Import what the runs need before the pool forks, so each worker starts warm."""
+    """Import what the runs need here, before any worker starts: a missing dependency fails
+    once, at the start, instead of as a failed row of every run."""
     import controllers.hybrid  # noqa: F401
     import experiments.metrics  # noqa: F401
 
