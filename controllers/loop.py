@@ -6,8 +6,9 @@ Every ``ctrl_dt`` seconds, at time ``t``::
     eps  = xhat - network.held                   (N, n1)  error since the last broadcast
     fire = trigger.check_inplace(t, |eps|^2, |z|^2, ctrl_dt)
     network.broadcast_inplace(t, fire, xhat)             the only thing agents share
-    u    = law(t, network.held, leader(t), dhat)  (N, n1)
+    u    = law(t, network.held, leader(t), dhat)  (N, n1)   (per-receiver views if lossy)
     plant.apply(u); observer.step_inplace(y, u_applied, ctrl_dt); plant.advance(ctrl_dt)
+    network.advance_inplace(ctrl_dt)                     the hold moves on, late copies land
 
 ``u_applied`` is ``plant.applied_input()`` when the plant has it (what a saturating actuator
 actually realised), else ``u``.
@@ -26,7 +27,7 @@ from typing import Protocol
 import numpy as np
 from scipy.linalg import expm
 
-from .consensus import ConsensusLaw, disagreement
+from .consensus import ConsensusLaw, disagreement, disagreement_views
 from .errors import ConfigError, SimulationDiverged
 from .network import Network
 from .observer import Observer
@@ -115,10 +116,16 @@ class SampledLoop:
         leader: the leader trajectory.
         ctrl_dt: control period [s]; must not exceed ``trigger.max_dt()``.
         observer_substeps: RK4 substeps of the observer per period.
+        hold: what a broadcast stands for between broadcasts (:mod:`controllers.hold`;
+            default the paper's zero-order hold).
+        channel: the radio (:class:`controllers.channel.ChannelConfig`; default ideal).
+            With an ideal channel and the zero-order hold the loop is exactly the paper's,
+            bit for bit as before either existed.
     """
 
     def __init__(self, plant: Plant, observer: Observer, trigger: Trigger, law: ConsensusLaw,
-                 leader: Leader, ctrl_dt: float, observer_substeps: int = 1):
+                 leader: Leader, ctrl_dt: float, observer_substeps: int = 1, hold=None,
+                 channel=None):
         if not (np.isfinite(ctrl_dt) and ctrl_dt > 0):
             raise ConfigError(f"ctrl_dt must be > 0, got {ctrl_dt}")
         if ctrl_dt > trigger.max_dt():
@@ -133,7 +140,7 @@ class SampledLoop:
         self.plant, self.observer, self.trigger, self.law = plant, observer, trigger, law
         self.leader, self.ctrl_dt = leader, float(ctrl_dt)
         self.observer_substeps = int(observer_substeps)
-        self.network = Network(law.graph, observer.xhat)
+        self.network = Network(law.graph, observer.xhat, hold=hold, channel=channel)
         self.t = 0.0
         self.k = 0
         self._zeros = np.zeros(n)
@@ -145,16 +152,20 @@ class SampledLoop:
         obs, net = self.observer, self.network
         x0 = self.leader(t)
         held = net.held  # a read-only view: it shows the broadcasts below
-        eps = obs.xhat - held
+        eps = obs.xhat - held  # the agent knows what its neighbours hold of it
         if self.trigger.uses_disagreement:
-            z = disagreement(self.law.graph, held, x0)
+            z = (disagreement(self.law.graph, held, x0) if net.ideal
+                 else disagreement_views(self.law.graph, held, net.views, x0))
             z_sq = np.einsum("ij,ij->i", z, z)
         else:
             z_sq = self._zeros
         state = self.trigger.state.copy()  # at t, before the check advances it to t + dt
         fire = self.trigger.check_inplace(t, np.einsum("ij,ij->i", eps, eps), z_sq, dt)
         net.broadcast_inplace(t, fire, obs.xhat)
-        u = self.law(t, held, x0, obs.dhat)
+        if net.ideal:
+            u = self.law(t, held, x0, obs.dhat)
+        else:
+            u = self.law.with_views(t, held, net.views, x0, obs.dhat)
         xhat, dhat, Dhat = obs.xhat.copy(), obs.dhat.copy(), obs.Dhat.copy()
         held_copy = held.copy()
         self.plant.apply(u)
@@ -167,6 +178,7 @@ class SampledLoop:
                             x0=x0, fire=fire, trigger_state=state, u_applied=u_obs)
         obs.step_inplace(y, u_obs, dt, self.observer_substeps)
         self.plant.advance(dt)
+        net.advance_inplace(dt)  # the holds move on; delayed copies that have arrived land
         if not obs.all_finite():
             bad = np.flatnonzero(~np.isfinite(obs.xhat).all(1) | ~np.isfinite(obs.dhat).all(1))
             agent = int(bad[0]) if len(bad) else None

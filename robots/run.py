@@ -73,7 +73,8 @@ def build(sc: TransportScenario, trigger: str | None = None):
                     - np.asarray(sc.plant_config.scene.goal, float) + sc.leader_offset)
     law = ConsensusLaw(sc.system, sc.graph, sc.coupling, sc.compensate, sc.compensation_limit)
     loop = SampledLoop(plant, obs, sc.trigger(trigger), law, leader, sc.ctrl_dt,
-                       observer_substeps=sc.observer_substeps)
+                       observer_substeps=sc.observer_substeps, hold=sc.make_hold(),
+                       channel=sc.channel)
     return plant, loop
 
 

@@ -20,18 +20,21 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.signal import place_poles
 
+from controllers.channel import ChannelConfig
 from controllers.errors import ConfigError
 from controllers.gains import CouplingGains
 from controllers.graph import GRAPH_KINDS, Graph
+from controllers.hold import make_hold
 from controllers.observer import ObserverGains
 from controllers.system import LinearSystem
 from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
-from scenarios import check_keys, check_seed, load, number, trigger_tables
+from scenarios import check_keys, check_seed, load, network_table, number, trigger_tables
 
 from .paper_form import paper_matrices
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
-            "push", "drive", "sensors", "observer", "coupling", "trigger", "run", "_source")
+            "push", "drive", "sensors", "observer", "coupling", "trigger", "network", "run",
+            "_source")
 
 
 def nominal_exosystem(w: float) -> np.ndarray:
@@ -107,10 +110,16 @@ class TransportScenario:
     seed: int
     video: dict
     raw: dict
+    hold: str = "zoh"
+    channel: ChannelConfig = ChannelConfig()
 
     @property
     def n(self) -> int:
         return self.graph.n
+
+    def make_hold(self):
+        """The hold object of the scenario (the model hold uses the leader's ``A``)."""
+        return make_hold(self.hold, self.system.A)
 
     def trigger(self, name: str | None = None, **overrides) -> Trigger:
         name = self.mechanism if name is None else name
@@ -128,8 +137,12 @@ def _pairs(value, where: str):
 
 def parse(data: dict, robots: int | None = None, seed: int | None = None,
           seconds: float | None = None, mechanism: str | None = None,
-          compensate: bool | None = None) -> TransportScenario:
-    """Validate a robot scenario table; the keyword arguments override it (command line)."""
+          compensate: bool | None = None, hold: str | None = None,
+          network: dict | None = None) -> TransportScenario:
+    """Validate a robot scenario table; the keyword arguments override it (command line).
+
+    ``network``: overrides of ``[network]`` keys (e.g. ``{"loss": 0.2, "latency": 0.05}``).
+    """
     from models import Patch, SceneConfig, TerrainConfig
     from robots.disturbances import PushConfig
     from robots.plant import DriveConfig, PlantConfig
@@ -240,6 +253,8 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
         near = max(1, round(steps) if math.isfinite(steps) else 1) * ctrl_dt
         raise ConfigError(f"seconds = {secs} must be a positive multiple of ctrl_dt = {ctrl_dt} s "
                           f"(e.g. {near:g})")
+    hold_name, channel = network_table(data.get("network"), n, seed, hold=hold,
+                                       **(network or {}))
     return TransportScenario(
         name=str(data.get("name", "robots")), plant_config=plant_config, system=system,
         graph=graph, observer=gains, Dhat0=np.broadcast_to(D0, (n, 4, 4)).copy(),
@@ -250,7 +265,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
         compensation_limit=(number(co, "compensation_limit", "coupling", positive=True)
                             if "compensation_limit" in co else None),
         mechanism=mech, triggers=triggers, seconds=float(secs), ctrl_dt=ctrl_dt, seed=seed,
-        video=video, raw=data,
+        video=video, raw=data, hold=hold_name, channel=channel,
     )
 
 

@@ -174,3 +174,40 @@ def json_safe(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+NETWORK_KEYS = ("hold", "loss", "burst", "latency", "jitter", "fail_robot", "fail_time", "seed")
+
+
+def network_table(table, n: int, default_seed: int, hold: str | None = None,
+                  default_hold: str = "zoh", **overrides):
+    """Read a ``[network]`` table: the hold and the radio (see :mod:`controllers.channel`).
+
+    Keys: ``hold`` ("zoh" or "model"), ``loss`` [0, 1), ``burst`` (mean lost run, >= 1
+    packets), ``latency`` and ``jitter`` [s], ``fail_robot`` and ``fail_time`` [s], ``seed``
+    (default: the run's seed). ``hold`` and the keyword ``overrides`` (command line, e.g.
+    ``loss=0.2``; None leaves the table's value) take precedence.
+
+    Returns:
+        (hold name, :class:`controllers.channel.ChannelConfig`).
+    """
+    from controllers.channel import ChannelConfig
+    from controllers.hold import HOLD_NAMES
+
+    if table is None:
+        table = {}
+    if not isinstance(table, dict):
+        raise ConfigError(f"[network] must be a table, got {table!r}")
+    check_keys(table, NETWORK_KEYS, "network")
+    name = hold if hold is not None else table.get("hold", default_hold)
+    if not isinstance(name, str) or name not in HOLD_NAMES:
+        raise ConfigError(f"[network] hold {name!r} is unknown; valid holds: "
+                          f"{', '.join(HOLD_NAMES)}")
+    kw = {k: table[k] for k in NETWORK_KEYS[1:] if k in table}
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    kw.setdefault("seed", default_seed)
+    cfg = ChannelConfig(**kw)
+    if cfg.fail_robot is not None and cfg.fail_robot >= n:
+        raise ConfigError(f"[network] fail_robot = {cfg.fail_robot} is outside the team "
+                          f"0..{n - 1}")
+    return name, cfg
