@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from controllers.hold import HOLD_NAMES
 from controllers.triggers import TRIGGER_NAMES
 from scenarios import seed_arg
 
@@ -23,7 +24,28 @@ def _overrides(args) -> dict:
         out["mechanism"] = args.trigger
     if getattr(args, "no_compensation", False):
         out["compensate"] = False
+    if getattr(args, "hold", None) is not None:
+        out["hold"] = args.hold
+    net = {k: getattr(args, a) for k, a in (("loss", "loss"), ("latency", "delay"),
+                                            ("jitter", "jitter"), ("burst", "burst"))
+           if getattr(args, a, None) is not None}
+    if net:
+        out["network"] = net
     return out
+
+
+def add_network_options(q) -> None:
+    """``--hold``, ``--loss``, ``--burst``, ``--delay``, ``--jitter`` (override [network])."""
+    q.add_argument("--hold", choices=HOLD_NAMES, default=None,
+                   help="what a broadcast stands for between broadcasts: zoh (the paper's) or "
+                        "model (propagated with A); default: the scenario's [network] hold")
+    q.add_argument("--loss", type=float, default=None,
+                   help="probability that a copy of a broadcast is lost, per receiver")
+    q.add_argument("--burst", type=float, default=None,
+                   help="mean length of a run of lost copies [packets] (1: independent)")
+    q.add_argument("--delay", type=float, default=None, help="fixed delay of every copy [s]")
+    q.add_argument("--jitter", type=float, default=None,
+                   help="bound of an extra uniform random delay [s]")
 
 
 def _cmd_run(args) -> int:
@@ -75,6 +97,7 @@ def add_commands(sub) -> None:
     q.add_argument("--no-compensation", action="store_true",
                    help="drop the -E1 dhat term of the law (3.15)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_network_options(q)
     q.set_defaults(func=_cmd_run)
 
     q = sub.add_parser("model", help="write the whole MuJoCo scene as one MJCF file")

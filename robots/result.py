@@ -23,6 +23,8 @@ class RobotMetrics:
     rms_consensus_error: float              # [m]
     final_consensus_error: float            # [m], at the last step
     rms_disturbance_estimation_error: float  # [m/s], against the plant's ground truth
+    copies_heard: int                       # broadcasts of its neighbours delivered to it
+    share_on_patch: float | None            # of its broadcasts, the share sent on a patch
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,10 @@ class TeamMetrics:
     rms_consensus_error: float              # [m]
     rms_disturbance_estimation_error: float  # [m/s]
     max_slip_ratio: float | None            # None for a run that never stepped
+    copies_sent: int                        # transmissions x receivers (what was put on air)
+    copies_delivered: int                   # of those, delivered (lost ones are not)
+    share_on_patch: float | None            # share of the broadcasts sent on a patch
+    time_on_patch: float | None             # share of robot-time spent on a patch
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,8 @@ class RunResult:
     trigger: str
     trigger_parameters: dict                # the parameters the trigger ran with
     compensation: bool
+    hold: str                               # "zoh" (the paper's) or "model"
+    network: dict                           # the radio: loss, burst, latency, jitter, failure
     robots_n: int
     seconds_requested: float
     seconds_simulated: float
@@ -92,6 +100,9 @@ class RunResult:
             "rms_disturbance_estimation_error": self.team.rms_disturbance_estimation_error,
             "min_inter_event_time": min(mins) if mins else None,
             "max_slip_ratio": self.team.max_slip_ratio,
+            "copies_delivered": self.team.copies_delivered,
+            "copies_sent": self.team.copies_sent,
+            "share_on_patch": self.team.share_on_patch,
             "delivered": self.payload.delivered,
             "max_tilt_deg": self.payload.max_tilt_deg,
             "final_distance_to_goal_m": self.payload.final_distance_to_goal_m,

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +93,31 @@ class Log:
         return stack_records(self.rows)
 
 
+def on_patch(sc: TransportScenario, wheel_friction: np.ndarray) -> np.ndarray:
+    """(..., N) True where a robot has a wheel on a patch (its friction differs from the
+    ground's); ``wheel_friction`` (..., N, 2)."""
+    base = sc.plant_config.scene.terrain.base_friction
+    return np.any(np.abs(np.asarray(wheel_friction) - base) > 1e-9, axis=-1)
+
+
+def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]:
+    """Per robot and for the team, the share of broadcasts sent while on a patch, and the
+    share of robot-time spent on one (None where there is nothing to share)."""
+    n = sc.n
+    if not arr:
+        return [None] * n, None, None
+    t = arr["t"]
+    patch = on_patch(sc, arr["wheel_friction"])  # (K, N)
+    per, hits, total = [], 0, 0
+    for i in range(n):
+        ts = np.asarray(net.instants[i][1:], float)
+        k = np.clip(np.searchsorted(t, ts - 1e-9), 0, len(t) - 1)
+        h = int(patch[k, i].sum())
+        per.append(h / len(ts) if len(ts) else None)
+        hits, total = hits + h, total + len(ts)
+    return per, (hits / total if total else None), float(patch.mean())
+
+
 def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stopped,
               wall: float, trigger_name: str) -> RunResult:
     """The run's result (see the module docstring); ``arr`` the stacked log (empty when the
@@ -107,9 +133,13 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
         final_e = e[-1]
     else:
         rms_e = rms_de = final_e = np.full(n, np.nan)
-    mins = loop.network.min_inter_event_times()
+    net = loop.network
+    mins = net.min_inter_event_times()
     zeno = loop.zeno_suspects()
     duration = loop.t
+    received = net.received  # (N, N) [receiver, sender]
+    sent_copies = int(sum(len(net.graph.neighbours(j)) * int(net.counts[j]) for j in range(n)))
+    share_i, share_team, time_on = _patch_shares(sc, arr, net)
     robots = tuple(RobotMetrics(
         robot=i,
         transmissions=int(loop.network.counts[i]),
@@ -120,6 +150,8 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
         rms_consensus_error=float(rms_e[i]),
         final_consensus_error=float(final_e[i]),
         rms_disturbance_estimation_error=float(rms_de[i]),
+        copies_heard=int(received[i].sum()),
+        share_on_patch=share_i[i],
     ) for i in range(n))
     dist = float(plant.payload_goal_distance())
     tilt = float(np.max(arr["payload_tilt_deg"])) if arr else float(plant.payload_tilt_deg())
@@ -130,6 +162,8 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
         trigger=trigger_name,
         trigger_parameters=trigger_parameters(loop.trigger),
         compensation=sc.compensate,
+        hold=sc.hold,
+        network=asdict(sc.channel),
         robots_n=n,
         seconds_requested=sc.seconds,
         seconds_simulated=float(duration),
@@ -150,6 +184,10 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
             rms_consensus_error=float(np.sqrt(np.mean(np.square(rms_e)))),
             rms_disturbance_estimation_error=float(np.sqrt(np.mean(np.square(rms_de)))),
             max_slip_ratio=float(np.max(np.abs(arr["slip_ratio"]))) if arr else None,
+            copies_sent=sent_copies,
+            copies_delivered=int(received.sum()),
+            share_on_patch=share_team,
+            time_on_patch=time_on,
         ),
         wall_time_s=wall,
         real_time_factor=float(duration / wall) if wall > 0 else None,

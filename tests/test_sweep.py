@@ -330,9 +330,7 @@ period = [0.2]
     out = tmp_path / "out"
     sw.run_sweep(path, out, workers=0, progress=False, log=lambda *a: None)
     (row,) = sw.read_results(out)
-    if row["status"] == "failed":
-        pytest.skip(f"the robot layer failed (being tuned): {row['message']}")
-    assert row["status"] in ("ok", "stopped")
+    assert row["status"] in ("ok", "stopped"), row["message"]
     assert row["friction"] == 0.2 and row["amplitude"] == 10.0 and row["period"] == 0.2
     assert row["transmissions_per_agent_per_second"] == pytest.approx(5.0, abs=1.01)
     assert row["payload_delivered"] in (True, False)
@@ -348,15 +346,17 @@ def test_a_stopped_robot_run_keeps_its_metrics(tmp_path, monkeypatch):
     def stops(sc, out, **kw):
         result = RunResult(
             scenario="transport", source=None, seed=sc.seed, trigger="periodic",
-            trigger_parameters={"period": 0.2}, compensation=True, robots_n=1,
+            trigger_parameters={"period": 0.2}, compensation=True, hold="zoh", network={},
+            robots_n=1,
             seconds_requested=1.0, seconds_simulated=0.4, ctrl_dt=0.02, sim_dt=0.002,
             stopped="t = 0.40 s: the payload fell",
-            robots=(RobotMetrics(0, 2, 5.0, 0.2, False, 0.25, 0.3, 0.5),),
+            robots=(RobotMetrics(0, 2, 5.0, 0.2, False, 0.25, 0.3, 0.5, 0, None),),
             payload=PayloadOutcome(delivered=False, max_tilt_deg=31.0,
                                    final_distance_to_goal_m=4.9, delivery_tolerance_m=0.3),
             team=TeamMetrics(transmissions_total=8, transmissions_per_robot_per_second=5.0,
                              rms_consensus_error=0.25, rms_disturbance_estimation_error=0.5,
-                             max_slip_ratio=0.1),
+                             max_slip_ratio=0.1, copies_sent=16, copies_delivered=16,
+                             share_on_patch=None, time_on_patch=0.0),
             wall_time_s=0.1, real_time_factor=4.0)
         raise robots.run.RunStopped("t = 0.40 s: the payload fell", result)
 
