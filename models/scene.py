@@ -155,8 +155,9 @@ def _add_visual_settings(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
     vis.quality.offsamples = 0
     vis.quality.numslices = 12  # coarser cylinders/spheres/skybox: big win in software GL
     vis.quality.numstacks = 6
-    vis.headlight.ambient = [0.28, 0.28, 0.28]
-    vis.headlight.diffuse = [0.15, 0.15, 0.15]
+    # a dim headlight and a low sun: the ground's brightness then follows its slope
+    vis.headlight.ambient = [0.3, 0.3, 0.3]
+    vis.headlight.diffuse = [0.08, 0.08, 0.08]
     vis.headlight.specular = [0.05, 0.05, 0.05]
     vis.map.znear = 0.01
     vis.map.zfar = 60.0
@@ -169,20 +170,24 @@ def _add_visual_settings(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
         width=64,
         height=64,
     )
+    # grainy, untextured-looking soil: a flat colour with random darker grains, fine enough
+    # that it never competes with the slope shading (a checker hid the bumps entirely)
     spec.add_texture(
         name="ground",
         type=mujoco.mjtTexture.mjTEXTURE_2D,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-        rgb1=[0.47, 0.56, 0.36],
-        rgb2=[0.43, 0.52, 0.33],
-        width=64,
-        height=64,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
+        mark=mujoco.mjtMark.mjMARK_RANDOM,
+        random=0.25,
+        rgb1=[0.50, 0.60, 0.36],
+        markrgb=[0.45, 0.53, 0.32],
+        width=128,
+        height=128,
     )
     hx, hy = cfg.terrain_half_size
     spec.add_material(
         name="ground",
         textures=["", "ground"],
-        texrepeat=[hx, hy],  # one checker square per metre
+        texrepeat=[hx, hy],  # one 128 px texture tile per 2 m x 2 m
         specular=0.0,
         shininess=0.0,
         reflectance=0.0,
@@ -234,8 +239,8 @@ def build_spec(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjSpe
         name="sun",
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
         pos=[0, 0, 6],
-        dir=[-0.45, 0.6, -0.45],  # low sun: the bumps show as shading
-        diffuse=[0.85, 0.83, 0.78],
+        dir=[-0.55, 0.75, -0.2],  # 12 deg above the horizon: the bumps show as shading
+        diffuse=[1.0, 0.96, 0.88],
         specular=[0.1, 0.1, 0.1],
         castshadow=False,
     )
@@ -249,8 +254,10 @@ def build_spec(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjSpe
             userface=face.ravel().tolist(),
             inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
         )
-        # a little emission keeps pale colours (ice) pale under the low sun
-        spec.add_material(name=f"patch{k}", rgba=list(patch.rgba), emission=0.25, specular=0.1)
+        # a little emission keeps pale colours (ice, slush) pale under the low sun; the
+        # specular sheen makes them read as wet (mud) or glazed (ice), not as painted boards
+        spec.add_material(name=f"patch{k}", rgba=list(patch.rgba), emission=0.2,
+                          specular=0.5, shininess=0.7)
         world.add_geom(
             name=f"patch{k}",
             type=mujoco.mjtGeom.mjGEOM_MESH,

@@ -39,8 +39,8 @@ import numpy as np
 PATCH_FRICTION = {"mud": 0.3, "ice": 0.08}
 #: Default render colours (RGBA) of the named patch kinds; others are drawn grey-violet.
 PATCH_RGBA = {
-    "mud": (0.42, 0.28, 0.15, 1.0),
-    "ice": (0.78, 0.90, 1.00, 1.0),
+    "mud": (0.30, 0.19, 0.10, 1.0),
+    "ice": (0.86, 0.92, 0.97, 1.0),
 }
 _OTHER_RGBA = (0.55, 0.5, 0.65, 1.0)
 
