@@ -17,7 +17,7 @@
       <freejoint name="root"/>
       <!-- contype 2 / conaffinity 3: touches the robots' chassis and decks and the ground -->
       <geom name="plank" type="box" size="0.6 0.6 0.025" mass="10" contype="2"
-            conaffinity="3" friction="1.0 0.01 0.001" rgba="0.78 0.56 0.33 0.8"/>
+            conaffinity="3" friction="1.0 0.01 0.001" rgba="0.78 0.56 0.33 0.35"/>
     </body>
   </worldbody>
 </mujoco>

@@ -9,7 +9,7 @@ from controllers.triggers import TRIGGER_NAMES
 
 def _overrides(args) -> dict:
     out = {}
-    for key in ("robots", "seed", "seconds"):
+    for key in ("robots", "seed", "seconds", "camera", "resolution"):
         if getattr(args, key, None) is not None:
             out[key] = getattr(args, key)
     if getattr(args, "trigger", None) is not None:
@@ -40,7 +40,7 @@ def _cmd_run(args) -> int:
           f"{pay['final_distance_to_goal_m']:.3f} m from the goal, max tilt "
           f"{pay['max_tilt_deg']:.1f} deg")
     print(f"wrote {args.out}/summary.json, log.npz, figures"
-          + ("" if args.no_video else ", video.mp4"))
+          + ("" if args.no_video else ", video.mp4, preview.png"))
     return 0
 
 
@@ -66,6 +66,10 @@ def add_commands(sub) -> None:
     q.add_argument("--seconds", type=float, default=None)
     q.add_argument("--seed", type=int, default=None)
     q.add_argument("--no-video", action="store_true")
+    q.add_argument("--camera", default=None,
+                   help="video view: follow (low three-quarter, default), side or top")
+    q.add_argument("--resolution", default=None, metavar="WxH",
+                   help="video frame size, e.g. 1280x720 (default 640x480)")
     q.add_argument("--no-compensation", action="store_true",
                    help="drop the -E1 dhat term of the law (3.15)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -8,9 +8,10 @@ steps it for ``seconds``. It writes, to the output folder:
   ``rms_consensus_error``, ``rms_disturbance_estimation_error`` (against the ground truth the
   plant measures, ``p' - (A x + u)``); ``payload``: ``delivered``, ``max_tilt_deg``,
   ``final_distance_to_goal_m``; the scenario, the seed, and ``stopped`` when the run ended early;
-* ``log.npz``: the time series; ``consensus_error.png``, ``disturbance.png``, ``eta.png``,
+* ``log.npz``: the time series, with ``qpos``/``qvel`` (the full MuJoCo state at the end of
+  each control period); ``consensus_error.png``, ``disturbance.png``, ``eta.png``,
   ``triggers.png``;
-* ``video.mp4`` unless ``video=False``.
+* ``video.mp4`` and ``preview.png`` unless ``video=False`` (see robots.run_video).
 
 A run that diverges (non-finite state, a robot on its back, the payload on the ground) stops
 with a message that says what happened and when; the logs and the summary so far are still
@@ -93,6 +94,8 @@ class Log:
         row["payload_tilt_deg"] = plant.payload_tilt_deg()
         row["positions"] = positions
         row["saturated"] = plant.saturated.copy()
+        row["qpos"] = plant.data.qpos.copy()  # the full MuJoCo state at the period's end
+        row["qvel"] = plant.data.qvel.copy()
         self.rows.append(row)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -179,14 +182,10 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
     n_steps = int(round(sc.seconds / sc.ctrl_dt))
     writer = None
     if video:
-        from .video import VideoWriter
+        from .run_video import TransportVideo
 
-        writer = VideoWriter(out / "video.mp4", plant.model, fps=sc.video["fps"],
-                             width=sc.video["width"], height=sc.video["height"],
-                             track_body_ids=plant.chassis_ids)
+        writer = TransportVideo(out, sc, plant, loop.network, trigger)
     rec_log = Log()
-    flash_until = np.full(sc.n, -np.inf)
-    next_frame = 0.0
     stopped = None
     bar = None
     if progress:
@@ -207,14 +206,7 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
                 stopped = f"t = {loop.t:.2f} s: {msg}"
                 break
             if writer is not None:
-                flash_until = np.where(rec["fire"], rec["t"] + FLASH_SECONDS, flash_until)
-                while next_frame <= loop.t + 1e-9:
-                    plant.set_flash(flash_until > next_frame)
-                    writer.add_frame(plant.data, overlay=(
-                        f"t = {loop.t:5.2f} s   {trigger}   transmissions "
-                        f"{int(loop.network.counts.sum())}   compensation "
-                        f"{'on' if sc.compensate else 'off'}"))
-                    next_frame += 1.0 / sc.video["fps"]
+                writer.step(rec, x_true, loop.t)
             if bar is not None:
                 bar.update(1)
     finally:

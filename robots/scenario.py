@@ -29,7 +29,8 @@ from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
 from scenarios import check_keys, load, number, trigger_tables
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
-            "push", "drive", "sensors", "observer", "coupling", "trigger", "run", "_source")
+            "push", "drive", "sensors", "observer", "coupling", "trigger", "run", "video",
+            "_source")
 
 
 def paper_matrices(A: np.ndarray) -> LinearSystem:
@@ -138,8 +139,11 @@ def _pairs(value, where: str):
 
 def parse(data: dict, robots: int | None = None, seed: int | None = None,
           seconds: float | None = None, mechanism: str | None = None,
-          compensate: bool | None = None) -> TransportScenario:
-    """Validate a robot scenario table; the keyword arguments override it (command line)."""
+          compensate: bool | None = None, camera: str | None = None,
+          resolution: str | None = None) -> TransportScenario:
+    """Validate a robot scenario table; the keyword arguments override it (command line).
+
+    ``resolution`` is ``"WxH"`` [px] (both even, see :func:`parse_resolution`)."""
     from models import Patch, SceneConfig, TerrainConfig
     from robots.disturbances import PushConfig
     from robots.plant import DriveConfig, PlantConfig
@@ -238,7 +242,10 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
         "fps": number(run, "video_fps", "run", 30, integer=True, positive=True),
         "width": number(run, "video_width", "run", 640, integer=True, positive=True),
         "height": number(run, "video_height", "run", 480, integer=True, positive=True),
+        "camera": video_camera(data.get("video", {}) if camera is None else {"camera": camera}),
     }
+    if resolution is not None:
+        video["width"], video["height"] = parse_resolution(resolution)
     if plant_config.scene.render_width < video["width"] or (
             plant_config.scene.render_height < video["height"]):
         plant_config = replace(plant_config, scene=replace(
@@ -261,6 +268,37 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
         mechanism=mech, triggers=triggers, seconds=float(secs), ctrl_dt=ctrl_dt, seed=seed,
         video=video, raw=data,
     )
+
+
+def video_camera(table: dict) -> str:
+    """The ``[video] camera`` of a scenario (default "follow"), validated."""
+    from .video import CAMERAS
+
+    check_keys(table, ("camera",), "video")
+    cam = table.get("camera", "follow")
+    if cam not in CAMERAS:
+        raise ConfigError(f"[video] camera = {cam!r} is not a camera; valid: "
+                          f"{', '.join(CAMERAS)}")
+    return cam
+
+
+#: Largest frame side accepted by --resolution [px].
+MAX_RESOLUTION = 3840
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``"WxH"`` -> (W, H) [px]; both even (H.264 yuv420p) and in 16..MAX_RESOLUTION."""
+    parts = str(text).lower().split("x")
+    try:
+        w, h = (int(v) for v in parts)
+    except ValueError:
+        w = h = None
+    if len(parts) != 2 or w is None:
+        raise ConfigError(f"resolution {text!r} is not WxH in pixels, e.g. 640x480 or 1280x720")
+    if not (16 <= w <= MAX_RESOLUTION and 16 <= h <= MAX_RESOLUTION) or w % 2 or h % 2:
+        raise ConfigError(f"resolution {text!r}: width and height must be even numbers of "
+                          f"pixels from 16 to {MAX_RESOLUTION}")
+    return w, h
 
 
 def load_transport(name_or_path="transport", **overrides) -> TransportScenario:

@@ -16,9 +16,10 @@ Why this works after ``import mujoco``
     starting Python). Setting ``MUJOCO_GL=egl`` in the environment also skips the probe.
 
 Speed (software rendering, Mesa llvmpipe on 2 cores)
-    Shadows, reflections and multisampling are off and curved geoms are coarse (see
-    models.scene). Tyres, hubs and every robot geom cost vertex work, so the frame rate
-    falls with team size; see benchmarks/bench_physics.py for the numbers on this machine.
+    Shadows, reflections, the skybox (the sky is painted in numpy) and multisampling are off
+    and curved geoms are coarse (see models.scene). Tyres, hubs and every robot geom cost
+    vertex work, so the frame rate falls with team size; ``detc bench transport`` measures
+    it with and without the decor (robots.decor, robots.charts).
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ import mujoco
 import numpy as np
 
 BACKENDS = ("egl", "osmesa")
+#: Sky colours (RGB in [0, 1]) at the top and the bottom of the frame.
+SKY_TOP = np.array([0.50, 0.68, 0.90])
+SKY_HORIZON = np.array([0.88, 0.92, 0.97])
 INSTALL_HINT = (
     "no headless OpenGL backend works. Install one: `apt-get install -y libegl1 "
     "libgl1-mesa-dri` (EGL, preferred) or `apt-get install -y libosmesa6` (OSMesa), "
@@ -110,9 +114,11 @@ class OffscreenRenderer:
             be at least width x height (models.scene sets it from SceneConfig).
         width, height: frame size [px].
         backend: GL backend; None -> :func:`choose_gl_backend`.
+        extra_geoms: room in the scene for decor geoms beyond the model's own.
     """
 
-    def __init__(self, model, width: int = 640, height: int = 480, backend: str | None = None):
+    def __init__(self, model, width: int = 640, height: int = 480, backend: str | None = None,
+                 extra_geoms: int = 64):
         offw, offh = model.vis.global_.offwidth, model.vis.global_.offheight
         if width > offw or height > offh:
             raise ValueError(
@@ -124,9 +130,11 @@ class OffscreenRenderer:
         self.backend = choose_gl_backend() if backend is None else backend
         self._gl = _context_class(self.backend)(self.width, self.height)
         self._gl.make_current()
-        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        font = mujoco.mjtFontScale.mjFONTSCALE_100 if self.width < 960 else (
+            mujoco.mjtFontScale.mjFONTSCALE_150)
+        self._con = mujoco.MjrContext(model, font)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
-        self.scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 64)
+        self.scene = mujoco.MjvScene(model, maxgeom=model.ngeom + int(extra_geoms))
         self.option = mujoco.MjvOption()
         self._pert = mujoco.MjvPerturb()
         self.camera = mujoco.MjvCamera()
@@ -137,11 +145,21 @@ class OffscreenRenderer:
         flags = self.scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        # the skybox costs 3-5 ms a frame in software GL: the sky is painted in numpy instead,
+        # into the pixels nothing was drawn on (exact black: every lit surface gets ambient)
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        rows = np.linspace(0.0, 1.0, self.height)[:, None]
+        self._sky = (255 * (SKY_TOP + rows * (SKY_HORIZON - SKY_TOP))).astype(np.uint8)
 
-    def render(self, data, overlay: str | None = None) -> np.ndarray:
+    def render(self, data, overlay: str | None = None, decor=None,
+               strip=None) -> np.ndarray:
         """Render data from :attr:`camera`. Returns (height, width, 3) uint8 (a new array).
 
         overlay: optional text drawn in the top-left corner (newlines allowed).
+        decor: optional callable(scene) that adds geoms to the MjvScene after
+            mjv_updateScene (see robots.decor).
+        strip: optional (h, width, 3) uint8 image put over the bottom h rows of the frame
+            (first row at the top, e.g. robots.charts.ChartStrip.draw()).
         """
         self._gl.make_current()
         mujoco.mjv_updateScene(
@@ -153,7 +171,15 @@ class OffscreenRenderer:
             mujoco.mjtCatBit.mjCAT_ALL,
             self.scene,
         )
-        mujoco.mjr_render(self._rect, self.scene, self._con)
+        if decor is not None:
+            decor(self.scene)
+        h = 0 if strip is None else strip.shape[0]
+        if strip is not None and (strip.shape != (h, self.width, 3) or h >= self.height):
+            raise ValueError(f"strip must be (h < {self.height}, {self.width}, 3), "
+                             f"got {strip.shape}")
+        # the scene fills the frame above the strip (no pixels shaded under it)
+        view = mujoco.MjrRect(0, h, self.width, self.height - h) if h else self._rect
+        mujoco.mjr_render(view, self.scene, self._con)
         if overlay:
             mujoco.mjr_overlay(
                 mujoco.mjtFont.mjFONT_NORMAL,
@@ -164,7 +190,12 @@ class OffscreenRenderer:
                 self._con,
             )
         mujoco.mjr_readPixels(self._buf, None, self._rect, self._con)
-        return self._buf[::-1].copy()
+        frame = self._buf[::-1].copy()
+        empty = ~frame.any(axis=2)
+        frame[empty] = np.broadcast_to(self._sky[:, None, :], frame.shape)[empty]
+        if h:
+            frame[self.height - h:] = strip
+        return frame
 
     def close(self) -> None:
         """Free the GL resources (idempotent)."""
@@ -237,6 +268,17 @@ class TrackingCamera:
         camera.elevation = self.elevation
 
 
+#: The tracking views of ``--camera`` / ``[video] camera`` (TrackingCamera arguments).
+#: ``follow``: low three-quarter view from behind and right of the team, looking along the
+#: route (+x) at what lies ahead (wheels, decks and payload all in view); ``side``: nearly
+#: level with the team, square to the route; ``top``: plan view.
+CAMERAS = {
+    "follow": {"azimuth": 35.0, "elevation": -14.0, "base_distance": 1.6, "spread_gain": 2.0},
+    "side": {"azimuth": 90.0, "elevation": -6.0, "base_distance": 3.0, "spread_gain": 2.6},
+    "top": {"azimuth": 90.0, "elevation": -89.0, "base_distance": 3.6, "spread_gain": 2.6},
+}
+
+
 class VideoWriter:
     """Writes an mp4 (H.264, yuv420p) of a simulation, one :meth:`add_frame` per frame.
 
@@ -257,7 +299,9 @@ class VideoWriter:
         width, height: frame size [px].
         track_body_ids: bodies the camera follows (:class:`TrackingCamera`); None -> a
             fixed free camera framing the model.
-        camera_kwargs: extra arguments of :class:`TrackingCamera` (azimuth, elevation...).
+        camera: a view of :data:`CAMERAS` for the tracking camera (None: TrackingCamera's
+            defaults); camera_kwargs override single arguments (azimuth, elevation...).
+        extra_geoms: room for decor geoms (:class:`OffscreenRenderer`).
         preset: x264 speed preset (``veryfast`` keeps encoding off the critical path).
         backend: GL backend; None -> :func:`choose_gl_backend`.
     """
@@ -271,9 +315,11 @@ class VideoWriter:
         width: int = 640,
         height: int = 480,
         track_body_ids=None,
+        camera: str | None = None,
         camera_kwargs: dict | None = None,
         preset: str = "veryfast",
         backend: str | None = None,
+        extra_geoms: int = 64,
     ):
         import imageio.v2 as imageio
 
@@ -283,11 +329,12 @@ class VideoWriter:
             raise ValueError(f"width and height must be even for yuv420p, got {width}x{height}")
         self.path = str(path)
         self.fps = float(fps)
-        self.renderer = OffscreenRenderer(model, width, height, backend)
+        if camera is not None and camera not in CAMERAS:
+            raise ValueError(f"unknown camera {camera!r}; valid: {', '.join(CAMERAS)}")
+        self.renderer = OffscreenRenderer(model, width, height, backend, extra_geoms)
+        view = {**CAMERAS.get(camera, {}), **(camera_kwargs or {})}
         self.tracker = (
-            None
-            if track_body_ids is None
-            else TrackingCamera(track_body_ids, **(camera_kwargs or {}))
+            None if track_body_ids is None else TrackingCamera(track_body_ids, **view)
         )
         self._writer = imageio.get_writer(
             self.path,
@@ -305,13 +352,15 @@ class VideoWriter:
         """The MjvCamera (adjust it freely when not tracking)."""
         return self.renderer.camera
 
-    def add_frame(self, data, overlay: str | None = None) -> np.ndarray:
-        """Render data, append it to the video and return the frame (H, W, 3) uint8."""
+    def add_frame(self, data, overlay: str | None = None, **render_kwargs) -> np.ndarray:
+        """Render data, append it to the video and return the frame (H, W, 3) uint8.
+
+        render_kwargs: decor, strip of :meth:`OffscreenRenderer.render`."""
         if self._writer is None:
             raise RuntimeError(f"VideoWriter for {self.path} is closed")
         if self.tracker is not None:
             self.tracker.update(self.renderer.camera, data)
-        frame = self.renderer.render(data, overlay)
+        frame = self.renderer.render(data, overlay, **render_kwargs)
         self._writer.append_data(frame)
         self.n_frames += 1
         return frame
