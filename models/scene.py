@@ -26,7 +26,7 @@ carries (N = 64: ~2 ms a step instead of ~30 ms).
 
 Rendering is set up for fast software (Mesa llvmpipe) offscreen rendering: no shadows,
 no multisampling, no reflections, coarse curved geoms (numslices 12); the gradient skybox
-costs ~3 ms a frame (robots.video.OffscreenRenderer switches it off and paints the sky).
+costs ~3 ms a frame (switch it off with the renderer's ``mjRND_SKYBOX`` scene flag).
 """
 
 from __future__ import annotations

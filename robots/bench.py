@@ -6,7 +6,8 @@ default rates, and bare ``mj_step`` replaying exactly the inputs the loop wrote,
 same state, interleaved with it; the ratio of their physics-step throughputs is the
 controller's cost. Each size is measured twice, in wall time and in this thread's CPU time
 (which other tenants of a shared machine do not disturb). Then the software renderer's
-frame rate at 640x480, and the peak memory of a 20 s ``transport`` run with video in a
+frame rate at 640x480 (plain scene), the frame rate of the run's video (decor, charts and
+encoding) at 640x480 and 1280x720, and the peak memory of a 20 s ``transport`` run with video in a
 subprocess.
 """
 
@@ -67,6 +68,31 @@ def _closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10,
     return n * k / spent, n * k / bare_spent
 
 
+def decor_frame_rate(resolution: str, frames: int = 60) -> tuple[float, float]:
+    """Frames per second of the run's video path (robots.run_video: decor, chart strip,
+    overlay, H.264 encoding) for the default team at ``resolution`` ("WxH"), in wall time
+    and in this process's CPU time (with the GL threads; the encoder's process not counted)."""
+    from .run_video import TransportVideo
+
+    sc = load_transport("transport", resolution=resolution)
+    plant, loop = build(sc)
+    with tempfile.TemporaryDirectory() as tmp:
+        video = TransportVideo(tmp, sc, plant, loop.network, sc.mechanism)
+        wall = cpu = 0.0
+        while video.writer.n_frames < frames + 1:
+            x_true = plant.true_state()
+            rec = loop.step()
+            first = video.writer.n_frames == 0
+            t0, c0 = time.perf_counter(), time.process_time()
+            video.step(rec, x_true, loop.t)
+            if not first:  # the first frame pays for the GL and encoder start
+                wall += time.perf_counter() - t0
+                cpu += time.process_time() - c0
+        n = video.writer.n_frames - 1
+        video.close()
+    return n / wall, n / cpu
+
+
 def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -> dict:
     out = {"sizes": {}}
     log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} "
@@ -96,6 +122,12 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
             fps = frames / (time.perf_counter() - t0)
         out[f"render_fps_640x480_N{n}"] = fps
         log(f"rendering 640x480, N = {n}: {fps:.1f} frames/s (one control step between frames)")
+    for size in ("640x480", "1280x720"):
+        fps, cpu_fps = decor_frame_rate(size)
+        out[f"video_fps_{size}_N4"] = fps
+        out[f"video_fps_{size}_N4_cpu_time"] = cpu_fps
+        log(f"video frames {size}, N = 4, with decor, charts and encoding: {fps:.1f} frames/s "
+            f"({cpu_fps:.1f} in this process's CPU time)")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", "detc.cli", "run", "--out", tmp, "--quiet",

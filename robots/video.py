@@ -16,9 +16,9 @@ Why this works after ``import mujoco``
     starting Python). Setting ``MUJOCO_GL=egl`` in the environment also skips the probe.
 
 Speed (software rendering, Mesa llvmpipe on 2 cores)
-    Shadows, reflections, the skybox (the sky is painted in numpy) and multisampling are off
-    and curved geoms are coarse (see models.scene). Tyres, hubs and every robot geom cost
-    vertex work, so the frame rate falls with team size; ``detc bench transport`` measures
+    Shadows, reflections and multisampling are off and curved geoms are coarse (see
+    models.scene). Tyres, hubs and every robot geom cost vertex work, so the frame rate
+    falls with team size; ``detc bench transport`` measures
     it with and without the decor (robots.decor, robots.charts).
 """
 
@@ -33,9 +33,6 @@ import mujoco
 import numpy as np
 
 BACKENDS = ("egl", "osmesa")
-#: Sky colours (RGB in [0, 1]) at the top and the bottom of the frame.
-SKY_TOP = np.array([0.50, 0.68, 0.90])
-SKY_HORIZON = np.array([0.88, 0.92, 0.97])
 INSTALL_HINT = (
     "no headless OpenGL backend works. Install one: `apt-get install -y libegl1 "
     "libgl1-mesa-dri` (EGL, preferred) or `apt-get install -y libosmesa6` (OSMesa), "
@@ -145,11 +142,6 @@ class OffscreenRenderer:
         flags = self.scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        # the skybox costs 3-5 ms a frame in software GL: the sky is painted in numpy instead,
-        # into the pixels nothing was drawn on (exact black: every lit surface gets ambient)
-        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-        rows = np.linspace(0.0, 1.0, self.height)[:, None]
-        self._sky = (255 * (SKY_TOP + rows * (SKY_HORIZON - SKY_TOP))).astype(np.uint8)
 
     def render(self, data, overlay: str | None = None, decor=None,
                strip=None) -> np.ndarray:
@@ -191,8 +183,6 @@ class OffscreenRenderer:
             )
         mujoco.mjr_readPixels(self._buf, None, self._rect, self._con)
         frame = self._buf[::-1].copy()
-        empty = ~frame.any(axis=2)
-        frame[empty] = np.broadcast_to(self._sky[:, None, :], frame.shape)[empty]
         if h:
             frame[self.height - h:] = strip
         return frame
