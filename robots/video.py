@@ -263,7 +263,7 @@ class TrackingCamera:
 #: route (+x) at what lies ahead (wheels, decks and payload all in view); ``side``: nearly
 #: level with the team, square to the route; ``top``: plan view.
 CAMERAS = {
-    "follow": {"azimuth": 35.0, "elevation": -14.0, "base_distance": 1.6, "spread_gain": 2.0},
+    "follow": {"azimuth": 60.0, "elevation": -14.0, "base_distance": 1.6, "spread_gain": 2.0},
     "side": {"azimuth": 90.0, "elevation": -6.0, "base_distance": 3.0, "spread_gain": 2.6},
     "top": {"azimuth": 90.0, "elevation": -89.0, "base_distance": 3.6, "spread_gain": 2.6},
 }
@@ -292,7 +292,8 @@ class VideoWriter:
         camera: a view of :data:`CAMERAS` for the tracking camera (None: TrackingCamera's
             defaults); camera_kwargs override single arguments (azimuth, elevation...).
         extra_geoms: room for decor geoms (:class:`OffscreenRenderer`).
-        preset: x264 speed preset (``veryfast`` keeps encoding off the critical path).
+        preset: x264 speed preset (``ultrafast``: the encoder shares 2 cores with the
+            renderer; it took ~40 % of the run's wall time at ``veryfast``, for a 3x smaller file).
         backend: GL backend; None -> :func:`choose_gl_backend`.
     """
 
@@ -307,7 +308,7 @@ class VideoWriter:
         track_body_ids=None,
         camera: str | None = None,
         camera_kwargs: dict | None = None,
-        preset: str = "veryfast",
+        preset: str = "ultrafast",
         backend: str | None = None,
         extra_geoms: int = 64,
     ):
