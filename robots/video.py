@@ -264,7 +264,7 @@ class TrackingCamera:
 #: level with the team, square to the route; ``top``: plan view.
 CAMERAS = {
     "follow": {"azimuth": 60.0, "elevation": -14.0, "base_distance": 1.6, "spread_gain": 2.0},
-    "side": {"azimuth": 90.0, "elevation": -6.0, "base_distance": 3.0, "spread_gain": 2.6},
+    "side": {"azimuth": 90.0, "elevation": -10.0, "base_distance": 1.6, "spread_gain": 2.0},
     "top": {"azimuth": 90.0, "elevation": -89.0, "base_distance": 3.6, "spread_gain": 2.6},
 }
 
