@@ -17,7 +17,7 @@ from .view_command import add_view_command
 
 def _overrides(args) -> dict:
     out = {}
-    for key in ("robots", "seed", "seconds"):
+    for key in ("robots", "seed", "seconds", "camera", "resolution"):
         if getattr(args, key, None) is not None:
             out[key] = getattr(args, key)
     if getattr(args, "trigger", None) is not None:
@@ -94,6 +94,10 @@ def add_commands(sub) -> None:
     q.add_argument("--seconds", type=float, default=None)
     q.add_argument("--seed", type=seed_arg, default=None)
     q.add_argument("--no-video", action="store_true")
+    q.add_argument("--camera", default=None,
+                   help="video view: follow (low three-quarter, default), side or top")
+    q.add_argument("--resolution", default=None, metavar="WxH",
+                   help="video frame size, e.g. 1280x720 (default 640x480)")
     q.add_argument("--no-compensation", action="store_true",
                    help="drop the -E1 dhat term of the law (3.15)")
     q.add_argument("--quiet", action="store_true", help="no progress bar")

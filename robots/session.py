@@ -39,6 +39,8 @@ class TransportRow:
         payload_xy: (2,) payload centre [m]; payload_tilt_deg: its tilt [deg].
         positions: (N, 2) the controlled points at ``t`` [m].
         saturated: (N,) bool, robots whose drive saturated over the period.
+        qpos, qvel: the full MuJoCo state at the period's end (``model.nq``, ``model.nv``):
+            a replay sets it to show the run exactly as it was.
     """
 
     t: float
@@ -58,6 +60,8 @@ class TransportRow:
     payload_tilt_deg: float
     positions: np.ndarray
     saturated: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,7 @@ def step_once(plant, loop: SampledLoop) -> TransportStep:
         d_true=plant.ground_truth_disturbance(), slip_ratio=plant.slip_ratio(),
         wheel_friction=plant.wheel_friction(), payload_xy=plant.payload_xy(),
         payload_tilt_deg=plant.payload_tilt_deg(), positions=positions,
-        saturated=plant.saturated.copy())
+        saturated=plant.saturated.copy(), qpos=plant.data.qpos.copy(),
+        qvel=plant.data.qvel.copy())
     msg = plant.status()
     return TransportStep(row, None if msg is None else f"t = {loop.t:.2f} s: {msg}")
