@@ -10,7 +10,8 @@ import time
 
 import numpy as np
 
-from controllers.hybrid import simulate, simulate_reference
+from controllers.events import simulate
+from controllers.reference import simulate_reference
 from scenarios.linear import load_linear
 
 

@@ -26,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.closed_loop import Trajectory
 from controllers.conditions import check_all
 from controllers.errors import ConfigError
-from controllers.hybrid import Trajectory, simulate
+from controllers.events import simulate
 from scenarios import json_safe
 from scenarios.linear import LinearScenario, load_linear
 

@@ -515,7 +515,7 @@ def _reference_x(task: dict, sc, loop):
     cached per process and in ``cache_dir`` (shared by the local workers)."""
     import numpy as np
 
-    from controllers.hybrid import simulate
+    from controllers.events import simulate
 
     p = task["params"]
     key = _digest({k: p[k] for k in ("scenario_digest", "seconds", "dt_out", "amplitude",
@@ -551,7 +551,7 @@ def _run_linear(task: dict) -> dict:
 
     import numpy as np
 
-    from controllers.hybrid import simulate
+    from controllers.events import simulate
     from scenarios.linear import parse
 
     from .metrics import rms, summarize
@@ -891,7 +891,7 @@ def make_executor(workers: int | None, scheduler: str | None, n_tasks: int):
 
 def _pre_import(sweep: Sweep) -> None:
     """Import what the runs need before the pool forks, so each worker starts warm."""
-    import controllers.hybrid  # noqa: F401
+    import controllers.events  # noqa: F401
     import experiments.metrics  # noqa: F401
 
     if any(s.plant == "robots" for s in sweep.studies):

@@ -6,10 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.closed_loop import ClosedLoop
 from controllers.errors import ConfigError
+from controllers.events import SOLVERS
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
-from controllers.hybrid import SOLVERS, ClosedLoop
 from controllers.observer import ObserverGains
 from controllers.system import LinearSystem
 from controllers.triggers import Trigger, make_trigger

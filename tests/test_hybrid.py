@@ -9,11 +9,14 @@ import warnings
 import numpy as np
 import pytest
 
+from controllers.closed_loop import ClosedLoop, Trajectory
 from controllers.errors import ConfigError, SimulationDiverged
+from controllers.events import simulate
+from controllers.flat_rhs import FlatLoop
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
-from controllers.hybrid import ClosedLoop, Trajectory, _Loop, simulate, simulate_reference
 from controllers.observer import ObserverGains
+from controllers.reference import simulate_reference
 from controllers.system import LinearSystem
 from controllers.triggers import make_trigger
 from scenarios.linear import load_linear
@@ -51,7 +54,7 @@ def _loops(paper):
 def test_fast_rhs_equals_plain_rhs(paper, mechanism):
     rng = np.random.default_rng(7)
     for _, loop in _loops(paper):
-        lp = _Loop(loop, make_trigger(mechanism, loop.n))
+        lp = FlatLoop(loop, make_trigger(mechanism, loop.n))
         for _ in range(5):
             y = rng.normal(size=lp.size) * rng.uniform(0.1, 5.0)
             lp.set_held(rng.normal(size=lp.held.shape))
@@ -65,7 +68,7 @@ def test_fast_rhs_equals_plain_rhs(paper, mechanism):
 def test_jacobian_equals_central_differences(paper, mechanism):
     rng = np.random.default_rng(8)
     for _, loop in _loops(paper):
-        lp = _Loop(loop, make_trigger(mechanism, loop.n))
+        lp = FlatLoop(loop, make_trigger(mechanism, loop.n))
         y = rng.normal(size=lp.size)
         lp.set_held(rng.normal(size=lp.held.shape))
         t = 0.77

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from controllers.errors import ConfigError, SimulationDiverged
-from controllers.hybrid import simulate
+from controllers.events import simulate
 from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
 from controllers.paper_plant import PaperPlant

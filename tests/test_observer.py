@@ -8,10 +8,11 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 from scipy.signal import place_poles
 
+from controllers.closed_loop import ClosedLoop
 from controllers.errors import ConfigError
+from controllers.events import simulate
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
-from controllers.hybrid import ClosedLoop, simulate
 from controllers.observer import Observer, ObserverGains, observer_rhs
 from controllers.system import LinearSystem
 from controllers.triggers import make_trigger

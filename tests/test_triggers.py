@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from controllers.errors import ConfigError
-from controllers.hybrid import simulate
+from controllers.events import simulate
 from controllers.triggers import (
     TRIGGER_NAMES,
     ContinuousTrigger,

@@ -1,0 +1,106 @@
+"""What defines a run of the paper plant (:class:`ClosedLoop`) and what a run records
+(:class:`Trajectory`); the simulators are :mod:`controllers.events` (fast, exact event
+location) and :mod:`controllers.reference` (plain fixed-step RK4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .consensus import ConsensusLaw
+from .errors import ConfigError
+from .gains import CouplingGains
+from .graph import Graph
+from .observer import ObserverGains
+from .system import LinearSystem, as_matrix
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """Everything that defines a run of the paper plant except the trigger.
+
+    Shapes: ``D (N, m, m)``, ``x_init (N, n1)``, ``d_init (N, m)``, ``x0_init (n1,)``,
+    ``xhat_init (N, n1)``, ``dhat_init (N, m)``, ``Dhat_init (N, m, m)``.
+    """
+
+    system: LinearSystem
+    graph: Graph
+    observer: ObserverGains
+    coupling: CouplingGains
+    D: np.ndarray
+    x_init: np.ndarray
+    d_init: np.ndarray
+    x0_init: np.ndarray
+    xhat_init: np.ndarray
+    dhat_init: np.ndarray
+    Dhat_init: np.ndarray
+    compensate: bool = True
+
+    def __post_init__(self):
+        n, s = self.graph.n, self.system
+        for name, shape in (
+            ("D", (n, s.m, s.m)), ("x_init", (n, s.n1)), ("d_init", (n, s.m)),
+            ("x0_init", (s.n1,)), ("xhat_init", (n, s.n1)), ("dhat_init", (n, s.m)),
+            ("Dhat_init", (n, s.m, s.m)),
+        ):
+            object.__setattr__(self, name, as_matrix(name, getattr(self, name), shape))
+        if self.observer.n != n:
+            raise ConfigError(f"observer gains for {self.observer.n} agents, graph has {n}")
+        if self.coupling.n != n:
+            raise ConfigError(f"{self.coupling.n} coupling gains for {n} followers")
+
+    @property
+    def n(self) -> int:
+        return self.graph.n
+
+    def law(self) -> ConsensusLaw:
+        return ConsensusLaw(self.system, self.graph, self.coupling, self.compensate)
+
+
+@dataclass
+class Trajectory:
+    """A run sampled on a uniform grid, plus its exact event times.
+
+    Shapes (K samples): ``t (K,)``, ``x, xhat, held, u (K, N, n1)``, ``x0 (K, n1)``,
+    ``d, dhat (K, N, m)``, ``Dhat (K, N, m, m)``, ``trigger_state (K, N, n_state)``.
+    ``events[i]`` holds agent i's broadcast times, the first being 0.
+    """
+
+    mechanism: str
+    t: np.ndarray
+    x: np.ndarray
+    x0: np.ndarray
+    d: np.ndarray
+    xhat: np.ndarray
+    dhat: np.ndarray
+    Dhat: np.ndarray
+    trigger_state: np.ndarray
+    held: np.ndarray
+    u: np.ndarray
+    events: list[np.ndarray]
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(N,) broadcasts after t = 0."""
+        return np.array([len(e) - 1 for e in self.events])
+
+    @property
+    def consensus_error(self) -> np.ndarray:
+        """(K, N, n1) ``x_i - x0``."""
+        return self.x - self.x0[:, None, :]
+
+    @property
+    def state_error(self) -> np.ndarray:
+        """(K, N, n1) ``x_i - xhat_i``."""
+        return self.x - self.xhat
+
+    @property
+    def disturbance_error(self) -> np.ndarray:
+        """(K, N, m) ``d_i - dhat_i``."""
+        return self.d - self.dhat
+
+    def min_inter_event_times(self) -> np.ndarray:
+        """(N,) shortest time between two broadcasts (inf with fewer than two)."""
+        return np.array([np.min(np.diff(e)) if len(e) > 1 else np.inf for e in self.events])

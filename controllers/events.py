@@ -1,0 +1,183 @@
+"""The paper plant's closed loop simulated with exact event location (the fast path).
+
+Between two broadcasts the whole loop (true plant, leader, observers, trigger states) is an
+ODE (:class:`~controllers.flat_rhs.FlatLoop`); a broadcast is the first zero of some agent's
+trigger margin. :func:`simulate` steps an adaptive solver from :mod:`scipy.integrate` by
+hand; after every step the margins are probed on the step's dense output, the first crossing
+is located with Brent's method (``xtol`` 1e-10 s), the firing agents publish their estimates,
+and a new solver starts from the event (the right-hand side jumps there), its first step the
+last accepted one. The default solver is ``Radau`` (implicit, L-stable): the paper example is
+stiff because the adaptive law's gain grows with ``|dhat|^2`` while the disturbances grow like
+``exp(0.8 t)`` (paper-notes item 5). The plain reference is
+:func:`controllers.reference.simulate_reference`.
+
+A run stops with :class:`~controllers.errors.SimulationDiverged`, naming the time and the
+agent, when the state becomes non-finite or the solver fails; the exception's ``partial``
+attribute holds the trajectory computed so far.
+"""
+
+from __future__ import annotations
+
+import time as _time
+
+import numpy as np
+from scipy import integrate, optimize
+
+from .closed_loop import ClosedLoop, Trajectory
+from .errors import ConfigError
+from .flat_rhs import FlatLoop
+from .recorder import Recorder, constant
+from .triggers import Trigger
+
+SOLVERS = {"Radau": integrate.Radau, "DOP853": integrate.DOP853, "RK45": integrate.RK45,
+           "BDF": integrate.BDF, "LSODA": integrate.LSODA}
+
+
+def simulate(
+    loop: ClosedLoop,
+    trigger: Trigger,
+    t_end: float,
+    dt_out: float = 1e-3,
+    method: str = "Radau",
+    rtol: float = 1e-9,
+    atol: float = 1e-11,
+    probes: int = 3,
+) -> Trajectory:
+    """Simulate the closed loop on ``[0, t_end]`` [s] with events located by root finding.
+
+    Args:
+        loop: the plant, observers, graph and gains.
+        trigger: the rule (its own ``instants`` are not used; events go in the result).
+        t_end: final time, a multiple of ``dt_out`` [s].
+        dt_out: output sampling step [s].
+        method: one of ``SOLVERS``.
+        rtol, atol: solver tolerances.
+        probes: interior points of each step where the margins are probed, so that a margin
+            that dips below zero and recovers within one step is not missed.
+
+    Returns:
+        The sampled :class:`Trajectory`; ``stats`` holds steps, right-hand-side evaluations,
+        restarts and wall time.
+    """
+    if method not in SOLVERS:
+        raise ConfigError(f"unknown method {method!r}; valid: {', '.join(SOLVERS)}")
+    wall = _time.perf_counter()
+    lp = FlatLoop(loop, trigger)
+    rec = Recorder(loop.n, t_end, dt_out)
+    last = np.zeros(loop.n)
+    y = lp.initial()
+    t = 0.0
+    first_step = None
+    steps = restarts = 0
+    nfev = 0
+    cls = SOLVERS[method]
+    frac = np.linspace(0.0, 1.0, probes + 2)[1:]
+    solver = None
+    while True:
+        if solver is not None and method == "Radau" and _restart_radau(solver, t, y):
+            pass  # continued in place: keeps the Jacobian, costs one evaluation
+        else:
+            kw = {"jac": lp.jac} if method in ("Radau", "BDF", "LSODA") else {}
+            if solver is not None:
+                nfev += solver.nfev
+            solver = cls(lp.rhs, t, y, t_end, rtol=rtol, atol=atol, first_step=first_step, **kw)
+        event = False
+        while solver.status == "running":
+            try:
+                message = solver.step()
+            except ValueError as exc:  # e.g. Radau's LU solve meeting a non-finite iterate
+                if "inf" not in str(exc) and "nan" not in str(exc).lower():
+                    raise
+                solver.status, message = "failed", f"{exc}"
+            steps += 1
+            if solver.status == "failed":
+                lp.check_finite(solver.t, solver.y, rec)
+                k = int(np.argmax(np.abs(solver.y)))  # the state that blew up, most likely
+                what, agent = lp.owner(k)
+                raise rec.diverged(
+                    lp, f"the solver {method} failed at t = {solver.t:.6g} s: {message} "
+                    f"(largest state: {what}, |value| = {abs(solver.y[k]):.3g})",
+                    solver.t, agent)
+            lp.check_finite(solver.t, solver.y, rec)
+            t_old, t_new = solver.t_old, solver.t
+            sol = solver.dense_output()
+            if not lp.continuous:
+                ts = t_old + frac * (t_new - t_old)
+                g = lp.margins_many(ts, sol(ts), last)
+                crossed = np.any(g <= 0.0, axis=0)
+                if crossed.any():
+                    t_star, fire = _locate(lp, sol, t_old, ts, g, crossed, last)
+                    rec.take(lp, t_star, sol, inclusive=False)
+                    y = sol(t_star)
+                    xhat = lp.view(y, "xhat")
+                    lp.set_held(np.where(fire[:, None], xhat, lp.held))
+                    last = np.where(fire, t_star, last)
+                    for i in np.flatnonzero(fire):
+                        rec.events[i].append(float(t_star))
+                    rec.take(lp, t_star, constant(y))
+                    t = t_star
+                    first_step = max(min(solver.step_size, t_end - t), 1e-12) if t < t_end else None
+                    event = True
+                    restarts += 1
+                    break
+            rec.take(lp, t_new, sol)
+        if not event or t >= t_end:
+            break
+    nfev += solver.nfev
+    if rec.next < len(rec.grid):  # the last grid point when the loop ended on an event
+        rec.take(lp, t_end, constant(y))
+    stats = {"method": method, "steps": steps, "nfev": nfev, "restarts": restarts,
+             "wall_s": _time.perf_counter() - wall, "rtol": rtol, "atol": atol}
+    return rec.finish(lp, stats)
+
+
+_RADAU_STATE = ("t", "y", "f", "sol", "h_abs", "h_abs_old", "error_norm_old", "current_jac",
+                "LU_real", "LU_complex", "t_old", "status")
+
+
+def _restart_radau(solver, t: float, y: np.ndarray) -> bool:
+    """Continue a scipy ``Radau`` solver from ``(t, y)`` after an event, in place.
+
+    The right-hand side jumps at an event (a held estimate changes), so the solver's history
+    (dense output, step-size predictor, LU factors at the old step) is dropped and ``f`` is
+    re-evaluated; the Jacobian is kept, marked stale, and recomputed by Radau itself if
+    Newton's iteration slows down. This spares the constructor's work (initial evaluation,
+    Jacobian, validation) at every event. Returns False (and changes nothing) when the
+    solver does not have the attributes this relies on, and the caller builds a new one.
+    """
+    if not all(hasattr(solver, a) for a in _RADAU_STATE) or t >= solver.t_bound:
+        return False
+    solver.t = t
+    solver.y = np.array(y, dtype=float)
+    solver.f = solver.fun(t, solver.y)
+    solver.sol = None
+    solver.h_abs_old = None
+    solver.error_norm_old = None
+    solver.current_jac = False
+    solver.LU_real = solver.LU_complex = None
+    solver.t_old = None
+    solver.status = "running"
+    return True
+
+
+def _locate(lp: FlatLoop, sol, t_old: float, ts, g, crossed, last):
+    """Earliest margin zero among the crossing agents, and who fires there.
+
+    Only the agents whose first non-positive probe is the earliest need a root: any other
+    agent's zero lies after that probe, hence after theirs.
+    """
+    first = np.where(crossed, np.argmax(g <= 0.0, axis=0), len(ts))
+    kmin = int(first.min())
+    a = t_old if kmin == 0 else ts[kmin - 1]
+    b = ts[kmin]
+    roots = np.full(lp.loop.n, np.inf)
+    for i in np.flatnonzero(first == kmin):
+        def gi(tt, i=i):
+            return lp.margins(tt, sol(tt), last)[i]
+
+        ga = gi(a)
+        roots[i] = a if ga <= 0.0 else optimize.brentq(
+            gi, a, b, xtol=1e-10, rtol=1e-12)
+    t_star = float(np.min(roots))
+    fire = roots <= t_star + 1e-10
+    return t_star, fire

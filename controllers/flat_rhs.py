@@ -1,0 +1,269 @@
+"""The paper plant's closed loop as one ODE on a flat state vector, between two broadcasts.
+
+The state packs, in order, ``x (N, n1)``, ``x0 (n1,)``, ``d (N, m)``, ``xhat (N, n1)``,
+``dhat (N, m)``, ``Dhat (N, m, m)`` and the trigger states ``s (N, n_state)``.
+:class:`FlatLoop` gives the right-hand side (fast, and written plainly as its reference), its
+analytic Jacobian, the trigger margins and the divergence check; the broadcast estimates are
+constants of the ODE, changed by :meth:`FlatLoop.set_held` at an event.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy import linalg
+
+from .closed_loop import ClosedLoop
+from .errors import ConfigError
+from .observer import mat_vec, observer_rhs
+from .triggers import Trigger
+
+if TYPE_CHECKING:
+    from .recorder import Recorder
+
+
+class FlatLoop:
+    """The right-hand side and the margins of the closed loop on a flat state vector."""
+
+    def __init__(self, loop: ClosedLoop, trigger: Trigger):
+        if trigger.n != loop.n:
+            raise ConfigError(f"trigger for {trigger.n} agents, the loop has {loop.n}")
+        self.loop, self.trigger = loop, trigger
+        s, n = loop.system, loop.n
+        sizes = [
+            ("x", (n, s.n1)), ("x0", (s.n1,)), ("d", (n, s.m)), ("xhat", (n, s.n1)),
+            ("dhat", (n, s.m)), ("Dhat", (n, s.m, s.m)), ("s", (n, trigger.n_state)),
+        ]
+        self.slices, start = {}, 0
+        for name, shape in sizes:
+            size = int(np.prod(shape))
+            self.slices[name] = (slice(start, start + size), shape)
+            start += size
+        self.size = start
+        self.law = loop.law()
+        self.continuous = trigger.continuous
+        self.held = loop.xhat_init.copy()
+        self.agent_of = np.full(self.size, -1)
+        for name, (sl, shape) in self.slices.items():
+            if name != "x0":
+                self.agent_of[sl] = np.repeat(np.arange(n), int(np.prod(shape[1:])))
+        self._build_linear()
+
+    def pack(self, **parts) -> np.ndarray:
+        y = np.empty(self.size)
+        for name, (sl, _) in self.slices.items():
+            y[sl] = np.ravel(parts[name])
+        return y
+
+    def initial(self) -> np.ndarray:
+        lp = self.loop
+        return self.pack(x=lp.x_init, x0=lp.x0_init, d=lp.d_init, xhat=lp.xhat_init,
+                         dhat=lp.dhat_init, Dhat=lp.Dhat_init, s=self.trigger.initial_state())
+
+    def xhat_view_all(self, ys: np.ndarray) -> np.ndarray:
+        """(K, N, n1) the estimates in states ``ys (size, K)``."""
+        sl, shape = self.slices["xhat"]
+        return ys[sl].T.reshape((ys.shape[1], *shape))
+
+    def view(self, y: np.ndarray, name: str) -> np.ndarray:
+        sl, shape = self.slices[name]
+        return y[sl].reshape(shape)
+
+    def _build_linear(self) -> None:
+        """Assemble the parts of the right-hand side that are linear in the state.
+
+        Between events the loop is ``y' = M y + [u terms] + [bilinear observer terms] +
+        [trigger state]``; ``M`` (size x size) is built once from Kronecker products, so one
+        right-hand side costs a dozen small numpy calls instead of a hundred.
+        """
+        lp, s, n = self.loop, self.loop.system, self.loop.n
+        G1, G2 = lp.observer.G1, lp.observer.G2
+        M = np.zeros((self.size, self.size))
+
+        def blk(row, col, mat):
+            M[self.slices[row][0], self.slices[col][0]] += mat
+
+        eye = np.eye(n)
+        comp = 1.0 if lp.compensate else 0.0
+
+        def bdiag(stack):
+            return linalg.block_diag(*stack)
+
+        blk("x", "x", np.kron(eye, s.A))
+        blk("x", "d", np.kron(eye, s.E1))
+        blk("x", "dhat", -comp * np.kron(eye, s.E1))
+        blk("x0", "x0", s.A)
+        blk("d", "d", bdiag(lp.D))
+        blk("xhat", "x", bdiag(G1 @ s.C))
+        blk("xhat", "d", bdiag(G1 @ s.E2))
+        blk("xhat", "xhat", np.kron(eye, s.A) - bdiag(G1 @ s.C))
+        blk("xhat", "dhat", (1.0 - comp) * np.kron(eye, s.E1) - bdiag(G1 @ s.E2))
+        blk("dhat", "x", bdiag(G2 @ s.C))
+        blk("dhat", "d", bdiag(G2 @ s.E2))
+        blk("dhat", "xhat", -bdiag(G2 @ s.C))
+        blk("dhat", "dhat", -bdiag(G2 @ s.E2))
+        self.M = M
+        # index pairs of the state-dependent Jacobian entries (see jac)
+        sl = self.slices
+        ia = np.arange(n * s.m)  # row (i, a) of dhat
+        ib = np.arange(s.m)
+        rows = sl["dhat"][0].start + np.repeat(ia, s.m)
+        cols = sl["Dhat"][0].start + (ia[:, None] * s.m + ib[None, :]).ravel()
+        self._j_dh_Dh = (rows, cols)
+        self._j_Dh = {}
+        for name, width in (("x", s.n1), ("xhat", s.n1), ("d", s.m), ("dhat", s.m)):
+            r = sl["Dhat"][0].start + np.arange(n * s.m * s.m).reshape(n, s.m * s.m)
+            c = sl[name][0].start + np.arange(n * width).reshape(n, width)
+            rr = np.repeat(r[:, :, None], width, axis=2)
+            cc = np.repeat(c[:, None, :], s.m * s.m, axis=1)
+            self._j_Dh[name] = (rr.ravel(), cc.ravel())
+        self.H = lp.graph.h_matrix
+        self.gamma = lp.graph.pinning[:, None]
+        self.set_held(self.held)
+
+    def set_held(self, held: np.ndarray) -> None:
+        """Publish new broadcast estimates (between events they are constant)."""
+        self.held = np.array(held, dtype=float)
+        self.z_held = -self.H @ self.held  # the neighbour part of z, constant between events
+
+    def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Right-hand side on the flat state (the fast path)."""
+        sl, s, lp = self.slices, self.loop.system, self.loop
+        x = y[sl["x"][0]].reshape(sl["x"][1])
+        x0 = y[sl["x0"][0]]
+        d = y[sl["d"][0]].reshape(sl["d"][1])
+        xhat = y[sl["xhat"][0]].reshape(sl["xhat"][1])
+        dhat = y[sl["dhat"][0]].reshape(sl["dhat"][1])
+        Dhat = y[sl["Dhat"][0]].reshape(sl["Dhat"][1])
+        out = self.M @ y
+        if self.continuous:
+            z = -self.H @ xhat + self.gamma * x0
+            eps_sq = None
+        else:
+            z = self.z_held + self.gamma * x0
+            eps = xhat - self.held
+            eps_sq = np.einsum("ij,ij->i", eps, eps)
+        u = self.law.gains(t)[:, None] * z
+        out[sl["x"][0]] += u.ravel()
+        out[sl["xhat"][0]] += u.ravel()
+        out[sl["dhat"][0]] += mat_vec(Dhat, dhat).ravel()
+        ytil = (x - xhat) @ s.C.T + (d - dhat) @ s.E2.T
+        out[sl["Dhat"][0]] = (mat_vec(lp.observer.P, ytil)[:, :, None] * dhat[:, None, :]).ravel()
+        if self.trigger.n_state:
+            st = y[sl["s"][0]].reshape(sl["s"][1])
+            out[sl["s"][0]] = self.trigger.state_rhs(t, st, eps_sq).ravel()
+        return out
+
+    def jac(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Analytic Jacobian of :meth:`rhs` (size x size); checked against differences in tests.
+
+        With it an implicit solver restarts after an event for the price of one evaluation
+        instead of a finite-difference Jacobian (one right-hand side per state).
+        """
+        sl, s, lp = self.slices, self.loop.system, self.loop
+        n, n1, m = lp.n, s.n1, s.m
+        x = y[sl["x"][0]].reshape(sl["x"][1])
+        d = y[sl["d"][0]].reshape(sl["d"][1])
+        xhat = y[sl["xhat"][0]].reshape(sl["xhat"][1])
+        dhat = y[sl["dhat"][0]].reshape(sl["dhat"][1])
+        Dhat = y[sl["Dhat"][0]].reshape(sl["Dhat"][1])
+        J = self.M.copy()
+        k = self.law.gains(t)
+        ix, ix0, ixh = sl["x"][0], sl["x0"][0], sl["xhat"][0]
+        idh = sl["dhat"][0]
+        du_dx0 = np.kron((k * lp.graph.pinning)[:, None], np.eye(n1))  # (N n1, n1)
+        J[ix, ix0] += du_dx0
+        J[ixh, ix0] += du_dx0
+        if self.continuous:
+            du_dxh = -np.kron(k[:, None] * self.H, np.eye(n1))
+            J[ix, ixh] += du_dxh
+            J[ixh, ixh] += du_dxh
+        # dhat_i' += Dhat_i dhat_i  (d/d dhat: Dhat_i; d/d Dhat_i[a, b]: dhat_i[b])
+        J[idh, idh] += linalg.block_diag(*Dhat)
+        J[self._j_dh_Dh] = np.repeat(dhat, m, axis=0).ravel()
+        # Dhat_i' = (P_i ytil_i) dhat_i^T with ytil = C (x - xhat) + E2 (d - dhat)
+        P = lp.observer.P
+        ytil = (x - xhat) @ s.C.T + (d - dhat) @ s.E2.T
+        py = mat_vec(P, ytil)  # (N, m)
+        PC, PE2 = P @ s.C, P @ s.E2  # (N, m, n1), (N, m, m)
+        blkx = (PC[:, :, None, :] * dhat[:, None, :, None]).reshape(n, m * m, n1)
+        blkd = (PE2[:, :, None, :] * dhat[:, None, :, None]).reshape(n, m * m, m)
+        own = np.einsum("ia,bc->iabc", py, np.eye(m)).reshape(n, m * m, m)
+        rx, cx = self._j_Dh["x"]
+        J[rx, cx] = blkx.ravel()
+        rx, cx = self._j_Dh["xhat"]
+        J[rx, cx] = -blkx.ravel()
+        rx, cx = self._j_Dh["d"]
+        J[rx, cx] = blkd.ravel()
+        rx, cx = self._j_Dh["dhat"]
+        J[rx, cx] = (own - blkd).ravel()
+        if self.trigger.n_state:
+            st = y[sl["s"][0]].reshape(sl["s"][1])
+            eps = xhat - (xhat if self.continuous else self.held)
+            d_state, d_eps = self.trigger.state_jac(t, st, np.einsum("ij,ij->i", eps, eps))
+            ns = self.trigger.n_state
+            i_s = sl["s"][0].start
+            for i in range(n):
+                rows = slice(i_s + i * ns, i_s + (i + 1) * ns)
+                J[rows, i_s + i * ns : i_s + (i + 1) * ns] = d_state[i]
+                J[rows, ixh.start + i * n1 : ixh.start + (i + 1) * n1] = (
+                    2.0 * d_eps[i][:, None] * eps[i][None, :]
+                )
+        return J
+
+    def rhs_plain(self, t: float, y: np.ndarray) -> np.ndarray:
+        """The same right-hand side written plainly from the modules (the reference of rhs)."""
+        lp, s = self.loop, self.loop.system
+        x, x0, d = self.view(y, "x"), self.view(y, "x0"), self.view(y, "d")
+        xhat, dhat, Dhat = self.view(y, "xhat"), self.view(y, "dhat"), self.view(y, "Dhat")
+        held = xhat if self.continuous else self.held
+        u = self.law(t, held, x0, dhat)
+        meas = x @ s.C.T + d @ s.E2.T
+        dxh, ddh, dDh = observer_rhs(s, lp.observer, xhat, dhat, Dhat, meas, u)
+        eps = xhat - held
+        out = np.empty_like(y)
+        out[self.slices["x"][0]] = (x @ s.A.T + u + d @ s.E1.T).ravel()
+        out[self.slices["x0"][0]] = s.A @ x0
+        out[self.slices["d"][0]] = mat_vec(lp.D, d).ravel()
+        out[self.slices["xhat"][0]] = dxh.ravel()
+        out[self.slices["dhat"][0]] = ddh.ravel()
+        out[self.slices["Dhat"][0]] = dDh.ravel()
+        if self.trigger.n_state:
+            st = self.view(y, "s")
+            out[self.slices["s"][0]] = self.trigger.state_rhs(t, st, np.sum(eps * eps, 1)).ravel()
+        return out
+
+    def margins(self, t: float, y: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """(N,) trigger margins at ``t`` for state ``y``; agents fire where <= 0."""
+        return self.margins_many(np.array([t]), y[:, None], last)[0]
+
+    def margins_many(self, ts: np.ndarray, ys: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """(K, N) margins at times ``ts (K,)`` for states ``ys (size, K)``."""
+        sl = self.slices
+        k = len(ts)
+        xhat = ys[sl["xhat"][0]].T.reshape(k, *sl["xhat"][1])
+        x0 = ys[sl["x0"][0]].T  # (K, n1)
+        st = ys[sl["s"][0]].T.reshape(k, *sl["s"][1])
+        eps = xhat - self.held
+        z = self.z_held + self.gamma * x0[:, None, :]
+        tcol = ts[:, None]
+        return self.trigger.margin(tcol, st, np.einsum("kij,kij->ki", eps, eps),
+                                   np.einsum("kij,kij->ki", z, z), tcol - last)
+
+    def owner(self, k: int) -> tuple[str, int | None]:
+        """What entry ``k`` of the flat state is ("d of agent 2"), and its agent (None: leader)."""
+        agent = int(self.agent_of[k])
+        name = next(nm for nm, (sl, _) in self.slices.items() if sl.start <= k < sl.stop)
+        return f"{name} of {'the leader' if agent < 0 else f'agent {agent}'}", (
+            None if agent < 0 else agent)
+
+    def check_finite(self, t: float, y: np.ndarray, recorder: Recorder) -> None:
+        """Raise :class:`~controllers.errors.SimulationDiverged` (with the trajectory so far)
+        when ``y`` has a non-finite entry, naming the time and the first such entry."""
+        if np.all(np.isfinite(y)):
+            return
+        what, agent = self.owner(int(np.flatnonzero(~np.isfinite(y))[0]))
+        raise recorder.diverged(
+            self, f"the state became non-finite at t = {t:.6g} s ({what}); the example is "
+            "stiff (paper-notes item 5): use a smaller step or an implicit method", t, agent)
