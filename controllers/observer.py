@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ConfigError
+from .integrate import rk4_step
 from .system import LinearSystem, as_matrix
 
 
@@ -210,19 +211,17 @@ class Observer:
 
     def step_reference(self, y: np.ndarray, u: np.ndarray, dt: float,
                        substeps: int = 1) -> None:
-        """:meth:`step_inplace` written plainly (a new array per operation): the reference."""
+        """:meth:`step_inplace` written plainly: ``substeps`` steps of the one RK4 helper
+        (:func:`~controllers.integrate.rk4_step`) on :func:`observer_rhs`; the reference."""
         h = dt / substeps
-        rhs = self._rhs
-        x, d, D = self.xhat, self.dhat, self.Dhat
+
+        def f(_t, s):
+            return self._rhs(*s, y, u)
+
+        state = (self.xhat, self.dhat, self.Dhat)
         for _ in range(substeps):
-            k1 = rhs(x, d, D, y, u)
-            k2 = rhs(x + 0.5 * h * k1[0], d + 0.5 * h * k1[1], D + 0.5 * h * k1[2], y, u)
-            k3 = rhs(x + 0.5 * h * k2[0], d + 0.5 * h * k2[1], D + 0.5 * h * k2[2], y, u)
-            k4 = rhs(x + h * k3[0], d + h * k3[1], D + h * k3[2], y, u)
-            x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            d = d + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            D = D + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-        self._set_state(x, d, D)
+            state = rk4_step(f, 0.0, state, h)
+        self._set_state(*state)
 
     def _make_buffers(self) -> dict:
         n, n1, n2, m = self.n, self._n1, self.system.n2, self._m

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ConfigError
+from .integrate import rk4_step
 from .observer import mat_vec
 from .system import LinearSystem, as_matrix
 
@@ -69,15 +70,15 @@ class PaperPlant:
     def advance(self, dt: float) -> None:
         """Integrate the true plant by ``dt`` [s] (classical RK4, ``substeps`` steps)."""
         h = dt / self.substeps
-        x, d, u = self.x, self.d, self.u
+        u = self.u
+
+        def f(_t, s):
+            return self.rhs(*s, u)
+
+        state = (self.x, self.d)
         for _ in range(self.substeps):
-            k1 = self.rhs(x, d, u)
-            k2 = self.rhs(x + h / 2 * k1[0], d + h / 2 * k1[1], u)
-            k3 = self.rhs(x + h / 2 * k2[0], d + h / 2 * k2[1], u)
-            k4 = self.rhs(x + h * k3[0], d + h * k3[1], u)
-            x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            d = d + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        self.x, self.d = x, d
+            state = rk4_step(f, 0.0, state, h)
+        self.x, self.d = state
         self.time += dt
 
     def true_state(self) -> np.ndarray:
