@@ -109,7 +109,7 @@ def _reference_x(task: dict, sc, loop):
     cached per process and in ``cache_dir`` (shared by the local workers)."""
     import numpy as np
 
-    from controllers.hybrid import simulate
+    from controllers.events import simulate
 
     p = task["params"]
     key = _digest({k: p[k] for k in ("scenario_digest", "seconds", "dt_out", "amplitude",
@@ -145,7 +145,7 @@ def _run_linear(task: dict) -> dict:
 
     import numpy as np
 
-    from controllers.hybrid import simulate
+    from controllers.events import simulate
     from scenarios.linear import parse
 
     from ..metrics import rms, summarize
