@@ -72,7 +72,8 @@ def decor_frame_rate(resolution: str, frames: int = 60) -> tuple[float, float]:
     """Frames per second of the run's video path (robots.run_video: decor, chart strip,
     overlay, H.264 encoding) for the default team at ``resolution`` ("WxH"), in wall time
     and in this process's CPU time (with the GL threads; the encoder's process not counted)."""
-    from .run_video import TransportVideo
+    from robots.run_video import TransportVideo
+    from robots.session import step_once
 
     sc = load_transport("transport", resolution=resolution)
     plant, loop = build(sc)
@@ -80,11 +81,10 @@ def decor_frame_rate(resolution: str, frames: int = 60) -> tuple[float, float]:
         video = TransportVideo(tmp, sc, plant, loop.network, sc.mechanism)
         wall = cpu = 0.0
         while video.writer.n_frames < frames + 1:
-            x_true = plant.true_state()
-            rec = loop.step()
+            row = step_once(plant, loop).row
             first = video.writer.n_frames == 0
             t0, c0 = time.perf_counter(), time.process_time()
-            video.step(rec, x_true, loop.t)
+            video.step(row, loop.t)
             if not first:  # the first frame pays for the GL and encoder start
                 wall += time.perf_counter() - t0
                 cpu += time.process_time() - c0

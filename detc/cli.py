@@ -13,7 +13,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .deps import dependency_message
+from .deps import dependency_message, is_internal
 
 EXIT_CONFIG, EXIT_DIVERGED, EXIT_DEPENDENCY, EXIT_INTERRUPTED = 2, 3, 5, 130
 
@@ -155,6 +155,8 @@ def main(argv=None) -> int:
         print(f"error: the run diverged: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
     except ImportError as exc:
+        if is_internal(exc):
+            raise  # a module of the project itself is missing: a bug, shown as it is
         print(f"error: {dependency_message(exc, args.command)}", file=sys.stderr)
         return EXIT_DEPENDENCY
     except KeyboardInterrupt:

@@ -28,14 +28,24 @@ INSTALL_HINT = ("install the project with `bash tools/setup.sh` (it makes ./.ven
                 "of your own")
 
 
+PROJECT_PACKAGES = {"controllers", "robots", "models", "scenarios", "experiments", "viewer",
+                    "benchmarks", "detc"}
+
+
+def is_internal(exc: ImportError) -> bool:
+    """A module of the project's own packages is missing: a bug to show as it is, not a
+    dependency to install."""
+    name = getattr(exc, "name", None) or ""
+    return "." in name and name.split(".")[0] in PROJECT_PACKAGES
+
+
 def dependency_message(exc: ImportError, command: str | None = None) -> str:
     """One line naming the missing or broken package of ``exc`` and how to install it."""
     name = (getattr(exc, "name", None) or "").split(".")[0]
     what = f"`detc {command}`" if command else "detc"
     if isinstance(exc, ModuleNotFoundError) and name:
         dist = DISTRIBUTIONS.get(name, name)
-        if name not in DISTRIBUTIONS and name in {"controllers", "robots", "models", "scenarios",
-                                                  "experiments", "viewer", "benchmarks"}:
+        if name in PROJECT_PACKAGES:
             return (f"{what} cannot find the project's own package {name!r}: run it from the "
                     f"project's environment; {INSTALL_HINT}")
         return f"{what} needs the Python package {dist!r}, which is not installed; {INSTALL_HINT}"

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from benchmarks.transport import closed_then_replayed
+from benchmarks.transport import closed_then_replayed, decor_frame_rate
 from robots.scenario import load_transport
 
 
@@ -20,3 +20,8 @@ def test_bench_measures_loop_and_bare_physics_on_both_clocks():
         loop_q, replay_q = states
         assert np.abs(loop_q[:2] - sc.plant_config.scene.start).max() > 0.05  # it moved
         np.testing.assert_array_equal(loop_q, replay_q)
+
+
+def test_the_video_frame_rate_bench_renders_the_frames_it_counts():
+    fps, cpu_fps = decor_frame_rate("320x240", frames=3)
+    assert fps > 0 and cpu_fps > 0 and np.isfinite(fps) and np.isfinite(cpu_fps)
