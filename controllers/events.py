@@ -5,10 +5,10 @@ ODE (:class:`~controllers.flat_rhs.FlatLoop`); a broadcast is the first zero of 
 trigger margin. :func:`simulate` steps an adaptive solver from :mod:`scipy.integrate` by
 hand; after every step the margins are probed on the step's dense output, the first crossing
 is located with Brent's method (``xtol`` 1e-10 s), the firing agents publish their estimates,
-and a new solver starts from the event (the right-hand side jumps there), its first step the
-last accepted one. The default solver is ``Radau`` (implicit, L-stable): the paper example is
-stiff because the adaptive law's gain grows with ``|dhat|^2`` while the disturbances grow like
-``exp(0.8 t)`` (paper-notes item 5). The plain reference is
+and a new solver starts from the event (the right-hand side jumps there), through scipy's
+public constructor only. The default solver is ``Radau`` (implicit, L-stable): the paper
+example is stiff because the adaptive law's gain grows with ``|dhat|^2`` while the
+disturbances grow like ``exp(0.8 t)`` (paper-notes item 5). The plain reference is
 :func:`controllers.reference.simulate_reference`.
 
 A run stops with :class:`~controllers.errors.SimulationDiverged`, naming the time and the
@@ -67,20 +67,21 @@ def simulate(
     last = np.zeros(loop.n)
     y = lp.initial()
     t = 0.0
-    first_step = None
     steps = restarts = 0
     nfev = 0
     cls = SOLVERS[method]
     frac = np.linspace(0.0, 1.0, probes + 2)[1:]
     solver = None
+    kw = {"jac": lp.jac} if method in ("Radau", "BDF", "LSODA") else {}
     while True:
-        if solver is not None and method == "Radau" and _restart_radau(solver, t, y):
-            pass  # continued in place: keeps the Jacobian, costs one evaluation
-        else:
-            kw = {"jac": lp.jac} if method in ("Radau", "BDF", "LSODA") else {}
-            if solver is not None:
-                nfev += solver.nfev
-            solver = cls(lp.rhs, t, y, t_end, rtol=rtol, atol=atol, first_step=first_step, **kw)
+        # a new solver from every event, through scipy's public API. The right-hand side
+        # jumps there, so the old step history says nothing about the new one: the solver
+        # picks its first step from the new f by its own rule. (Measured against rtol 1e-12
+        # runs, seeds 1, 2, 3, 5, 7: the same event-time and state errors as reusing the last
+        # step or continuing the old solver in place, all within noise of the tolerance.)
+        if solver is not None:
+            nfev += solver.nfev
+        solver = cls(lp.rhs, t, y, t_end, rtol=rtol, atol=atol, **kw)
         event = False
         while solver.status == "running":
             try:
@@ -116,7 +117,6 @@ def simulate(
                         rec.events[i].append(float(t_star))
                     rec.take(lp, t_star, constant(y))
                     t = t_star
-                    first_step = max(min(solver.step_size, t_end - t), 1e-12) if t < t_end else None
                     event = True
                     restarts += 1
                     break
@@ -129,35 +129,6 @@ def simulate(
     stats = {"method": method, "steps": steps, "nfev": nfev, "restarts": restarts,
              "wall_s": _time.perf_counter() - wall, "rtol": rtol, "atol": atol}
     return rec.finish(lp, stats)
-
-
-_RADAU_STATE = ("t", "y", "f", "sol", "h_abs", "h_abs_old", "error_norm_old", "current_jac",
-                "LU_real", "LU_complex", "t_old", "status")
-
-
-def _restart_radau(solver, t: float, y: np.ndarray) -> bool:
-    """Continue a scipy ``Radau`` solver from ``(t, y)`` after an event, in place.
-
-    The right-hand side jumps at an event (a held estimate changes), so the solver's history
-    (dense output, step-size predictor, LU factors at the old step) is dropped and ``f`` is
-    re-evaluated; the Jacobian is kept, marked stale, and recomputed by Radau itself if
-    Newton's iteration slows down. This spares the constructor's work (initial evaluation,
-    Jacobian, validation) at every event. Returns False (and changes nothing) when the
-    solver does not have the attributes this relies on, and the caller builds a new one.
-    """
-    if not all(hasattr(solver, a) for a in _RADAU_STATE) or t >= solver.t_bound:
-        return False
-    solver.t = t
-    solver.y = np.array(y, dtype=float)
-    solver.f = solver.fun(t, solver.y)
-    solver.sol = None
-    solver.h_abs_old = None
-    solver.error_norm_old = None
-    solver.current_jac = False
-    solver.LU_real = solver.LU_complex = None
-    solver.t_old = None
-    solver.status = "running"
-    return True
 
 
 def _locate(lp: FlatLoop, sol, t_old: float, ts, g, crossed, last):
