@@ -46,10 +46,13 @@ class TransportVideo:
         plant: its RobotPlant.
         network: the loop's network (message counts).
         trigger: the mechanism's name, for the overlay.
-        hold: the input hold between messages, for the overlay ("zoh": zero-order hold).
+        hold: what a broadcast stands for between broadcasts, for the overlay ("zoh" or
+            "model"); default: the network's.
     """
 
-    def __init__(self, out: Path | str, sc, plant, network, trigger: str, hold: str = "zoh"):
+    def __init__(self, out: Path | str, sc, plant, network, trigger: str,
+                 hold: str | None = None):
+        hold = network.hold.name if hold is None else hold
         from .video import VideoWriter
 
         out = Path(out)
