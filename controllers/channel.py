@@ -83,6 +83,12 @@ class ChannelConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"[network] seed must be a whole number >= 0, got {self.seed!r}")
 
+    def check_team(self, n: int) -> None:
+        """Refuse a failing robot outside a team of ``n`` followers."""
+        if self.fail_robot is not None and self.fail_robot >= n:
+            raise ConfigError(f"[network] fail_robot = {self.fail_robot} is outside the team "
+                              f"0..{n - 1}")
+
     @property
     def ideal(self) -> bool:
         """No loss, no delay, no failure: every broadcast reaches every neighbour at once."""
@@ -99,9 +105,7 @@ class Channel:
     """The per-link draws of a :class:`ChannelConfig` for N followers."""
 
     def __init__(self, config: ChannelConfig, n: int):
-        if config.fail_robot is not None and config.fail_robot >= n:
-            raise ConfigError(f"[network] fail_robot = {config.fail_robot} is outside the "
-                              f"team 0..{n - 1}")
+        config.check_team(n)
         self.config = config
         self.n = n
         self._rng = np.random.default_rng(config.seed)

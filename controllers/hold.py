@@ -32,10 +32,6 @@ class ZeroOrderHold:
     name = "zoh"
     moves = False  # held values never change between broadcasts
 
-    def transition(self, tau: float) -> np.ndarray | None:
-        """The matrix that carries a held value ``tau`` seconds on (None: identity)."""
-        return None
-
     def propagate(self, values: np.ndarray, tau: float) -> np.ndarray:
         """``values`` (..., n1) held ``tau`` [s] later (a new array)."""
         return np.array(values, dtype=float, copy=True)

@@ -150,15 +150,6 @@ class Network:
             return (self.graph.adjacency > 0) * self.counts[None, :]
         return self._received.copy()
 
-    def held_by(self, i: int) -> np.ndarray:
-        """(N, n1) what agent i holds of every agent (its own row: its own held value);
-        entries of non-neighbours are not defined for i and must not be used."""
-        if self._views is None:
-            return self._held.copy()
-        out = self._views[i].copy()
-        out[i] = self._held[i]
-        return out
-
     def min_inter_event_times(self) -> np.ndarray:
         """(N,) shortest time between two broadcasts of each agent (inf with fewer than two)."""
         out = np.full(self.graph.n, np.inf)

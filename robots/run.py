@@ -138,12 +138,12 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
     zeno = loop.zeno_suspects()
     duration = loop.t
     received = net.received  # (N, N) [receiver, sender]
-    sent_copies = int(sum(len(net.graph.neighbours(j)) * int(net.counts[j]) for j in range(n)))
+    sent_copies = int(((net.graph.adjacency > 0).sum(axis=0) * net.counts).sum())
     share_i, share_team, time_on = _patch_shares(sc, arr, net)
     robots = tuple(RobotMetrics(
         robot=i,
-        transmissions=int(loop.network.counts[i]),
-        transmissions_per_second=float(loop.network.counts[i] / duration) if duration
+        transmissions=int(net.counts[i]),
+        transmissions_per_second=float(net.counts[i] / duration) if duration
         else None,
         min_inter_event_time=None if not np.isfinite(mins[i]) else float(mins[i]),
         zeno_suspect=bool(zeno[i]),

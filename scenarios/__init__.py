@@ -113,25 +113,32 @@ def trigger_tables(trig: dict, n: int, extra=()) -> dict[str, dict]:
     return out
 
 
+def check_number(value, where: str, *, positive=False, nonneg=False, integer=False):
+    """A finite number read from a file, or a ConfigError naming ``where`` and the bad value."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        kind = "a whole number" if integer else "a number"
+        raise ConfigError(f"{where} must be {kind}, got {value!r} ({type(value).__name__})")
+    if not math.isfinite(value):
+        raise ConfigError(f"{where} must be finite, got {value!r}")
+    if integer and int(value) != value:
+        raise ConfigError(f"{where} must be a whole number, got {value!r}")
+    if positive and not value > 0:
+        raise ConfigError(f"{where} must be > 0, got {value!r}")
+    if nonneg and value < 0:
+        raise ConfigError(f"{where} must be >= 0, got {value!r}")
+    return int(value) if integer else float(value)
+
+
 def number(table: dict, key: str, where: str, default=None, positive=False, integer=False,
            nonneg=False):
-    """Read a finite number, naming the key and the bad value on error."""
+    """Read the finite number ``table[key]`` of the table ``[where]`` (``default`` when the key
+    is absent; a missing key without a default is an error)."""
     if key not in table:
         if default is None:
             raise ConfigError(f"[{where}] is missing the key {key!r}")
         return default
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"[{where}] {key} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ConfigError(f"[{where}] {key} must be a finite number, got {value!r}")
-    if integer and int(value) != value:
-        raise ConfigError(f"[{where}] {key} must be a whole number, got {value!r}")
-    if positive and not value > 0:
-        raise ConfigError(f"[{where}] {key} must be > 0, got {value!r}")
-    if nonneg and not value >= 0:
-        raise ConfigError(f"[{where}] {key} must be >= 0, got {value!r}")
-    return int(value) if integer else float(value)
+    return check_number(table[key], f"[{where}] {key}", positive=positive, nonneg=nonneg,
+                        integer=integer)
 
 
 MAX_SEED = 2**32 - 1
@@ -207,7 +214,5 @@ def network_table(table, n: int, default_seed: int, hold: str | None = None,
     kw.update({k: v for k, v in overrides.items() if v is not None})
     kw.setdefault("seed", default_seed)
     cfg = ChannelConfig(**kw)
-    if cfg.fail_robot is not None and cfg.fail_robot >= n:
-        raise ConfigError(f"[network] fail_robot = {cfg.fail_robot} is outside the team "
-                          f"0..{n - 1}")
+    cfg.check_team(n)
     return name, cfg

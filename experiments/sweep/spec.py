@@ -60,6 +60,7 @@ from pathlib import Path
 
 from controllers.errors import ConfigError
 from controllers.triggers import TRIGGER_NAMES, trigger_params
+from scenarios import check_number
 
 from .tasks import robot_scenario_data, study_tasks, task_cost, variant_label
 
@@ -129,27 +130,12 @@ def _where(study: str, key: str) -> str:
     return f"study {study!r}: {key}"
 
 
-def _number(value, where: str, *, positive=False, nonneg=False, integer=False):
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        kind = "a whole number" if integer else "a number"
-        raise ConfigError(f"{where} must be {kind}, got {value!r} ({type(value).__name__})")
-    if not math.isfinite(value):
-        raise ConfigError(f"{where} must be finite, got {value!r}")
-    if integer and int(value) != value:
-        raise ConfigError(f"{where} must be a whole number, got {value!r}")
-    if positive and not value > 0:
-        raise ConfigError(f"{where} must be > 0, got {value!r}")
-    if nonneg and value < 0:
-        raise ConfigError(f"{where} must be >= 0, got {value!r}")
-    return int(value) if integer else float(value)
-
-
 def _values(value, where: str, **checks) -> list:
     """A number or a non-empty list of numbers, as a list; errors name ``where``."""
     items = value if isinstance(value, list) else [value]
     if not items:
         raise ConfigError(f"{where} is empty; give at least one value")
-    out = [_number(v, f"{where}[{k}]" if isinstance(value, list) else where, **checks)
+    out = [check_number(v, f"{where}[{k}]" if isinstance(value, list) else where, **checks)
            for k, v in enumerate(items)]
     if len(set(out)) != len(out):
         raise ConfigError(f"{where} repeats a value: {value!r}")
@@ -203,9 +189,9 @@ def _parse_study(raw: dict, base: Path | None, index: int) -> Study:
         from scenarios.linear import parse as parse_linear
 
         sc = parse_linear(data)
-        seconds = _number(raw.get("seconds", sc.run.t_end), _where(name, "seconds"),
+        seconds = check_number(raw.get("seconds", sc.run.t_end), _where(name, "seconds"),
                           positive=True)
-        options["dt_out"] = _number(raw.get("dt_out", sc.run.dt_out), _where(name, "dt_out"),
+        options["dt_out"] = check_number(raw.get("dt_out", sc.run.dt_out), _where(name, "dt_out"),
                                     positive=True)
         steps = seconds / options["dt_out"]
         if abs(steps - round(steps)) > 1e-6:
@@ -220,7 +206,7 @@ def _parse_study(raw: dict, base: Path | None, index: int) -> Study:
         from robots.scenario import parse as parse_robots
 
         if "robots" in raw:
-            options["robots"] = _number(raw["robots"], _where(name, "robots"), positive=True,
+            options["robots"] = check_number(raw["robots"], _where(name, "robots"), positive=True,
                                         integer=True)
         keep = raw.get("keep_outputs", False)
         if not isinstance(keep, bool):
@@ -228,7 +214,7 @@ def _parse_study(raw: dict, base: Path | None, index: int) -> Study:
                               f"got {keep!r}")
         options["keep_outputs"] = keep
         sc = parse_robots(data, robots=options.get("robots"))
-        seconds = _number(raw.get("seconds", sc.seconds), _where(name, "seconds"),
+        seconds = check_number(raw.get("seconds", sc.seconds), _where(name, "seconds"),
                           positive=True)
         push = data.get("push", {})
         patches = data.get("patches", [])
