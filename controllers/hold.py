@@ -12,7 +12,24 @@ Under either hold an agent knows exactly what its neighbours hold of it (they us
 sent and the shared ``A``), so its trigger's error ``eps_i = xhat_i - h_i`` and its own term
 in (3.15) use the same ``h_i``.
 
-Both holds act on (..., n1) arrays, vectorised over agents; the propagation matrices
+A third hold, ``"closed"``, also predicts what the sender's own law will do. With the gains
+``k_i`` and the graph known to all, agent i's consensus input is ``k_i q_i (r_i - h_i)``, with
+``q_i = sum_j a_ij + gamma_i`` and ``r_i = (sum_j a_ij h_j + gamma_i x0) / q_i`` the point its
+neighbours and the leader pull it to. Agent i broadcasts ``r_i`` with ``xhat_i`` (a message of
+two n1-vectors), and every holder of it propagates the pair as if nobody broadcast again:
+the pull point moves with the model, ``r_i' = A r_i``, and the agent goes to it,
+``h_i' = A h_i + k_i(t) q_i (r_i - h_i)``, which integrates exactly to::
+
+    h_i(t_k + tau) = expm(A tau) [ r_i + exp(-q_i int_{t_k}^{t_k + tau} k_i) (h_i - r_i) ]
+    r_i(t_k + tau) = expm(A tau) r_i
+
+A robot that has just told its neighbours it is 2 cm off is then seen coming back, instead of
+being held 2 cm off until it says so again (the model hold's behaviour, which pulls its
+neighbours off with it and makes it broadcast a second time). The prediction is exact while
+no neighbour of i broadcasts; when one does, i's input jumps and ``eps_i`` (which i knows) takes
+up the difference. Its receivers use only what i sent, ``A``, the graph and the gains.
+
+Every hold acts on (..., n1) arrays, vectorised over agents; the propagation matrices
 ``expm(A tau)`` are cached per step length ``tau``.
 """
 
@@ -23,7 +40,14 @@ from scipy.linalg import expm
 
 from .errors import ConfigError
 
-HOLD_NAMES = ("zoh", "model")
+HOLD_NAMES = ("zoh", "model", "closed")
+#: the holds the paper plant's continuous-time simulator implements (the closed-loop hold is
+#: the sampled loop's: controllers.loop)
+CONTINUOUS_HOLDS = ("zoh", "model")
+#: Gauss-Legendre nodes and weights on [0, 1] for the integral of a time-varying gain over a
+#: step (exact for polynomials of degree 9; a 0.02 s step of sin(t)/2 to about 1e-20)
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
+_GL_X, _GL_W = 0.5 * (_GL_X + 1.0), 0.5 * _GL_W
 
 
 class ZeroOrderHold:
@@ -31,6 +55,7 @@ class ZeroOrderHold:
 
     name = "zoh"
     moves = False  # held values never change between broadcasts
+    carries_pull = False  # a broadcast is the estimate alone
 
     def propagate(self, values: np.ndarray, tau: float) -> np.ndarray:
         """``values`` (..., n1) held ``tau`` [s] later (a new array)."""
@@ -45,6 +70,7 @@ class ModelHold:
 
     name = "model"
     moves = True
+    carries_pull = False
 
     def __init__(self, A: np.ndarray):
         A = np.asarray(A, dtype=float)
@@ -73,13 +99,108 @@ class ModelHold:
         values[...] = values @ self.transition(tau).T
 
 
+class ClosedLoopHold(ModelHold):
+    """The model hold plus the sender's predicted return to its pull point (module docstring).
+
+    Made unbound from ``A`` alone (what :func:`make_hold` can know); the sampled loop binds it
+    to the law's graph and gains (:meth:`bind`) before any propagation.
+    """
+
+    name = "closed"
+    carries_pull = True
+
+    def __init__(self, A: np.ndarray, graph=None, gains=None):
+        super().__init__(A)
+        self.graph, self.gains = graph, gains
+        if graph is None:
+            return
+        if gains.n != graph.n:
+            raise ConfigError(f"{gains.n} coupling gains for {graph.n} followers")
+        q = graph.adjacency.sum(axis=1) + graph.pinning
+        self.q = q
+        # an agent that hears nobody (q = 0) has no consensus input: its pull is its own value
+        self._inv_q = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)
+
+    def bind(self, graph, gains) -> ClosedLoopHold:
+        """A copy that knows the graph (``q_i``, who pulls whom) and the gains ``k_i(t)``."""
+        return ClosedLoopHold(self.A, graph, gains)
+
+    def _need_bound(self):
+        if self.graph is None:
+            raise ConfigError("the closed-loop hold must be bound to the law's graph and gains "
+                              "(ClosedLoopHold.bind) before use")
+
+    def pull(self, own: np.ndarray, views: np.ndarray | None, x0: np.ndarray,
+             idx: np.ndarray) -> np.ndarray:
+        """(len(idx), n1) pull points ``r_i`` of agents ``idx`` from what they hold.
+
+        Args:
+            own: (N, n1) each agent's held value of itself (after this instant's broadcasts).
+            views: (N, N, n1) what each agent holds of the others, or None when every agent
+                holds ``own`` of everyone (an ideal channel).
+            x0: (n1,) the live leader (heard by the pinned agents only).
+            idx: (K,) int, the senders.
+        """
+        self._need_bound()
+        g = self.graph
+        adj = g.adjacency[idx]
+        if views is None:
+            s = adj @ own
+        else:
+            s = np.einsum("kj,kjn->kn", adj, views[idx])
+        s += g.pinning[idx, None] * np.asarray(x0, dtype=float)[None, :]
+        r = s * self._inv_q[idx, None]
+        alone = self.q[idx] <= 0
+        if alone.any():
+            r[alone] = own[idx][alone]
+        return r
+
+    def decay(self, t: float, tau: float) -> np.ndarray:
+        """(N,) ``exp(-q_i int_t^{t+tau} k_i(s) ds)``: what is left of ``h_i - r_i`` after
+        ``tau`` [s] from time ``t`` [s] (Gauss-Legendre for time-varying gains)."""
+        self._need_bound()
+        k = self.gains.constant
+        if k is not None:
+            integral = k * tau
+        else:
+            integral = tau * sum(w * self.gains(t + x * tau) for x, w in zip(_GL_X, _GL_W,
+                                                                              strict=True))
+        return np.exp(-self.q * integral)
+
+    def propagate_pair(self, values: np.ndarray, pull: np.ndarray, senders, t: float,
+                       tau: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(values, pull)`` of ``senders`` carried from ``t`` to ``t + tau`` (new arrays).
+
+        Args:
+            values, pull: (..., n1) held values and pull points whose sender is ``senders``
+                (an int, or an index array broadcasting against ``values[..., 0]``).
+        """
+        f = self.decay(t, tau)[senders][..., None]
+        phi_t = self.transition(tau).T
+        pull = np.asarray(pull, dtype=float)
+        return (pull + (np.asarray(values, dtype=float) - pull) * f) @ phi_t, pull @ phi_t
+
+    def propagate_pair_inplace(self, values: np.ndarray, pull: np.ndarray, t: float,
+                               tau: float) -> None:
+        """Advance ``values`` and ``pull`` (..., N, n1), the last agent axis being the sender,
+        from ``t`` to ``t + tau`` [s] in place."""
+        f = self.decay(t, tau)[:, None]
+        phi_t = self.transition(tau).T
+        values -= pull
+        values *= f
+        values += pull
+        values[...] = values @ phi_t
+        pull[...] = pull @ phi_t
+
+
 def make_hold(name: str, A: np.ndarray | None = None):
-    """The hold called ``name`` (one of :data:`HOLD_NAMES`); ``"model"`` needs the model ``A``."""
+    """The hold called ``name`` (one of :data:`HOLD_NAMES`); ``"model"`` and ``"closed"`` need
+    the model ``A`` (and ``"closed"`` is bound to the graph and gains by the sampled loop)."""
     if name == "zoh":
         return ZeroOrderHold()
-    if name == "model":
+    if name in ("model", "closed"):
         if A is None:
-            raise ConfigError("hold = \"model\" needs the agents' nominal model A, and this "
+            raise ConfigError(f"hold = {name!r} needs the agents' nominal model A, and this "
                               "plant has none; valid here: \"zoh\"")
-        return ModelHold(A)
+        return ModelHold(A) if name == "model" else ClosedLoopHold(A)
     raise ConfigError(f"unknown hold {name!r}; valid holds: {', '.join(HOLD_NAMES)}")

@@ -5,7 +5,7 @@ Every ``ctrl_dt`` seconds, at time ``t``::
     y    = plant.measure()                       (N, n2)  each agent's own sensors
     eps  = xhat - network.held                   (N, n1)  error since the last broadcast
     fire = trigger.check_inplace(t, |eps|^2, |z|^2, ctrl_dt)
-    network.broadcast_inplace(t, fire, xhat)             the only thing agents share
+    network.broadcast_inplace(t, fire, xhat, x0)         the only thing agents share
     u    = law(t, network.held, leader(t), dhat)  (N, n1)   (per-receiver views if lossy)
     plant.apply(u); observer.step_inplace(y, u_applied, ctrl_dt); plant.advance(ctrl_dt)
     network.advance_inplace(ctrl_dt)                     the hold moves on, late copies land
@@ -141,7 +141,10 @@ class SampledLoop:
         self.plant, self.observer, self.trigger, self.law = plant, observer, trigger, law
         self.leader, self.ctrl_dt = leader, float(ctrl_dt)
         self.observer_substeps = int(observer_substeps)
-        self.network = Network(law.graph, observer.xhat, hold=hold, channel=channel)
+        if getattr(hold, "carries_pull", False):  # the closed-loop hold predicts the law
+            hold = hold.bind(law.graph, law.gains)
+        self.network = Network(law.graph, observer.xhat, hold=hold, channel=channel,
+                               x0=leader(0.0))
         self.heartbeat = self.network.channel_config.heartbeat
         self.t = 0.0
         self.k = 0
@@ -165,7 +168,7 @@ class SampledLoop:
         force = (None if self.heartbeat is None
                  else t - self.trigger.last >= self.heartbeat - 1e-9)
         fire = self.trigger.check_inplace(t, np.einsum("ij,ij->i", eps, eps), z_sq, dt, force)
-        net.broadcast_inplace(t, fire, obs.xhat)
+        net.broadcast_inplace(t, fire, obs.xhat, x0)
         if net.ideal:
             u = self.law(t, held, x0, obs.dhat)
         else:

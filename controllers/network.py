@@ -2,7 +2,9 @@
 
 It holds, for every follower, the value its neighbours hold of it: the estimate it broadcast
 last, ``xhat_i(t_k^i)``, carried on by the hold (:mod:`controllers.hold`: constant for the
-paper's zero-order hold, ``expm(A (t - t_k^i)) xhat_i(t_k^i)`` for the model hold). It counts
+paper's zero-order hold, ``expm(A (t - t_k^i)) xhat_i(t_k^i)`` for the model hold; under the
+closed-loop hold a broadcast also carries the sender's pull point ``r_i``, kept beside it in
+:attr:`pull` and propagated with it). It counts
 every transmission and remembers when each happened. An agent's controller reads its
 neighbours' entries through :attr:`Network.held` (or :attr:`Network.views`); it never sees a
 neighbour's live observer.
@@ -35,6 +37,8 @@ class Network:
             whatever the channel: it is the agreed starting point).
         hold: a :mod:`controllers.hold` object (default: zero-order, the paper's).
         channel: a :class:`ChannelConfig` (default: ideal).
+        x0: (n1,) the leader at t = 0; needed by a hold that carries a pull point (the t = 0
+            broadcast carries one too), ignored otherwise.
 
     Attributes:
         counts: (N,) transmissions sent after t = 0.
@@ -42,7 +46,7 @@ class Network:
     """
 
     def __init__(self, graph: Graph, xhat0: np.ndarray, hold=None,
-                 channel: ChannelConfig | None = None):
+                 channel: ChannelConfig | None = None, x0: np.ndarray | None = None):
         xhat0 = np.asarray(xhat0, dtype=float)
         if xhat0.ndim != 2 or xhat0.shape[0] != graph.n:
             raise ConfigError(
@@ -64,7 +68,15 @@ class Network:
         else:
             self._channel = Channel(self.channel_config, n)
             self._views = np.broadcast_to(xhat0, (n, n, xhat0.shape[1])).copy()
-        self._pending: list[tuple[float, float, int, int, np.ndarray]] = []
+        self._pending: list[tuple[float, float, int, int, np.ndarray, np.ndarray | None]] = []
+        self._pull = self._views_pull = None
+        if getattr(self.hold, "carries_pull", False):
+            if x0 is None:
+                raise ConfigError(f"the {self.hold.name} hold needs the leader's x0 at t = 0")
+            everyone = np.arange(n)
+            self._pull = self.hold.pull(self._held, self._views, x0, everyone)
+            if self._views is not None:
+                self._views_pull = np.broadcast_to(self._pull, self._views.shape).copy()
 
     @property
     def ideal(self) -> bool:
@@ -80,6 +92,16 @@ class Network:
         return view
 
     @property
+    def pull(self) -> np.ndarray | None:
+        """(N, n1) each agent's pull point as its receivers propagate it (read-only), or None
+        for a hold whose broadcast is the estimate alone."""
+        if self._pull is None:
+            return None
+        view = self._pull.view()
+        view.setflags(write=False)
+        return view
+
+    @property
     def views(self) -> np.ndarray | None:
         """(N, N, n1) ``views[i, j]``: what receiver i holds of sender j (read-only), or None
         for an ideal channel (then every receiver holds :attr:`held`)."""
@@ -89,8 +111,10 @@ class Network:
         view.setflags(write=False)
         return view
 
-    def broadcast_inplace(self, t: float, fire: np.ndarray, xhat: np.ndarray) -> None:
-        """Agents with ``fire[i]`` publish ``xhat[i]`` at time ``t`` [s].
+    def broadcast_inplace(self, t: float, fire: np.ndarray, xhat: np.ndarray,
+                          x0: np.ndarray | None = None) -> None:
+        """Agents with ``fire[i]`` publish ``xhat[i]`` at time ``t`` [s] (and, under a hold
+        that carries one, their pull point from what they hold and the leader ``x0`` (n1,)).
 
         A sender always updates its own held value (it believes it was heard); with an
         imperfect channel each copy is lost, delayed or delivered now (a copy due by ``t``
@@ -99,13 +123,20 @@ class Network:
         if not idx.size:
             return
         self._held[idx] = xhat[idx]
+        if self._pull is not None and x0 is None:
+            raise ConfigError(f"a broadcast under the {self.hold.name} hold needs x0")
         t = float(t)
         ch = self._channel
         if ch is None:
+            if self._pull is not None:
+                # the pull point is where the law pulls the sender at this instant: from
+                # what it holds after this instant's broadcasts (those of its neighbours too)
+                self._pull[idx] = self.hold.pull(self._held, None, x0, idx)
             self.counts[idx] += 1
             for i in idx.tolist():
                 self.instants[i].append(t)
             return
+        now, late = [], []  # (receiver, sender) landing at t; (arrival, receiver, sender)
         for j in idx.tolist():
             if not ch.transmits(j, t):
                 continue  # a failed radio: nothing goes on air
@@ -115,19 +146,30 @@ class Network:
             if not rx.size:
                 continue
             ok, arrival = ch.deliveries(j, rx, t)
-            value = xhat[j].copy()
             for i, a in zip(rx[ok].tolist(), arrival[ok].tolist(), strict=True):
                 if a <= t + 1e-12:
-                    self._views[i, j] = value
+                    self._views[i, j] = xhat[j]
                     self._received[i, j] += 1
+                    now.append((i, j))
                 else:
-                    self._pending.append((a, t, i, j, value))
+                    late.append((a, i, j))
+        if self._pull is not None:  # as above, from what each sender holds after delivery
+            self._pull[idx] = self.hold.pull(self._held, self._views, x0, idx)
+            for i, j in now:
+                self._views_pull[i, j] = self._pull[j]
+        for a, i, j in late:
+            pull = None if self._pull is None else self._pull[j].copy()
+            self._pending.append((a, t, i, j, xhat[j].copy(), pull))
 
     def advance_inplace(self, dt: float) -> None:
         """Carry every held value ``dt`` [s] on (the hold) and deliver the copies that have
         arrived by the new time, each propagated from its send time."""
         hold = self.hold
-        if hold.moves:
+        if self._pull is not None:
+            hold.propagate_pair_inplace(self._held, self._pull, self.t, dt)
+            if self._views is not None:
+                hold.propagate_pair_inplace(self._views, self._views_pull, self.t, dt)
+        elif hold.moves:
             hold.propagate_inplace(self._held, dt)
             if self._views is not None:
                 hold.propagate_inplace(self._views, dt)
@@ -139,8 +181,12 @@ class Network:
             return
         self._pending = [p for p in self._pending if p[0] > t + 1e-9]
         due.sort(key=lambda p: (p[0], p[1]))  # in arrival order: later sends win on a link
-        for _, t_sent, i, j, value in due:
-            self._views[i, j] = hold.propagate(value, t - t_sent)
+        for _, t_sent, i, j, value, pull in due:
+            if pull is None:
+                self._views[i, j] = hold.propagate(value, t - t_sent)
+            else:
+                self._views[i, j], self._views_pull[i, j] = hold.propagate_pair(
+                    value, pull, j, t_sent, t - t_sent)
             self._received[i, j] += 1
 
     @property

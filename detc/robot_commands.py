@@ -43,8 +43,9 @@ def network_overrides(args) -> dict:
 def add_network_options(q) -> None:
     """``--hold``, ``--loss``, ``--burst``, ``--delay``, ``--jitter`` (override [network])."""
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
-                   help="what a broadcast stands for between broadcasts: zoh (the paper's) or "
-                        "model (propagated with A); default: the scenario's [network] hold")
+                   help="what a broadcast stands for between broadcasts: zoh (the paper's), "
+                        "model (propagated with A) or closed (also the sender's return to the "
+                        "point its law pulls it to); default: the scenario's [network] hold")
     q.add_argument("--loss", type=float, default=None,
                    help="probability that a copy of a broadcast is lost, per receiver")
     q.add_argument("--burst", type=float, default=None,

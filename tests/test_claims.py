@@ -94,15 +94,15 @@ def test_a_tiny_grid_writes_rows_and_table(tmp_path):
     with open(tmp_path / "claims.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert [(r["variant"], r["hold"]) for r in rows] == [
-        ("dynamic", "model"), ("dynamic, no compensation", "model"), ("dynamic, zoh", "zoh"),
-        ("static", "model"), ("relative", "model"), ("periodic 0.1 s, zoh", "zoh"),
-        ("periodic 0.5 s, zoh", "zoh"), ("periodic 0.5 s, model", "model")]
+        ("dynamic", "closed"), ("dynamic, no compensation", "closed"), ("dynamic, zoh", "zoh"),
+        ("static", "closed"), ("relative", "closed"), ("periodic 0.1 s, zoh", "zoh"),
+        ("periodic 0.5 s, zoh", "zoh"), ("periodic 0.5 s, closed", "closed")]
     # the periodic rule at 0.5 s sends once per robot at t = 0.5 (t = 0 is not counted),
     # whatever the hold; 10 Hz sends at t = 0.1 ... 0.9 (the last step starts at 0.98 s)
     assert [int(r["transmissions"]) for r in rows[5:]] == [36, 4, 4]
     assert all(float(r["rms_consensus_error"]) > 0 for r in rows)
     text = (tmp_path / "claims.md").read_text()
-    assert "| 0 |" in text and "periodic 0.5 s, model" in text
+    assert "| 0 |" in text and "periodic 0.5 s, closed" in text
     assert verdicts[0]["compensation_ratio"] > 0 and verdicts[0]["clock_10hz"] is not None
 
 

@@ -131,11 +131,11 @@ def _paper_loop(hold="zoh"):
                        Leader(sc.system.A, lp.x0_init), 1e-3, hold=make_hold(hold, sc.system.A))
 
 
-@pytest.mark.parametrize("hold", ["zoh", "model"])
+@pytest.mark.parametrize("hold", ["zoh", "model", "closed"])
 def test_private_state_of_silent_agent_does_not_reach_others(hold):
     """Paper graph: follower 1 (0-based) talks to 2 and 4 only. Change its private plant and
     observer state: as long as it stays silent, nobody else's input changes, bit for bit,
-    under either hold (the model hold propagates only what was broadcast)."""
+    under every hold (the model and closed holds propagate only what was broadcast)."""
     ref, per = _paper_loop(hold), _paper_loop(hold)
     for _ in range(100):
         ref.step()

@@ -103,7 +103,7 @@ def test_hold_is_read_from_the_network_table_and_checked(paper):
     assert parse(data).hold == "zoh" and paper.closed_loop().hold == "zoh"
     sc = parse({**data, "network": {"hold": "model"}})
     assert sc.closed_loop().hold == "model" and sc.closed_loop(hold="zoh").hold == "zoh"
-    with pytest.raises(ConfigError, match=r"\[network\] hold 'foh' is unknown; valid holds: "
+    with pytest.raises(ConfigError, match=r"\[network\] hold 'foh' is unknown here; valid holds: "
                                           r"zoh, model"):
         parse({**data, "network": {"hold": "foh"}})
     with pytest.raises(ConfigError, match=r"unknown key 'loss' in \[network\]; valid keys: hold"):

@@ -428,7 +428,7 @@ def test_network_axes_expand_and_reach_the_run(tmp_path):
 def test_network_axes_default_to_the_scenarios_values():
     sweep = sw.parse_sweep(tomllib.loads(NET.format(grid="")))
     (st,) = sweep.studies
-    assert st.grid["hold"] == ["model"] and st.grid["loss"] == [0.0]
+    assert st.grid["hold"] == ["closed"] and st.grid["loss"] == [0.0]
     assert st.grid["delay"] == [0.0] and st.grid["fail_robot"] == [None]
 
 
@@ -470,6 +470,15 @@ def test_the_hold_is_an_axis_of_the_paper_plant_too(tmp_path):
     assert all(r["status"] == "ok" for r in rows)
     # the same threshold, another hold: another run (the held values differ between events)
     assert by["zoh"]["deviation_from_continuous"] != by["model"]["deviation_from_continuous"]
+
+
+def test_the_closed_hold_is_an_axis_of_the_robots_only():
+    ok = sw.parse_sweep(tomllib.loads(NET.format(grid="hold = ['model', 'closed']")))
+    assert ok.studies[0].grid["hold"] == ["model", "closed"]
+    text = "plant = 'linear'\n[grid]\nhold = ['closed']\n[[mechanisms]]\nname = 'dynamic'\n"
+    with pytest.raises(ConfigError, match=r"grid.hold\[0\] = 'closed' is not a hold; valid "
+                                          r"holds: zoh, model"):
+        sw.parse_sweep(tomllib.loads(text))
 
 
 def test_a_study_with_both_holds_is_reported_per_hold():

@@ -182,15 +182,16 @@ def test_fast_control_paths_agree_with_the_plain_ones_on_the_robots():
 
 @pytest.mark.slow
 def test_station_dynamic_trigger_beats_a_clock_of_similar_budget(tmp_path):
-    # Holding still under the gust (preset `station`, model hold), 8 s, seeds 0-2: the dynamic
-    # rule sent 0 / 24 / 0 messages at 0.006 / 0.014 / 0.010 m RMS; the 1 s clock (same hold)
-    # sent 28 each at 0.018 / 0.059 / 0.087 m (too slow for the loop: the formation starts to
-    # break). Fewer messages in all and a smaller error on every seed.
-    def run(seed, trigger, period=None):
+    # Holding still under the gust (preset `station` with the model hold), 8 s, seeds 0-2:
+    # the dynamic rule sent 0 / 24 / 0 messages at 0.006 / 0.014 / 0.010 m RMS; the 1 s clock
+    # (same hold) sent 28 each at 0.018 / 0.059 / 0.087 m (too slow for the loop: the
+    # formation starts to break). Fewer messages in all and a smaller error on every seed.
+    # With the preset's closed hold the rule sends nothing at 0.0023 / 0.0118 / 0.0028 m.
+    def run(seed, trigger, period=None, hold="model"):
         data = scenarios.load("station")
         if period is not None:
             data["trigger"]["periodic"]["period"] = period
-        sc = parse(data, seconds=8.0, seed=seed)
+        sc = parse(data, seconds=8.0, seed=seed, hold=hold)
         s = run_transport(sc, tmp_path / f"{trigger}{period}-{seed}", trigger=trigger,
                           video=False, figures=False, progress=False, log=lambda *a: None)
         return s.team.transmissions_total, s.team.rms_consensus_error
@@ -201,3 +202,6 @@ def test_station_dynamic_trigger_beats_a_clock_of_similar_budget(tmp_path):
     assert sum(n for n, _ in dyn) < 0.5 * sum(n for n, _ in clock), (dyn, clock)
     for (_, e_dyn), (_, e_clock) in zip(dyn, clock, strict=True):
         assert e_dyn < 0.6 * e_clock, (dyn, clock)
+    closed = [run(seed, "dynamic", hold="closed") for seed in (0, 1, 2)]
+    for (n, e_closed), (_, e_dyn) in zip(closed, dyn, strict=True):
+        assert n == 0 and e_closed < e_dyn, (closed, dyn)

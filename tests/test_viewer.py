@@ -553,11 +553,11 @@ def test_reset_with_seed(viewer):
 
 
 def test_hold_dropdown_restarts_the_run_with_that_hold(viewer):
-    from controllers.hold import ModelHold, ZeroOrderHold
+    from controllers.hold import ClosedLoopHold, ZeroOrderHold
 
     s = viewer.session
-    # the robot presets' default is the model hold; switch to the zero-order one
-    assert s.hold == "model" and isinstance(s.loop.network.hold, ModelHold)
+    # the transport preset's default is the closed hold; switch to the zero-order one
+    assert s.hold == "closed" and isinstance(s.loop.network.hold, ClosedLoopHold)
     _advance(viewer, 5)
     gen = s.generation
     viewer.controls.hold.user_sets("zoh")
@@ -596,7 +596,7 @@ def test_loss_and_latency_apply_on_reset_seeded(viewer):
     assert 0 < received[1].sum() < np.sum(sent * hearers)
     viewer.runner.publish()
     viewer.render_once(now=50.0)
-    assert "loss 0.4" in c.status.props["content"] and "hold model" in c.status.props["content"]
+    assert "loss 0.4" in c.status.props["content"] and "hold closed" in c.status.props["content"]
     c.loss.user_sets(1.5)  # a browser can send anything: refused, nothing changes
     c.reset.user_sets()
     _run_pending(viewer)

@@ -26,7 +26,7 @@ One study at top level::
     frequency = [1.5]              # robots only: push frequency [rad/s]
     friction = [0.08, 0.3]         # robots only: sliding friction of every terrain patch
     seeds = [1, 2, 3]              # linear: x_i(0), d_i(0); robots: terrain bumps (and noise)
-    hold = ["zoh", "model"]        # both plants: the hold ([network] hold)
+    hold = ["zoh", "model"]        # both plants: the hold ([network] hold; robots: also closed)
     loss = [0.0, 0.2]              # robots only: per-copy loss probability in [0, 1)
     delay = [0.0, 0.05]            # robots only: fixed latency of every copy [s]
     jitter = [0.0]                 # robots only: bound of the extra uniform delay [s]
@@ -159,10 +159,12 @@ def _values(value, where: str, **checks) -> list:
     return out
 
 
-def _holds(value, where: str) -> list[str]:
-    """A hold name or a non-empty list of them (:data:`controllers.hold.HOLD_NAMES`)."""
-    from controllers.hold import HOLD_NAMES
+def _holds(value, where: str, plant: str = "robots") -> list[str]:
+    """A hold name or a non-empty list of them (:data:`controllers.hold.HOLD_NAMES`; the linear
+    plant's continuous-time simulator has :data:`controllers.hold.CONTINUOUS_HOLDS`)."""
+    from controllers import hold
 
+    HOLD_NAMES = hold.CONTINUOUS_HOLDS if plant == "linear" else hold.HOLD_NAMES
     items = value if isinstance(value, list) else [value]
     if not items:
         raise ConfigError(f"{where} is empty; give at least one of {', '.join(HOLD_NAMES)}")
@@ -296,7 +298,7 @@ def _parse_study(raw: dict, base: Path | None, index: int) -> Study:
         if key not in grid_raw:
             grid[key] = [defaults[key]]
         elif key == "hold":
-            grid[key] = _holds(grid_raw[key], f"study {name!r} grid.hold")
+            grid[key] = _holds(grid_raw[key], f"study {name!r} grid.hold", plant)
         else:
             grid[key] = _values(grid_raw[key], f"study {name!r} grid.{key}", **checks[key])
     if plant == "robots":

@@ -1,0 +1,200 @@
+"""The closed-loop hold: a broadcast carries the sender's pull point, and its holders predict
+the sender's return to it. Checked against plain per-agent integration, in the network (ideal
+and lossy), in the sampled loop, and where it is refused."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from controllers.channel import ChannelConfig
+from controllers.errors import ConfigError
+from controllers.gains import CouplingGains
+from controllers.graph import Graph, ring_edges
+from controllers.hold import ClosedLoopHold, make_hold
+from controllers.loop import Leader, SampledLoop
+from controllers.network import Network
+from controllers.observer import Observer
+from controllers.paper_plant import PaperPlant
+from scenarios.linear import load_linear, parse
+
+A_ROT = 0.4 * np.array([[0.0, -1.0], [1.0, 0.0]])
+A_DECAY = -0.2 * np.eye(2)
+
+
+def _graph(n=5):
+    return Graph.from_edges(n, ring_edges(n), np.r_[1.0, 0.0, 1.0, np.zeros(n - 3)])
+
+
+def _rk4(f, y, t, tau, steps=2000):
+    h = tau / steps
+    for k in range(steps):
+        s = t + k * h
+        k1 = f(s, y)
+        k2 = f(s + h / 2, y + h / 2 * k1)
+        k3 = f(s + h / 2, y + h / 2 * k2)
+        k4 = f(s + h, y + h * k3)
+        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return y
+
+
+@pytest.mark.parametrize("A", [A_ROT, A_DECAY])
+@pytest.mark.parametrize("gain", [0.8, "sin(t)/2 + 0.3"])
+def test_the_pair_is_the_integral_of_the_predicted_closed_loop(A, gain):
+    """Per agent, plainly: h' = A h + k(t) q (r - h), r' = A r (RK4, 2000 steps), against the
+    closed form (matrix exponential and the gain's integral by Gauss-Legendre)."""
+    g = _graph()
+    gains = CouplingGains([gain] * g.n)
+    hold = ClosedLoopHold(A).bind(g, gains)
+    q = g.adjacency.sum(1) + g.pinning
+    rng = np.random.default_rng(0)
+    h, r = rng.normal(size=(g.n, 2)), rng.normal(size=(g.n, 2))
+    t, tau = 0.7, 1.3
+    got_h, got_r = h.copy(), r.copy()
+    for _ in range(65):  # 65 control steps of 0.02 s
+        hold.propagate_pair_inplace(got_h, got_r, t + _ * 0.02, 0.02)
+    for i in range(g.n):
+        def f(s, y, i=i):
+            hh, rr = y[:2], y[2:]
+            return np.r_[A @ hh + gains(s)[i] * q[i] * (rr - hh), A @ rr]
+        want = _rk4(f, np.r_[h[i], r[i]], t, tau)
+        np.testing.assert_allclose(got_h[i], want[:2], rtol=0, atol=1e-11)
+        np.testing.assert_allclose(got_r[i], want[2:], rtol=0, atol=1e-11)
+    # one jump of 1.3 s for one sender equals the 65 steps
+    one_h, one_r = hold.propagate_pair(h[2], r[2], 2, t, tau)
+    np.testing.assert_allclose(one_h, got_h[2], atol=1e-12)
+    np.testing.assert_allclose(one_r, r[2] @ expm(A * tau).T, atol=1e-12)
+
+
+def test_the_prediction_is_the_senders_own_law_while_nobody_else_broadcasts():
+    """The team in consensus on the leader, agent 1 broadcasts 5 cm off. Nobody else
+    broadcasts, so what its holders predict, h_1, must be the motion of an agent that
+    follows the law (3.15) exactly: h_1' = A h_1 + u_1 with u_1 the ConsensusLaw's input from
+    the held values (checked by central differences on a 1 ms grid: error O(dt^2))."""
+    from controllers.consensus import ConsensusLaw
+    from controllers.system import LinearSystem
+
+    g, A = _graph(), A_ROT
+    gains = CouplingGains([0.9] * g.n)
+    system = LinearSystem.from_values(A, np.eye(2), np.eye(2), np.zeros((2, 2)))
+    law = ConsensusLaw(system, g, gains, compensate=False)
+    x0 = np.array([1.0, -0.5])
+    net = Network(g, np.tile(x0, (g.n, 1)), hold=ClosedLoopHold(A).bind(g, gains), x0=x0)
+    fire = np.arange(g.n) == 1
+    xhat = np.tile(x0, (g.n, 1))
+    xhat[1] += [0.05, -0.03]
+    net.broadcast_inplace(0.0, fire, xhat, x0)
+    np.testing.assert_allclose(net.pull[1], x0, atol=1e-15)  # its neighbours sit on x0
+    dt, held, lead = 1e-3, [], []
+    for k in range(2001):
+        held.append(net.held.copy())
+        lead.append(expm(A * k * dt) @ x0)
+        net.advance_inplace(dt)
+    held = np.array(held)
+    worst = 0.0
+    for k in range(1, 2000, 37):
+        rate = (held[k + 1, 1] - held[k - 1, 1]) / (2 * dt)
+        u = law(k * dt, held[k], lead[k], np.zeros((g.n, 2)))
+        worst = max(worst, float(np.abs(rate - (A @ held[k, 1] + u[1])).max()))
+        # the silent agents are held exactly on the leader
+        np.testing.assert_allclose(held[k, [0, 2, 3, 4]], np.tile(lead[k], (4, 1)), atol=1e-12)
+    assert worst < 1e-6
+    # and the prediction goes home: agent 1 (two neighbours, not pinned: q = 2) keeps
+    # exp(-k q 2 s) = exp(-3.6) of its 5.8 cm offset
+    off = np.linalg.norm(held[-1, 1] - lead[-1])
+    assert off == pytest.approx(np.linalg.norm([0.05, -0.03]) * np.exp(-0.9 * 2 * 2.0), rel=1e-9)
+
+
+def test_a_lossless_delay_free_channel_holds_what_the_ideal_one_holds_with_pulls():
+    g = _graph()
+    gains = CouplingGains(["1 + sin(t)/3"] * g.n)
+    hold = ClosedLoopHold(A_ROT).bind(g, gains)
+    x0 = np.array([0.3, 0.1])
+    team = np.random.default_rng(2).normal(size=(g.n, 2))
+    ideal = Network(g, team, hold=hold, x0=x0)
+    lossless = Network(g, team, hold=hold, x0=x0,
+                       channel=ChannelConfig(fail_robot=0, fail_time=1e9))
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        t = 0.02 * k
+        fire = rng.random(g.n) < 0.2
+        xhat = rng.normal(size=(g.n, 2))
+        lead = expm(A_ROT * t) @ x0
+        for net in (ideal, lossless):
+            net.broadcast_inplace(t, fire, xhat, lead)
+            net.advance_inplace(0.02)
+    np.testing.assert_allclose(lossless.held, ideal.held, atol=1e-12)
+    np.testing.assert_allclose(lossless.pull, ideal.pull, atol=1e-12)
+    for i in range(g.n):
+        for j in g.neighbours(i):
+            np.testing.assert_allclose(lossless.views[i, j], ideal.held[j], atol=1e-12)
+
+
+def test_a_late_copy_lands_propagated_from_its_send_time():
+    """A 0.1 s delay: the receiver's copy, once landed, is what it would hold had it heard
+    the broadcast at once (the pair propagated from the send time)."""
+    g = _graph()
+    gains = CouplingGains(["1 + sin(t)/3"] * g.n)
+    hold = ClosedLoopHold(A_DECAY).bind(g, gains)
+    x0 = np.array([0.3, 0.1])
+    team = np.zeros((g.n, 2))
+    ideal = Network(g, team, hold=hold, x0=x0)
+    late = Network(g, team, hold=hold, x0=x0, channel=ChannelConfig(latency=0.1))
+    fire = np.arange(g.n) == 2
+    xhat = np.full((g.n, 2), 0.04)
+    for net in (ideal, late):
+        net.broadcast_inplace(0.0, fire, xhat, x0)
+    for _ in range(5):  # 0.1 s
+        for net in (ideal, late):
+            net.advance_inplace(0.02)
+    for i in g.neighbours(2):
+        np.testing.assert_allclose(late.views[i, 2], ideal.held[2], atol=1e-12)
+
+
+def _paper_sampled(hold, threshold=1e-4, **replace):
+    sc = load_linear("paper")
+    lp = dataclasses.replace(sc.closed_loop(), **replace)
+    plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
+    obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
+    return sc, SampledLoop(plant, obs, sc.trigger("static", threshold=threshold), lp.law(),
+                           Leader(sc.system.A, lp.x0_init), 1e-3,
+                           hold=make_hold(hold, sc.system.A))
+
+
+def test_a_team_in_consensus_sends_nothing_under_the_closed_hold():
+    """The paper plant, sampled at 1 ms, with its time-varying gains: every agent on the
+    leader with exact estimates and no disturbance. The closed hold predicts that (every pull
+    point is the leader) and sends nothing over 10 s; the zero-order hold sends."""
+    sc = load_linear("paper")
+    n = sc.n
+    ones, zeros = np.ones((n, 1)), np.zeros((n, 1))
+    kw = dict(x_init=ones, x0_init=np.ones(1), xhat_init=ones, d_init=zeros,
+              dhat_init=zeros, Dhat_init=np.zeros((n, 1, 1)))
+    sent = {}
+    for hold in ("zoh", "closed"):
+        _, loop = _paper_sampled(hold, **kw)
+        for _ in range(10_000):
+            loop.step()
+        sent[hold] = int(loop.network.counts.sum())
+    assert sent["closed"] == 0 < sent["zoh"]
+
+
+def test_where_the_closed_hold_is_refused():
+    with pytest.raises(ConfigError, match="unknown hold 'foh'; valid holds: zoh, model, closed"):
+        make_hold("foh", A_DECAY)
+    with pytest.raises(ConfigError, match="must be bound"):
+        make_hold("closed", A_DECAY).decay(0.0, 0.02)
+    with pytest.raises(ConfigError, match="needs the leader's x0"):
+        Network(_graph(), np.zeros((5, 2)), hold=ClosedLoopHold(A_DECAY).bind(
+            _graph(), CouplingGains([1.0] * 5)))
+    sc = load_linear("paper")
+    with pytest.raises(ConfigError, match="sampled loop .* valid here: zoh, model"):
+        sc.closed_loop(hold="closed")
+    from scenarios import load
+    data = load("paper")
+    with pytest.raises(ConfigError, match=r"\[network\] hold 'closed' is unknown here; valid "
+                                          r"holds: zoh, model"):
+        parse({**data, "network": {"hold": "closed"}})
