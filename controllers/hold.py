@@ -176,21 +176,21 @@ class ClosedLoopHold(ModelHold):
                 (an int, or an index array broadcasting against ``values[..., 0]``).
         """
         f = self.decay(t, tau)[senders][..., None]
-        phi_t = self.transition(tau).T
-        pull = np.asarray(pull, dtype=float)
-        return (pull + (np.asarray(values, dtype=float) - pull) * f) @ phi_t, pull @ phi_t
+        return self._carried(np.asarray(values, dtype=float), np.asarray(pull, dtype=float),
+                             f, tau)
 
     def propagate_pair_inplace(self, values: np.ndarray, pull: np.ndarray, t: float,
-                               tau: float) -> None:
+                               tau: float, decay: np.ndarray | None = None) -> None:
         """Advance ``values`` and ``pull`` (..., N, n1), the last agent axis being the sender,
-        from ``t`` to ``t + tau`` [s] in place."""
-        f = self.decay(t, tau)[:, None]
+        from ``t`` to ``t + tau`` [s] in place; ``decay`` is :meth:`decay` ``(t, tau)`` when the
+        caller has it already (one evaluation of the gains for several arrays)."""
+        f = (self.decay(t, tau) if decay is None else decay)[:, None]
+        values[...], pull[...] = self._carried(values, pull, f, tau)
+
+    def _carried(self, values, pull, f, tau):
+        """The closed form: ``(expm(A tau) [r + f (h - r)], expm(A tau) r)`` (new arrays)."""
         phi_t = self.transition(tau).T
-        values -= pull
-        values *= f
-        values += pull
-        values[...] = values @ phi_t
-        pull[...] = pull @ phi_t
+        return (pull + (values - pull) * f) @ phi_t, pull @ phi_t
 
 
 def make_hold(name: str, A: np.ndarray | None = None):

@@ -166,9 +166,10 @@ class Network:
         arrived by the new time, each propagated from its send time."""
         hold = self.hold
         if self._pull is not None:
-            hold.propagate_pair_inplace(self._held, self._pull, self.t, dt)
+            decay = hold.decay(self.t, dt)  # once for the senders' values and the views
+            hold.propagate_pair_inplace(self._held, self._pull, self.t, dt, decay)
             if self._views is not None:
-                hold.propagate_pair_inplace(self._views, self._views_pull, self.t, dt)
+                hold.propagate_pair_inplace(self._views, self._views_pull, self.t, dt, decay)
         elif hold.moves:
             hold.propagate_inplace(self._held, dt)
             if self._views is not None:

@@ -164,14 +164,14 @@ def _holds(value, where: str, plant: str = "robots") -> list[str]:
     plant's continuous-time simulator has :data:`controllers.hold.CONTINUOUS_HOLDS`)."""
     from controllers import hold
 
-    HOLD_NAMES = hold.CONTINUOUS_HOLDS if plant == "linear" else hold.HOLD_NAMES
+    valid = hold.CONTINUOUS_HOLDS if plant == "linear" else hold.HOLD_NAMES
     items = value if isinstance(value, list) else [value]
     if not items:
-        raise ConfigError(f"{where} is empty; give at least one of {', '.join(HOLD_NAMES)}")
+        raise ConfigError(f"{where} is empty; give at least one of {', '.join(valid)}")
     for k, v in enumerate(items):
-        if not isinstance(v, str) or v not in HOLD_NAMES:
+        if not isinstance(v, str) or v not in valid:
             raise ConfigError(f"{where}[{k}] = {v!r} is not a hold; valid holds: "
-                              f"{', '.join(HOLD_NAMES)}")
+                              f"{', '.join(valid)}")
     if len(set(items)) != len(items):
         raise ConfigError(f"{where} repeats a value: {value!r}")
     return list(items)
