@@ -54,8 +54,8 @@ def test_the_pair_is_the_integral_of_the_predicted_closed_loop(A, gain):
     h, r = rng.normal(size=(g.n, 2)), rng.normal(size=(g.n, 2))
     t, tau = 0.7, 1.3
     got_h, got_r = h.copy(), r.copy()
-    for _ in range(65):  # 65 control steps of 0.02 s
-        hold.propagate_pair_inplace(got_h, got_r, t + _ * 0.02, 0.02)
+    for k in range(65):  # 65 control steps of 0.02 s
+        hold.propagate_pair_inplace(got_h, got_r, t + k * 0.02, 0.02)
     for i in range(g.n):
         def f(s, y, i=i):
             hh, rr = y[:2], y[2:]
