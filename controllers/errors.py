@@ -2,6 +2,21 @@
 
 Every error names the bad value and, where there is one, the valid choices, so a user who
 mistyped a scenario sees what to fix without reading a traceback from deep inside numpy.
+
+The kinds of refusal are types, so that callers (and tests) can tell them apart without
+reading the message:
+
+- :class:`ConfigError` -- the base of every refusal of input (a ``ValueError``);
+- :class:`UnknownKey` -- a key that the table does not have (``valid`` lists the ones it has);
+- :class:`MissingKey` -- a key the table needs and does not give;
+- :class:`BadValue` -- a value of the wrong type, out of range, or not finite;
+- :class:`BadShape` -- an array or list of the wrong shape or length (a :class:`BadValue`);
+- :class:`UnknownName` -- a name (scenario, trigger, hold, camera, graph, sweep, section...)
+  that is not one of the valid names;
+- :class:`BadGraph` -- a graph that cannot be used (not connected, nobody pinned, ...);
+- :class:`BadOutput` -- an output folder that cannot be made or written.
+
+Beside them, the failures of a run: :class:`SimulationDiverged`.
 """
 
 from __future__ import annotations
@@ -9,6 +24,49 @@ from __future__ import annotations
 
 class ConfigError(ValueError):
     """A scenario, matrix, graph or parameter that cannot be used as given."""
+
+
+class UnknownKey(ConfigError):
+    """A key that the table does not have.
+
+    Attributes:
+        key: the unknown key; where: the table (e.g. ``"team"``); valid: the valid keys.
+    """
+
+    def __init__(self, message: str, key=None, where: str | None = None, valid=()):
+        super().__init__(message)
+        self.key = key
+        self.where = where
+        self.valid = tuple(valid)
+
+
+class MissingKey(ConfigError):
+    """A key that the table needs and does not give."""
+
+
+class BadValue(ConfigError):
+    """A value of the wrong type, out of its range, or not finite."""
+
+
+class BadShape(BadValue):
+    """An array or list of the wrong shape or length."""
+
+
+class UnknownName(ConfigError):
+    """A name that is not one of the valid names (``valid`` lists them)."""
+
+    def __init__(self, message: str, name=None, valid=()):
+        super().__init__(message)
+        self.name = name
+        self.valid = tuple(valid)
+
+
+class BadGraph(ConfigError):
+    """A communication graph that cannot be used (not connected, nobody pinned, ...)."""
+
+
+class BadOutput(ConfigError):
+    """An output folder that cannot be made or written."""
 
 
 class SimulationDiverged(RuntimeError):
