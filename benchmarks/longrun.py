@@ -4,7 +4,7 @@ Run: ``detc bench longrun`` (the defaults: a 600 s run, then a 10-minute view), 
 ``python -m benchmarks.longrun [--run-seconds 600] [--view-seconds 600] [--robots 4]``.
 
 1. *Run*: what ``detc run --seconds 600 --no-video`` does per control step (the same
-   :func:`robots.run.build`, :func:`robots.session.step_once` and :class:`robots.run.Log`),
+   :func:`robots.run.build`, :func:`robots.step.step_once` and :class:`robots.run.Log`),
    in this process, with the resident set size (``VmRSS``) and the step rate sampled every
    60 s of simulated time. The log grows by design (one row per control step, including the
    full MuJoCo state, as ``log.npz`` needs it): its size is printed beside the memory, so
@@ -45,8 +45,8 @@ def bench_run(seconds: float = 600.0, robots: int | None = None, every: float = 
     """Step a transport run for ``seconds`` simulated seconds; one sample per ``every`` s."""
     import scenarios
     from robots.run import Log, build
-    from robots.scenario import parse
-    from robots.session import step_once
+    from robots.step import step_once
+    from scenarios.robots import parse
 
     sc = parse(scenarios.load("transport"), robots=robots, seconds=seconds)
     plant, loop = build(sc)

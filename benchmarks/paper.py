@@ -12,7 +12,7 @@ import numpy as np
 
 from controllers.events import simulate
 from controllers.reference import simulate_reference
-from scenarios.linear import load_linear
+from scenarios.linear import load_linear_scenario
 
 
 def compare(fast, ref) -> dict:
@@ -35,7 +35,7 @@ def compare(fast, ref) -> dict:
 
 def bench_paper(t_end: float = 10.0, h: float = 1e-4, mechanisms=("dynamic", "static"),
                 scenario: str = "paper", log=print) -> dict:
-    sc = load_linear(scenario)
+    sc = load_linear_scenario(scenario)
     loop = sc.closed_loop()
     r = sc.run
     results = {}

@@ -23,7 +23,7 @@ import time
 import mujoco
 
 from robots.run import build
-from robots.scenario import load_transport
+from scenarios.robots import load_robot_scenario
 
 
 def closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10,
@@ -73,9 +73,9 @@ def decor_frame_rate(resolution: str, frames: int = 60) -> tuple[float, float]:
     overlay, H.264 encoding) for the default team at ``resolution`` ("WxH"), in wall time
     and in this process's CPU time (with the GL threads; the encoder's process not counted)."""
     from robots.run_video import TransportVideo
-    from robots.session import step_once
+    from robots.step import step_once
 
-    sc = load_transport("transport", resolution=resolution)
+    sc = load_robot_scenario("transport", resolution=resolution)
     plant, loop = build(sc)
     with tempfile.TemporaryDirectory() as tmp:
         video = TransportVideo(tmp, sc, plant, loop.network, sc.mechanism)
@@ -98,7 +98,7 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
     log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} "
         f"{'loop x real time':>17} {'ratio, CPU time':>16}")
     for n in sizes:
-        sc = load_transport("transport", robots=n, seconds=seconds)
+        sc = load_robot_scenario("transport", robots=n, seconds=seconds)
         closed, bare = closed_then_replayed(sc)
         cpu_closed, cpu_bare = closed_then_replayed(sc, clock=time.thread_time)
         rt = closed * sc.plant_config.scene.sim_dt
@@ -111,7 +111,7 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
     from robots.video import OffscreenRenderer
 
     for n in (4, 8):
-        sc = load_transport("transport", robots=n)
+        sc = load_robot_scenario("transport", robots=n)
         plant, loop = build(sc)
         with OffscreenRenderer(plant.model, 640, 480) as r:
             r.render(plant.data)

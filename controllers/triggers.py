@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, UnknownName
 
 TRIGGER_NAMES = ("dynamic", "static", "relative", "periodic", "continuous")
 
@@ -388,7 +388,8 @@ class ContinuousTrigger(Trigger):
         return np.full(np.shape(eps_sq), -1.0)
 
 
-_CLASSES = {
+#: The rule classes by name (their fields are the parameters and their defaults).
+TRIGGER_CLASSES = {
     "dynamic": DynamicTrigger,
     "static": StaticTrigger,
     "relative": RelativeTrigger,
@@ -406,15 +407,16 @@ _PARAMS = {
 
 def _no_dwell(name: str) -> ConfigError:
     """The error for a dwell given to a rule that takes none, naming those that do."""
-    takers = ", ".join(k for k, cls in _CLASSES.items() if cls.takes_dwell)
+    takers = ", ".join(k for k, cls in TRIGGER_CLASSES.items() if cls.takes_dwell)
     return ConfigError(f"trigger {name!r} takes no dwell (it is a clock or always "
                        f"broadcasts); dwell applies to: {takers}")
 
 
 def make_trigger(name: str, n: int, **params) -> Trigger:
     """Build a trigger by name, rejecting unknown names and parameters with a clear message."""
-    if name not in _CLASSES:
-        raise ConfigError(f"unknown trigger {name!r}; valid triggers: {', '.join(TRIGGER_NAMES)}")
+    if name not in TRIGGER_CLASSES:
+        raise UnknownName(f"unknown trigger {name!r}; valid triggers: "
+                          f"{', '.join(TRIGGER_NAMES)}", name=name, valid=TRIGGER_NAMES)
     extra = set(params) - set(_PARAMS[name])
     if "dwell" in extra:
         raise _no_dwell(name)
@@ -425,7 +427,7 @@ def make_trigger(name: str, n: int, **params) -> Trigger:
         )
     for key, value in params.items():
         _check_number(name, key, value)
-    return _CLASSES[name](n=n, **params)
+    return TRIGGER_CLASSES[name](n=n, **params)
 
 
 #: parameters that may also be given one per agent
@@ -451,5 +453,6 @@ def _check_number(trigger: str, key: str, value) -> None:
 def trigger_params(name: str) -> tuple[str, ...]:
     """Parameter names accepted by trigger ``name``."""
     if name not in _PARAMS:
-        raise ConfigError(f"unknown trigger {name!r}; valid triggers: {', '.join(TRIGGER_NAMES)}")
+        raise UnknownName(f"unknown trigger {name!r}; valid triggers: "
+                          f"{', '.join(TRIGGER_NAMES)}", name=name, valid=TRIGGER_NAMES)
     return _PARAMS[name]

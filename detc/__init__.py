@@ -1,0 +1,16 @@
+"""detc: dynamic event-triggered consensus with adaptive disturbance observers.
+
+The command line is ``detc`` (:mod:`detc.cli`, also ``python -m detc``); the same jobs as
+functions (:mod:`detc.api`, ``docs/api.md``)::
+
+    import detc
+    sc = detc.load("transport", seconds=6.0)       # validated: errors name the key
+    run = detc.run(sc, seed=1)                     # in memory; out=DIR writes the files
+    run.summary()["team"]["transmissions_total"]
+
+Importing this package is cheap: numpy, MuJoCo and viser load only when a function needs them.
+"""
+
+from .api import load, paper, run, sweep
+
+__all__ = ["load", "paper", "run", "sweep"]

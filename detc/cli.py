@@ -39,7 +39,7 @@ def _cmd_check(args) -> int:
         from experiments.paper import condition_report
         from scenarios.linear import parse
     else:
-        from robots.scenario import condition_report, parse
+        from scenarios.robots import condition_report, parse
     sc = parse(data)
     checks = condition_report(sc)
     print(f"conditions of the paper for scenario {data.get('name')!r}:")

@@ -56,14 +56,14 @@ def add_network_options(q) -> None:
 
 
 def _cmd_run(args) -> int:
-    from robots.run import RunStopped, run_transport
-    from robots.scenario import load_transport
+    from robots.run import RunStopped, run_robots
+    from scenarios.robots import load_robot_scenario
 
-    sc = load_transport(args.scenario, **_overrides(args))
+    sc = load_robot_scenario(args.scenario, **_overrides(args))
     try:
-        r = run_transport(sc, args.out, video=not args.no_video, progress=not args.quiet)
+        r = run_robots(sc, args.out, video=not args.no_video, progress=not args.quiet)
     except RunStopped:
-        return 4  # run_transport has said what happened and where the partial results are
+        return 4  # run_robots has said what happened and where the partial results are
     team, pay = r.team, r.payload
     print(f"{sc.name}: {sc.n} robots, trigger {r.trigger}, compensation "
           f"{'on' if r.compensation else 'off'}, {r.seconds_simulated:.1f} s simulated in "
@@ -83,9 +83,9 @@ def _cmd_run(args) -> int:
 
 def _cmd_model(args) -> int:
     from models import to_xml
-    from robots.scenario import load_transport
+    from scenarios.robots import load_robot_scenario
 
-    sc = load_transport(args.scenario, **_overrides(args))
+    sc = load_robot_scenario(args.scenario, **_overrides(args))
     xml = to_xml(sc.plant_config.scene)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(xml)

@@ -34,7 +34,7 @@ hold, the one with the fewest messages whose RMS consensus error is at most ``to
 The RMS consensus error is the run summary's team value: over robots and the whole run of
 ``|x_i - x_0|`` [m]. A seed whose dynamic or uncompensated run stopped early (a dropped
 payload, a tipped robot) gets no verdicts: its errors cover a shorter run; a stopped clock
-never matches. Every run is a plain ``run_transport`` (no video, no figures); runs go to
+never matches. Every run is a plain ``run_robots`` (no video, no figures); runs go to
 ``workers`` processes (the executor of :mod:`experiments.sweep.executors`: its spawn pool,
 Ctrl-C / SIGTERM and orphan policy; ``workers <= 1`` runs inline). The rows are written to
 ``OUT/claims.csv`` as they finish and the tables to ``OUT/claims.md``; Ctrl-C or SIGTERM
@@ -89,8 +89,8 @@ def _variants(hold: str, periods, zoh_periods) -> list[dict]:
 
 
 def _run(task: dict) -> dict:
-    from robots.run import RunStopped, run_transport
-    from robots.scenario import parse
+    from robots.run import RunStopped, run_robots
+    from scenarios.robots import parse
 
     data = copy.deepcopy(task["data"])
     if task["period"] is not None:
@@ -99,8 +99,8 @@ def _run(task: dict) -> dict:
                compensate=task["compensation"], hold=task["hold"])
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            result = run_transport(sc, tmp, trigger=task["trigger"], video=False,
-                                   progress=False, figures=False, log=lambda *a: None)
+            result = run_robots(sc, tmp, trigger=task["trigger"], video=False,
+                                   progress=False, figures=False)
         except RunStopped as exc:
             result = exc.result
     return claims_row(task, result)
@@ -294,8 +294,8 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     :func:`summarize`.
     """
     from controllers.hold import HOLD_NAMES
-    from robots.scenario import parse
     from scenarios import load
+    from scenarios.robots import parse
 
     if hold is not None and hold not in HOLD_NAMES:
         raise ConfigError(f"hold {hold!r} is unknown; valid holds: {', '.join(HOLD_NAMES)}")

@@ -42,7 +42,7 @@ from controllers.events import simulate
 from controllers.hold import HOLD_NAMES
 from controllers.interrupt import as_interrupted, stopped_text
 from scenarios import json_safe
-from scenarios.linear import LinearScenario, load_linear
+from scenarios.linear import LinearScenario, load_linear_scenario
 
 from .metrics import deviation, summarize
 from .sweep.executors import make_executor, supervised
@@ -54,7 +54,7 @@ MATCH_RTOL = 0.03
 
 def _run(args) -> Trajectory:
     source, seed, mechanism, params, hold = args
-    sc = load_linear(source)
+    sc = load_linear_scenario(source)
     r = sc.run
     return simulate(sc.closed_loop(seed, hold=hold), sc.trigger(mechanism, **params), r.t_end,
                     dt_out=r.dt_out, method=r.method, rtol=r.rtol, atol=r.atol)
@@ -156,7 +156,7 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
     wall = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    sc = load_linear(scenario)
+    sc = load_linear_scenario(scenario)
     source = sc.raw["_source"]
     seed = sc.run.seed if seed is None else int(seed)
     hold = sc.closed_loop(seed, hold=hold).hold  # checks the name before anything runs

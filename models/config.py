@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.errors import BadValue
+
 from .terrain import TerrainConfig, _pair
 
 MODELS_DIR = Path(__file__).resolve().parent
@@ -166,7 +168,7 @@ def default_slots(n: int, spacing: float | None = None) -> np.ndarray:
         (n, 2) offsets [m] in the world (task) frame.
     """
     if not (isinstance(n, (int, np.integer)) and n >= 1):
-        raise ValueError(f"n (number of robots) must be an int >= 1, got {n!r}")
+        raise BadValue(f"n (number of robots) must be an int >= 1, got {n!r}")
     if spacing is None:
         spacing = 2 * robot_geometry().footprint_radius + SLOT_CLEARANCE
     if n == 1:
@@ -209,9 +211,9 @@ def _finite(name, value, ok, valid: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a number {valid}, got {value!r}") from exc
+        raise BadValue(f"{name} must be a number {valid}, got {value!r}") from exc
     if not (math.isfinite(v) and ok(v)):
-        raise ValueError(f"{name} must be {valid}, got {value!r}")
+        raise BadValue(f"{name} must be {valid}, got {value!r}")
     return v
 
 
@@ -250,9 +252,9 @@ class SceneConfig:
 
     def __post_init__(self):
         if not (isinstance(self.n_robots, (int, np.integer)) and self.n_robots >= 1):
-            raise ValueError(f"n_robots must be an int >= 1, got {self.n_robots!r}")
+            raise BadValue(f"n_robots must be an int >= 1, got {self.n_robots!r}")
         if not isinstance(self.terrain, TerrainConfig):
-            raise ValueError(f"terrain must be a TerrainConfig, got {type(self.terrain)}")
+            raise BadValue(f"terrain must be a TerrainConfig, got {type(self.terrain)}")
         object.__setattr__(self, "start", _pair(self.start, "start"))
         object.__setattr__(self, "goal", _pair(self.goal, "goal"))
         _finite("sim_dt", self.sim_dt, lambda v: 0 < v <= 0.01, "in (0, 0.01] s")
@@ -261,11 +263,11 @@ class SceneConfig:
         for name in ("render_width", "render_height"):
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and 64 <= v <= 8192):
-                raise ValueError(f"{name} must be an int in [64, 8192] px, got {v!r}")
+                raise BadValue(f"{name} must be an int in [64, 8192] px, got {v!r}")
         if self.slots is not None:
             arr = np.asarray(self.slots, dtype=float)
             if arr.shape != (self.n_robots, 2) or not np.all(np.isfinite(arr)):
-                raise ValueError(
+                raise BadValue(
                     f"slots must be finite with shape (n_robots, 2) = ({self.n_robots}, 2), "
                     f"got shape {arr.shape}"
                 )
@@ -273,7 +275,7 @@ class SceneConfig:
         if self.payload_size is not None:
             ps = np.asarray(self.payload_size, dtype=float).reshape(-1)
             if ps.shape != (3,) or not np.all(np.isfinite(ps)) or np.any(ps <= 0):
-                raise ValueError(
+                raise BadValue(
                     f"payload_size must be three sizes (sx, sy, sz) > 0 m, "
                     f"got {self.payload_size!r}"
                 )
@@ -333,7 +335,7 @@ class SceneConfig:
             return
         what = "payload_size" if self.payload_size is not None else (
             f"{self.n_robots} robots in the default slots need a payload of")
-        raise ValueError(
+        raise BadValue(
             f"{what} {sx:.2f} x {sy:.2f} m, larger than the largest payload the scene builds "
             f"({MAX_PAYLOAD_SIDE:g} m a side); at most {max_default_team()} robots fit under it "
             "in the default slots"
@@ -348,7 +350,7 @@ class SceneConfig:
             dist = np.linalg.norm(diff, axis=2) + np.eye(len(c)) * 1e9
             i, j = np.unravel_index(np.argmin(dist), dist.shape)
             if dist[i, j] < min_sep - 1e-9:
-                raise ValueError(
+                raise BadValue(
                     f"slots {min(i, j)} and {max(i, j)} overlap: they are {dist[i, j]:.3f} m "
                     f"apart, robots need >= {min_sep:.3f} m (2 x footprint radius "
                     f"{geo.footprint_radius:.3f} m)"
@@ -358,7 +360,7 @@ class SceneConfig:
         bad = np.flatnonzero(np.any(np.abs(c) > lim + 1e-9, axis=1))
         if len(bad):
             k = bad[0]
-            raise ValueError(
+            raise BadValue(
                 f"slot {k} at ({c[k, 0]:.3f}, {c[k, 1]:.3f}) m does not fit under the "
                 f"{sx:.2f} x {sy:.2f} m payload: each deck (radius {geo.deck_radius:.3f} m) "
                 f"must lie under it, so |x| <= {lim[0]:.3f} and |y| <= {lim[1]:.3f} m"
@@ -369,7 +371,7 @@ class SceneConfig:
         reach = 0.5 * math.hypot(*self.payload_dims[:2])
         for name, (x, y) in (("start", self.start), ("goal", self.goal)):
             if abs(x) + reach > hx or abs(y) + reach > hy:
-                raise ValueError(
+                raise BadValue(
                     f"{name} ({x:.2f}, {y:.2f}) m puts the payload (half diagonal "
                     f"{reach:.2f} m) off the terrain [-{hx:.2f}, {hx:.2f}] x "
                     f"[-{hy:.2f}, {hy:.2f}] m"

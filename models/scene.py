@@ -18,7 +18,7 @@ wheel-ground contact and the casters stay frictionless.
 Physics options: ``sim_dt`` from the config, explicit Euler (MuJoCo's ``implicitfast``
 makes the wheel velocity servos creep against the contact solver: a rolling wheel's rim
 then runs ~2 % slow of its centre while accelerating; Euler shows only the physical creep,
-and robot.xml's motor armature keeps the servo stable, see robots.plant.MAX_SERVO_STEP),
+and robot.xml's motor armature keeps the servo stable, see models.plant_config.MAX_SERVO_STEP),
 elliptic friction cones (isotropic sliding on ice), Newton solver tolerance
 ``SOLVER_TOLERANCE``, no island discovery (``DISABLE_ISLANDS``). The payload's body comes
 first so its dofs precede the robots': that keeps the constraint solve sparse when every deck

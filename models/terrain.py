@@ -35,11 +35,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.errors import BadValue
+
 #: Default sliding friction coefficients of the named patch kinds.
-PATCH_FRICTION = {"mud": 0.3, "ice": 0.08}
+PATCH_FRICTION = {"mud": 0.3, "slush": 0.2, "ice": 0.08}
 #: Default render colours (RGBA) of the named patch kinds; others are drawn grey-violet.
 PATCH_RGBA = {
     "mud": (0.30, 0.19, 0.10, 1.0),
+    "slush": (0.86, 0.92, 0.97, 1.0),
     "ice": (0.86, 0.92, 0.97, 1.0),
 }
 _OTHER_RGBA = (0.55, 0.5, 0.65, 1.0)
@@ -49,9 +52,9 @@ def _pair(value, name: str) -> tuple[float, float]:
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be two numbers (x, y), got {value!r}") from exc
+        raise BadValue(f"{name} must be two numbers (x, y), got {value!r}") from exc
     if arr.shape != (2,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be two finite numbers (x, y), got {value!r}")
+        raise BadValue(f"{name} must be two finite numbers (x, y), got {value!r}")
     return float(arr[0]), float(arr[1])
 
 
@@ -62,8 +65,8 @@ class Patch:
     Give exactly one of ``radius`` (circle) or ``half_size`` (axis-aligned rectangle).
 
     Attributes:
-        kind: label; "mud" and "ice" have default friction and colour, other labels need
-            an explicit ``friction``.
+        kind: label; "mud", "slush" and "ice" have a default friction and colour
+            (:data:`PATCH_FRICTION`, :data:`PATCH_RGBA`), other labels need ``friction``.
         center: (x, y) centre in the world frame [m].
         radius: circle radius [m].
         half_size: rectangle half extents (hx, hy) [m].
@@ -81,35 +84,35 @@ class Patch:
     def __post_init__(self):
         object.__setattr__(self, "center", _pair(self.center, "Patch.center"))
         if (self.radius is None) == (self.half_size is None):
-            raise ValueError(
+            raise BadValue(
                 f"Patch {self.kind!r} at {self.center}: give exactly one of radius (circle) "
                 f"or half_size (rectangle), got radius={self.radius!r}, "
                 f"half_size={self.half_size!r}"
             )
         if self.radius is not None:
             if not (math.isfinite(self.radius) and self.radius > 0):
-                raise ValueError(f"Patch {self.kind!r}: radius must be > 0 m, got {self.radius!r}")
+                raise BadValue(f"Patch {self.kind!r}: radius must be > 0 m, got {self.radius!r}")
         else:
             hs = _pair(self.half_size, "Patch.half_size")
             if min(hs) <= 0:
-                raise ValueError(f"Patch {self.kind!r}: half_size must be > 0 m, got {hs}")
+                raise BadValue(f"Patch {self.kind!r}: half_size must be > 0 m, got {hs}")
             object.__setattr__(self, "half_size", hs)
         if self.friction is None:
             if self.kind not in PATCH_FRICTION:
-                raise ValueError(
+                raise BadValue(
                     f"Patch kind {self.kind!r} has no default friction; give friction= or "
                     f"use one of {sorted(PATCH_FRICTION)}"
                 )
             object.__setattr__(self, "friction", PATCH_FRICTION[self.kind])
         if not (math.isfinite(self.friction) and self.friction >= 0):
-            raise ValueError(
+            raise BadValue(
                 f"Patch {self.kind!r}: friction must be >= 0 (a coefficient, e.g. ice 0.08, "
                 f"mud 0.3), got {self.friction!r}"
             )
         if self.rgba is None:
             object.__setattr__(self, "rgba", PATCH_RGBA.get(self.kind, _OTHER_RGBA))
         elif len(self.rgba) != 4:
-            raise ValueError(f"Patch {self.kind!r}: rgba must have 4 entries, got {self.rgba}")
+            raise BadValue(f"Patch {self.kind!r}: rgba must have 4 entries, got {self.rgba}")
 
     @classmethod
     def ice(cls, center, radius=None, half_size=None, friction=None) -> Patch:
@@ -165,7 +168,7 @@ class TerrainConfig:
         if self.half_size is not None:
             hs = _pair(self.half_size, "TerrainConfig.half_size")
             if min(hs) <= 0:
-                raise ValueError(f"TerrainConfig.half_size must be > 0 m, got {hs}")
+                raise BadValue(f"TerrainConfig.half_size must be > 0 m, got {hs}")
             object.__setattr__(self, "half_size", hs)
         checks = [
             ("resolution", self.resolution, lambda v: v > 0, "> 0 m"),
@@ -175,13 +178,13 @@ class TerrainConfig:
         ]
         for name, value, ok, rng in checks:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and ok(value)):
-                raise ValueError(f"TerrainConfig.{name} must be {rng}, got {value!r}")
+                raise BadValue(f"TerrainConfig.{name} must be {rng}, got {value!r}")
         if not (isinstance(self.n_modes, int) and self.n_modes >= 1):
-            raise ValueError(f"TerrainConfig.n_modes must be an int >= 1, got {self.n_modes!r}")
+            raise BadValue(f"TerrainConfig.n_modes must be an int >= 1, got {self.n_modes!r}")
         patches = tuple(self.patches)
         for p in patches:
             if not isinstance(p, Patch):
-                raise ValueError(f"TerrainConfig.patches must hold Patch objects, got {p!r}")
+                raise BadValue(f"TerrainConfig.patches must hold Patch objects, got {p!r}")
         object.__setattr__(self, "patches", patches)
 
 
@@ -202,7 +205,7 @@ class Terrain:
         self.config = config
         hs = config.half_size if half_size is None else _pair(half_size, "half_size")
         if hs is None:
-            raise ValueError("Terrain needs half_size: set TerrainConfig.half_size or pass it")
+            raise BadValue("Terrain needs half_size: set TerrainConfig.half_size or pass it")
         self.half_size = hs
         self.seed = int(seed)
         hx, hy = hs

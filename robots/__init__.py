@@ -9,10 +9,11 @@ Public API::
 robots.video is not imported here: it picks the OpenGL backend, which only rendering needs.
 """
 
-from .disturbances import PushConfig, force_at
+from models.plant_config import DriveConfig, PlantConfig, PushConfig, SensorNoise, steps_per
+
+from .disturbances import force_at
 from .drive import DriveParams, wheel_speeds
-from .plant import DriveConfig, PlantConfig, RobotPlant, steps_per
-from .sensors import SensorNoise
+from .plant import RobotPlant
 
 __all__ = [
     "DriveConfig",

@@ -19,6 +19,8 @@ import math
 
 import numpy as np
 
+from controllers.errors import BadValue
+
 BACKGROUND = np.array([18, 20, 26], np.uint8)
 GRID = np.array([52, 56, 66], np.uint8)
 TEXT = np.array([215, 220, 228], np.uint8)
@@ -51,9 +53,9 @@ class ChartStrip:
         self.n = len(self.rgb)
         self.width, self.height = int(width), int(height)
         if self.height < 20 or self.width < 20:
-            raise ValueError(f"chart strip must be at least 20x20 px, got {width}x{height}")
+            raise BadValue(f"chart strip must be at least 20x20 px, got {width}x{height}")
         if not window > 0:
-            raise ValueError(f"window must be > 0 s, got {window!r}")
+            raise BadValue(f"window must be > 0 s, got {window!r}")
         self.window = float(window)
         self._t: list[float] = []
         self._e: list[np.ndarray] = []

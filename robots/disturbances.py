@@ -18,57 +18,11 @@ Slip
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-
-def _per_robot(value, n: int, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be a finite scalar or have shape ({n},), got {value!r}")
-    return arr
-
-
-@dataclass(frozen=True)
-class PushConfig:
-    """Sinusoidal pushes. Each field is a scalar (same for all robots) or a length-N sequence.
-
-    Attributes:
-        amplitude: a_i [N], >= 0 (0 disables the pushes).
-        frequency: w_i [rad/s], >= 0.
-        phase: phi_i [rad]; None or "spread" -> 2 pi i / N (robots pushed out of step).
-        direction: psi_i, direction of the force in the world x-y plane [rad];
-            None -> pi/2 (sideways to a team driving along x).
-    """
-
-    amplitude: float | tuple[float, ...] = 0.0
-    frequency: float | tuple[float, ...] = 1.0
-    phase: float | tuple[float, ...] | str | None = None
-    direction: float | tuple[float, ...] | None = None
-
-    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(amplitude, frequency, phase, direction), each (n,), validated."""
-        a = _per_robot(self.amplitude, n, "PushConfig.amplitude")
-        w = _per_robot(self.frequency, n, "PushConfig.frequency")
-        if np.any(a < 0):
-            raise ValueError(f"PushConfig.amplitude must be >= 0 N, got {self.amplitude!r}")
-        if np.any(w < 0):
-            raise ValueError(f"PushConfig.frequency must be >= 0 rad/s, got {self.frequency!r}")
-        spread = self.phase is None or (isinstance(self.phase, str) and self.phase == "spread")
-        if isinstance(self.phase, str) and not spread:
-            raise ValueError(f"PushConfig.phase must be numbers [rad] or \"spread\" "
-                             f"(2 pi i / N), got {self.phase!r}")
-        phi = 2 * np.pi * np.arange(n) / n if spread else self.phase
-        psi = np.pi / 2 if self.direction is None else self.direction
-        return (
-            a,
-            w,
-            _per_robot(phi, n, "PushConfig.phase"),
-            _per_robot(psi, n, "PushConfig.direction"),
-        )
+from controllers.errors import BadValue
+from models.plant_config import PushConfig
 
 
 def force_at(t: float, amplitude, frequency, phase, direction) -> np.ndarray:
@@ -127,7 +81,7 @@ class Disturbances:
         """
         for name, v in (("amplitude", amplitude), ("frequency", frequency)):
             if v is not None and not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"push {name} must be a finite number >= 0, got {v!r}")
+                raise BadValue(f"push {name} must be a finite number >= 0, got {v!r}")
         if frequency is not None:
             w_new = float(frequency)
             self.phase[:] = self.phase + (self.frequency - w_new) * t

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.errors import BadValue
+
 
 @dataclass(frozen=True)
 class DriveParams:
@@ -48,7 +50,7 @@ class DriveParams:
         for name in ("l", "wheel_radius", "half_track", "max_wheel_speed"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"DriveParams.{name} must be > 0, got {v!r}")
+                raise BadValue(f"DriveParams.{name} must be > 0, got {v!r}")
 
 
 def heading_vectors(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -30,19 +30,19 @@ Loop (vectorised over robots; only ``advance`` calls into MuJoCo)::
 from __future__ import annotations
 
 import copy
-import math
-from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from models import SceneConfig, build_model, make_terrain, robot_geometry, robot_prefix
+from controllers.errors import BadShape, BadValue
+from models import build_model, make_terrain, robot_geometry, robot_prefix
+from models.paper_form import paper_matrices
+from models.plant_config import DriveConfig, PlantConfig, steps_per
 from models.scene import PAYLOAD_PREFIX
 
-from .disturbances import Disturbances, PushConfig
+from .disturbances import Disturbances
 from .drive import DriveParams, wheel_speeds_fast
-from .paper_form import paper_matrices
-from .sensors import SensorNoise, Sensors
+from .sensors import Sensors
 
 #: RGBA of a deck whose robot broadcast this step (see RobotPlant.set_flash).
 FLASH_RGBA = np.array([1.0, 0.85, 0.1, 1.0])
@@ -50,8 +50,6 @@ FLASH_RGBA = np.array([1.0, 0.85, 0.1, 1.0])
 FLASH_SECONDS = 0.15
 #: A robot counts as tipped over when its chassis up axis has world z below this.
 TIPPED_UP_Z = 0.3
-#: Largest kv * sim_dt / wheel inertia accepted (explicit Euler is stable below 2).
-MAX_SERVO_STEP = 1.5
 #: Denominator floor of the slip ratio [m/s].
 SLIP_EPS = 0.05
 
@@ -60,90 +58,6 @@ def payload_qpos_address(model) -> int:
     """Index in ``qpos`` of the payload's free joint: x, y, z [m], then the quaternion
     qw, qx, qy, qz, occupy ``qpos[a : a + 7]``."""
     return int(model.jnt_qposadr[model.joint(PAYLOAD_PREFIX + "root").id])
-
-
-def steps_per(dt: float, sim_dt: float, name: str = "dt") -> int:
-    """Number of physics steps in dt; ValueError unless dt is a positive multiple of sim_dt."""
-    k = dt / sim_dt
-    n = round(k)
-    if not (math.isfinite(k) and n >= 1 and abs(k - n) <= 1e-9 * max(1.0, k)):
-        lo = max(1, math.floor(k)) * sim_dt
-        raise ValueError(
-            f"{name}={dt!r} s must be a positive integer multiple of sim_dt={sim_dt} s "
-            f"(e.g. {lo:g} or {lo + sim_dt:g})"
-        )
-    return n
-
-
-@dataclass(frozen=True)
-class DriveConfig:
-    """Optional overrides of robot.xml's wheel servos (None keeps the MJCF value).
-
-    Attributes:
-        kv: velocity-servo gain [N m s/rad], > 0 (lower = softer drive, pushes show more).
-        max_wheel_speed: command limit [rad/s], > 0.
-        max_wheel_torque: torque limit [N m], > 0.
-    """
-
-    kv: float | None = None
-    max_wheel_speed: float | None = None
-    max_wheel_torque: float | None = None
-
-    def __post_init__(self):
-        for name in ("kv", "max_wheel_speed", "max_wheel_torque"):
-            v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v > 0):
-                raise ValueError(f"DriveConfig.{name} must be > 0 (or None), got {v!r}")
-
-
-@dataclass(frozen=True)
-class PlantConfig:
-    """Everything that defines a RobotPlant.
-
-    Attributes:
-        scene: the world (team size, terrain, patches, slots, start, goal, sim_dt...).
-        A: (2, 2) system matrix of the paper model (the leader's dynamics x0' = A x0), e.g.
-            -a I to drive to the goal; the robots command ``A x + u``.
-        ctrl_dt: control period [s], a positive integer multiple of ``scene.sim_dt``.
-        drive: wheel servo overrides.
-        push: sinusoidal pushes on the chassis.
-        noise: sensor noise.
-        seed: seed of the sensor noise.
-        settle_time: physics time run at construction with the wheels held, so the robots
-            and payload rest in contact at t = 0 [s], >= 0 (multiple of sim_dt).
-    """
-
-    scene: SceneConfig = field(default_factory=SceneConfig)
-    A: tuple[tuple[float, float], tuple[float, float]] = ((-0.2, 0.0), (0.0, -0.2))
-    ctrl_dt: float = 0.02
-    drive: DriveConfig = field(default_factory=DriveConfig)
-    push: PushConfig = field(default_factory=PushConfig)
-    noise: SensorNoise = field(default_factory=SensorNoise)
-    seed: int = 0
-    settle_time: float = 1.0
-
-    def __post_init__(self):
-        a = np.asarray(self.A, dtype=float)
-        if a.shape != (2, 2) or not np.all(np.isfinite(a)):
-            raise ValueError(f"A must be a finite 2 x 2 matrix, got {self.A!r}")
-        object.__setattr__(self, "A", tuple(map(tuple, a.tolist())))
-        steps_per(self.ctrl_dt, self.scene.sim_dt, "ctrl_dt")
-        if self.settle_time:
-            steps_per(self.settle_time, self.scene.sim_dt, "settle_time")
-        elif self.settle_time != 0:
-            raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time!r}")
-        self.push.arrays(self.scene.n_robots)  # validates shapes and signs
-        if self.drive.kv is not None:
-            # The scene integrates with explicit Euler (see models.scene); a free-spinning
-            # wheel's servo is stable for kv * sim_dt / I < 2; keep a margin.
-            geo = robot_geometry()
-            kv_max = MAX_SERVO_STEP * geo.wheel_inertia / self.scene.sim_dt
-            if self.drive.kv > kv_max:
-                raise ValueError(
-                    f"DriveConfig.kv={self.drive.kv} N m s/rad is too stiff for sim_dt="
-                    f"{self.scene.sim_dt} s (explicit Euler, wheel inertia "
-                    f"{geo.wheel_inertia:.4f} kg m^2): use kv <= {kv_max:.2f} or a smaller sim_dt"
-                )
 
 
 class RobotPlant:
@@ -304,10 +218,10 @@ class RobotPlant:
         """
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n_agents, 2):
-            raise ValueError(f"u must have shape ({self.n_agents}, 2), got {u.shape}")
+            raise BadShape(f"u must have shape ({self.n_agents}, 2), got {u.shape}")
         if not np.isfinite(u).all():
             bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
-            raise ValueError(f"u is not finite for robots {bad.tolist()}")
+            raise BadValue(f"u is not finite for robots {bad.tolist()}")
         _, p, _, th = self._measurement()
         ax = (p - self._offset) @ self._AT  # A x_meas
         self._v_cmd = ax + u

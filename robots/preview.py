@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
+from controllers.errors import BadValue
+
 #: Frames on a contact sheet, at equal steps from the first to the last frame.
 SHEET_FRAMES = 6
 
@@ -31,7 +33,7 @@ def contact_sheet(frames, columns: int = 3, scale: float = 0.5) -> np.ndarray:
     """
     frames = list(frames)
     if not frames:
-        raise ValueError("contact_sheet needs at least one frame")
+        raise BadValue("contact_sheet needs at least one frame")
     h0, w0 = frames[0][1].shape[:2]
     w, h = max(1, round(w0 * scale)), max(1, round(h0 * scale))
     rows = -(-len(frames) // columns)
@@ -62,7 +64,7 @@ def animation(video: Path | str, out: Path | str, fps: float = 8.0, width: int =
             im = Image.fromarray(frame)
             images.append(im.resize((width, round(im.height * width / im.width)), Image.LANCZOS))
     if not images:
-        raise ValueError(f"{video} has no frames")
+        raise BadValue(f"{video} has no frames")
     out = Path(out)
     duration = int(round(1000 * step / src_fps))
     kw = {"quality": 60, "method": 4} if out.suffix.lower() == ".webp" else {"optimize": True}

@@ -1,6 +1,6 @@
 """The transport job: robots + agents + network, run headless, with logs, figures and video.
 
-``run_transport`` builds the MuJoCo plant from a robot scenario, wraps the paper's agents
+``run_robots`` builds the MuJoCo plant from a robot scenario, wraps the paper's agents
 (observer, trigger, network, law) around it with :class:`controllers.loop.SampledLoop`, and
 steps it for ``seconds``. It writes, to the output folder:
 
@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,10 +43,10 @@ from controllers.interrupt import as_interrupted, deferred, stopped_text
 from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
 from scenarios import json_safe
+from scenarios.robots import RobotScenario
 
 from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics
-from .scenario import TransportScenario
-from .session import TransportRow, step_once
+from .step import StepRow, step_once
 
 DELIVERED_TOLERANCE_M = 0.3
 
@@ -70,7 +70,7 @@ class RunStopped(RuntimeError):
         self.result = result
 
 
-def build(sc: TransportScenario, trigger: str | None = None):
+def build(sc: RobotScenario, trigger: str | None = None):
     """The plant and the loop of a scenario (no run)."""
     from .plant import RobotPlant
 
@@ -98,11 +98,11 @@ class Log:
     CHUNK = 500
 
     def __init__(self):
-        self._rows: list[TransportRow] = []
+        self._rows: list[StepRow] = []
         self._chunks: list[dict[str, np.ndarray]] = []
 
-    def append(self, row: TransportRow) -> None:
-        """One control period (see :func:`robots.session.step_once`)."""
+    def append(self, row: StepRow) -> None:
+        """One control period (see :func:`robots.step.step_once`)."""
         self._rows.append(row)
         if len(self._rows) >= self.CHUNK:
             self._chunks.append(stack_records(self._rows))
@@ -128,7 +128,7 @@ class Log:
         return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def on_patch(sc: TransportScenario, wheel_friction: np.ndarray) -> np.ndarray:
+def on_patch(sc: RobotScenario, wheel_friction: np.ndarray) -> np.ndarray:
     """(..., N) True where a robot has a wheel on a patch; ``wheel_friction`` (..., N, 2).
     The same reading of the log as the shading of triggers.png
     (:func:`robots.disturbances.patch_under`)."""
@@ -157,7 +157,7 @@ def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]
     return per, (hits / total if total else None), float(patch.mean())
 
 
-def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stopped,
+def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
               wall: float, trigger_name: str) -> RunResult:
     """The run's result (see the module docstring); ``arr`` the stacked log (empty when the
     run never stepped), ``wall`` the run's wall time [s]."""
@@ -240,25 +240,83 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
     )
 
 
-def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = None,
-                  video: bool = True, progress: bool = True, figures: bool = True,
-                  log=print) -> RunResult:
-    """Run a robot scenario headless and write its outputs; returns the run's result
-    (``summary.json`` is its :meth:`~robots.result.RunResult.summary`).
+@dataclass
+class RobotRun:
+    """A finished (or stopped) robot run, in memory: what ``detc run`` writes, before writing.
 
-    ``figures=False`` skips the PNGs (sweeps run thousands of these and want only numbers).
+    Attributes:
+        scenario: the scenario that ran.
+        result: the typed result (summary.json is :meth:`RunResult.summary`).
+        log: the arrays of ``log.npz``: every :class:`robots.step.StepRow` field with a
+            leading time axis, ``event_times`` [s] and ``event_robot`` (every broadcast, the
+            t = 0 ones included), ``slots`` (N, 2) and ``goal`` (2,) [m].
+        instants: per robot, its broadcast instants [s] (the t = 0 one first).
+        interrupt: the Ctrl-C or SIGTERM that stopped it, if one did (re-raised by
+            :func:`run_robots` once the outputs are written).
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+
+    scenario: RobotScenario
+    result: RunResult
+    log: dict[str, np.ndarray]
+    instants: list[list[float]]
+    interrupt: BaseException | None = None
+
+    @property
+    def stopped(self) -> str | None:
+        """Why the run ended early (None: it ran its whole duration)."""
+        return self.result.stopped
+
+    def summary(self) -> dict:
+        """summary.json's content (JSON-ready: NaN as None)."""
+        return json_safe(self.result.summary())
+
+    def save(self, out: Path | str, figures: bool = True) -> Path:
+        """Write ``log.npz``, ``summary.json`` and (``figures``) the PNG figures into ``out``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(out / "log.npz", **self.log)
+        with open(out / "summary.json", "w") as fh:
+            json.dump(self.summary(), fh, indent=2, allow_nan=False)
+        if figures:
+            self.save_figures(out)
+        return out
+
+    def save_figures(self, out: Path | str) -> list[Path]:
+        """The run's figures (consensus error, disturbance, eta, triggers) as PNGs in ``out``
+        (none for a run that never stepped)."""
+        from .disturbances import push_peaks
+        from .figures import save_run_figures
+
+        arr = {k: v for k, v in self.log.items()
+               if k not in ("event_times", "event_robot", "slots", "goal")}
+        if not arr:
+            return []
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        sc = self.scenario
+        terrain = sc.plant_config.scene.terrain
+        return save_run_figures(arr, self.instants, out, terrain.patches, terrain.base_friction,
+                                push_peaks(sc.plant_config.push, sc.n, float(arr["t"][-1])))
+
+
+def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=None,
+                    progress: bool = False) -> RobotRun:
+    """Run a robot scenario headless, in memory; writes nothing unless ``video_dir`` is given
+    (then ``video.mp4`` and ``preview.png`` go there, see robots.run_video).
+
+    A run that diverges or stops (a robot on its back, the payload down) returns what it
+    computed, with ``stopped`` saying why; Ctrl-C and SIGTERM too, with ``interrupt`` set.
+    """
     trigger = sc.mechanism if trigger is None else trigger
     wall0 = time.perf_counter()
     plant, loop = build(sc, trigger)
     n_steps = int(round(sc.seconds / sc.ctrl_dt))
     writer = None
-    if video:
+    if video_dir is not None:
         from .run_video import TransportVideo
 
-        writer = TransportVideo(out, sc, plant, loop.network, trigger)
+        Path(video_dir).mkdir(parents=True, exist_ok=True)
+        writer = TransportVideo(Path(video_dir), sc, plant, loop.network, trigger)
     rec_log = Log()
     stopped = interrupt = None
     bar = None
@@ -293,27 +351,36 @@ def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = 
             writer.close()
     wall = time.perf_counter() - wall0
     arr = rec_log.arrays()
+    instants = [list(e) for e in loop.network.instants]
     ev_t = np.concatenate([np.asarray(e, float) for e in loop.network.instants])
     ev_i = np.concatenate([np.full(len(e), i) for i, e in enumerate(loop.network.instants)])
-    np.savez_compressed(out / "log.npz", **arr, event_times=ev_t, event_robot=ev_i,
-                        slots=plant.slots, goal=plant.goal)
+    log = {**arr, "event_times": ev_t, "event_robot": ev_i, "slots": plant.slots,
+           "goal": plant.goal}
     result = summarize(sc, arr, loop, plant, stopped, wall, trigger)
-    with open(out / "summary.json", "w") as fh:
-        json.dump(json_safe(result.summary()), fh, indent=2, allow_nan=False)
-    if arr and figures:
-        from .disturbances import push_peaks
-        from .figures import save_run_figures
+    return RobotRun(sc, result, log, instants, interrupt)
 
-        terrain = sc.plant_config.scene.terrain
-        save_run_figures(arr, loop.network.instants, out, terrain.patches,
-                         terrain.base_friction,
-                         push_peaks(sc.plant_config.push, sc.n, float(arr["t"][-1])))
-    if stopped is not None:
+
+def run_robots(sc: RobotScenario, out: Path | str, trigger: str | None = None,
+               video: bool = True, progress: bool = True, figures: bool = True) -> RunResult:
+    """Run a robot scenario headless and write its outputs into ``out``; returns the run's
+    result (``summary.json`` is its :meth:`~robots.result.RunResult.summary`).
+
+    ``figures=False`` skips the PNGs (sweeps run thousands of these and want only numbers).
+
+    Raises:
+        RunStopped: the run ended early (after its outputs so far are written).
+        controllers.interrupt.Interrupted: Ctrl-C or SIGTERM, after the same.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    run = simulate_robots(sc, trigger, video_dir=out if video else None, progress=progress)
+    run.save(out, figures=figures)
+    if run.stopped is not None:
         import sys
 
-        print(f"{'' if interrupt else 'error: '}the run stopped: {stopped} (logs and summary "
-              f"so far are in {out})", file=sys.stderr)
-        if interrupt is not None:
-            raise interrupt
-        raise RunStopped(stopped, result)
-    return result
+        print(f"{'' if run.interrupt else 'error: '}the run stopped: {run.stopped} (logs and "
+              f"summary so far are in {out})", file=sys.stderr)
+        if run.interrupt is not None:
+            raise run.interrupt
+        raise RunStopped(run.stopped, run.result)
+    return run.result

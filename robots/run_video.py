@@ -28,14 +28,11 @@ from .preview import SHEET_FRAMES, contact_sheet
 
 #: Share of the frame's height taken by the chart strip.
 STRIP_SHARE = 0.2
-#: How the patch kinds are labelled in the frame.
-PATCH_NAMES = {"ice": "slush/ice"}
 
 
 def patch_labels(patches) -> list[tuple[str, tuple[float, float]]]:
     """(text, (x, y)) labels of the ground patches: kind and friction, at the centre."""
-    return [(f"{PATCH_NAMES.get(p.kind, p.kind)}  mu = {p.friction:g}", tuple(p.center))
-            for p in patches]
+    return [(f"{p.kind}  mu = {p.friction:g}", tuple(p.center)) for p in patches]
 
 
 class TransportVideo:
@@ -43,7 +40,7 @@ class TransportVideo:
 
     Args:
         out: output folder.
-        sc: the TransportScenario (video settings, graph, compensation, duration).
+        sc: the RobotScenario (video settings, graph, compensation, duration).
         plant: its RobotPlant.
         network: the loop's network (message counts).
         trigger: the mechanism's name, for the overlay (the hold shown is the network's).
@@ -80,7 +77,7 @@ class TransportVideo:
         self._last: tuple[float, np.ndarray] | None = None
 
     def state(self, rec, lit: np.ndarray) -> DecorState:
-        """What the decor shows after the control step ``rec`` (a TransportRow)."""
+        """What the decor shows after the control step ``rec`` (a StepRow)."""
         p, d, ids = self.plant, self.plant.data, self._chassis
         leader = rec.x0 + p.goal
         # the row's felt disturbance and slip were read from this very state (no physics
@@ -90,7 +87,7 @@ class TransportVideo:
                           slots=leader + p.slots, broadcast=lit)
 
     def step(self, rec, t: float) -> None:
-        """After a control step: ``rec`` its :class:`robots.session.TransportRow` (with the
+        """After a control step: ``rec`` its :class:`robots.step.StepRow` (with the
         true state ``x_true`` at ``rec.t``), ``t`` the time it ended at [s]. Renders the
         frames now due."""
         self.charts.push(rec.t, np.linalg.norm(rec.x_true - rec.x0, axis=1), rec.fire)

@@ -19,34 +19,9 @@ generator, so runs are reproducible.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-
-@dataclass(frozen=True)
-class SensorNoise:
-    """Standard deviations of the measurement noise (all >= 0; 0 = exact).
-
-    Attributes:
-        pos_std: position noise per axis [m].
-        vel_std: velocity noise per axis [m/s].
-        heading_std: heading noise [rad].
-    """
-
-    pos_std: float = 0.0
-    vel_std: float = 0.0
-    heading_std: float = 0.0
-
-    def __post_init__(self):
-        for name in ("pos_std", "vel_std", "heading_std"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"SensorNoise.{name} must be >= 0, got {v!r}")
-
-    @property
-    def any(self) -> bool:
-        return bool(self.pos_std or self.vel_std or self.heading_std)
+from models.plant_config import SensorNoise
 
 
 def quat_yaw(q: np.ndarray) -> np.ndarray:
@@ -69,11 +44,11 @@ class Sensors:
     Args:
         qpos_adr: (N,) qpos address of each chassis free joint.
         qvel_adr: (N,) qvel address of each chassis free joint.
-        noise: measurement noise.
+        noise: measurement noise (None: exact).
         seed: seed of the noise generator.
     """
 
-    def __init__(self, qpos_adr, qvel_adr, noise: SensorNoise = SensorNoise(), seed: int = 0):
+    def __init__(self, qpos_adr, qvel_adr, noise: SensorNoise | None = None, seed: int = 0):
         qa = np.asarray(qpos_adr, dtype=int)
         va = np.asarray(qvel_adr, dtype=int)
         self.n = len(qa)
@@ -83,7 +58,7 @@ class Sensors:
         # position and quaternion (w, x, y, z) in one read, as (px, py, x, w, y, z, y, z):
         # the yaw's two arguments are then sums of the products (x, w, y, z) * (y, z, y, z)
         self._ipq = qa[:, None] + np.array([0, 1, 4, 3, 5, 6, 5, 6])
-        self.noise = noise
+        self.noise = SensorNoise() if noise is None else noise
         self._rng = np.random.default_rng([int(seed), 0x5E45])
 
     def true_position(self, data) -> np.ndarray:

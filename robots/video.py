@@ -32,6 +32,9 @@ import sys
 import mujoco
 import numpy as np
 
+from controllers.errors import BadValue, UnknownName
+from models.cameras import CAMERAS
+
 BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = (
     "no headless OpenGL backend works. Install one: `apt-get install -y libegl1 "
@@ -90,7 +93,7 @@ def _context_class(backend: str):
         elif backend in ("glfw", "glx", "1", "on", "true", "enable", "enabled"):
             from mujoco.glfw import GLContext
         else:
-            raise ValueError(
+            raise BadValue(
                 f"MUJOCO_GL={backend!r} is not a backend this module can use; "
                 f"valid: egl, osmesa, glfw"
             )
@@ -118,7 +121,7 @@ class OffscreenRenderer:
                  extra_geoms: int = 64):
         offw, offh = model.vis.global_.offwidth, model.vis.global_.offheight
         if width > offw or height > offh:
-            raise ValueError(
+            raise BadValue(
                 f"frame {width}x{height} px exceeds the model's offscreen buffer "
                 f"{offw}x{offh}; raise SceneConfig.render_width/render_height"
             )
@@ -167,7 +170,7 @@ class OffscreenRenderer:
             decor(self.scene)
         h = 0 if strip is None else strip.shape[0]
         if strip is not None and (strip.shape != (h, self.width, 3) or h >= self.height):
-            raise ValueError(f"strip must be (h < {self.height}, {self.width}, 3), "
+            raise BadValue(f"strip must be (h < {self.height}, {self.width}, 3), "
                              f"got {strip.shape}")
         # the scene fills the frame above the strip (no pixels shaded under it)
         view = mujoco.MjrRect(0, h, self.width, self.height - h) if h else self._rect
@@ -228,11 +231,11 @@ class TrackingCamera:
     ):
         self.body_ids = np.asarray(body_ids, dtype=int)
         if self.body_ids.size == 0:
-            raise ValueError("TrackingCamera needs at least one body id to follow")
+            raise BadValue("TrackingCamera needs at least one body id to follow")
         self.azimuth, self.elevation = float(azimuth), float(elevation)
         self.base_distance, self.spread_gain = float(base_distance), float(spread_gain)
         if tau < 0:
-            raise ValueError(f"tau must be >= 0 s, got {tau!r}")
+            raise BadValue(f"tau must be >= 0 s, got {tau!r}")
         self.tau = float(tau)
         self._lookat = None
         self._dist = None
@@ -262,17 +265,6 @@ class TrackingCamera:
         camera.distance = self._dist
         camera.azimuth = self.azimuth
         camera.elevation = self.elevation
-
-
-#: The tracking views of ``--camera`` / ``[video] camera`` (TrackingCamera arguments).
-#: ``follow``: low three-quarter view from behind and right of the team, looking along the
-#: route (+x) at what lies ahead (wheels, decks and payload all in view); ``side``: nearly
-#: level with the team, square to the route; ``top``: plan view.
-CAMERAS = {
-    "follow": {"azimuth": 60.0, "elevation": -14.0, "base_distance": 1.6, "spread_gain": 2.0},
-    "side": {"azimuth": 90.0, "elevation": -10.0, "base_distance": 1.6, "spread_gain": 2.0},
-    "top": {"azimuth": 90.0, "elevation": -89.0, "base_distance": 3.6, "spread_gain": 2.6},
-}
 
 
 class VideoWriter:
@@ -321,13 +313,13 @@ class VideoWriter:
         import imageio.v2 as imageio
 
         if not (fps > 0):
-            raise ValueError(f"fps must be > 0, got {fps!r}")
+            raise BadValue(f"fps must be > 0, got {fps!r}")
         if width % 2 or height % 2:
-            raise ValueError(f"width and height must be even for yuv420p, got {width}x{height}")
+            raise BadValue(f"width and height must be even for yuv420p, got {width}x{height}")
         self.path = str(path)
         self.fps = float(fps)
         if camera is not None and camera not in CAMERAS:
-            raise ValueError(f"unknown camera {camera!r}; valid: {', '.join(CAMERAS)}")
+            raise UnknownName(f"unknown camera {camera!r}; valid: {', '.join(CAMERAS)}")
         self.renderer = OffscreenRenderer(model, width, height, backend, extra_geoms)
         view = {**CAMERAS.get(camera, {}), **(camera_kwargs or {})}
         self.tracker = (

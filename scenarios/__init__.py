@@ -18,7 +18,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from controllers.errors import ConfigError
+from controllers.errors import BadValue, ConfigError, MissingKey, UnknownKey, UnknownName
 
 HERE = Path(__file__).resolve().parent
 
@@ -61,32 +61,32 @@ def load(name_or_path: str | Path, _chain: tuple = ()) -> dict:
     if not path.suffix and (HERE / f"{text}.toml").exists():
         path = HERE / f"{text}.toml"
     if not path.is_file():
-        raise ConfigError(
+        raise UnknownName(
             f"no scenario {text!r}: not a file, and the built-in scenarios are "
-            + ", ".join(builtin_names())
-        )
+            + ", ".join(builtin_names()), name=text, valid=builtin_names())
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        raise BadValue(f"{path}: not valid TOML: {exc}") from None
     data["name"] = data.get("name", path.stem)
     if "extends" in data:
         parent = data.pop("extends")
         if not isinstance(parent, str):
-            raise ConfigError(f"{path}: extends must be a scenario name or path, got {parent!r}")
+            raise BadValue(f"{path}: extends must be a scenario name or path, got {parent!r}")
         key = path.resolve()
         if key in _chain:
-            raise ConfigError(f"{path}: extends forms a cycle: "
+            raise BadValue(f"{path}: extends forms a cycle: "
                               + " -> ".join(str(p) for p in (*_chain, key)))
         if not Path(parent).suffix and (HERE / f"{parent}.toml").exists():
             target = HERE / f"{parent}.toml"  # a built-in preset by name
         else:
             target = path.parent / parent  # a file, relative to this one
             if not target.exists():
-                raise ConfigError(
+                raise UnknownName(
                     f"{path}: extends = {parent!r}: no file {target}, and the built-in "
-                    "scenarios are " + ", ".join(builtin_names()))
+                    "scenarios are " + ", ".join(builtin_names()), name=parent,
+                    valid=builtin_names())
         base = load(target, (*_chain, key))
         base.pop("description", None)  # a variant describes itself or says nothing
         data = merged(base, data)
@@ -95,18 +95,87 @@ def load(name_or_path: str | Path, _chain: tuple = ()) -> dict:
 
 
 def check_keys(table: dict, allowed, where: str, required=()) -> None:
-    """Raise :class:`ConfigError` naming any key of ``table`` not in ``allowed``."""
+    """Raise :class:`UnknownKey` naming any key of ``table`` not in ``allowed`` (names, or a
+    :class:`scenarios.keys.Section`, whose required keys are then required too), and
+    :class:`MissingKey` for a key of ``required`` that ``table`` lacks."""
+    from .keys import Section
+
+    if isinstance(allowed, Section):
+        required = (*allowed.required, *required)
+        allowed = allowed.names
     if not isinstance(table, dict):
-        raise ConfigError(f"[{where}] must be a table, got {type(table).__name__}")
+        raise BadValue(f"[{where}] must be a table, got {type(table).__name__}")
     allowed = set(allowed)
     for key in table:
         if key not in allowed:
-            raise ConfigError(
-                f"unknown key {key!r} in [{where}]; valid keys: {', '.join(sorted(allowed))}"
-            )
+            raise UnknownKey(
+                f"unknown key {key!r} in [{where}]; valid keys: {', '.join(sorted(allowed))}",
+                key=key, where=where, valid=sorted(allowed))
     for key in required:
         if key not in table:
-            raise ConfigError(f"[{where}] is missing the key {key!r}")
+            raise MissingKey(f"[{where}] is missing the key {key!r}")
+
+
+#: What each trigger parameter means (its default is the trigger class's; see
+#: :func:`trigger_sections`). eps_i is the estimate minus what the neighbours hold of it.
+TRIGGER_PARAM_DOCS = {
+    "xi": ("1/s", "xi_i > 0 of eta' = -xi eta + r1 |eps|^2 + r2 exp(-alpha t); one or one per "
+           "agent"),
+    "r1": ("", "< 0 (3.16)"),
+    "r2": ("", "the decaying input of eta' (3.17)"),
+    "r3": ("", "< 0, and r3 > r2 r4 / r1: the threshold floor r3 exp(-alpha t) (3.16)"),
+    "r4": ("", "> 0: the threshold's |eps|^2 weight (3.16)"),
+    "alpha": ("1/s", ">= 0: the decay rate of the floor (the paper gives none)"),
+    "eta0": ("", "eta_i(0) > 0; one or one per agent"),
+    "dwell": ("s", ">= 0: the shortest time between two broadcasts of one agent (0: none); "
+              "outside Theorems 3-4"),
+    "threshold": ("state^2", "> 0: broadcast when |eps|^2 >= threshold"),
+    "sigma": ("-", "> 0: broadcast when |eps|^2 >= sigma |z|^2 + offset (z: the local "
+              "disagreement)"),
+    "offset": ("state^2", "> 0"),
+    "period": ("s", "> 0: broadcast every period"),
+}
+
+
+def trigger_sections() -> tuple:
+    """One :class:`scenarios.keys.Section` per rule, ``[trigger.NAME]``, its defaults read
+    from the rule's class (:mod:`controllers.triggers`)."""
+    from controllers.triggers import TRIGGER_CLASSES, TRIGGER_NAMES, trigger_params
+
+    from .keys import Key, Section, field_default
+
+    out = []
+    for name in TRIGGER_NAMES:
+        cls = TRIGGER_CLASSES[name]
+        out.append(Section(f"trigger.{name}", cls.__doc__.splitlines()[0], tuple(
+            Key(k, field_default(cls, k), *TRIGGER_PARAM_DOCS[k]) for k in trigger_params(name))))
+    return tuple(out)
+
+
+def network_section():
+    """The ``[network]`` table as a :class:`scenarios.keys.Section`: the hold and the radio,
+    the radio's defaults read from :class:`controllers.channel.ChannelConfig`."""
+    from controllers.channel import ChannelConfig
+    from controllers.hold import HOLD_NAMES
+
+    from .keys import Key, Section, field_default
+
+    docs = {
+        "loss": ("-", "probability in [0, 1) that a copy of a broadcast is lost, per receiver"),
+        "burst": ("packets", "mean length of a run of lost copies, >= 1 (1: independent)"),
+        "latency": ("s", "fixed delay of every copy, >= 0"),
+        "jitter": ("s", "bound of an extra uniform random delay, >= 0"),
+        "fail_robot": ("", "the follower whose radio fails (with fail_time)"),
+        "fail_time": ("s", "when it fails"),
+        "seed": ("", "seed of the losses and delays; absent: the run's seed"),
+        "heartbeat": ("s", "longest silence of a follower, > 0; absent: none"),
+    }
+    keys = [Key("hold", DEFAULT_HOLD, "", " | ".join(HOLD_NAMES) + ": what a broadcast stands "
+                "for between broadcasts")]
+    keys += [Key(k, None if k == "seed" else field_default(ChannelConfig, k), *docs[k])
+             for k in NETWORK_KEYS[1:]]
+    return Section("network", "The hold and the radio (a perfect radio by default).",
+                   tuple(keys))
 
 
 def trigger_tables(trig: dict, n: int, extra=()) -> dict[str, dict]:
@@ -133,15 +202,15 @@ def check_number(value, where: str, *, positive=False, nonneg=False, integer=Fal
     """A finite number read from a file, or a ConfigError naming ``where`` and the bad value."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         kind = "a whole number" if integer else "a number"
-        raise ConfigError(f"{where} must be {kind}, got {value!r} ({type(value).__name__})")
+        raise BadValue(f"{where} must be {kind}, got {value!r} ({type(value).__name__})")
     if not math.isfinite(value):
-        raise ConfigError(f"{where} must be finite, got {value!r}")
+        raise BadValue(f"{where} must be finite, got {value!r}")
     if integer and int(value) != value:
-        raise ConfigError(f"{where} must be a whole number, got {value!r}")
+        raise BadValue(f"{where} must be a whole number, got {value!r}")
     if positive and not value > 0:
-        raise ConfigError(f"{where} must be > 0, got {value!r}")
+        raise BadValue(f"{where} must be > 0, got {value!r}")
     if nonneg and value < 0:
-        raise ConfigError(f"{where} must be >= 0, got {value!r}")
+        raise BadValue(f"{where} must be >= 0, got {value!r}")
     return int(value) if integer else float(value)
 
 
@@ -151,7 +220,7 @@ def number(table: dict, key: str, where: str, default=None, positive=False, inte
     is absent; a missing key without a default is an error)."""
     if key not in table:
         if default is None:
-            raise ConfigError(f"[{where}] is missing the key {key!r}")
+            raise MissingKey(f"[{where}] is missing the key {key!r}")
         return default
     return check_number(table[key], f"[{where}] {key}", positive=positive, nonneg=nonneg,
                         integer=integer)
@@ -164,7 +233,7 @@ def check_seed(value, where: str) -> int:
     """A seed: a whole number in [0, 2**32 - 1] (numpy's ``default_rng`` takes any
     non-negative integer; the bound keeps seeds portable to 32-bit generators)."""
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
-        raise ConfigError(f"{where} must be a whole number in 0..{MAX_SEED}, got {value!r}")
+        raise BadValue(f"{where} must be a whole number in 0..{MAX_SEED}, got {value!r}")
     return int(value)
 
 
@@ -199,6 +268,9 @@ def json_safe(obj):
     return obj
 
 
+#: The hold when ``[network]`` names none: the paper's zero-order hold.
+DEFAULT_HOLD = "zoh"
+
 NETWORK_KEYS = ("hold", "loss", "burst", "latency", "jitter", "fail_robot", "fail_time", "seed",
                 "heartbeat")
 
@@ -221,12 +293,12 @@ def network_table(table, n: int, default_seed: int, hold: str | None = None, **o
     if table is None:
         table = {}
     if not isinstance(table, dict):
-        raise ConfigError(f"[network] must be a table, got {table!r}")
+        raise BadValue(f"[network] must be a table, got {table!r}")
     check_keys(table, NETWORK_KEYS, "network")
-    name = hold if hold is not None else table.get("hold", "zoh")
+    name = hold if hold is not None else table.get("hold", DEFAULT_HOLD)
     if not isinstance(name, str) or name not in HOLD_NAMES:
-        raise ConfigError(f"[network] hold {name!r} is unknown here; valid holds: "
-                          f"{', '.join(HOLD_NAMES)}")
+        raise UnknownName(f"[network] hold {name!r} is unknown here; valid holds: "
+                          f"{', '.join(HOLD_NAMES)}", name=name, valid=HOLD_NAMES)
     kw = {k: table[k] for k in NETWORK_KEYS[1:] if k in table}
     kw.update({k: v for k, v in overrides.items() if v is not None})
     kw.setdefault("seed", default_seed)

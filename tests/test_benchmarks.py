@@ -7,11 +7,11 @@ import time
 import numpy as np
 
 from benchmarks.transport import closed_then_replayed, decor_frame_rate
-from robots.scenario import load_transport
+from scenarios.robots import load_robot_scenario
 
 
 def test_bench_measures_loop_and_bare_physics_on_both_clocks():
-    sc = load_transport("transport", robots=2, seconds=0.5)
+    sc = load_robot_scenario("transport", robots=2, seconds=0.5)
     for clock in (time.perf_counter, time.thread_time):
         states = []
         closed, bare = closed_then_replayed(sc, clock=clock, chunk=7, states=states)

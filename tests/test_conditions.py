@@ -13,7 +13,7 @@ from controllers.graph import Graph
 from controllers.observer import ObserverGains
 from controllers.system import LinearSystem
 from controllers.triggers import DynamicTrigger
-from scenarios.linear import load_linear
+from scenarios.linear import load_linear_scenario
 
 
 def _theorem1_by_hand(A, C, E1, E2, G1, G2, P, d, h):
@@ -79,7 +79,7 @@ def test_best_theorem1_infeasible_when_p_e2_not_positive():
 
 
 def test_check_all_on_paper_reports_honestly():
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
     assert d == pytest.approx(0.912)
     checks = check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end,

@@ -13,7 +13,7 @@ from controllers.loop import Leader, SampledLoop
 from controllers.observer import Observer
 from controllers.paper_plant import PaperPlant
 from controllers.system import LinearSystem
-from scenarios.linear import load_linear
+from scenarios.linear import load_linear_scenario
 
 
 def _random_setup(seed: int):
@@ -123,7 +123,7 @@ def test_law_rejects_gain_count_mismatch():
 def _paper_loop(hold="zoh"):
     from controllers.hold import make_hold
 
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     lp = sc.closed_loop()
     plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
     obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)

@@ -16,7 +16,7 @@ from controllers.triggers import (
     StaticTrigger,
     make_trigger,
 )
-from scenarios.linear import load_linear
+from scenarios.linear import load_linear_scenario
 
 
 def _drive(trigger, eps_rows, dt):
@@ -79,7 +79,7 @@ def test_dynamic_rule_eta_follows_317_through_the_dwell():
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_linear("paper")
+    return load_linear_scenario("paper")
 
 
 def test_continuous_simulator_keeps_the_dwell_and_agrees_with_the_reference(paper):
@@ -133,14 +133,13 @@ def test_check_says_the_dwell_is_not_certified(paper):
 
 def test_robot_scenario_reads_the_dwell_and_each_robot_keeps_it(tmp_path):
     import scenarios
-    from robots.run import run_transport
-    from robots.scenario import parse
+    from robots.run import run_robots
+    from scenarios.robots import parse
 
     data = scenarios.load("transport")
     data["trigger"]["dynamic"]["dwell"] = 0.7  # not the preset's 0.5: the file's value is read
     sc = parse(data, seconds=6.0, seed=0)
-    s = run_transport(sc, tmp_path / "run", video=False, figures=False, progress=False,
-                      log=lambda *a: None)
+    s = run_robots(sc, tmp_path / "run", video=False, figures=False, progress=False)
     log = np.load(tmp_path / "run" / "log.npz")
     # the log lists each robot's instants, its t = 0 broadcast (not counted) first
     assert s.team.transmissions_total == np.sum(log["event_times"] > 0) > 0
@@ -154,6 +153,6 @@ def test_robot_scenario_reads_the_dwell_and_each_robot_keeps_it(tmp_path):
             ("dynamic", -1.0, "trigger 'dynamic': dwell must be a finite number of seconds"),
             ("static", "0.5", "trigger 'static': dwell must be a finite number, got '0.5'")):
         bad = scenarios.load("transport")
-        bad["trigger"][key]["dwell"] = value
+        bad["trigger"].setdefault(key, {})["dwell"] = value
         with pytest.raises(ConfigError, match=match):
             parse(bad)

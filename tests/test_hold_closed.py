@@ -20,7 +20,7 @@ from controllers.loop import Leader, SampledLoop
 from controllers.network import Network
 from controllers.observer import Observer
 from controllers.paper_plant import PaperPlant
-from scenarios.linear import load_linear, parse
+from scenarios.linear import load_linear_scenario, parse
 
 A_ROT = 0.4 * np.array([[0.0, -1.0], [1.0, 0.0]])
 A_DECAY = -0.2 * np.eye(2)
@@ -156,7 +156,7 @@ def test_a_late_copy_lands_propagated_from_its_send_time():
 
 
 def _paper_sampled(hold, threshold=1e-4, **replace):
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     lp = dataclasses.replace(sc.closed_loop(), **replace)
     plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
     obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
@@ -169,7 +169,7 @@ def test_a_team_in_consensus_sends_nothing_under_the_closed_hold():
     """The paper plant, sampled at 1 ms, with its time-varying gains: every agent on the
     leader with exact estimates and no disturbance. The closed hold predicts that (every pull
     point is the leader) and sends nothing over 10 s; the zero-order hold sends."""
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     n = sc.n
     ones, zeros = np.ones((n, 1)), np.zeros((n, 1))
     kw = dict(x_init=ones, x0_init=np.ones(1), xhat_init=ones, d_init=zeros,
@@ -211,7 +211,7 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
     from controllers.flat_rhs import FlatLoop
     from controllers.integrate import rk4_step
 
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     base = sc.closed_loop(hold="closed")
     loop = dataclasses.replace(base, x0_init=np.array([0.7]), xhat_init=np.random.default_rng(
         2).normal(size=base.xhat_init.shape))
@@ -241,7 +241,7 @@ def test_continuous_closed_hold_radau_agrees_with_rk4_reference_and_pulls_at_bro
     from controllers.flat_rhs import FlatLoop
     from controllers.reference import simulate_reference
 
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     loop = sc.closed_loop(hold="closed")
     trig = dict(threshold=0.005)
     fast = simulate(loop, sc.trigger("static", **trig), 1.0, dt_out=1e-2)

@@ -17,12 +17,12 @@ from controllers.flat_rhs import FlatLoop
 from controllers.reference import simulate_reference
 from controllers.triggers import make_trigger
 from scenarios import load
-from scenarios.linear import load_linear, parse
+from scenarios.linear import load_linear_scenario, parse
 
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_linear("paper")
+    return load_linear_scenario("paper")
 
 
 def test_a_broadcast_resets_only_the_firing_agents_hold(paper):

@@ -19,14 +19,14 @@ from controllers.observer import ObserverGains
 from controllers.reference import simulate_reference
 from controllers.system import LinearSystem
 from controllers.triggers import make_trigger
-from scenarios.linear import load_linear
+from scenarios.linear import load_linear_scenario
 
 MECHANISMS = ["dynamic", "static", "continuous", "relative", "periodic"]
 
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_linear("paper")
+    return load_linear_scenario("paper")
 
 
 def _vector_loop(seed: int = 4) -> ClosedLoop:

@@ -162,9 +162,9 @@ def test_sigint_half_way_through_detc_claims_keeps_the_finished_rows(tmp_path):
 
 def test_an_interrupted_paper_summary_names_its_hold_and_runs(tmp_path):
     from experiments.paper import _write_interrupted
-    from scenarios.linear import load_linear
+    from scenarios.linear import load_linear_scenario
 
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     src = sc.raw["_source"]
     jobs = [(src, 0, "dynamic", {}, "model"), (src, 0, "dynamic", {}, "zoh")]
     _write_interrupted(tmp_path, sc, 0, jobs, {}, [], "interrupted by SIGINT", True,

@@ -12,12 +12,12 @@ from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
 from controllers.paper_plant import PaperPlant
 from controllers.triggers import make_trigger
-from scenarios.linear import load_linear
+from scenarios.linear import load_linear_scenario
 
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_linear("paper")
+    return load_linear_scenario("paper")
 
 
 def _make(paper, trigger, ctrl_dt, D=None):

@@ -14,14 +14,15 @@ from controllers.conditions import leader_note
 from controllers.errors import ConfigError
 from controllers.loop import Leader
 from models import Patch
-from robots.disturbances import PushConfig, force_at, patch_under, push_peaks
+from models.plant_config import PushConfig
+from robots.disturbances import force_at, patch_under, push_peaks
 from robots.figures import draw_triggers
-from robots.run import run_transport
-from robots.scenario import circle_limit, load_transport, parse
+from robots.run import run_robots
+from scenarios.robots import circle_limit, load_robot_scenario, parse
 
 
 def test_loop_parses_and_its_leader_circles_the_goal():
-    sc = load_transport("loop")
+    sc = load_robot_scenario("loop")
     w = sc.leader_omega
     np.testing.assert_array_equal(sc.system.A, w * np.array([[0.0, -1.0], [1.0, 0.0]]))
     np.testing.assert_array_equal(sc.system.C[2:], sc.system.A)  # C = [I; A] follows A
@@ -34,9 +35,9 @@ def test_loop_parses_and_its_leader_circles_the_goal():
     # counter-clockwise, several laps in the run
     assert x0[1, 1] > 0 and w * sc.seconds / (2 * math.pi) >= 2.9
     # the transport it extends keeps its converging leader
-    assert load_transport("transport").leader_omega is None
+    assert load_robot_scenario("transport").leader_omega is None
     assert "not Hurwitz" in leader_note(sc.system.A)
-    assert leader_note(load_transport("transport").system.A) is None
+    assert leader_note(load_robot_scenario("transport").system.A) is None
 
 
 @pytest.mark.parametrize("edit, match", [
@@ -61,7 +62,7 @@ def test_bad_loops_fail_before_the_run(edit, match):
 
 def test_a_variant_that_picks_another_leader_drops_the_base_one(tmp_path):
     (tmp_path / "v.toml").write_text('extends = "loop"\n[leader]\na = 0.3\n')
-    sc = load_transport(str(tmp_path / "v.toml"))
+    sc = load_robot_scenario(str(tmp_path / "v.toml"))
     assert sc.leader_omega is None
     np.testing.assert_array_equal(sc.system.A, -0.3 * np.eye(2))
 
@@ -76,7 +77,7 @@ def test_on_the_loop_the_model_hold_talks_far_less_than_the_zero_order_hold(tmp_
         data = scenarios.load("loop")
         data["trigger"]["dynamic"]["dwell"] = 0.0  # the holds compared on the rule itself
         sc = parse(data, seconds=3.0, hold=hold)
-        out[hold] = run_transport(sc, tmp_path / hold, video=False, progress=False,
+        out[hold] = run_robots(sc, tmp_path / hold, video=False, progress=False,
                                   figures=hold == "model")
         assert out[hold].stopped is None and out[hold].payload.target == "leader"
     z, m = out["zoh"].team, out["model"].team

@@ -16,7 +16,7 @@ from controllers.graph import Graph
 from controllers.observer import Observer, ObserverGains, observer_rhs
 from controllers.system import LinearSystem
 from controllers.triggers import make_trigger
-from scenarios.linear import load_linear
+from scenarios.linear import load_linear_scenario
 
 # A small 2-state system with a 2-dimensional sinusoidal disturbance (D_i a rotation at w_i).
 A2 = np.array([[0.0, 1.0], [-2.0, -1.0]])
@@ -106,7 +106,7 @@ def test_known_d_closed_loop_estimation_errors_decay():
 @pytest.mark.parametrize("mechanism", ["continuous", "dynamic"])
 def test_unknown_d_paper_observer_converges(mechanism):
     """Paper Section 4, D unknown (Dhat0 = 0): errors fall by orders of magnitude, Dhat -> D."""
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     tr = simulate(sc.closed_loop(), sc.trigger(mechanism), 5.0, dt_out=0.05, rtol=1e-8,
                   atol=1e-10)
     se = np.abs(tr.state_error).max(axis=(1, 2))
@@ -230,9 +230,9 @@ def test_observer_initial_state_shape_errors():
 
 # -- the fast per-step path against the plain one -------------------------------------------
 def _transport_observer(n=8, seed=0):
-    """The robots' observer (shared gains), as robots.scenario builds it."""
-    from robots.paper_form import paper_matrices
-    from robots.scenario import design_observer, nominal_exosystem
+    """The robots' observer (shared gains), as scenarios.robots builds it."""
+    from controllers.observer_design import design_observer, nominal_exosystem
+    from models.paper_form import paper_matrices
 
     system = paper_matrices(-0.2 * np.eye(2))
     D0 = nominal_exosystem(0.5)

@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 import scenarios
 from controllers.errors import ConfigError
 from experiments.sweep.spec import load_sweep, parse_sweep
-from robots.scenario import parse as parse_robots
 from scenarios.linear import parse as parse_linear
+from scenarios.robots import parse as parse_robots
 
 BAD_VALUES = st.one_of(
     st.just(math.nan), st.just(math.inf), st.just(-math.inf), st.just(0), st.just(-1),
@@ -147,7 +147,7 @@ def test_what_a_longer_fuzz_found_is_refused_by_name(tmp_path):
     for path, value, message in cases:
         doc = _with(ROBOTS, path, value)
         if path == ("leader", "A"):
-            doc["leader"].pop("a", None)  # one of a, A, omega
+            doc.setdefault("leader", {}).pop("a", None)  # one of a, A, omega
         try:
             parse_robots(doc)
         except ConfigError as exc:

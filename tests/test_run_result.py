@@ -8,15 +8,14 @@ import numpy as np
 
 from experiments.claims import claims_row
 from experiments.sweep.tasks import robot_metrics
-from robots.run import run_transport
-from robots.scenario import load_transport
+from robots.run import run_robots
 from scenarios import json_safe
+from scenarios.robots import load_robot_scenario
 
 
 def test_summary_sweep_row_and_claims_row_of_one_run_agree(tmp_path):
-    sc = load_transport("transport", seconds=1.0, seed=0, mechanism="periodic")
-    result = run_transport(sc, tmp_path, video=False, progress=False, figures=False,
-                           log=lambda *a: None)
+    sc = load_robot_scenario("transport", seconds=1.0, seed=0, mechanism="periodic")
+    result = run_robots(sc, tmp_path, video=False, progress=False, figures=False)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary == json.loads(json.dumps(json_safe(result.summary())))
     sweep = robot_metrics(result)
@@ -42,10 +41,9 @@ def test_summary_sweep_row_and_claims_row_of_one_run_agree(tmp_path):
 
 def test_copies_are_counted_per_link_sent_and_delivered(tmp_path):
     # ring of 4: each robot hears its two neighbours; with 30 % loss some copies are lost
-    sc = load_transport("transport", seconds=1.0, seed=0, mechanism="periodic",
+    sc = load_robot_scenario("transport", seconds=1.0, seed=0, mechanism="periodic",
                         network={"loss": 0.3})
-    result = run_transport(sc, tmp_path, video=False, progress=False, figures=False,
-                           log=lambda *a: None)
+    result = run_robots(sc, tmp_path, video=False, progress=False, figures=False)
     sent = {r.robot: r.transmissions for r in result.robots}
     for r in result.robots:
         assert set(r.copies_heard_from) == {str((r.robot - 1) % 4), str((r.robot + 1) % 4)}
@@ -62,9 +60,9 @@ def test_copies_are_counted_per_link_sent_and_delivered(tmp_path):
 
 def test_the_log_stacks_in_chunks_and_gives_the_rows_back_in_order():
     from robots.run import Log, build
-    from robots.session import step_once
+    from robots.step import step_once
 
-    sc = load_transport("transport", robots=2, seconds=1.0, seed=0)
+    sc = load_robot_scenario("transport", robots=2, seconds=1.0, seed=0)
     plant, loop = build(sc)
     rows, log = [], Log()
     log.CHUNK = 7  # several chunks and a tail in 1 s (50 steps)

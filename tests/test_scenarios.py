@@ -11,7 +11,7 @@ import tomli_w
 import scenarios
 from controllers.errors import ConfigError
 from scenarios import HERE, builtin_names, load
-from scenarios.linear import load_linear, parse
+from scenarios.linear import load_linear_scenario, parse
 
 PAPER_TOML = HERE / "paper.toml"
 
@@ -30,7 +30,7 @@ def _write(tmp_path, data, name="case.toml"):
 
 
 def test_paper_scenario_holds_section4_values():
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     assert sc.n == 5
     np.testing.assert_array_equal(sc.graph.laplacian, [
         [1, 0, -1, 0, 0],
@@ -72,8 +72,8 @@ def test_builtin_names_and_unknown_scenario():
 
 
 def test_file_path_round_trip(tmp_path, paper_dict):
-    sc = load_linear(_write(tmp_path, paper_dict))
-    ref = load_linear("paper")
+    sc = load_linear_scenario(_write(tmp_path, paper_dict))
+    ref = load_linear_scenario("paper")
     np.testing.assert_array_equal(sc.graph.h_matrix, ref.graph.h_matrix)
     np.testing.assert_array_equal(sc.observer.G1, ref.observer.G1)
     assert sc.name == "paper"
@@ -111,7 +111,7 @@ def test_invalid_toml(tmp_path):
 def test_unknown_or_missing_keys_are_named(tmp_path, paper_dict, edit, pattern):
     edit(paper_dict)
     with pytest.raises(ConfigError, match=pattern):
-        load_linear(_write(tmp_path, paper_dict))
+        load_linear_scenario(_write(tmp_path, paper_dict))
 
 
 @pytest.mark.parametrize(
@@ -137,7 +137,7 @@ def test_unknown_or_missing_keys_are_named(tmp_path, paper_dict, edit, pattern):
 def test_wrong_shapes_name_matrix_and_shapes(tmp_path, paper_dict, edit, pattern):
     edit(paper_dict)
     with pytest.raises(ConfigError, match=pattern):
-        load_linear(_write(tmp_path, paper_dict))
+        load_linear_scenario(_write(tmp_path, paper_dict))
 
 
 DISCONNECTED_L = [[1, -1, 0, 0, 0], [-1, 1, 0, 0, 0], [0, 0, 1, -1, 0], [0, 0, -1, 2, -1],
@@ -180,33 +180,33 @@ def test_text_edit_of_paper_toml(tmp_path):
     path = tmp_path / "neg_xi.toml"
     path.write_text(text.replace("xi = 2.0", "xi = -2.0"))
     with pytest.raises(ConfigError, match="xi must be > 0"):
-        load_linear(path)
+        load_linear_scenario(path)
     path.write_text(text.replace("G1 = [1.2191, 0.0269, 0.0172, 0.5123, 0.4087]",
                                  "G1 = [1.2191, 0.0269, 0.0172, 0.5123]"))
     with pytest.raises(ConfigError, match=r"G1 must have shape \(5, 1, 1\).*got shape \(4,\)"):
-        load_linear(path)
+        load_linear_scenario(path)
 
 
 def test_defaults_and_alternative_graph_forms(tmp_path, paper_dict):
     L = np.array(paper_dict["graph"].pop("laplacian"), float)
     paper_dict["graph"]["adjacency"] = (np.diag(np.diag(L)) - L).tolist()
     del paper_dict["run"], paper_dict["initial"]
-    sc = load_linear(_write(tmp_path, paper_dict, "adj.toml"))
+    sc = load_linear_scenario(_write(tmp_path, paper_dict, "adj.toml"))
     np.testing.assert_array_equal(sc.graph.laplacian, L)
     assert (sc.run.t_end, sc.run.dt_out, sc.run.method, sc.run.seed) == (10.0, 1e-3, "Radau", 1)
     assert sc.initial["low"] == -2.0 and sc.initial["high"] == 2.0
     g = paper_dict["graph"]
     del g["adjacency"]
     g.update(n=5, edges=[[0, 2], [1, 2], [1, 4], [3, 4]])
-    sc2 = load_linear(_write(tmp_path, paper_dict, "edges.toml"))
+    sc2 = load_linear_scenario(_write(tmp_path, paper_dict, "edges.toml"))
     np.testing.assert_array_equal(sc2.graph.laplacian, L)
     del g["edges"]
     with pytest.raises(ConfigError, match="needs one of laplacian, adjacency or edges"):
-        load_linear(_write(tmp_path, paper_dict, "none.toml"))
+        load_linear_scenario(_write(tmp_path, paper_dict, "none.toml"))
 
 
 def test_trigger_overrides_and_closed_loop_seed():
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     assert sc.trigger("dynamic", r4=3.0).r4 == 3.0 and sc.trigger("dynamic").r4 == 1.0
     with pytest.raises(ConfigError, match="has no parameter 'r9'"):
         sc.trigger("dynamic", r9=1.0)
@@ -226,7 +226,8 @@ def test_extends_merges_tables_and_replaces_the_rest(tmp_path):
     assert data["push"] == {**base["push"], "amplitude": 3.0}
     # an array of tables replaces the base's
     assert data["patches"] == [{"kind": "ice", "center": [0.0, 0.0], "radius": 0.2}]
-    assert data["leader"] == base["leader"] and data["_source"] == str(tmp_path / "variant.toml")
+    assert data["coupling"] == base["coupling"]
+    assert data["_source"] == str(tmp_path / "variant.toml")
     # a parent with a suffix is looked up beside the file, never in the working directory
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "v.toml").write_text('extends = "variant.toml"\n')
@@ -236,7 +237,7 @@ def test_extends_merges_tables_and_replaces_the_rest(tmp_path):
     (tmp_path / "second.toml").write_text('extends = "variant.toml"\n[run]\nseed = 5\n')
     second = scenarios.load(tmp_path / "second.toml")
     assert second["push"]["amplitude"] == 3.0 and second["run"]["seed"] == 5
-    from robots.scenario import parse
+    from scenarios.robots import parse
 
     assert parse(second).seed == 5
 
@@ -256,7 +257,7 @@ def test_extends_errors_are_named(tmp_path):
 
 
 def test_out_of_step_preset_spreads_the_phases():
-    from robots.scenario import parse
+    from scenarios.robots import parse
 
     sc = parse(scenarios.load("transport_out_of_step"), robots=6)
     _, _, phase, _ = sc.plant_config.push.arrays(6)
@@ -268,7 +269,7 @@ def test_out_of_step_preset_spreads_the_phases():
 
 
 def test_station_preset_holds_still_on_plain_ground():
-    from robots.scenario import parse
+    from scenarios.robots import parse
 
     sc = parse(scenarios.load("station"))
     scene = sc.plant_config.scene

@@ -364,7 +364,7 @@ def test_a_stopped_robot_run_keeps_its_metrics(tmp_path, monkeypatch):
             wall_time_s=0.1, real_time_factor=4.0)
         raise robots.run.RunStopped("t = 0.40 s: the payload fell", result)
 
-    monkeypatch.setattr(robots.run, "run_transport", stops)
+    monkeypatch.setattr(robots.run, "run_robots", stops)
     path = tmp_path / "robot.toml"
     path.write_text('plant = "robots"\nseconds = 1.0\n[[mechanisms]]\nname = "periodic"\n'
                     "period = 0.2\n")

@@ -9,13 +9,13 @@ import pytest
 
 import scenarios
 from controllers.errors import ConfigError
-from robots.run import RunStopped, build, run_transport
-from robots.scenario import load_transport, parse
+from robots.run import RunStopped, build, run_robots
+from scenarios.robots import load_robot_scenario, parse
 
 
 def _rollout(seconds=3.0, **kw):
     data = scenarios.load("transport")
-    data["leader"]["offset"] = [0.3, -0.2]  # the leader starts 0.36 m away from the team
+    data["leader"] = {"offset": [0.3, -0.2]}  # the leader starts 0.36 m from the team
     sc = parse(data, seconds=seconds, **kw)
     plant, loop = build(sc)
     recs = [loop.step() for _ in range(int(round(seconds / sc.ctrl_dt)))]
@@ -48,7 +48,7 @@ def test_closed_loop_is_finite_deterministic_and_error_falls():
 
 
 def test_observer_tracks_the_felt_disturbance():
-    sc = load_transport("transport", seconds=3.0)
+    sc = load_robot_scenario("transport", seconds=3.0)
     plant, loop = build(sc)
     err = []
     for k in range(150):
@@ -60,8 +60,8 @@ def test_observer_tracks_the_felt_disturbance():
 
 
 def test_run_writes_summary_log_and_figures(tmp_path):
-    sc = load_transport("transport", seconds=1.0)
-    s = run_transport(sc, tmp_path, video=False, progress=False, log=lambda *a: None)
+    sc = load_robot_scenario("transport", seconds=1.0)
+    s = run_robots(sc, tmp_path, video=False, progress=False)
     data = json.loads((tmp_path / "summary.json").read_text())
     assert data == json.loads(json.dumps(s.summary()))
     assert len(data["robots"]) == 4
@@ -82,7 +82,7 @@ def test_diverging_run_stops_with_a_message_and_keeps_its_logs(tmp_path):
     data["push"]["direction"] = 1.5707963
     sc = parse(data, seconds=4.0)
     with pytest.raises(RunStopped) as info:
-        run_transport(sc, tmp_path, video=False, progress=False, log=lambda *a: None)
+        run_robots(sc, tmp_path, video=False, progress=False)
     msg = str(info.value)
     assert "t = " in msg and ("tipped" in msg or "ground" in msg or "non-finite" in msg)
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -95,14 +95,15 @@ def test_diverging_run_stops_with_a_message_and_keeps_its_logs(tmp_path):
 @pytest.mark.parametrize(
     "edit, match",
     [
-        (lambda d: d["team"].__setitem__("slots", [[0, 0], [0.05, 0], [0, 0.5], [0.5, 0.5]]),
+        (lambda d: d.setdefault("team", {}).__setitem__(
+            "slots", [[0, 0], [0.05, 0], [0, 0.5], [0.5, 0.5]]),
          "overlap"),
         (lambda d: d["patches"][0].__setitem__("friction", -0.2), "friction"),
-        (lambda d: d["run"].__setitem__("ctrl_dt", 0.003), "multiple"),
+        (lambda d: d.setdefault("run", {}).__setitem__("ctrl_dt", 0.003), "multiple"),
         (lambda d: d["trigger"].__setitem__("mechanism", "sometimes"), "valid triggers"),
         (lambda d: d["push"].__setitem__("amplitud", 3.0), "unknown key 'amplitud'"),
         (lambda d: d.__setitem__("robot", {}), "unknown key 'robot'"),
-        (lambda d: d["team"].__setitem__("pinned", []), "pinned"),
+        (lambda d: d.setdefault("team", {}).__setitem__("pinned", []), "pinned"),
     ],
 )
 def test_bad_scenarios_fail_before_the_run(edit, match):
@@ -113,9 +114,8 @@ def test_bad_scenarios_fail_before_the_run(edit, match):
 
 
 def _team_error(tmp_path, name, **kw):
-    sc = load_transport("transport", **kw)
-    s = run_transport(sc, tmp_path / name, video=False, figures=False, progress=False,
-                      log=lambda *a: None)
+    sc = load_robot_scenario("transport", **kw)
+    s = run_robots(sc, tmp_path / name, video=False, figures=False, progress=False)
     return s
 
 
@@ -143,8 +143,7 @@ def test_the_model_hold_talks_far_less_at_no_larger_error(tmp_path):
         # zero-order rule at one message per robot per 0.5 s (44 in 6 s, at 0.13 m)
         data["trigger"]["dynamic"]["dwell"] = 0.0
         sc = parse(data, seconds=6.0, seed=0, hold=hold)
-        return run_transport(sc, tmp_path / hold, video=False, figures=False, progress=False,
-                             log=lambda *a: None).team
+        return run_robots(sc, tmp_path / hold, video=False, figures=False, progress=False).team
 
     zoh, model = run("zoh"), run("model")
     assert model.transmissions_total <= 0.5 * zoh.transmissions_total, (model, zoh)
@@ -164,7 +163,7 @@ def test_fast_control_paths_agree_with_the_plain_ones_on_the_robots():
     """One second of the MuJoCo closed loop with the fast observer, law and trigger step and
     with their plain references: the same broadcasts, and trajectories that differ by
     round-off grown through the contact dynamics (measured <= 2e-13 relative after 1 s)."""
-    sc = load_transport("transport", robots=4, seconds=1.0)
+    sc = load_robot_scenario("transport", robots=4, seconds=1.0)
 
     def run(plain):
         plant, loop = build(sc)
@@ -194,10 +193,10 @@ def test_station_dynamic_trigger_beats_a_clock_of_similar_budget(tmp_path):
     def run(seed, trigger, period=None, hold="model"):
         data = scenarios.load("station")
         if period is not None:
-            data["trigger"]["periodic"]["period"] = period
+            data["trigger"].setdefault("periodic", {})["period"] = period
         sc = parse(data, seconds=8.0, seed=seed, hold=hold)
-        s = run_transport(sc, tmp_path / f"{trigger}{period}-{seed}", trigger=trigger,
-                          video=False, figures=False, progress=False, log=lambda *a: None)
+        s = run_robots(sc, tmp_path / f"{trigger}{period}-{seed}", trigger=trigger,
+                          video=False, figures=False, progress=False)
         return s.team.transmissions_total, s.team.rms_consensus_error
 
     dyn = [run(seed, "dynamic") for seed in (0, 1, 2)]

@@ -22,7 +22,7 @@ from controllers.triggers import (
     make_trigger,
     trigger_params,
 )
-from scenarios.linear import load_linear
+from scenarios.linear import load_linear_scenario
 
 PAPER_DYN = dict(xi=2.0, r1=-1.0, r2=0.6, r3=-0.5, r4=1.0, alpha=3.0, eta0=0.1)
 
@@ -169,7 +169,7 @@ def test_reset_restores_initial_state():
 # -- the continuous-time simulator ---------------------------------------------------------
 @pytest.fixture(scope="module")
 def paper():
-    return load_linear("paper")
+    return load_linear_scenario("paper")
 
 
 def test_continuous_static_events_are_exact_threshold_crossings(paper):
@@ -343,7 +343,7 @@ def test_proposition2_sampled_eta_stays_positive_adversarial_eps(p, dt_frac, dat
           derandomize=True, database=None)
 @given(seed=st.integers(0, 10_000), r4=st.floats(1.0, 30.0), eta0=st.floats(0.01, 1.0))
 def test_proposition2_continuous_eta_stays_positive(seed, r4, eta0):
-    sc = load_linear("paper")
+    sc = load_linear_scenario("paper")
     tr = simulate(sc.closed_loop(seed), sc.trigger("dynamic", r4=r4, eta0=eta0), 0.5,
                   dt_out=1e-2)
     assert np.all(np.isfinite(tr.trigger_state))

@@ -255,7 +255,7 @@ def test_the_scene_has_the_videos_look(viewer):
     """Soil colour, sun and camera come from the model the video renders, not from copies."""
     import math
 
-    from robots.video import CAMERAS
+    from models.cameras import CAMERAS
 
     srv, m = viewer.server, viewer.session.model
     tex = m.mat_texid[m.material("ground").id].max()
@@ -269,9 +269,8 @@ def test_the_scene_has_the_videos_look(viewer):
     assert math.degrees(math.asin(-d[2])) < 15  # a low sun: the bumps shade
     labels = sorted(args[1] for kind, meth, args, _kw in srv.calls if meth == "add_label")
     patches = viewer.session.sc.plant_config.scene.terrain.patches
-    assert labels == sorted(f"{ {'ice': 'slush/ice'}.get(p.kind, p.kind)}  mu = {p.friction:g}"
-                            for p in patches)
-    assert labels[0].startswith("mud  mu = ") and labels[1].startswith("slush/ice  mu = ")
+    assert labels == sorted(f"{p.kind}  mu = {p.friction:g}" for p in patches)
+    assert labels == ["mud  mu = 0.4", "slush  mu = 0.2"]
     # the initial camera stands where the video's follow camera does: low, three-quarter
     cam, view = srv.initial_camera, CAMERAS["follow"]
     back = np.asarray(cam.look_at) - np.asarray(cam.position)
@@ -755,13 +754,13 @@ def test_behind_warning_in_the_page(viewer):
 # -- replay ------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    from robots.run import RunStopped, run_transport
-    from robots.scenario import load_transport
+    from robots.run import RunStopped, run_robots
+    from scenarios.robots import load_robot_scenario
 
     out = tmp_path_factory.mktemp("run")
-    sc = load_transport(robots=3, seconds=1.0)
+    sc = load_robot_scenario(robots=3, seconds=1.0)
     with contextlib.suppress(RunStopped):
-        run_transport(sc, out, video=False, progress=False, log=lambda *_: None)
+        run_robots(sc, out, video=False, progress=False)
     return out
 
 

@@ -20,7 +20,8 @@ import math
 import numpy as np
 
 from models import robot_prefix
-from robots.video import CAMERAS, TrackingCamera
+from models.cameras import CAMERAS
+from robots.video import TrackingCamera
 
 #: Browser light intensities standing in for MuJoCo's sun (diffuse 1) and headlight
 #: (ambient 0.3, diffuse 0.08). three.js lights in linear colour and shows sRGB, MuJoCo

@@ -1,7 +1,7 @@
 """The viewer's sources (see viewer.source): a live transport run and a replayed log.
 
 :class:`SimSession` runs a scenario live (robots.run.build, one control period by
-robots.session.step_once, as ``detc run`` does) and takes the GUI's changes: reset with a
+robots.step.step_once, as ``detc run`` does) and takes the GUI's changes: reset with a
 seed, trigger mechanism, hold, packet loss and latency (each rebuilds the loop), push
 amplitude and frequency, compensation.
 :class:`ReplaySession` plays a ``log.npz`` written by ``detc run``. Both are stepped by the
@@ -22,8 +22,8 @@ import numpy as np
 from controllers.errors import ConfigError, SimulationDiverged
 from robots.plant import FLASH_SECONDS, payload_qpos_address
 from robots.run import build
-from robots.scenario import parse
-from robots.session import step_once
+from robots.step import step_once
+from scenarios.robots import parse
 
 from .geometry import Batch, body_batches
 from .source import Frame

@@ -65,7 +65,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from controllers.errors import ConfigError
+from controllers.errors import ConfigError, UnknownName
 from controllers.triggers import TRIGGER_NAMES, trigger_params
 from scenarios import check_number
 
@@ -251,7 +251,7 @@ def _parse_study(raw: dict, base: Path | None, index: int) -> Study:
         options["reference"] = ref
         defaults = {"amplitude": 1.0, "seeds": sc.run.seed, "hold": sc.hold}
     else:
-        from robots.scenario import parse as parse_robots
+        from scenarios.robots import parse as parse_robots
 
         if "robots" in raw:
             options["robots"] = check_number(raw["robots"], _where(name, "robots"), positive=True,
@@ -352,7 +352,7 @@ def _validate_variants(st: Study) -> None:
                 raise ConfigError(f"study {st.name!r}, {variant_label(mech, params)}: "
                                   f"{exc}") from None
         return
-    from robots.scenario import parse as parse_robots
+    from scenarios.robots import parse as parse_robots
 
     first = {k: v[0] for k, v in st.grid.items()}
     probes = [(st.variants[0], dict(first, **{k: v})) for k, vs in st.grid.items()
@@ -379,8 +379,8 @@ def load_sweep(name_or_path: str | Path) -> Sweep:
     if not path.suffix and (SWEEPS_DIR / f"{text}.toml").exists():
         path = SWEEPS_DIR / f"{text}.toml"
     if not path.is_file():
-        raise ConfigError(f"no sweep {text!r}: not a file, and the built-in sweeps are "
-                          + ", ".join(builtin_sweeps()))
+        raise UnknownName(f"no sweep {text!r}: not a file, and the built-in sweeps are "
+                          + ", ".join(builtin_sweeps()), name=text, valid=builtin_sweeps())
     try:
         with open(path, "rb") as fh:
             raw = tomllib.load(fh)

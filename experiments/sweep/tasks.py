@@ -241,8 +241,8 @@ ROBOT_METRICS = {
 
 
 def _run_robots(task: dict) -> dict:
-    from robots.run import RunStopped, run_transport
-    from robots.scenario import parse
+    from robots.run import RunStopped, run_robots
+    from scenarios.robots import parse
 
     p = task["params"]
     data = robot_scenario_data(task["scenario_data"], p)
@@ -252,8 +252,7 @@ def _run_robots(task: dict) -> dict:
     with tempfile.TemporaryDirectory(prefix="detc-sweep-") as tmp:
         out = Path(keep) if keep else Path(tmp)
         try:
-            result = run_transport(sc, out, video=False, progress=False, figures=bool(keep),
-                                   log=lambda *a, **k: None)
+            result = run_robots(sc, out, video=False, progress=False, figures=bool(keep))
             status, message = "ok", ""
         except RunStopped as exc:
             result, status, message = exc.result, "stopped", str(exc)

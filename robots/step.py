@@ -5,7 +5,7 @@ the log keeps of the plant, and checks the plant's health::
 
     x_true, positions = plant.true_state(), plant.positions()   # at t, before the step
     rec = loop.step()                                            # controllers.loop.StepRecord
-    row = TransportRow(rec..., plant readings at t + ctrl_dt)
+    row = StepRow(rec..., plant readings at t + ctrl_dt)
     stopped = plant.status()
 
 Whoever calls it decides what to do with the row (log it, draw it) and with a stop.
@@ -21,7 +21,7 @@ from controllers.loop import SampledLoop
 
 
 @dataclass(frozen=True)
-class TransportRow:
+class StepRow:
     """One control period of a transport run: what ``log.npz`` keeps per step.
 
     N robots; the loop's quantities are at the period's start ``t``, the plant's readings
@@ -65,19 +65,19 @@ class TransportRow:
 
 
 @dataclass(frozen=True)
-class TransportStep:
+class StepResult:
     """What :func:`step_once` returns.
 
     Attributes:
-        row: the period's :class:`TransportRow`.
+        row: the period's :class:`StepRow`.
         stopped: None while the run can go on, else why not (``"t = ... s: <plant status>"``).
     """
 
-    row: TransportRow
+    row: StepRow
     stopped: str | None
 
 
-def step_once(plant, loop: SampledLoop) -> TransportStep:
+def step_once(plant, loop: SampledLoop) -> StepResult:
     """One control period of ``loop`` around the robot ``plant`` (a robots.plant.RobotPlant).
 
     Raises:
@@ -86,7 +86,7 @@ def step_once(plant, loop: SampledLoop) -> TransportStep:
     """
     x_true, positions = plant.true_state(), plant.positions()
     rec = loop.step()
-    row = TransportRow(
+    row = StepRow(
         t=rec.t, xhat=rec.xhat, dhat=rec.dhat, held=rec.held, u=rec.u, x0=rec.x0,
         fire=rec.fire, trigger_state=rec.trigger_state, y=rec.y, x_true=x_true,
         d_true=plant.ground_truth_disturbance(), slip_ratio=plant.slip_ratio(),
@@ -95,4 +95,4 @@ def step_once(plant, loop: SampledLoop) -> TransportStep:
         saturated=plant.saturated.copy(), qpos=plant.data.qpos.copy(),
         qvel=plant.data.qvel.copy())
     msg = plant.status()
-    return TransportStep(row, None if msg is None else f"t = {loop.t:.2f} s: {msg}")
+    return StepResult(row, None if msg is None else f"t = {loop.t:.2f} s: {msg}")

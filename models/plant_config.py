@@ -1,0 +1,182 @@
+"""What defines a robot plant, as validated configuration: the drive, the pushes, the sensor
+noise, and the plant as a whole (the scene, the leader's ``A``, the control period).
+
+These frozen dataclasses hold no MuJoCo state: the scenario reader (scenarios/robots.py) builds
+them and robots/ runs them. They live below both so that the reader imports only what lies
+under it. Every refusal is a :class:`controllers.errors.BadValue` (a ``ConfigError``, itself a
+``ValueError``) naming the field and the valid range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.errors import BadShape, BadValue
+
+from .config import SceneConfig, robot_geometry
+
+#: The leader's default rate a [1/s]: ``A = -a I`` carries the payload to the goal.
+DEFAULT_LEADER_RATE = 0.2
+#: Largest kv * sim_dt / wheel inertia accepted (explicit Euler is stable below 2).
+MAX_SERVO_STEP = 1.5
+
+
+def _per_robot(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise BadShape(f"{name} must be a finite scalar or have shape ({n},), got {value!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """Sinusoidal pushes. Each field is a scalar (same for all robots) or a length-N sequence.
+
+    Attributes:
+        amplitude: a_i [N], >= 0 (0 disables the pushes).
+        frequency: w_i [rad/s], >= 0.
+        phase: phi_i [rad]; None or "spread" -> 2 pi i / N (robots pushed out of step).
+        direction: psi_i, direction of the force in the world x-y plane [rad];
+            None -> pi/2 (sideways to a team driving along x).
+    """
+
+    amplitude: float | tuple[float, ...] = 0.0
+    frequency: float | tuple[float, ...] = 1.0
+    phase: float | tuple[float, ...] | str | None = None
+    direction: float | tuple[float, ...] | None = None
+
+    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(amplitude, frequency, phase, direction), each (n,), validated."""
+        a = _per_robot(self.amplitude, n, "PushConfig.amplitude")
+        w = _per_robot(self.frequency, n, "PushConfig.frequency")
+        if np.any(a < 0):
+            raise BadValue(f"PushConfig.amplitude must be >= 0 N, got {self.amplitude!r}")
+        if np.any(w < 0):
+            raise BadValue(f"PushConfig.frequency must be >= 0 rad/s, got {self.frequency!r}")
+        spread = self.phase is None or (isinstance(self.phase, str) and self.phase == "spread")
+        if isinstance(self.phase, str) and not spread:
+            raise BadValue(f"PushConfig.phase must be numbers [rad] or \"spread\" "
+                             f"(2 pi i / N), got {self.phase!r}")
+        phi = 2 * np.pi * np.arange(n) / n if spread else self.phase
+        psi = np.pi / 2 if self.direction is None else self.direction
+        return (
+            a,
+            w,
+            _per_robot(phi, n, "PushConfig.phase"),
+            _per_robot(psi, n, "PushConfig.direction"),
+        )
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of the measurement noise (all >= 0; 0 = exact).
+
+    Attributes:
+        pos_std: position noise per axis [m].
+        vel_std: velocity noise per axis [m/s].
+        heading_std: heading noise [rad].
+    """
+
+    pos_std: float = 0.0
+    vel_std: float = 0.0
+    heading_std: float = 0.0
+
+    def __post_init__(self):
+        for name in ("pos_std", "vel_std", "heading_std"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise BadValue(f"SensorNoise.{name} must be >= 0, got {v!r}")
+
+    @property
+    def any(self) -> bool:
+        return bool(self.pos_std or self.vel_std or self.heading_std)
+
+
+def steps_per(dt: float, sim_dt: float, name: str = "dt") -> int:
+    """Number of physics steps in dt; BadValue unless dt is a positive multiple of sim_dt."""
+    k = dt / sim_dt
+    n = round(k)
+    if not (math.isfinite(k) and n >= 1 and abs(k - n) <= 1e-9 * max(1.0, k)):
+        lo = max(1, math.floor(k)) * sim_dt
+        raise BadValue(
+            f"{name}={dt!r} s must be a positive integer multiple of sim_dt={sim_dt} s "
+            f"(e.g. {lo:g} or {lo + sim_dt:g})"
+        )
+    return n
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """Optional overrides of robot.xml's wheel servos (None keeps the MJCF value).
+
+    Attributes:
+        kv: velocity-servo gain [N m s/rad], > 0 (lower = softer drive, pushes show more).
+        max_wheel_speed: command limit [rad/s], > 0.
+        max_wheel_torque: torque limit [N m], > 0.
+    """
+
+    kv: float | None = None
+    max_wheel_speed: float | None = None
+    max_wheel_torque: float | None = None
+
+    def __post_init__(self):
+        for name in ("kv", "max_wheel_speed", "max_wheel_torque"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise BadValue(f"DriveConfig.{name} must be > 0 (or None), got {v!r}")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Everything that defines a RobotPlant.
+
+    Attributes:
+        scene: the world (team size, terrain, patches, slots, start, goal, sim_dt...).
+        A: (2, 2) system matrix of the paper model (the leader's dynamics x0' = A x0), e.g.
+            -a I to drive to the goal; the robots command ``A x + u``.
+        ctrl_dt: control period [s], a positive integer multiple of ``scene.sim_dt``.
+        drive: wheel servo overrides.
+        push: sinusoidal pushes on the chassis.
+        noise: sensor noise.
+        seed: seed of the sensor noise.
+        settle_time: physics time run at construction with the wheels held, so the robots
+            and payload rest in contact at t = 0 [s], >= 0 (multiple of sim_dt).
+    """
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    A: tuple[tuple[float, float], tuple[float, float]] = (
+        (-DEFAULT_LEADER_RATE, 0.0), (0.0, -DEFAULT_LEADER_RATE))
+    ctrl_dt: float = 0.02
+    drive: DriveConfig = field(default_factory=DriveConfig)
+    push: PushConfig = field(default_factory=PushConfig)
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    seed: int = 0
+    settle_time: float = 1.0
+
+    def __post_init__(self):
+        a = np.asarray(self.A, dtype=float)
+        if a.shape != (2, 2) or not np.all(np.isfinite(a)):
+            raise BadValue(f"A must be a finite 2 x 2 matrix, got {self.A!r}")
+        object.__setattr__(self, "A", tuple(map(tuple, a.tolist())))
+        steps_per(self.ctrl_dt, self.scene.sim_dt, "ctrl_dt")
+        if self.settle_time:
+            steps_per(self.settle_time, self.scene.sim_dt, "settle_time")
+        elif self.settle_time != 0:
+            raise BadValue(f"settle_time must be >= 0 s, got {self.settle_time!r}")
+        self.push.arrays(self.scene.n_robots)  # validates shapes and signs
+        if self.drive.kv is not None:
+            # The scene integrates with explicit Euler (see models.scene); a free-spinning
+            # wheel's servo is stable for kv * sim_dt / I < 2; keep a margin.
+            geo = robot_geometry()
+            kv_max = MAX_SERVO_STEP * geo.wheel_inertia / self.scene.sim_dt
+            if self.drive.kv > kv_max:
+                raise BadValue(
+                    f"DriveConfig.kv={self.drive.kv} N m s/rad is too stiff for sim_dt="
+                    f"{self.scene.sim_dt} s (explicit Euler, wheel inertia "
+                    f"{geo.wheel_inertia:.4f} kg m^2): use kv <= {kv_max:.2f} or a smaller sim_dt"
+                )
