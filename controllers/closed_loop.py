@@ -55,7 +55,8 @@ class ClosedLoop:
             raise ConfigError(f"observer gains for {self.observer.n} agents, graph has {n}")
         if self.coupling.n != n:
             raise ConfigError(f"{self.coupling.n} coupling gains for {n} followers")
-        make_hold(self.hold, s.A)  # an unknown name: ConfigError naming the valid holds
+        # an unknown name: UnknownName naming the valid holds
+        make_hold(self.hold, s.A, self.graph, self.coupling)
 
     @property
     def n(self) -> int:

@@ -25,7 +25,7 @@ from scipy import linalg
 
 from .closed_loop import ClosedLoop
 from .errors import ConfigError
-from .hold import ClosedLoopHold, make_hold
+from .hold import make_hold
 from .observer import mat_vec, observer_rhs
 from .triggers import Trigger
 
@@ -48,10 +48,12 @@ class FlatLoop:
         self.continuous = trigger.continuous
         # the held values move (and are state) under the model and closed holds; with continuous
         # communication every neighbour has the live estimate and there is nothing to hold
-        hold = make_hold(loop.hold, s.A)
+        hold = make_hold(loop.hold, s.A, loop.graph, loop.coupling)
         self.moves = hold.moves and not self.continuous
-        # the closed hold also carries each sender's pull point, propagated with the model
+        # the closed hold also carries each sender's pull point, propagated with the model;
+        # one definition of q_i and of the pull point: the hold's
         self.closes = self.moves and hold.carries_pull
+        self._closed = hold if self.closes else None
         if self.moves:
             sizes.append(("h", (n, s.n1)))
         if self.closes:
@@ -159,8 +161,7 @@ class FlatLoop:
             blk("h", "h", np.kron(eye, s.A))
         if self.closes:
             blk("r", "r", np.kron(eye, s.A))
-        if self.closes:  # one definition of q_i and of the pull point: the hold's
-            self._closed = ClosedLoopHold(s.A).bind(lp.graph, lp.coupling)
+        if self.closes:
             self._q, self._all = self._closed.q, np.arange(n)
         self.M = M
         # index pairs of the state-dependent Jacobian entries (see jac)

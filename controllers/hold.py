@@ -35,10 +35,17 @@ Every hold acts on (..., n1) arrays, vectorised over agents; the propagation mat
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, ClassVar
+
 import numpy as np
 from scipy.linalg import expm
 
-from .errors import ConfigError
+from .errors import BadShape, UnknownName
+
+if TYPE_CHECKING:
+    from .gains import CouplingGains
+    from .graph import Graph
 
 #: every hold; both plants implement all of them (the continuous simulator keeps the model
 #: and closed holds' values as ODE state, controllers.flat_rhs)
@@ -49,7 +56,42 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
 _GL_X, _GL_W = 0.5 * (_GL_X + 1.0), 0.5 * _GL_W
 
 
-class ZeroOrderHold:
+class Hold(ABC):
+    """What every hold is: a rule that carries broadcast values on between broadcasts.
+
+    Its capabilities are declared on the type, so a caller reads them instead of probing:
+
+    - ``name``: the word of the scenario files and the command line (one of
+      :data:`HOLD_NAMES`);
+    - ``moves``: whether held values change between broadcasts (False: nothing to carry on);
+    - ``carries_pull``: whether a broadcast also carries the sender's pull point; such a hold
+      predicts a consensus law, and also provides that law's ``graph`` and ``gains`` and
+      ``pull``, ``decay``, ``propagate_pair``, ``propagate_pair_inplace`` (as
+      :class:`ClosedLoopHold` does).
+
+    Values are (..., n1) arrays, vectorised over agents; ``tau`` is in seconds.
+    """
+
+    name: ClassVar[str]
+    moves: ClassVar[bool]
+    carries_pull: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for attr in ("name", "moves"):
+            if not hasattr(cls, attr):
+                raise TypeError(f"the hold {cls.__name__} must declare {attr!r}")
+
+    @abstractmethod
+    def propagate(self, values: np.ndarray, tau: float) -> np.ndarray:
+        """``values`` (..., n1) held ``tau`` [s] later (a new array)."""
+
+    @abstractmethod
+    def propagate_inplace(self, values: np.ndarray, tau: float) -> None:
+        """Advance ``values`` (..., n1) by ``tau`` [s] in place."""
+
+
+class ZeroOrderHold(Hold):
     """``h(t) = xhat(t_k)``: the paper's (3.15)."""
 
     name = "zoh"
@@ -64,7 +106,7 @@ class ZeroOrderHold:
         """Advance ``values`` (..., n1) by ``tau`` [s] in place (nothing to do)."""
 
 
-class ModelHold:
+class ModelHold(Hold):
     """``h(t) = expm(A (t - t_k)) xhat(t_k)``, with ``A`` (n1, n1) the shared nominal model."""
 
     name = "model"
@@ -74,7 +116,7 @@ class ModelHold:
     def __init__(self, A: np.ndarray):
         A = np.asarray(A, dtype=float)
         if A.ndim != 2 or A.shape[0] != A.shape[1] or not np.all(np.isfinite(A)):
-            raise ConfigError(f"the model hold needs a finite square A, got shape {A.shape}")
+            raise BadShape(f"the {self.name} hold needs a finite square A, got shape {A.shape}")
         self.A = A
         self._cache: dict[float, np.ndarray] = {}
 
@@ -101,33 +143,27 @@ class ModelHold:
 class ClosedLoopHold(ModelHold):
     """The model hold plus the sender's predicted return to its pull point (module docstring).
 
-    Made unbound from ``A`` alone (what :func:`make_hold` can know); the sampled loop binds it
-    to the law's graph and gains (:meth:`bind`) before any propagation.
+    Args:
+        A: (n1, n1) the shared nominal model.
+        graph: the followers' graph: who pulls whom (``a_ij``, ``gamma_i``, ``q_i``).
+        gains: the coupling gains ``k_i(t)`` of the law whose return the hold predicts.
+
+    Attributes:
+        q: (N,) ``q_i = sum_j a_ij + gamma_i``, how strongly agent i is pulled.
     """
 
     name = "closed"
     carries_pull = True
 
-    def __init__(self, A: np.ndarray, graph=None, gains=None):
+    def __init__(self, A: np.ndarray, graph: Graph, gains: CouplingGains):
         super().__init__(A)
-        self.graph, self.gains = graph, gains
-        if graph is None:
-            return
         if gains.n != graph.n:
-            raise ConfigError(f"{gains.n} coupling gains for {graph.n} followers")
+            raise BadShape(f"{gains.n} coupling gains for {graph.n} followers")
+        self.graph, self.gains = graph, gains
         q = graph.adjacency.sum(axis=1) + graph.pinning
         self.q = q
         # an agent that hears nobody (q = 0) has no consensus input: its pull is its own value
         self._inv_q = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)
-
-    def bind(self, graph, gains) -> ClosedLoopHold:
-        """A copy that knows the graph (``q_i``, who pulls whom) and the gains ``k_i(t)``."""
-        return ClosedLoopHold(self.A, graph, gains)
-
-    def _need_bound(self):
-        if self.graph is None:
-            raise ConfigError("the closed-loop hold must be bound to the law's graph and gains "
-                              "(ClosedLoopHold.bind) before use")
 
     def pull(self, own: np.ndarray, views: np.ndarray | None, x0: np.ndarray,
              idx: np.ndarray) -> np.ndarray:
@@ -140,7 +176,6 @@ class ClosedLoopHold(ModelHold):
             x0: (n1,) the live leader (heard by the pinned agents only).
             idx: (K,) int, the senders.
         """
-        self._need_bound()
         g = self.graph
         adj = g.adjacency[idx]
         if views is None:
@@ -157,7 +192,6 @@ class ClosedLoopHold(ModelHold):
     def decay(self, t: float, tau: float) -> np.ndarray:
         """(N,) ``exp(-q_i int_t^{t+tau} k_i(s) ds)``: what is left of ``h_i - r_i`` after
         ``tau`` [s] from time ``t`` [s] (Gauss-Legendre for time-varying gains)."""
-        self._need_bound()
         k = self.gains.constant
         if k is not None:
             integral = k * tau
@@ -192,14 +226,32 @@ class ClosedLoopHold(ModelHold):
         return (pull + (values - pull) * f) @ phi_t, pull @ phi_t
 
 
-def make_hold(name: str, A: np.ndarray | None = None):
-    """The hold called ``name`` (one of :data:`HOLD_NAMES`); ``"model"`` and ``"closed"`` need
-    the model ``A`` (and ``"closed"`` is bound to the graph and gains by the sampled loop)."""
+def make_hold(name: str, A: np.ndarray | None = None, graph: Graph | None = None,
+              gains: CouplingGains | None = None) -> Hold:
+    """The hold called ``name`` (one of :data:`HOLD_NAMES`), ready to use.
+
+    Args:
+        name: ``"zoh"``, ``"model"`` or ``"closed"``.
+        A: (n1, n1) the agents' shared nominal model; needed by ``"model"`` and ``"closed"``
+            (a plant without one offers ``"zoh"`` only).
+        graph, gains: the law's graph and coupling gains; needed by ``"closed"``, which
+            predicts that law (:class:`ClosedLoopHold`).
+
+    Raises:
+        UnknownName: ``name`` is not a hold, or not one this plant can have.
+    """
     if name == "zoh":
         return ZeroOrderHold()
-    if name in ("model", "closed"):
-        if A is None:
-            raise ConfigError(f"hold = {name!r} needs the agents' nominal model A, and this "
-                              "plant has none; valid here: \"zoh\"")
-        return ModelHold(A) if name == "model" else ClosedLoopHold(A)
-    raise ConfigError(f"unknown hold {name!r}; valid holds: {', '.join(HOLD_NAMES)}")
+    if name not in ("model", "closed"):
+        raise UnknownName(f"unknown hold {name!r}; valid holds: {', '.join(HOLD_NAMES)}",
+                          name, HOLD_NAMES)
+    if A is None:
+        raise UnknownName(f"hold = {name!r} needs the agents' nominal model A, and this "
+                          "plant has none; valid here: \"zoh\"", name, ("zoh",))
+    if name == "model":
+        return ModelHold(A)
+    if graph is None or gains is None:
+        raise UnknownName(f"hold = {name!r} predicts the consensus law: it needs the law's "
+                          "graph and coupling gains; valid without them: \"zoh\", \"model\"",
+                          name, ("zoh", "model"))
+    return ClosedLoopHold(A, graph, gains)

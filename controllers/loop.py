@@ -10,8 +10,8 @@ Every ``ctrl_dt`` seconds, at time ``t``::
     plant.apply(u); observer.step_inplace(y, u_applied, ctrl_dt); plant.advance(ctrl_dt)
     network.advance_inplace(ctrl_dt)                     the hold moves on, late copies land
 
-``u_applied`` is ``plant.applied_input()`` when the plant has it (what a saturating actuator
-actually realised), else ``u``.
+``u_applied`` is ``plant.applied_input()`` when the plant declares that it saturates
+(:attr:`Plant.saturates`: what its actuators actually realised), else ``u``.
 
 Agent i reads only its own sensors and observer, its neighbours' broadcast estimates and,
 when pinned, the live leader (the law uses ``a_ij`` and ``gamma_i`` to select them).
@@ -21,29 +21,59 @@ possible Zeno symptom in :meth:`SampledLoop.zeno_suspects`.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
-from typing import Protocol
+from typing import ClassVar
 
 import numpy as np
 from scipy.linalg import expm
 
+from .channel import ChannelConfig
 from .consensus import ConsensusLaw, disagreement, disagreement_views
-from .errors import ConfigError, SimulationDiverged
+from .errors import BadShape, BadValue, SimulationDiverged
+from .hold import Hold
 from .network import Network
 from .observer import Observer
 from .triggers import Trigger
 
 
-class Plant(Protocol):
-    """What the loop needs from a plant (the paper plant and the robots both provide it)."""
+class Plant(ABC):
+    """What the loop needs from a plant (the linear plant and the robots both provide it).
+
+    Attributes:
+        n_agents: N, the followers.
+        saturates: declared by the type: True when the actuators may realise less than the
+            input asked for (a drive that saturates); the loop then feeds the observers
+            :meth:`applied_input` instead of the input it computed. False by default: the
+            input is realised as given.
+    """
 
     n_agents: int
+    saturates: ClassVar[bool] = False
 
-    def measure(self) -> np.ndarray: ...
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.saturates and cls.applied_input is Plant.applied_input:
+            raise TypeError(f"{cls.__name__} saturates, so it must say what it realised "
+                            "(applied_input)")
 
-    def apply(self, u: np.ndarray) -> None: ...
+    @abstractmethod
+    def measure(self) -> np.ndarray:
+        """(N, n2) what each follower's own sensors give it now."""
 
-    def advance(self, dt: float) -> None: ...
+    @abstractmethod
+    def apply(self, u: np.ndarray) -> None:
+        """Hold the inputs ``u (N, n1)`` until the next call."""
+
+    @abstractmethod
+    def advance(self, dt: float) -> None:
+        """Move the plant on by ``dt`` [s] with the held input."""
+
+    def applied_input(self) -> np.ndarray:
+        """(N, n1) the input the actuators realised of the last :meth:`apply`; only asked of a
+        plant that :attr:`saturates` (the others realise the input as given)."""
+        raise NotImplementedError(f"{type(self).__name__} does not saturate: its input is "
+                                  "realised as given")
 
 
 @dataclass(frozen=True)
@@ -109,15 +139,17 @@ class SampledLoop:
     """Observer + trigger + network + law around a plant, stepped every ``ctrl_dt``.
 
     Args:
-        plant: provides ``measure``, ``apply``, ``advance``.
+        plant: the :class:`Plant` (its ``measure``, ``apply``, ``advance``).
         observer: the N observers (their initial estimates are the t = 0 broadcast).
         trigger: the event rule (sampled).
         law: the consensus law (3.15).
         leader: the leader trajectory.
         ctrl_dt: control period [s]; must not exceed ``trigger.max_dt()``.
         observer_substeps: RK4 substeps of the observer per period.
-        hold: what a broadcast stands for between broadcasts (:mod:`controllers.hold`;
-            default the paper's zero-order hold).
+        hold: what a broadcast stands for between broadcasts (a
+            :class:`controllers.hold.Hold`; default the paper's zero-order hold). A hold that
+            carries pull points predicts the law, so it must be made from ``law.graph`` and
+            ``law.gains``.
         channel: the radio (:class:`controllers.channel.ChannelConfig`; default ideal).
             With an ideal channel and the zero-order hold the loop is exactly the paper's,
             bit for bit as before either existed. Its ``heartbeat`` [s], when set, makes a
@@ -125,24 +157,23 @@ class SampledLoop:
     """
 
     def __init__(self, plant: Plant, observer: Observer, trigger: Trigger, law: ConsensusLaw,
-                 leader: Leader, ctrl_dt: float, observer_substeps: int = 1, hold=None,
-                 channel=None):
+                 leader: Leader, ctrl_dt: float, observer_substeps: int = 1,
+                 hold: Hold | None = None, channel: ChannelConfig | None = None):
         if not (np.isfinite(ctrl_dt) and ctrl_dt > 0):
-            raise ConfigError(f"ctrl_dt must be > 0, got {ctrl_dt}")
+            raise BadValue(f"ctrl_dt must be > 0, got {ctrl_dt}")
         if ctrl_dt > trigger.max_dt():
-            raise ConfigError(
+            raise BadValue(
                 f"ctrl_dt = {ctrl_dt} s is too long for the sampled {trigger.name} rule, which "
                 f"keeps eta > 0 (without a dwell) only for steps <= {trigger.max_dt():.4g} s"
             )
         n = observer.n
         for name, k in (("plant", plant.n_agents), ("trigger", trigger.n), ("graph", law.graph.n)):
             if k != n:
-                raise ConfigError(f"the {name} has {k} agents but the observer has {n}")
+                raise BadShape(f"the {name} has {k} agents but the observer has {n}")
         self.plant, self.observer, self.trigger, self.law = plant, observer, trigger, law
         self.leader, self.ctrl_dt = leader, float(ctrl_dt)
         self.observer_substeps = int(observer_substeps)
-        if getattr(hold, "carries_pull", False):  # the closed-loop hold predicts the law
-            hold = hold.bind(law.graph, law.gains)
+        _check_hold_predicts(hold, law)
         self.network = Network(law.graph, observer.xhat, hold=hold, channel=channel,
                                x0=leader(0.0))
         self.heartbeat = self.network.channel_config.heartbeat
@@ -179,8 +210,7 @@ class SampledLoop:
         # an actuator that saturates realises less than u; the agent knows its own actuator,
         # so its observer is fed what was applied (anti-windup): otherwise the deficit looks
         # like a disturbance, gets compensated, and saturates the actuator further.
-        applied = getattr(self.plant, "applied_input", None)
-        u_obs = applied() if applied is not None else u
+        u_obs = self.plant.applied_input() if self.plant.saturates else u
         record = StepRecord(t=t, y=y, xhat=xhat, dhat=dhat, Dhat=Dhat, held=held_copy, u=u,
                             x0=x0, fire=fire, trigger_state=state, u_applied=u_obs)
         obs.step_inplace(y, u_obs, dt, self.observer_substeps)
@@ -200,6 +230,16 @@ class SampledLoop:
         """(N,) True where some inter-event time equals the control period."""
         mins = self.network.min_inter_event_times()
         return mins <= self.ctrl_dt * (1 + 1e-9)
+
+
+def _check_hold_predicts(hold: Hold | None, law: ConsensusLaw) -> None:
+    """BadValue when ``hold`` carries pull points (it predicts a law) made from another graph
+    or other gains than ``law``'s."""
+    if hold is None or not hold.carries_pull:
+        return
+    if hold.graph is not law.graph or hold.gains is not law.gains:
+        raise BadValue(f"the {hold.name} hold predicts a law of another graph or other gains "
+                       "than this loop's: make it from the law's (make_hold)")
 
 
 def stack_records(records: list) -> dict[str, np.ndarray]:

@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from .channel import Channel, ChannelConfig
-from .errors import ConfigError
+from .errors import BadShape, ConfigError
 from .graph import Graph
-from .hold import ZeroOrderHold
+from .hold import Hold, ZeroOrderHold
 
 
 class Network:
@@ -35,7 +35,7 @@ class Network:
         graph: who hears whom.
         xhat0: (N, n1) initial estimates: the broadcast at t = 0 (delivered to everyone,
             whatever the channel: it is the agreed starting point).
-        hold: a :mod:`controllers.hold` object (default: zero-order, the paper's).
+        hold: a :class:`controllers.hold.Hold` (default: zero-order, the paper's).
         channel: a :class:`ChannelConfig` (default: ideal).
         x0: (n1,) the leader at t = 0; needed by a hold that carries a pull point (the t = 0
             broadcast carries one too), ignored otherwise.
@@ -45,11 +45,11 @@ class Network:
         instants: per agent, the send times [s] (the first is 0).
     """
 
-    def __init__(self, graph: Graph, xhat0: np.ndarray, hold=None,
+    def __init__(self, graph: Graph, xhat0: np.ndarray, hold: Hold | None = None,
                  channel: ChannelConfig | None = None, x0: np.ndarray | None = None):
         xhat0 = np.asarray(xhat0, dtype=float)
         if xhat0.ndim != 2 or xhat0.shape[0] != graph.n:
-            raise ConfigError(
+            raise BadShape(
                 f"initial estimates must have shape ({graph.n}, n1), got {xhat0.shape}"
             )
         self.graph = graph
@@ -70,7 +70,7 @@ class Network:
             self._views = np.broadcast_to(xhat0, (n, n, xhat0.shape[1])).copy()
         self._pending: list[tuple[float, float, int, int, np.ndarray, np.ndarray | None]] = []
         self._pull = self._views_pull = None
-        if getattr(self.hold, "carries_pull", False):
+        if self.hold.carries_pull:
             if x0 is None:
                 raise ConfigError(f"the {self.hold.name} hold needs the leader's x0 at t = 0")
             everyone = np.arange(n)

@@ -14,11 +14,12 @@ import numpy as np
 
 from .errors import ConfigError
 from .integrate import rk4_step
+from .loop import Plant
 from .observer import mat_vec
 from .system import LinearSystem, as_matrix
 
 
-class PaperPlant:
+class PaperPlant(Plant):
     """True state of leader and followers.
 
     Args:

@@ -160,7 +160,6 @@ class Trigger:
         """Forget all events and restore the initial state."""
         self.state = self.initial_state()
         self.last = np.zeros(self.n)
-        self._t = 0.0
 
     def check_inplace(
         self, t: float, eps_sq: np.ndarray, z_sq: np.ndarray, dt: float,

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from controllers.loop import Plant
 from models import SceneConfig, build_model, make_terrain, robot_geometry, robot_prefix
 from models.scene import PAYLOAD_PREFIX
 
@@ -146,8 +147,11 @@ class PlantConfig:
                 )
 
 
-class RobotPlant:
+class RobotPlant(Plant):
     """The N-robot carrier team as the paper's plant. See the module docstring.
+
+    Its drive saturates (:attr:`saturates`): :meth:`applied_input` says what the wheels
+    realised of the last input.
 
     Attributes:
         A (2, 2), C (4, 2), E1 (2, 4), E2 (4, 4): paper-model matrices.
@@ -162,6 +166,7 @@ class RobotPlant:
     n1 = 2
     n2 = 4
     m = 4
+    saturates = True
 
     def __init__(self, config: PlantConfig | None = None):
         cfg = PlantConfig() if config is None else config
@@ -394,11 +399,6 @@ class RobotPlant:
     def chassis_ids(self) -> np.ndarray:
         """(N,) body ids of the robots' chassis (e.g. for a tracking camera)."""
         return self._chassis.copy()
-
-    @property
-    def u(self) -> np.ndarray:
-        """(N, 2) the input last applied [m/s]."""
-        return self._u.copy()
 
     @property
     def v_cmd(self) -> np.ndarray:

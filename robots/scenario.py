@@ -143,8 +143,9 @@ class TransportScenario:
         return np.subtract(scene.start, scene.goal) + self.leader_offset
 
     def make_hold(self):
-        """The hold object of the scenario (the model hold uses the leader's ``A``)."""
-        return make_hold(self.hold, self.system.A)
+        """The hold object of the scenario (the model hold uses the leader's ``A``; the
+        closed hold also the law's graph and coupling gains)."""
+        return make_hold(self.hold, self.system.A, self.graph, self.coupling)
 
     def trigger(self, name: str | None = None, **overrides) -> Trigger:
         name = self.mechanism if name is None else name

@@ -128,7 +128,8 @@ def _paper_loop(hold="zoh"):
     plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
     obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
     return SampledLoop(plant, obs, sc.trigger("static", threshold=0.01), lp.law(),
-                       Leader(sc.system.A, lp.x0_init), 1e-3, hold=make_hold(hold, sc.system.A))
+                       Leader(sc.system.A, lp.x0_init), 1e-3,
+                       hold=make_hold(hold, sc.system.A, lp.graph, lp.coupling))
 
 
 @pytest.mark.parametrize("hold", ["zoh", "model", "closed"])

@@ -12,7 +12,7 @@ import pytest
 from scipy.linalg import expm
 
 from controllers.channel import ChannelConfig
-from controllers.errors import ConfigError
+from controllers.errors import BadShape, ConfigError, UnknownName
 from controllers.gains import CouplingGains
 from controllers.graph import Graph, ring_edges
 from controllers.hold import ClosedLoopHold, make_hold
@@ -49,7 +49,7 @@ def test_the_pair_is_the_integral_of_the_predicted_closed_loop(A, gain):
     closed form (matrix exponential and the gain's integral by Gauss-Legendre)."""
     g = _graph()
     gains = CouplingGains([gain] * g.n)
-    hold = ClosedLoopHold(A).bind(g, gains)
+    hold = ClosedLoopHold(A, g, gains)
     q = g.adjacency.sum(1) + g.pinning
     rng = np.random.default_rng(0)
     h, r = rng.normal(size=(g.n, 2)), rng.normal(size=(g.n, 2))
@@ -83,7 +83,7 @@ def test_the_prediction_is_the_senders_own_law_while_nobody_else_broadcasts():
     system = LinearSystem.from_values(A, np.eye(2), np.eye(2), np.zeros((2, 2)))
     law = ConsensusLaw(system, g, gains, compensate=False)
     x0 = np.array([1.0, -0.5])
-    net = Network(g, np.tile(x0, (g.n, 1)), hold=ClosedLoopHold(A).bind(g, gains), x0=x0)
+    net = Network(g, np.tile(x0, (g.n, 1)), hold=ClosedLoopHold(A, g, gains), x0=x0)
     fire = np.arange(g.n) == 1
     xhat = np.tile(x0, (g.n, 1))
     xhat[1] += [0.05, -0.03]
@@ -112,7 +112,7 @@ def test_the_prediction_is_the_senders_own_law_while_nobody_else_broadcasts():
 def test_a_lossless_delay_free_channel_holds_what_the_ideal_one_holds_with_pulls():
     g = _graph()
     gains = CouplingGains(["1 + sin(t)/3"] * g.n)
-    hold = ClosedLoopHold(A_ROT).bind(g, gains)
+    hold = ClosedLoopHold(A_ROT, g, gains)
     x0 = np.array([0.3, 0.1])
     team = np.random.default_rng(2).normal(size=(g.n, 2))
     ideal = Network(g, team, hold=hold, x0=x0)
@@ -139,7 +139,7 @@ def test_a_late_copy_lands_propagated_from_its_send_time():
     the broadcast at once (the pair propagated from the send time)."""
     g = _graph()
     gains = CouplingGains(["1 + sin(t)/3"] * g.n)
-    hold = ClosedLoopHold(A_DECAY).bind(g, gains)
+    hold = ClosedLoopHold(A_DECAY, g, gains)
     x0 = np.array([0.3, 0.1])
     team = np.zeros((g.n, 2))
     ideal = Network(g, team, hold=hold, x0=x0)
@@ -162,7 +162,7 @@ def _paper_sampled(hold, threshold=1e-4, **replace):
     obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
     return sc, SampledLoop(plant, obs, sc.trigger("static", threshold=threshold), lp.law(),
                            Leader(sc.system.A, lp.x0_init), 1e-3,
-                           hold=make_hold(hold, sc.system.A))
+                           hold=make_hold(hold, sc.system.A, lp.graph, lp.coupling))
 
 
 def test_a_team_in_consensus_sends_nothing_under_the_closed_hold():
@@ -184,19 +184,40 @@ def test_a_team_in_consensus_sends_nothing_under_the_closed_hold():
 
 
 def test_closed_hold_errors_and_where_it_is_read():
-    with pytest.raises(ConfigError, match="unknown hold 'foh'; valid holds: zoh, model, closed"):
+    with pytest.raises(UnknownName) as ei:
         make_hold("foh", A_DECAY)
-    with pytest.raises(ConfigError, match="must be bound"):
-        make_hold("closed", A_DECAY).decay(0.0, 0.02)
+    assert ei.value.name == "foh" and ei.value.valid == ("zoh", "model", "closed")
+    with pytest.raises(UnknownName, match="needs the law's graph and coupling gains") as ei:
+        make_hold("closed", A_DECAY)  # the closed hold is made whole, or not at all
+    assert ei.value.valid == ("zoh", "model")
+    with pytest.raises(BadShape):
+        ClosedLoopHold(A_DECAY, _graph(), CouplingGains([1.0] * 4))
     with pytest.raises(ConfigError, match="needs the leader's x0"):
-        Network(_graph(), np.zeros((5, 2)), hold=ClosedLoopHold(A_DECAY).bind(
-            _graph(), CouplingGains([1.0] * 5)))
+        Network(_graph(), np.zeros((5, 2)),
+                hold=ClosedLoopHold(A_DECAY, _graph(), CouplingGains([1.0] * 5)))
     from scenarios import load
     data = load("paper")
     with pytest.raises(ConfigError, match=r"\[network\] hold 'clozed' is unknown here; valid "
                                           r"holds: zoh, model, closed"):
         parse({**data, "network": {"hold": "clozed"}})
     assert parse({**data, "network": {"hold": "closed"}}).closed_loop().hold == "closed"
+
+
+def test_the_sampled_loop_refuses_a_closed_hold_that_predicts_another_law():
+    """The closed hold predicts the law it was made from: one made from another graph (or
+    other gains) than the loop's law is refused before anything runs."""
+    from controllers.errors import BadValue
+
+    sc = load_linear("paper")
+    lp = sc.closed_loop()
+    plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
+    obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
+    other_gains = CouplingGains([1.0] * sc.n)
+    for graph, gains in ((_graph(), lp.coupling), (lp.graph, other_gains)):
+        with pytest.raises(BadValue, match="predicts a law of another graph"):
+            SampledLoop(plant, obs, sc.trigger("static"), lp.law(),
+                        Leader(sc.system.A, lp.x0_init), 1e-3,
+                        hold=ClosedLoopHold(sc.system.A, graph, gains))
 
 
 # -- the paper plant's continuous simulator ------------------------------------------------------
@@ -220,7 +241,7 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
     y0 = lp.initial()
     h0, r0 = lp.view(y0, "h").copy(), lp.view(y0, "r").copy()
     # the pull points at t = 0: (sum_j a_ij h_j + gamma_i x0) / q_i, as the module computes
-    hold = ClosedLoopHold(loop.system.A).bind(loop.graph, loop.coupling)
+    hold = ClosedLoopHold(loop.system.A, loop.graph, loop.coupling)
     idx = np.arange(loop.n)
     np.testing.assert_allclose(r0, hold.pull(h0, None, loop.x0_init, idx), atol=1e-15)
     assert np.abs(r0 - h0).max() > 0.5  # the agents are far from where they are pulled
@@ -260,7 +281,7 @@ def test_continuous_closed_hold_radau_agrees_with_rk4_reference_and_pulls_at_bro
     y2 = lp.broadcast(y, fire)
     h2 = lp.view(y2, "h")
     np.testing.assert_array_equal(h2[fire], lp.view(y, "xhat")[fire])
-    pulls = ClosedLoopHold(loop.system.A).bind(loop.graph, loop.coupling).pull(
+    pulls = ClosedLoopHold(loop.system.A, loop.graph, loop.coupling).pull(
         h2, None, lp.view(y, "x0"), np.flatnonzero(fire))
     np.testing.assert_allclose(lp.view(y2, "r")[fire], pulls, atol=1e-14)
     np.testing.assert_array_equal(lp.view(y2, "r")[~fire], lp.view(y, "r")[~fire])

@@ -8,9 +8,9 @@ import pytest
 from scipy.linalg import expm
 
 from controllers.channel import Channel, ChannelConfig
-from controllers.errors import ConfigError
+from controllers.errors import ConfigError, UnknownName
 from controllers.graph import Graph, ring_edges
-from controllers.hold import ModelHold, ZeroOrderHold, make_hold
+from controllers.hold import HOLD_NAMES, ClosedLoopHold, Hold, ModelHold, ZeroOrderHold, make_hold
 from controllers.network import Network
 
 A_ROT = 0.4 * np.array([[0.0, -1.0], [1.0, 0.0]])  # the loop scenario's kind of A
@@ -38,10 +38,26 @@ def test_model_hold_is_the_matrix_exponential_to_round_off(A):
 
 
 def test_hold_names_are_checked():
-    with pytest.raises(ConfigError, match="unknown hold 'foh'; valid holds: zoh, model, closed$"):
+    # the wording names the valid holds (what a user who mistyped one needs)
+    with pytest.raises(UnknownName, match="unknown hold 'foh'; valid holds: zoh, model, closed$"):
         make_hold("foh", A_DECAY)
-    with pytest.raises(ConfigError, match="needs the agents' nominal model A"):
+    with pytest.raises(UnknownName, match="needs the agents' nominal model A") as ei:
         make_hold("model", None)
+    assert ei.value.valid == ("zoh",)
+
+
+def test_holds_declare_their_capabilities_on_the_type():
+    """What a caller may ask of a hold is an attribute of its type, the same for every
+    instance; a hold class that forgets one is refused when it is defined."""
+    kinds = (ZeroOrderHold, ModelHold, ClosedLoopHold)
+    assert tuple(k.name for k in kinds) == HOLD_NAMES
+    assert [(k.moves, k.carries_pull) for k in kinds] == [(False, False), (True, False),
+                                                          (True, True)]
+    assert all(issubclass(k, Hold) for k in kinds)
+    with pytest.raises(TypeError):
+        Hold()  # abstract
+    with pytest.raises(TypeError, match="must declare 'moves'"):
+        type("Vague", (Hold,), {"name": "vague"})
 
 
 def test_model_hold_in_the_network_propagates_each_senders_last_broadcast():
