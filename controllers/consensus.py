@@ -85,18 +85,10 @@ class ConsensusLaw:
         lim = self.compensation_limit
         if lim is not None:
             # c * min(1, lim / |c|), skipped when no row is over the cap (every factor would
-            # be exactly 1): the same values as cancellation_reference
+            # be exactly 1): the same values as the plain formula applied to every row
             norm = np.sqrt(np.einsum("ij,ij->i", c, c))
             if (norm > lim).any():
                 c *= np.minimum(1.0, lim / np.maximum(norm, 1e-300))[:, None]
-        return c
-
-    def cancellation_reference(self, dhat: np.ndarray) -> np.ndarray:
-        """:meth:`cancellation` written plainly (the reference)."""
-        c = dhat @ self.system.E1.T
-        if self.compensation_limit is not None:
-            norm = np.linalg.norm(c, axis=1, keepdims=True)
-            c = c * np.minimum(1.0, self.compensation_limit / np.maximum(norm, 1e-300))
         return c
 
     def __call__(
@@ -105,8 +97,8 @@ class ConsensusLaw:
         """(N, n1) inputs at time ``t`` [s] from ``held (N, n1)``, ``x0 (n1,)``, ``dhat (N, m)``.
 
         The disagreement is computed as ``-(L + Gamma) held + gamma x0`` (one product with a
-        matrix made once per graph): :func:`disagreement` up to rounding, which
-        :meth:`reference` keeps (tests/test_consensus.py).
+        matrix made once per graph): :func:`disagreement` up to rounding (checked against
+        the plain references in tests/reference_impl.py).
         """
         terms = self._terms
         if terms is None or terms[0] is not self.graph or terms[1] is not self.gains:
@@ -136,31 +128,4 @@ class ConsensusLaw:
         u = self.gains(t)[:, None] * disagreement_views(self.graph, own, views, x0)
         if self.compensate:
             u -= self.cancellation(dhat)
-        return u
-
-    def reference(
-        self, t: float, held: np.ndarray, x0: np.ndarray, dhat: np.ndarray
-    ) -> np.ndarray:
-        """:meth:`__call__` written plainly with :func:`disagreement` (the reference)."""
-        u = self.gains(t)[:, None] * disagreement(self.graph, held, x0)
-        if self.compensate:
-            u = u - self.cancellation_reference(dhat)
-        return u
-
-    def input_of(self, i: int, t: float, held: np.ndarray, x0: np.ndarray, dhat_i: np.ndarray):
-        """Agent i's input from what agent i may read: a plain loop, the reference of __call__."""
-        a = self.graph.adjacency[i]
-        acc = np.zeros(held.shape[1])
-        for j in range(self.graph.n):
-            if a[j] != 0.0:
-                acc += a[j] * (held[j] - held[i])
-        acc += self.graph.pinning[i] * (x0 - held[i])
-        u = self.gains(t)[i] * acc
-        if self.compensate:
-            c = self.system.E1 @ dhat_i
-            if self.compensation_limit is not None:
-                nrm = float(np.sqrt(np.sum(c * c)))
-                if nrm > self.compensation_limit:
-                    c = c * (self.compensation_limit / nrm)
-            u = u - c
         return u

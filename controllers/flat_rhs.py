@@ -4,7 +4,7 @@ The state packs, in order, ``x (N, n1)``, ``x0 (n1,)``, ``d (N, m)``, ``xhat (N,
 ``dhat (N, m)``, ``Dhat (N, m, m)`` and the trigger states ``s (N, n_state)``; under the model
 and closed holds also the held values ``h (N, n1)``, under the closed hold also the pull points
 ``r (N, n1)`` the broadcasts carried.
-:class:`FlatLoop` gives the right-hand side (fast, and written plainly as its reference), its
+:class:`FlatLoop` gives the right-hand side (its plain reference is in the tests), its
 analytic Jacobian, the trigger margins and the divergence check. Under the zero-order hold the
 broadcast estimates are constants of the ODE, changed by :meth:`FlatLoop.broadcast` at an
 event. Under the model hold they are part of the state, ``h_j' = A h_j`` between agent j's
@@ -26,7 +26,7 @@ from scipy import linalg
 from .closed_loop import ClosedLoop
 from .errors import ConfigError
 from .hold import make_hold
-from .observer import mat_vec, observer_rhs
+from .observer import mat_vec
 from .triggers import Trigger
 
 if TYPE_CHECKING:
@@ -296,35 +296,6 @@ class FlatLoop:
         if self.continuous:
             return self.view(y, "xhat")
         return self.view(y, "h") if self.moves else self.held
-
-    def rhs_plain(self, t: float, y: np.ndarray) -> np.ndarray:
-        """The same right-hand side written plainly from the modules (the reference of rhs)."""
-        lp, s = self.loop, self.loop.system
-        x, x0, d = self.view(y, "x"), self.view(y, "x0"), self.view(y, "d")
-        xhat, dhat, Dhat = self.view(y, "xhat"), self.view(y, "dhat"), self.view(y, "Dhat")
-        held = self._held(y)
-        u = self.law(t, held, x0, dhat)
-        meas = x @ s.C.T + d @ s.E2.T
-        dxh, ddh, dDh = observer_rhs(s, lp.observer, xhat, dhat, Dhat, meas, u)
-        eps = xhat - held
-        out = np.empty_like(y)
-        out[self.slices["x"][0]] = (x @ s.A.T + u + d @ s.E1.T).ravel()
-        out[self.slices["x0"][0]] = s.A @ x0
-        out[self.slices["d"][0]] = mat_vec(lp.D, d).ravel()
-        out[self.slices["xhat"][0]] = dxh.ravel()
-        out[self.slices["dhat"][0]] = ddh.ravel()
-        out[self.slices["Dhat"][0]] = dDh.ravel()
-        if self.trigger.n_state:
-            st = self.view(y, "s")
-            out[self.slices["s"][0]] = self.trigger.state_rhs(t, st, np.sum(eps * eps, 1)).ravel()
-        if self.moves:
-            out[self.slices["h"][0]] = (held @ s.A.T).ravel()
-        if self.closes:
-            r = self.view(y, "r")
-            kq = self.law.gains(t) * self._closed.q
-            out[self.slices["h"][0]] += (kq[:, None] * (r - held)).ravel()
-            out[self.slices["r"][0]] = (r @ s.A.T).ravel()
-        return out
 
     def margins(self, t: float, y: np.ndarray, last: np.ndarray) -> np.ndarray:
         """(N,) trigger margins at ``t`` for state ``y``; agents fire where <= 0."""

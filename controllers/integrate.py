@@ -1,10 +1,10 @@
 """The classical fourth-order Runge-Kutta step, the one plain integrator of the project.
 
-Used by the observer's reference step (:meth:`controllers.observer.Observer.step_reference`),
-the paper plant's :meth:`~controllers.paper_plant.PaperPlant.advance` and the event
-simulator's reference (:func:`controllers.reference.simulate_reference`). The observer's fast
-packed step (:meth:`~controllers.observer.Observer.step_inplace`) is the same scheme
-specialised to preallocated buffers, checked against this one in tests/test_observer.py.
+Used by the paper plant's :meth:`~controllers.paper_plant.PaperPlant.advance`, the event
+simulator's reference (:func:`controllers.reference.simulate_reference`) and the tests' plain
+observer step (tests/reference_impl.py). The observer's fast packed step
+(:meth:`~controllers.observer.Observer.step_inplace`) is the same scheme specialised to
+preallocated buffers, checked against that plain step in tests/test_observer.py.
 """
 
 from __future__ import annotations

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .integrate import rk4_step
 from .system import LinearSystem, as_matrix, per_agent
 
 
@@ -56,40 +55,23 @@ def mat_vec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.matmul(M, v[..., None])[..., 0]
 
 
-def observer_rhs(
-    system: LinearSystem,
-    gains: ObserverGains,
-    xhat: np.ndarray,
-    dhat: np.ndarray,
-    Dhat: np.ndarray,
-    y: np.ndarray,
-    u: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Time derivatives ``(xhat', dhat', Dhat')`` of the observer, shapes as the inputs."""
-    ytil = y - xhat @ system.C.T - dhat @ system.E2.T
-    dx = xhat @ system.A.T + u + dhat @ system.E1.T + mat_vec(gains.G1, ytil)
-    dd = mat_vec(Dhat, dhat) + mat_vec(gains.G2, ytil)
-    dD = mat_vec(gains.P, ytil)[:, :, None] * dhat[:, None, :]
-    return dx, dd, dD
-
-
 class Observer:
     """The observers of all N followers, stepped in discrete time.
 
     Used by the sampled control loop (robots): between two control instants the measurement
     ``y`` and the input ``u`` are held (zero-order hold) and the observer ODE is integrated by
-    ``substeps`` classical Runge-Kutta steps. The paper plant's continuous-time simulation
-    uses :func:`observer_rhs` directly.
+    ``substeps`` classical Runge-Kutta steps. The linear plant's continuous-time simulation
+    builds the same equations into its flat ODE (:mod:`controllers.flat_loop`).
 
     :meth:`step_inplace` is the fast path: the estimates live in one packed state
     ``s = [xhat, dhat, vec(Dhat)]``, stored agent-last as ``(n1 + m + m^2, N)``, and the
     right-hand side is a single product of a precomputed matrix with the features
     ``[s, y, u, dhat (x) [s, y]]`` (:func:`packed_rhs_matrix`; the observer is affine in them
     with y and u held), so an RK4 stage costs two numpy calls on preallocated buffers.
-    :meth:`step_reference` is the same RK4 written plainly; both agree to floating-point
-    rounding (tests/test_observer.py). ``xhat``, ``dhat``, ``Dhat`` are (writable) views of
-    the packed state; every step makes a new one, so arrays read before a step keep their
-    values.
+    The tests check it against the same RK4 written plainly from the equations above
+    (tests/reference_impl.py); both agree to floating-point rounding. ``xhat``, ``dhat``,
+    ``Dhat`` are (writable) views of the packed state; every step makes a new one, so arrays
+    read before a step keep their values.
     """
 
     def __init__(
@@ -105,14 +87,11 @@ class Observer:
         self.system = system
         self.gains = gains
         self._n1, self._m = n1, m
-        self._set_state(
+        self.set_state(
             as_matrix("xhat0", xhat0, (n, n1)),
             as_matrix("dhat0", dhat0, (n, m)),
             as_matrix("Dhat0", Dhat0, (n, m, m)),
         )
-        # the three injection gains stacked, so one batched product serves them all
-        self._gains = np.concatenate([gains.G1, gains.G2, gains.P], axis=1)
-        self._T = (system.A.T, system.C.T, system.E1.T, system.E2.T)
         M = packed_rhs_matrix(system, gains)  # (K, S) shared or (N, K, S) per agent
         self._shared = M.ndim == 2
         self._MT = np.ascontiguousarray(M.T if self._shared else np.swapaxes(M, 1, 2))
@@ -129,7 +108,9 @@ class Observer:
         self._buffers = None
         self._adopt(self._sT)
 
-    def _set_state(self, xhat, dhat, Dhat) -> None:
+    def set_state(self, xhat: np.ndarray, dhat: np.ndarray, Dhat: np.ndarray) -> None:
+        """Replace every estimate at once: ``xhat (N, n1)``, ``dhat (N, m)``, ``Dhat (N, m, m)``
+        are copied into a new packed state (arrays read before keep their values)."""
         n, n1, m = xhat.shape[0], self._n1, self._m
         sT = np.empty((n1 + m + m * m, n))
         sT[:n1], sT[n1 : n1 + m] = np.transpose(xhat), np.transpose(dhat)
@@ -149,7 +130,7 @@ class Observer:
 
     @xhat.setter
     def xhat(self, value) -> None:
-        self._set_state(np.asarray(value, float), self._dhat, self._Dhat)
+        self.set_state(np.asarray(value, float), self._dhat, self._Dhat)
 
     @property
     def dhat(self) -> np.ndarray:
@@ -158,7 +139,7 @@ class Observer:
 
     @dhat.setter
     def dhat(self, value) -> None:
-        self._set_state(self._xhat, np.asarray(value, float), self._Dhat)
+        self.set_state(self._xhat, np.asarray(value, float), self._Dhat)
 
     @property
     def Dhat(self) -> np.ndarray:
@@ -167,7 +148,7 @@ class Observer:
 
     @Dhat.setter
     def Dhat(self, value) -> None:
-        self._set_state(self._xhat, self._dhat, np.asarray(value, float))
+        self.set_state(self._xhat, self._dhat, np.asarray(value, float))
 
     def all_finite(self) -> bool:
         """True while every estimate is finite (one check over the packed state)."""
@@ -178,33 +159,9 @@ class Observer:
         return self._sT.shape[1]
 
     # -- dynamics ----------------------------------------------------------------------------
-    def _rhs(self, x, d, D, y, u):
-        """:func:`observer_rhs` with the gains stacked (the reference path)."""
-        AT, CT, E1T, E2T = self._T
-        n1, m = self.system.n1, self.system.m
-        g = mat_vec(self._gains, y - x @ CT - d @ E2T)
-        dx = x @ AT + u + d @ E1T + g[:, :n1]
-        dd = mat_vec(D, d) + g[:, n1 : n1 + m]
-        dD = g[:, n1 + m :, None] * d[:, None, :]
-        return dx, dd, dD
-
     def output_error(self, y: np.ndarray) -> np.ndarray:
         """(N, n2) innovation ``y - yhat``."""
         return y - self.xhat @ self.system.C.T - self.dhat @ self.system.E2.T
-
-    def step_reference(self, y: np.ndarray, u: np.ndarray, dt: float,
-                       substeps: int = 1) -> None:
-        """:meth:`step_inplace` written plainly: ``substeps`` steps of the one RK4 helper
-        (:func:`~controllers.integrate.rk4_step`) on :func:`observer_rhs`; the reference."""
-        h = dt / substeps
-
-        def f(_t, s):
-            return self._rhs(*s, y, u)
-
-        state = (self.xhat, self.dhat, self.Dhat)
-        for _ in range(substeps):
-            state = rk4_step(f, 0.0, state, h)
-        self._set_state(*state)
 
     def _make_buffers(self) -> dict:
         n, n1, n2, m = self.n, self._n1, self.system.n2, self._m

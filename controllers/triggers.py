@@ -266,7 +266,8 @@ class DynamicTrigger(Trigger):
         """Exact solution of (3.17) over [t, t+dt] with ``eps_sq`` held (zero-order hold).
 
         The factors that depend only on ``dt`` (and the parameters) are computed once per
-        ``dt``; the result is the same, bit for bit, as :meth:`step_state_reference`.
+        ``dt``; the result is the same, bit for bit, as the formula evaluated afresh (the
+        tests' plain reference, tests/reference_impl.py).
         """
         # the key holds xi's values, so an in-place change of xi (or a new array) is seen
         key = (dt, self.alpha, self.r1, self.xi.tobytes())
@@ -277,13 +278,6 @@ class DynamicTrigger(Trigger):
         _, decay, phi_r1, psi0 = c
         psi = psi0 * math.exp(-self.alpha * t)
         eta = decay * state[:, 0] + phi_r1 * eps_sq + self.r2 * psi
-        return eta[:, None]
-
-    def step_state_reference(self, t, dt, state, eps_sq):
-        """:meth:`step_state` with its factors computed afresh every call (the reference)."""
-        decay, phi, psi0 = self._zoh_factors(dt)
-        psi = psi0 * math.exp(-self.alpha * t)
-        eta = decay * state[:, 0] + phi * self.r1 * eps_sq + self.r2 * psi
         return eta[:, None]
 
     def max_dt(self) -> float:

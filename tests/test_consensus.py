@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference_impl import agent_input, cancellation, law_input
 
 from controllers.consensus import ConsensusLaw, disagreement
 from controllers.errors import ConfigError
@@ -49,7 +50,7 @@ def test_vectorised_law_equals_per_agent_loop(seed, compensate):
         dhat = rng.normal(size=(n, m))
         u = law(t, held, x0, dhat)
         assert u.shape == (n, n1)
-        ref = np.array([law.input_of(i, t, held, x0, dhat[i]) for i in range(n)])
+        ref = np.array([agent_input(law, i, t, held, x0, dhat[i]) for i in range(n)])
         np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)  # round-off only
 
 
@@ -184,7 +185,7 @@ def test_compensation_limit_vectorised_equals_loop_and_caps(seed):
     held, x0 = rng.normal(size=(n, n1)), rng.normal(size=n1)
     dhat = rng.normal(size=(n, m)) * np.where(rng.random(n) < 0.5, 0.01, 10.0)[:, None]
     u = law(0.4, held, x0, dhat)
-    ref = np.array([law.input_of(i, 0.4, held, x0, dhat[i]) for i in range(n)])
+    ref = np.array([agent_input(law, i, 0.4, held, x0, dhat[i]) for i in range(n)])
     np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)
     cancel = free(0.4, held, x0, np.zeros_like(dhat)) - u  # the subtracted E1 dhat term
     norms = np.linalg.norm(cancel, axis=1)
@@ -197,8 +198,9 @@ def test_compensation_limit_vectorised_equals_loop_and_caps(seed):
 @pytest.mark.parametrize("gain", [1.0, 0.7, "1 + sin(t)/4"])
 @pytest.mark.parametrize("limit", [None, 0.5])
 def test_fast_law_matches_the_plain_reference_and_loop(gain, limit):
-    """__call__ (-(L + Gamma) held + gamma x0, constant gains once) against reference()
-    (disagreement() as written) and input_of (a loop over agents): round-off only."""
+    """__call__ (-(L + Gamma) held + gamma x0, constant gains once) against the plain
+    references law_input (the equation as written) and agent_input (a loop over agents):
+    round-off only."""
     rng, graph, system, _ = _random_setup(5)
     gains = CouplingGains([gain] * graph.n)
     for compensate in (True, False):
@@ -209,9 +211,9 @@ def test_fast_law_matches_the_plain_reference_and_loop(gain, limit):
             held, x0 = rng.normal(size=(n, n1)), rng.normal(size=n1)
             dhat = rng.normal(size=(n, m)) * rng.choice([0.01, 10.0], n)[:, None]
             u = law(t, held, x0, dhat)
-            np.testing.assert_allclose(u, law.reference(t, held, x0, dhat), rtol=0,
+            np.testing.assert_allclose(u, law_input(law, t, held, x0, dhat), rtol=0,
                                        atol=1e-12)
-            ref = np.array([law.input_of(i, t, held, x0, dhat[i]) for i in range(n)])
+            ref = np.array([agent_input(law, i, t, held, x0, dhat[i]) for i in range(n)])
             np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)
             np.testing.assert_array_equal(law.cancellation(dhat),
-                                          law.cancellation_reference(dhat))
+                                          cancellation(law, dhat))

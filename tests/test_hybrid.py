@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from reference_impl import flat_rhs
 
 from controllers.closed_loop import ClosedLoop, Trajectory
 from controllers.errors import ConfigError, SimulationDiverged
@@ -59,7 +60,7 @@ def test_fast_rhs_equals_plain_rhs(paper, mechanism):
             y = rng.normal(size=lp.size) * rng.uniform(0.1, 5.0)
             lp.set_held(rng.normal(size=lp.held.shape))
             t = float(rng.uniform(0, 10))
-            fast, plain = lp.rhs(t, y), lp.rhs_plain(t, y)
+            fast, plain = lp.rhs(t, y), flat_rhs(lp, t, y)
             # two orderings of the same sums: round-off only (measured <= 1.5e-14 on |f| ~ 50)
             np.testing.assert_allclose(fast, plain, rtol=1e-12, atol=1e-12)
 
@@ -101,7 +102,7 @@ def test_model_hold_rhs_and_jacobian(paper, mechanism, hold):
         assert ("r" in lp.slices) == (mechanism != "continuous" and hold == "closed")
         y = rng.normal(size=lp.size) * 2.0
         t = 1.3
-        np.testing.assert_allclose(lp.rhs(t, y), lp.rhs_plain(t, y), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(lp.rhs(t, y), flat_rhs(lp, t, y), rtol=1e-12, atol=1e-12)
         _assert_jacobian_is_the_central_difference(lp, t, y)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference_impl import plain_loop
 
 from controllers.errors import ConfigError, SimulationDiverged
 from controllers.events import simulate
@@ -122,18 +123,14 @@ def test_leader_is_exact(paper):
 @pytest.mark.parametrize("mechanism", ["dynamic", "static"])
 def test_fast_paths_agree_with_their_plain_references_in_the_loop(paper, mechanism):
     """The sampled loop with the fast observer, law and trigger against the same loop on
-    Observer.step_reference, ConsensusLaw.reference and DynamicTrigger.step_state_reference:
-    the same events, and trajectories equal to round-off (measured <= 3e-15 relative)."""
+    their plain references (tests/reference_impl.py: plain_loop): the same events, and
+    trajectories equal to round-off (measured <= 3e-15 relative)."""
     def make():
         trig = (paper.trigger("static", threshold=0.01) if mechanism == "static"
                 else paper.trigger("dynamic"))
         return _make(paper, trig, 1e-3)
 
-    fast, plain = make(), make()
-    plain.observer.step_inplace = plain.observer.step_reference
-    plain.law = plain.law.reference
-    if mechanism == "dynamic":
-        plain.trigger.step_state = plain.trigger.step_state_reference
+    fast, plain = make(), plain_loop(make())
     a, b = _run(fast, 1.0), _run(plain, 1.0)
     np.testing.assert_array_equal(a["fire"], b["fire"])
     if mechanism == "static":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference_impl import PlainObserver, observer_rhs
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 from scipy.signal import place_poles
@@ -13,7 +14,7 @@ from controllers.errors import ConfigError
 from controllers.events import simulate
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
-from controllers.observer import Observer, ObserverGains, observer_rhs
+from controllers.observer import Observer, ObserverGains
 from controllers.system import LinearSystem
 from controllers.triggers import make_trigger
 from scenarios.linear import load_linear
@@ -250,9 +251,10 @@ def _twin(obs):
 @pytest.mark.parametrize("substeps", [1, 2, 3])
 @pytest.mark.parametrize("shared", [True, False])
 def test_fast_step_matches_reference_over_hundreds_of_steps(substeps, shared):
-    """step_inplace (packed, one matrix product per stage) against step_reference (the plain
-    vectorised RK4), a few hundred steps with random held y and u: the same integrator, so
-    the difference is round-off (measured <= 2e-15 relative, shared gains; 5e-16 per agent)."""
+    """step_inplace (packed, one matrix product per stage) against the plain reference (RK4
+    on the equations as written, tests/reference_impl.py), a few hundred steps with random
+    held y and u: the same integrator, so the difference is round-off (measured <= 2e-15
+    relative, shared gains; 5e-16 per agent)."""
     if shared:
         system, gains, fast, rng = _transport_observer()
         steps, dt, scale = 300, 0.02, 0.3
@@ -260,12 +262,12 @@ def test_fast_step_matches_reference_over_hundreds_of_steps(substeps, shared):
         system, gains, fast, rng = _random_observer(7)
         steps, dt, scale = 40, 0.01, 0.3  # a random system: short, it need not be stable
     assert fast._shared is shared
-    ref = _twin(fast)
+    ref = PlainObserver.like(fast)
     for _ in range(steps):
         y = rng.normal(size=(fast.n, system.n2)) * scale
         u = rng.normal(size=(fast.n, system.n1)) * scale
         fast.step_inplace(y, u, dt, substeps)
-        ref.step_reference(y, u, dt, substeps)
+        ref.step_inplace(y, u, dt, substeps)
     for a, b in ((fast.xhat, ref.xhat), (fast.dhat, ref.dhat), (fast.Dhat, ref.Dhat)):
         assert np.all(np.isfinite(b))
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.abs(b).max()))

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from reference_impl import plain_loop
 
 import scenarios
 from controllers.errors import ConfigError
@@ -169,10 +170,7 @@ def test_fast_control_paths_agree_with_the_plain_ones_on_the_robots():
     def run(plain):
         plant, loop = build(sc)
         if plain:
-            loop.observer.step_inplace = loop.observer.step_reference
-            loop.law = loop.law.reference
-            if hasattr(loop.trigger, "step_state_reference"):  # the dynamic rule
-                loop.trigger.step_state = loop.trigger.step_state_reference
+            loop = plain_loop(loop)
         recs = [loop.step() for _ in range(50)]
         return {k: np.array([getattr(r, k) for r in recs])
                 for k in ("xhat", "dhat", "u", "y", "fire")}

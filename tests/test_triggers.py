@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from reference_impl import dynamic_step_state
 from scipy.integrate import solve_ivp
 
 from controllers.errors import ConfigError
@@ -362,7 +363,7 @@ def test_dynamic_step_state_with_cached_factors_is_bitwise_the_reference():
                 state = rng.uniform(1e-4, 1e-2, (4, 1))
                 eps = rng.uniform(0, 1e-3, 4)
                 np.testing.assert_array_equal(tr.step_state(t, dt, state, eps),
-                                              tr.step_state_reference(t, dt, state, eps))
+                                              dynamic_step_state(tr, t, dt, state, eps))
 
 
 def test_dynamic_cached_step_follows_parameter_changes():
@@ -376,4 +377,4 @@ def test_dynamic_cached_step_follows_parameter_changes():
                    lambda: setattr(tr, "r2", 0.2), lambda: setattr(tr, "xi", np.full(3, 0.7))):
         change()
         np.testing.assert_array_equal(tr.step_state(1.0, 0.02, state, eps),
-                                      tr.step_state_reference(1.0, 0.02, state, eps))
+                                      dynamic_step_state(tr, 1.0, 0.02, state, eps))

@@ -1,0 +1,272 @@
+"""Plain references of the fast paths in ``controllers/``: for the tests only.
+
+Each function here is written straight from the paper's equations, per agent where that is
+clearest: slow and obviously correct. None calls the fast code it checks; they share only the
+model, the graph, the gains and the parameters they are given, the one RK4 step
+(:func:`controllers.integrate.rk4_step`) and the flat state's layout (which entry is which).
+
+=====================================  =================================================
+reference                              fast path it checks
+=====================================  =================================================
+:func:`observer_rhs`                   the observer's equations (3.4)-(3.5), vectorised
+:func:`observer_step`                  :meth:`controllers.observer.Observer.step_inplace`
+:func:`law_input`, :func:`agent_input` :meth:`controllers.consensus.ConsensusLaw.__call__`
+:func:`cancellation`                   :meth:`~controllers.consensus.ConsensusLaw.cancellation`
+:func:`dynamic_step_state`             :meth:`controllers.triggers.DynamicTrigger.step_state`
+:func:`flat_rhs`                       :meth:`controllers.flat_loop.FlatLoop.rhs`
+=====================================  =================================================
+
+:func:`plain_loop` builds a sampled loop whose observer, law and trigger step are these
+references (the small subclasses :class:`PlainObserver`, :class:`PlainLaw` and
+:class:`PlainDynamicTrigger`), through the loop's own constructor: nothing is patched into a
+live object.
+
+Shapes: N agents, ``n1`` state, ``n2`` measurement, ``m`` disturbance size; times in seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from controllers.consensus import ConsensusLaw
+from controllers.integrate import rk4_step
+from controllers.loop import Leader, SampledLoop
+from controllers.observer import Observer, ObserverGains
+from controllers.system import LinearSystem
+from controllers.triggers import DynamicTrigger, Trigger
+
+
+# -- the observer --------------------------------------------------------------------------
+def observer_rhs(system: LinearSystem, gains: ObserverGains, xhat: np.ndarray,
+                 dhat: np.ndarray, Dhat: np.ndarray, y: np.ndarray,
+                 u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time derivatives ``(xhat', dhat', Dhat')`` of the observers, (3.4)-(3.5) as printed
+    (with the dot on the ``Dhat`` law, paper-notes item 1).
+
+    Args:
+        xhat: (N, n1), dhat: (N, m), Dhat: (N, m, m) the estimates.
+        y: (N, n2) the measurements; u: (N, n1) the inputs.
+
+    Returns:
+        Arrays of the shapes of ``xhat``, ``dhat``, ``Dhat``.
+    """
+    ytil = y - xhat @ system.C.T - dhat @ system.E2.T
+    dx = xhat @ system.A.T + u + dhat @ system.E1.T + np.einsum("iab,ib->ia", gains.G1, ytil)
+    dd = np.einsum("iab,ib->ia", Dhat, dhat) + np.einsum("iab,ib->ia", gains.G2, ytil)
+    dD = np.einsum("iab,ib->ia", gains.P, ytil)[:, :, None] * dhat[:, None, :]
+    return dx, dd, dD
+
+
+def observer_step(observer: Observer, y: np.ndarray, u: np.ndarray, dt: float,
+                  substeps: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(xhat, dhat, Dhat)`` after ``dt`` [s] with ``y (N, n2)`` and ``u (N, n1)`` held:
+    ``substeps`` classical RK4 steps of :func:`observer_rhs` (new arrays; ``observer`` is
+    not changed)."""
+    h = dt / substeps
+
+    def f(_t, state):
+        return observer_rhs(observer.system, observer.gains, *state, y, u)
+
+    state = (observer.xhat.copy(), observer.dhat.copy(), observer.Dhat.copy())
+    for _ in range(substeps):
+        state = rk4_step(f, 0.0, state, h)
+    return state
+
+
+class PlainObserver(Observer):
+    """An :class:`~controllers.observer.Observer` stepped by :func:`observer_step`."""
+
+    @classmethod
+    def like(cls, observer: Observer) -> PlainObserver:
+        """A plain observer with the model, gains and present estimates of ``observer``."""
+        return cls(observer.system, observer.gains, observer.xhat, observer.dhat,
+                   observer.Dhat)
+
+    def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> None:
+        """Advance all estimates by ``dt`` [s] (:func:`observer_step`)."""
+        self.set_state(*observer_step(self, y, u, dt, substeps))
+
+
+# -- the consensus law ---------------------------------------------------------------------
+def cancellation(law: ConsensusLaw, dhat: np.ndarray) -> np.ndarray:
+    """(N, n1) the term ``E1 dhat_i`` the law subtracts, each row capped at the law's
+    ``compensation_limit`` in norm when it has one; ``dhat`` is (N, m)."""
+    c = dhat @ law.system.E1.T
+    if law.compensation_limit is not None:
+        norm = np.linalg.norm(c, axis=1, keepdims=True)
+        c = c * np.minimum(1.0, law.compensation_limit / np.maximum(norm, 1e-300))
+    return c
+
+
+def law_input(law: ConsensusLaw, t: float, held: np.ndarray, x0: np.ndarray,
+              dhat: np.ndarray) -> np.ndarray:
+    """(N, n1) the inputs (3.15) at ``t``, vectorised as the equation reads:
+    ``k_i(t) [sum_j a_ij (h_j - h_i) + gamma_i (x0 - h_i)] - E1 dhat_i``.
+
+    Args:
+        held: (N, n1) the broadcast estimates; x0: (n1,) the leader; dhat: (N, m).
+    """
+    g = law.graph
+    z = (g.adjacency @ held - g.adjacency.sum(axis=1)[:, None] * held
+         + g.pinning[:, None] * (x0[None, :] - held))
+    u = law.gains(t)[:, None] * z
+    if law.compensate:
+        u = u - cancellation(law, dhat)
+    return u
+
+
+def agent_input(law: ConsensusLaw, i: int, t: float, held: np.ndarray, x0: np.ndarray,
+                dhat_i: np.ndarray) -> np.ndarray:
+    """(n1,) agent i's input from what agent i may read: a loop over its neighbours.
+
+    Args:
+        held: (N, n1) the broadcast estimates (only the neighbours' and its own are read);
+        x0: (n1,) the leader (read when pinned); dhat_i: (m,) its own disturbance estimate.
+    """
+    a = law.graph.adjacency[i]
+    acc = np.zeros(held.shape[1])
+    for j in range(law.graph.n):
+        if a[j] != 0.0:
+            acc += a[j] * (held[j] - held[i])
+    acc += law.graph.pinning[i] * (x0 - held[i])
+    u = law.gains(t)[i] * acc
+    if law.compensate:
+        c = law.system.E1 @ dhat_i
+        if law.compensation_limit is not None:
+            nrm = float(np.sqrt(np.sum(c * c)))
+            if nrm > law.compensation_limit:
+                c = c * (law.compensation_limit / nrm)
+        u = u - c
+    return u
+
+
+class PlainLaw(ConsensusLaw):
+    """A :class:`~controllers.consensus.ConsensusLaw` evaluated by :func:`law_input` (the
+    ideal channel: every receiver holds the same values)."""
+
+    @classmethod
+    def like(cls, law: ConsensusLaw) -> PlainLaw:
+        """A plain law of the same model, graph, gains and compensation as ``law`` (the same
+        graph and gains objects, so a closed-loop hold made for ``law`` predicts it too)."""
+        return cls(law.system, law.graph, law.gains, law.compensate, law.compensation_limit)
+
+    def __call__(self, t: float, held: np.ndarray, x0: np.ndarray,
+                 dhat: np.ndarray) -> np.ndarray:
+        """(N, n1) the inputs at ``t`` [s] (:func:`law_input`)."""
+        return law_input(self, t, held, x0, dhat)
+
+    def with_views(self, t, own, views, x0, dhat):
+        """Not referenced here: the plain loop is for the ideal channel."""
+        raise NotImplementedError("the plain law covers the ideal channel only")
+
+
+# -- the dynamic trigger -------------------------------------------------------------------
+def dynamic_step_state(trigger: DynamicTrigger, t: float, dt: float, state: np.ndarray,
+                       eps_sq: np.ndarray) -> np.ndarray:
+    """(N, 1) ``eta`` at ``t + dt`` by the exact solution of (3.17) with ``eps_sq (N,)`` held:
+    ``eta(t+dt) = e^{-xi dt} eta + r1 eps_sq (1 - e^{-xi dt}) / xi + r2 psi``, with ``psi``
+    the integral of ``e^{-xi (dt - s)} e^{-alpha (t + s)}`` over [0, dt] (``dt e^{-xi dt}
+    e^{-alpha t}`` in the limit ``xi = alpha``); ``state`` is (N, 1)."""
+    xi, a = trigger.xi, trigger.alpha
+    decay = np.exp(-xi * dt)
+    diff = xi - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        psi0 = np.where(np.abs(diff) > 1e-12,
+                        (math.exp(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
+                        dt * decay)
+    phi = (1.0 - decay) / xi
+    psi = psi0 * math.exp(-a * t)
+    eta = decay * state[:, 0] + phi * trigger.r1 * eps_sq + trigger.r2 * psi
+    return eta[:, None]
+
+
+class PlainDynamicTrigger(DynamicTrigger):
+    """A :class:`~controllers.triggers.DynamicTrigger` whose state steps by
+    :func:`dynamic_step_state` (no cached factors)."""
+
+    def step_state(self, t, dt, state, eps_sq):
+        """(N, 1) ``eta`` at ``t + dt`` (:func:`dynamic_step_state`)."""
+        return dynamic_step_state(self, t, dt, state, eps_sq)
+
+
+def plain_trigger(trigger: Trigger) -> Trigger:
+    """A fresh trigger with the parameters of ``trigger``: a :class:`PlainDynamicTrigger` for
+    the dynamic rule (the only one whose state has a fast step), a copy otherwise."""
+    params = {f.name: getattr(trigger, f.name) for f in dataclasses.fields(trigger) if f.init}
+    if isinstance(trigger, DynamicTrigger):
+        return PlainDynamicTrigger(**params)
+    return type(trigger)(**params)
+
+
+# -- the sampled loop on the references -------------------------------------------------------
+def plain_loop(loop: SampledLoop) -> SampledLoop:
+    """A new sampled loop like ``loop`` (not yet stepped) whose observer, law and trigger step
+    are the plain references; it drives ``loop``'s plant (so step one of the two only), with
+    its own leader, and the same period, substeps, hold and channel."""
+    if loop.k:
+        raise ValueError("plain_loop needs a loop that has not been stepped")
+    leader = Leader(loop.leader.A, loop.leader.x0_init)
+    return SampledLoop(loop.plant, PlainObserver.like(loop.observer),
+                       plain_trigger(loop.trigger), PlainLaw.like(loop.law), leader,
+                       loop.ctrl_dt, loop.observer_substeps, hold=loop.network.hold,
+                       channel=loop.network.channel_config)
+
+
+# -- the linear plant's continuous loop on its flat state ------------------------------------
+def _held_values(flat, y: np.ndarray) -> np.ndarray:
+    """(N, n1) what the neighbours hold in the flat state ``y``: the live estimates under
+    continuous communication, the held values ``h`` when they are state, else the constants
+    of the zero-order hold."""
+    if flat.continuous:
+        return flat.view(y, "xhat")
+    return flat.view(y, "h") if flat.moves else flat.held
+
+
+def _trigger_state_rhs(trigger: Trigger, t: float, state: np.ndarray,
+                       eps_sq: np.ndarray) -> np.ndarray:
+    """(N, n_state) the trigger's internal dynamics: (3.17) for the dynamic rule,
+    ``eta' = -xi eta + r1 eps_sq + r2 exp(-alpha t)`` (the other rules carry no state)."""
+    assert isinstance(trigger, DynamicTrigger), trigger.name
+    eta = state[:, 0]
+    return (-trigger.xi * eta + trigger.r1 * eps_sq
+            + trigger.r2 * math.exp(-trigger.alpha * t))[:, None]
+
+
+def flat_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
+    """The right-hand side of the continuous loop ``flat`` (a
+    :class:`controllers.flat_loop.FlatLoop`) at ``(t, y)``, written from the model: the true
+    followers ``x' = A x + u + E1 d``, the leader ``x0' = A x0``, the exosystems
+    ``d_i' = D_i d_i``, the observers (:func:`observer_rhs` on ``y_i = C x_i + E2 d_i``), the
+    trigger states, and under the model and closed holds ``h' = A h (+ k q (r - h))``,
+    ``r' = A r``. ``y`` is (flat.size,); returns the same shape."""
+    lp, s = flat.loop, flat.loop.system
+    x, x0, d = flat.view(y, "x"), flat.view(y, "x0"), flat.view(y, "d")
+    xhat, dhat, Dhat = flat.view(y, "xhat"), flat.view(y, "dhat"), flat.view(y, "Dhat")
+    held = _held_values(flat, y)
+    u = law_input(flat.law, t, held, x0, dhat)
+    meas = x @ s.C.T + d @ s.E2.T
+    dxh, ddh, dDh = observer_rhs(s, lp.observer, xhat, dhat, Dhat, meas, u)
+    eps = xhat - held
+    out = np.empty_like(y)
+    sl = flat.slices
+    out[sl["x"][0]] = (x @ s.A.T + u + d @ s.E1.T).ravel()
+    out[sl["x0"][0]] = s.A @ x0
+    out[sl["d"][0]] = np.array([lp.D[i] @ d[i] for i in range(lp.n)]).ravel()
+    out[sl["xhat"][0]] = dxh.ravel()
+    out[sl["dhat"][0]] = ddh.ravel()
+    out[sl["Dhat"][0]] = dDh.ravel()
+    if flat.trigger.n_state:
+        st = flat.view(y, "s")
+        out[sl["s"][0]] = _trigger_state_rhs(flat.trigger, t, st, np.sum(eps * eps, 1)).ravel()
+    if flat.moves:
+        out[sl["h"][0]] = (held @ s.A.T).ravel()
+    if flat.closes:
+        r = flat.view(y, "r")
+        q = lp.graph.adjacency.sum(axis=1) + lp.graph.pinning
+        kq = lp.coupling(t) * q
+        out[sl["h"][0]] += (kq[:, None] * (r - held)).ravel()
+        out[sl["r"][0]] = (r @ s.A.T).ravel()
+    return out
