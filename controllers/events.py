@@ -1,7 +1,7 @@
-"""The paper plant's closed loop simulated with exact event location (the fast path).
+"""The linear plant's continuous loop simulated with exact event location (the fast path).
 
 Between two broadcasts the whole loop (true plant, leader, observers, trigger states) is an
-ODE (:class:`~controllers.flat_rhs.FlatLoop`); a broadcast is the first zero of some agent's
+ODE (:class:`~controllers.flat_loop.FlatLoop`); a broadcast is the first zero of some agent's
 trigger margin. :func:`simulate` steps an adaptive solver from :mod:`scipy.integrate` by
 hand; after every step the margins are probed on the step's dense output, the first crossing
 is located with Brent's method (``xtol`` 1e-10 s), the firing agents publish their estimates
@@ -25,9 +25,9 @@ import time as _time
 import numpy as np
 from scipy import integrate, optimize
 
-from .closed_loop import ClosedLoop, Trajectory
+from .continuous_loop import ContinuousLoop, Trajectory
 from .errors import ConfigError
-from .flat_rhs import FlatLoop
+from .flat_loop import FlatLoop
 from .recorder import Recorder, constant
 from .triggers import Trigger
 
@@ -36,7 +36,7 @@ SOLVERS = {"Radau": integrate.Radau, "DOP853": integrate.DOP853, "RK45": integra
 
 
 def simulate(
-    loop: ClosedLoop,
+    loop: ContinuousLoop,
     trigger: Trigger,
     t_end: float,
     dt_out: float = 1e-3,
@@ -96,7 +96,7 @@ def simulate(
             if solver.status == "failed":
                 lp.check_finite(solver.t, solver.y, rec)
                 k = int(np.argmax(np.abs(solver.y)))  # the state that blew up, most likely
-                what, agent = lp.owner(k)
+                what, agent = lp.layout.owner(k)
                 raise rec.diverged(
                     lp, f"the solver {method} failed at t = {solver.t:.6g} s: {message} "
                     f"(largest state: {what}, |value| = {abs(solver.y[k]):.3g})",

@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     from .graph import Graph
 
 #: every hold; both plants implement all of them (the continuous simulator keeps the model
-#: and closed holds' values as ODE state, controllers.flat_rhs)
+#: and closed holds' values as ODE state, controllers.flat_loop)
 HOLD_NAMES = ("zoh", "model", "closed")
 #: Gauss-Legendre nodes and weights on [0, 1] for the integral of a time-varying gain over a
 #: step (exact for polynomials of degree 9; a 0.02 s step of sin(t)/2 to about 1e-20)

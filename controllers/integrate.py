@@ -1,6 +1,6 @@
 """The classical fourth-order Runge-Kutta step, the one plain integrator of the project.
 
-Used by the paper plant's :meth:`~controllers.paper_plant.PaperPlant.advance`, the event
+Used by the linear plant's :meth:`~controllers.linear_plant.LinearPlant.advance`, the event
 simulator's reference (:func:`controllers.reference.simulate_reference`) and the tests' plain
 observer step (tests/reference_impl.py). The observer's fast packed step
 (:meth:`~controllers.observer.Observer.step_inplace`) is the same scheme specialised to

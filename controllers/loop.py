@@ -1,4 +1,4 @@
-"""The sampled control loop: one loop for either plant (paper plant or MuJoCo robots).
+"""The sampled control loop: one loop for either plant (the linear plant or the MuJoCo robots).
 
 Every ``ctrl_dt`` seconds, at time ``t``::
 

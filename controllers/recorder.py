@@ -1,16 +1,17 @@
-"""Sampling a run of the paper plant's closed loop on its output grid, with its event times.
+"""Sampling a run of the linear plant's continuous loop on its output grid, with its event
+times.
 
 Both simulators (:mod:`controllers.events`, :mod:`controllers.reference`) feed a
-:class:`Recorder` and turn it into a :class:`~controllers.closed_loop.Trajectory`.
+:class:`Recorder` and turn it into a :class:`~controllers.continuous_loop.Trajectory`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .closed_loop import Trajectory
+from .continuous_loop import Trajectory
 from .errors import ConfigError, SimulationDiverged
-from .flat_rhs import FlatLoop
+from .flat_loop import FlatLoop
 
 
 class Recorder:
@@ -50,12 +51,12 @@ class Recorder:
         """The :class:`Trajectory` of the grid times recorded so far; ``u`` is recomputed
         from the recorded states and broadcasts."""
         n_done = self.next
-        ys = np.concatenate(self.samples, 0) if self.samples else np.zeros((0, loop.size))
+        ys = np.concatenate(self.samples, 0) if self.samples else np.zeros((0, loop.layout.size))
         held = (np.concatenate(self.helds, 0) if self.helds
-                else np.zeros((0, *loop.slices["xhat"][1])))
+                else np.zeros((0, *loop.layout.slices["xhat"][1])))
         ts = self.grid[:n_done]
         parts = {nm: ys[:, sl].reshape((len(ts), *shape))
-                 for nm, (sl, shape) in loop.slices.items()}
+                 for nm, (sl, shape) in loop.layout.slices.items()}
         law = loop.law
         u = np.array([law(t, h, x0, dh) for t, h, x0, dh in zip(ts, held, parts["x0"],
                                                                 parts["dhat"], strict=True)])

@@ -1,7 +1,7 @@
 """The plain reference of :func:`controllers.events.simulate`: fixed-step classical RK4 (a
 Python loop over steps, :func:`controllers.integrate.rk4_step`) on the same right-hand side,
 with an event inside a step located by bisection on partial steps. Under the model and closed
-holds the held values (and the closed hold's pull points) are state (:mod:`controllers.flat_rhs`),
+holds the held values (and the closed hold's pull points) are state (:mod:`controllers.flat_loop`),
 integrated by the same RK4 steps."""
 
 from __future__ import annotations
@@ -10,16 +10,16 @@ import time as _time
 
 import numpy as np
 
-from .closed_loop import ClosedLoop, Trajectory
+from .continuous_loop import ContinuousLoop, Trajectory
 from .errors import ConfigError
-from .flat_rhs import FlatLoop
+from .flat_loop import FlatLoop
 from .integrate import rk4_step
 from .recorder import Recorder, constant
 from .triggers import Trigger
 
 
 def simulate_reference(
-    loop: ClosedLoop, trigger: Trigger, t_end: float, h: float = 1e-4, dt_out: float = 1e-3
+    loop: ContinuousLoop, trigger: Trigger, t_end: float, h: float = 1e-4, dt_out: float = 1e-3
 ) -> Trajectory:
     """Plain reference: fixed-step RK4 (a Python loop over steps) with bisection events.
 

@@ -2,7 +2,7 @@
 
 Every rule is written as a *margin* ``g_i`` that is positive while agent i stays silent; agent
 i broadcasts at the first instant its margin reaches zero. The continuous-time simulator of
-the paper plant locates that instant by root finding on ``g_i``; the sampled loop (robots)
+the linear plant locates that instant by root finding on ``g_i``; the sampled loop (robots)
 checks it at every control instant. Quantities, per agent i:
 
 * ``eps_i = xhat_i(t) - xhat_i(t_k)``: the estimate minus the last broadcast one, passed as

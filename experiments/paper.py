@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.closed_loop import Trajectory
 from controllers.conditions import check_all
+from controllers.continuous_loop import Trajectory
 from controllers.errors import ConfigError
 from controllers.events import simulate
 from controllers.hold import HOLD_NAMES

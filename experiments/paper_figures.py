@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
 
-from controllers.closed_loop import Trajectory  # noqa: E402
+from controllers.continuous_loop import Trajectory  # noqa: E402
 
 MAX_POINTS = 2500  # per line: enough for the figures' width, and 4x faster to draw
 

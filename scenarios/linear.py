@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.closed_loop import ClosedLoop
+from controllers.continuous_loop import ContinuousLoop
 from controllers.errors import ConfigError
 from controllers.events import SOLVERS
 from controllers.gains import CouplingGains
@@ -58,7 +58,7 @@ class LinearScenario:
         return self.graph.n
 
     def closed_loop(self, seed: int | None = None, compensate: bool | None = None,
-                    hold: str | None = None) -> ClosedLoop:
+                    hold: str | None = None) -> ContinuousLoop:
         """The loop with ``x_i(0), d_i(0) ~ U[low, high]`` for i = 0..N drawn from ``seed``;
         ``compensate`` and ``hold`` (None: the scenario's) override the scenario's."""
         seed = self.run.seed if seed is None else check_seed(seed, "seed")
@@ -67,7 +67,7 @@ class LinearScenario:
         lo, hi = self.initial["low"], self.initial["high"]
         x_all = rng.uniform(lo, hi, size=(n + 1, s.n1))
         d_all = rng.uniform(lo, hi, size=(n + 1, s.m))
-        return ClosedLoop(
+        return ContinuousLoop(
             system=s, graph=self.graph, observer=self.observer, coupling=self.coupling,
             D=self.D, x_init=x_all[1:], d_init=d_all[1:], x0_init=x_all[0],
             xhat_init=np.full((n, s.n1), self.initial["xhat"]),

@@ -5,16 +5,15 @@ clearest: slow and obviously correct. None calls the fast code it checks; they s
 model, the graph, the gains and the parameters they are given, the one RK4 step
 (:func:`controllers.integrate.rk4_step`) and the flat state's layout (which entry is which).
 
-=====================================  =================================================
-reference                              fast path it checks
-=====================================  =================================================
-:func:`observer_rhs`                   the observer's equations (3.4)-(3.5), vectorised
-:func:`observer_step`                  :meth:`controllers.observer.Observer.step_inplace`
-:func:`law_input`, :func:`agent_input` :meth:`controllers.consensus.ConsensusLaw.__call__`
-:func:`cancellation`                   :meth:`~controllers.consensus.ConsensusLaw.cancellation`
-:func:`dynamic_step_state`             :meth:`controllers.triggers.DynamicTrigger.step_state`
-:func:`flat_rhs`                       :meth:`controllers.flat_loop.FlatLoop.rhs`
-=====================================  =================================================
+The references, and the fast path each one checks:
+
+- :func:`observer_rhs`: the observer's equations (3.4)-(3.5) themselves (checked against the
+  matrix exponential in tests/test_observer.py), on which observer_step and flat_loop_rhs build;
+- :func:`observer_step`: :meth:`controllers.observer.Observer.step_inplace`;
+- :func:`law_input`, :func:`agent_input`: :meth:`controllers.consensus.ConsensusLaw.__call__`;
+- :func:`cancellation`: :meth:`controllers.consensus.ConsensusLaw.cancellation`;
+- :func:`dynamic_step_state`: :meth:`controllers.triggers.DynamicTrigger.step_state`;
+- :func:`flat_loop_rhs`: :meth:`controllers.flat_loop.FlatLoop.rhs`.
 
 :func:`plain_loop` builds a sampled loop whose observer, law and trigger step are these
 references (the small subclasses :class:`PlainObserver`, :class:`PlainLaw` and
@@ -221,8 +220,8 @@ def _held_values(flat, y: np.ndarray) -> np.ndarray:
     continuous communication, the held values ``h`` when they are state, else the constants
     of the zero-order hold."""
     if flat.continuous:
-        return flat.view(y, "xhat")
-    return flat.view(y, "h") if flat.moves else flat.held
+        return flat.layout.view(y, "xhat")
+    return flat.layout.view(y, "h") if flat.moves else flat.held
 
 
 def _trigger_state_rhs(trigger: Trigger, t: float, state: np.ndarray,
@@ -235,23 +234,23 @@ def _trigger_state_rhs(trigger: Trigger, t: float, state: np.ndarray,
             + trigger.r2 * math.exp(-trigger.alpha * t))[:, None]
 
 
-def flat_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
+def flat_loop_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
     """The right-hand side of the continuous loop ``flat`` (a
     :class:`controllers.flat_loop.FlatLoop`) at ``(t, y)``, written from the model: the true
     followers ``x' = A x + u + E1 d``, the leader ``x0' = A x0``, the exosystems
     ``d_i' = D_i d_i``, the observers (:func:`observer_rhs` on ``y_i = C x_i + E2 d_i``), the
     trigger states, and under the model and closed holds ``h' = A h (+ k q (r - h))``,
-    ``r' = A r``. ``y`` is (flat.size,); returns the same shape."""
-    lp, s = flat.loop, flat.loop.system
-    x, x0, d = flat.view(y, "x"), flat.view(y, "x0"), flat.view(y, "d")
-    xhat, dhat, Dhat = flat.view(y, "xhat"), flat.view(y, "dhat"), flat.view(y, "Dhat")
+    ``r' = A r``. ``y`` is (flat.layout.size,); returns the same shape."""
+    lp, s, part = flat.loop, flat.loop.system, flat.layout.view
+    x, x0, d = part(y, "x"), part(y, "x0"), part(y, "d")
+    xhat, dhat, Dhat = part(y, "xhat"), part(y, "dhat"), part(y, "Dhat")
     held = _held_values(flat, y)
     u = law_input(flat.law, t, held, x0, dhat)
     meas = x @ s.C.T + d @ s.E2.T
     dxh, ddh, dDh = observer_rhs(s, lp.observer, xhat, dhat, Dhat, meas, u)
     eps = xhat - held
     out = np.empty_like(y)
-    sl = flat.slices
+    sl = flat.layout.slices
     out[sl["x"][0]] = (x @ s.A.T + u + d @ s.E1.T).ravel()
     out[sl["x0"][0]] = s.A @ x0
     out[sl["d"][0]] = np.array([lp.D[i] @ d[i] for i in range(lp.n)]).ravel()
@@ -259,12 +258,12 @@ def flat_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
     out[sl["dhat"][0]] = ddh.ravel()
     out[sl["Dhat"][0]] = dDh.ravel()
     if flat.trigger.n_state:
-        st = flat.view(y, "s")
+        st = part(y, "s")
         out[sl["s"][0]] = _trigger_state_rhs(flat.trigger, t, st, np.sum(eps * eps, 1)).ravel()
     if flat.moves:
         out[sl["h"][0]] = (held @ s.A.T).ravel()
     if flat.closes:
-        r = flat.view(y, "r")
+        r = part(y, "r")
         q = lp.graph.adjacency.sum(axis=1) + lp.graph.pinning
         kq = lp.coupling(t) * q
         out[sl["h"][0]] += (kq[:, None] * (r - held)).ravel()

@@ -10,9 +10,9 @@ from controllers.consensus import ConsensusLaw, disagreement
 from controllers.errors import ConfigError
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
+from controllers.linear_plant import LinearPlant
 from controllers.loop import Leader, SampledLoop
 from controllers.observer import Observer
-from controllers.paper_plant import PaperPlant
 from controllers.system import LinearSystem
 from scenarios.linear import load_linear
 
@@ -126,7 +126,7 @@ def _paper_loop(hold="zoh"):
 
     sc = load_linear("paper")
     lp = sc.closed_loop()
-    plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
+    plant = LinearPlant(sc.system, sc.D, lp.x_init, lp.d_init)
     obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
     return SampledLoop(plant, obs, sc.trigger("static", threshold=0.01), lp.law(),
                        Leader(sc.system.A, lp.x0_init), 1e-3,

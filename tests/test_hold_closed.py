@@ -16,10 +16,10 @@ from controllers.errors import BadShape, ConfigError, UnknownName
 from controllers.gains import CouplingGains
 from controllers.graph import Graph, ring_edges
 from controllers.hold import ClosedLoopHold, make_hold
+from controllers.linear_plant import LinearPlant
 from controllers.loop import Leader, SampledLoop
 from controllers.network import Network
 from controllers.observer import Observer
-from controllers.paper_plant import PaperPlant
 from scenarios.linear import load_linear, parse
 
 A_ROT = 0.4 * np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -158,7 +158,7 @@ def test_a_late_copy_lands_propagated_from_its_send_time():
 def _paper_sampled(hold, threshold=1e-4, **replace):
     sc = load_linear("paper")
     lp = dataclasses.replace(sc.closed_loop(), **replace)
-    plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
+    plant = LinearPlant(sc.system, sc.D, lp.x_init, lp.d_init)
     obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
     return sc, SampledLoop(plant, obs, sc.trigger("static", threshold=threshold), lp.law(),
                            Leader(sc.system.A, lp.x0_init), 1e-3,
@@ -210,7 +210,7 @@ def test_the_sampled_loop_refuses_a_closed_hold_that_predicts_another_law():
 
     sc = load_linear("paper")
     lp = sc.closed_loop()
-    plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
+    plant = LinearPlant(sc.system, sc.D, lp.x_init, lp.d_init)
     obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
     other_gains = CouplingGains([1.0] * sc.n)
     for graph, gains in ((_graph(), lp.coupling), (lp.graph, other_gains)):
@@ -229,7 +229,7 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
     import dataclasses
 
     from controllers.events import simulate
-    from controllers.flat_rhs import FlatLoop
+    from controllers.flat_loop import FlatLoop
     from controllers.integrate import rk4_step
 
     sc = load_linear("paper")
@@ -239,7 +239,7 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
     assert base.coupling.constant is None  # the gains vary in time: Gauss-Legendre is tested
     lp = FlatLoop(loop, sc.trigger("static", threshold=1e6))
     y0 = lp.initial()
-    h0, r0 = lp.view(y0, "h").copy(), lp.view(y0, "r").copy()
+    h0, r0 = lp.layout.view(y0, "h").copy(), lp.layout.view(y0, "r").copy()
     # the pull points at t = 0: (sum_j a_ij h_j + gamma_i x0) / q_i, as the module computes
     hold = ClosedLoopHold(loop.system.A, loop.graph, loop.coupling)
     idx = np.arange(loop.n)
@@ -250,8 +250,8 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
         y = rk4_step(lp.rhs, k * dt, y, dt)
     want_h, want_r = hold.propagate_pair(h0, r0, idx, 0.0, 0.1)
     assert np.abs(want_h - h0).max() > 1.0
-    np.testing.assert_allclose(lp.view(y, "h"), want_h, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(lp.view(y, "r"), want_r, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lp.layout.view(y, "h"), want_h, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lp.layout.view(y, "r"), want_r, rtol=0, atol=1e-12)
     tr = simulate(loop, sc.trigger("static", threshold=1e6), 0.1, dt_out=0.05)
     assert tr.counts.sum() == 0
     np.testing.assert_allclose(tr.held[-1], want_h, rtol=0, atol=1e-8)
@@ -259,7 +259,7 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
 
 def test_continuous_closed_hold_radau_agrees_with_rk4_reference_and_pulls_at_broadcasts():
     from controllers.events import simulate
-    from controllers.flat_rhs import FlatLoop
+    from controllers.flat_loop import FlatLoop
     from controllers.reference import simulate_reference
 
     sc = load_linear("paper")
@@ -276,12 +276,12 @@ def test_continuous_closed_hold_radau_agrees_with_rk4_reference_and_pulls_at_bro
                                    err_msg=name)
     # a broadcast sets the senders' h to xhat and r to their pull from the new h; others keep
     lp = FlatLoop(loop, sc.trigger("static", **trig))
-    y = np.random.default_rng(4).normal(size=lp.size)
+    y = np.random.default_rng(4).normal(size=lp.layout.size)
     fire = np.array([True, False, True, False, False])
     y2 = lp.broadcast(y, fire)
-    h2 = lp.view(y2, "h")
-    np.testing.assert_array_equal(h2[fire], lp.view(y, "xhat")[fire])
+    h2 = lp.layout.view(y2, "h")
+    np.testing.assert_array_equal(h2[fire], lp.layout.view(y, "xhat")[fire])
     pulls = ClosedLoopHold(loop.system.A, loop.graph, loop.coupling).pull(
-        h2, None, lp.view(y, "x0"), np.flatnonzero(fire))
-    np.testing.assert_allclose(lp.view(y2, "r")[fire], pulls, atol=1e-14)
-    np.testing.assert_array_equal(lp.view(y2, "r")[~fire], lp.view(y, "r")[~fire])
+        h2, None, lp.layout.view(y, "x0"), np.flatnonzero(fire))
+    np.testing.assert_allclose(lp.layout.view(y2, "r")[fire], pulls, atol=1e-14)
+    np.testing.assert_array_equal(lp.layout.view(y2, "r")[~fire], lp.layout.view(y, "r")[~fire])

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from controllers.closed_loop import Trajectory
+from controllers.continuous_loop import Trajectory
 from controllers.errors import ConfigError
 from controllers.events import simulate
-from controllers.flat_rhs import FlatLoop
+from controllers.flat_loop import FlatLoop
 from controllers.reference import simulate_reference
 from controllers.triggers import make_trigger
 from scenarios import load
@@ -28,13 +28,13 @@ def paper():
 def test_a_broadcast_resets_only_the_firing_agents_hold(paper):
     lp = FlatLoop(dataclasses.replace(paper.closed_loop(), hold="model"),
                   make_trigger("static", paper.n))
-    y = np.random.default_rng(3).normal(size=lp.size)
+    y = np.random.default_rng(3).normal(size=lp.layout.size)
     fire = np.array([True, False, False, True, False])
     y2 = lp.broadcast(y, fire)
-    np.testing.assert_array_equal(lp.view(y2, "h")[fire], lp.view(y, "xhat")[fire])
-    np.testing.assert_array_equal(lp.view(y2, "h")[~fire], lp.view(y, "h")[~fire])
-    mask = np.ones(lp.size, bool)
-    mask[lp.slices["h"][0]] = False
+    np.testing.assert_array_equal(lp.layout.view(y2, "h")[fire], lp.layout.view(y, "xhat")[fire])
+    np.testing.assert_array_equal(lp.layout.view(y2, "h")[~fire], lp.layout.view(y, "h")[~fire])
+    mask = np.ones(lp.layout.size, bool)
+    mask[lp.layout.slices["h"][0]] = False
     np.testing.assert_array_equal(y2[mask], y[mask])
     assert not np.shares_memory(y, y2)
 

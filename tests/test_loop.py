@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from reference_impl import plain_loop
 
-from controllers.errors import ConfigError, SimulationDiverged
+from controllers.errors import BadShape, BadValue, ConfigError, SimulationDiverged
 from controllers.events import simulate
+from controllers.linear_plant import LinearPlant
 from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
-from controllers.paper_plant import PaperPlant
 from controllers.triggers import make_trigger
 from scenarios.linear import load_linear
 
@@ -21,9 +21,9 @@ def paper():
     return load_linear("paper")
 
 
-def _make(paper, trigger, ctrl_dt, D=None):
+def _make(paper, trigger, ctrl_dt, D=None, plant_type=LinearPlant):
     cl = paper.closed_loop()
-    plant = PaperPlant(paper.system, paper.D if D is None else D, cl.x_init, cl.d_init)
+    plant = plant_type(paper.system, paper.D if D is None else D, cl.x_init, cl.d_init)
     obs = Observer(paper.system, paper.observer, cl.xhat_init, cl.dhat_init, cl.Dhat_init)
     return SampledLoop(plant, obs, trigger, cl.law(), Leader(paper.system.A, cl.x0_init),
                        ctrl_dt)
@@ -89,19 +89,48 @@ def test_sampled_loop_agrees_with_continuous_simulation_to_first_order(paper):
 def test_ctrl_dt_longer_than_max_dt_is_rejected(paper):
     trig = paper.trigger("dynamic")
     assert trig.max_dt() == pytest.approx(0.0608, abs=1e-4)
-    with pytest.raises(ConfigError, match=r"ctrl_dt = 0.1 s is too long for the sampled dynamic "
+    # the wording states the bound, what a user needs to pick a period
+    with pytest.raises(BadValue, match=r"ctrl_dt = 0.1 s is too long for the sampled dynamic "
                                           r"rule, which keeps eta > 0 \(without a dwell\) only "
                                           r"for steps <= 0.06077"):
         _make(paper, trig, 0.1)
     _make(paper, paper.trigger("dynamic"), 0.06)  # just below the bound is accepted
     _make(paper, paper.trigger("static"), 0.1)  # the static rule has no such bound
     for bad in (0.0, -1e-3, float("nan")):
-        with pytest.raises(ConfigError, match="ctrl_dt must be > 0"):
+        with pytest.raises(BadValue):
             _make(paper, paper.trigger("static"), bad)
 
 
+def test_the_plant_declares_whether_its_actuators_saturate(paper):
+    """Plant.saturates is declared on the type (False by default); the loop feeds the
+    observers what a saturating plant says it realised, and the input itself otherwise."""
+    from controllers.loop import Plant
+    from robots.plant import RobotPlant
+
+    assert LinearPlant.saturates is False and RobotPlant.saturates is True
+    assert issubclass(LinearPlant, Plant) and issubclass(RobotPlant, Plant)
+    with pytest.raises(TypeError):
+        Plant()  # abstract
+    with pytest.raises(TypeError, match="must say what it realised"):
+        type("Mute", (LinearPlant,), {"saturates": True})
+
+    class HalfPlant(LinearPlant):
+        saturates = True
+
+        def applied_input(self):
+            return 0.5 * self.u
+
+    loop = _make(paper, paper.trigger("static", threshold=0.01), 1e-3, plant_type=HalfPlant)
+    recs = [loop.step() for _ in range(3)]
+    for r in recs:
+        np.testing.assert_array_equal(r.u_applied, 0.5 * r.u)
+    assert np.abs(recs[0].u).max() > 0
+    free = _make(paper, paper.trigger("static", threshold=0.01), 1e-3).step()
+    assert free.u_applied is free.u
+
+
 def test_agent_count_mismatch_is_rejected(paper):
-    with pytest.raises(ConfigError, match="the trigger has 3 agents but the observer has 5"):
+    with pytest.raises(BadShape):  # the trigger has 3 agents, the observer 5
         _make(paper, make_trigger("static", 3), 1e-3)
 
 
@@ -149,7 +178,7 @@ def test_a_heartbeat_bounds_each_agents_silence(paper):
 
     def build(heartbeat, trigger):
         cl = paper.closed_loop()
-        plant = PaperPlant(paper.system, paper.D, cl.x_init, cl.d_init)
+        plant = LinearPlant(paper.system, paper.D, cl.x_init, cl.d_init)
         obs = Observer(paper.system, paper.observer, cl.xhat_init, cl.dhat_init, cl.Dhat_init)
         return SampledLoop(plant, obs, trigger, cl.law(), Leader(paper.system.A, cl.x0_init),
                            0.01, channel=ChannelConfig(heartbeat=heartbeat))

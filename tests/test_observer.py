@@ -9,7 +9,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 from scipy.signal import place_poles
 
-from controllers.closed_loop import ClosedLoop
+from controllers.continuous_loop import ContinuousLoop
 from controllers.errors import ConfigError
 from controllers.events import simulate
 from controllers.gains import CouplingGains
@@ -87,7 +87,7 @@ def test_known_d_closed_loop_estimation_errors_decay():
     """The same through the closed-loop simulator (fast right-hand side), with Dhat0 = D."""
     system, gains, Ds, U = _known_d_setup()
     rng = np.random.default_rng(0)
-    loop = ClosedLoop(
+    loop = ContinuousLoop(
         system, Graph.ring(3, pinned=(0,)), gains, CouplingGains([1.0, "1 + sin(t)/2", 2.0]), Ds,
         rng.uniform(-2, 2, (3, 2)), rng.uniform(-2, 2, (3, 2)), rng.uniform(-2, 2, 2),
         np.zeros((3, 2)), np.zeros((3, 2)), Ds.copy(),

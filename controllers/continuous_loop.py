@@ -1,6 +1,9 @@
-"""What defines a run of the paper plant (:class:`ClosedLoop`) and what a run records
-(:class:`Trajectory`); the simulators are :mod:`controllers.events` (fast, exact event
-location) and :mod:`controllers.reference` (plain fixed-step RK4)."""
+"""The linear plant's loop in continuous time: what defines a run (:class:`ContinuousLoop`)
+and what a run records (:class:`Trajectory`); the simulators are :mod:`controllers.events`
+(fast, exact event location) and :mod:`controllers.reference` (plain fixed-step RK4), both on
+the flat ODE of :mod:`controllers.flat_loop`.
+
+(The sampled loop, for either plant, is :class:`controllers.loop.SampledLoop`.)"""
 
 from __future__ import annotations
 
@@ -18,8 +21,8 @@ from .system import LinearSystem, as_matrix
 
 
 @dataclass(frozen=True)
-class ClosedLoop:
-    """Everything that defines a run of the paper plant except the trigger.
+class ContinuousLoop:
+    """Everything that defines a continuous-time run of the linear plant except the trigger.
 
     Shapes: ``D (N, m, m)``, ``x_init (N, n1)``, ``d_init (N, m)``, ``x0_init (n1,)``,
     ``xhat_init (N, n1)``, ``dhat_init (N, m)``, ``Dhat_init (N, m, m)``.

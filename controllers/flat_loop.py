@@ -1,11 +1,12 @@
-"""The paper plant's closed loop as one ODE on a flat state vector, between two broadcasts.
+"""The linear plant's continuous loop as a hybrid system on one flat state vector.
 
-The state packs, in order, ``x (N, n1)``, ``x0 (n1,)``, ``d (N, m)``, ``xhat (N, n1)``,
-``dhat (N, m)``, ``Dhat (N, m, m)`` and the trigger states ``s (N, n_state)``; under the model
-and closed holds also the held values ``h (N, n1)``, under the closed hold also the pull points
-``r (N, n1)`` the broadcasts carried.
-:class:`FlatLoop` gives the right-hand side (its plain reference is in the tests), its
-analytic Jacobian, the trigger margins and the divergence check. Under the zero-order hold the
+Between two broadcasts the loop is one ODE on the flat state (its layout:
+:class:`controllers.flat_state.FlatLayout`); a broadcast is a jump of that state.
+:class:`FlatLoop` holds both and what decides between them: the right-hand side (its plain
+reference is in the tests) and its analytic Jacobian, the jump (:meth:`FlatLoop.broadcast`),
+the trigger margins whose zeros are the broadcasts, and the check that the state stayed
+finite. The simulators that drive it are :mod:`controllers.events` and
+:mod:`controllers.reference`. Under the zero-order hold the
 broadcast estimates are constants of the ODE, changed by :meth:`FlatLoop.broadcast` at an
 event. Under the model hold they are part of the state, ``h_j' = A h_j`` between agent j's
 events (so ``h_j(t) = expm(A (t - t_k)) xhat_j(t_k)``), and :meth:`FlatLoop.broadcast` resets
@@ -23,8 +24,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import linalg
 
-from .closed_loop import ClosedLoop
-from .errors import ConfigError
+from .continuous_loop import ContinuousLoop
+from .errors import BadShape
+from .flat_state import FlatLayout
 from .hold import make_hold
 from .observer import mat_vec
 from .triggers import Trigger
@@ -34,17 +36,23 @@ if TYPE_CHECKING:
 
 
 class FlatLoop:
-    """The right-hand side and the margins of the closed loop on a flat state vector."""
+    """The continuous loop ``loop`` with the rule ``trigger`` on a flat state vector: its
+    flow (:meth:`rhs`, :meth:`jac`), its jump (:meth:`broadcast`), the margins that decide
+    the jumps (:meth:`margins`) and the divergence check (:meth:`check_finite`).
 
-    def __init__(self, loop: ClosedLoop, trigger: Trigger):
+    Attributes:
+        layout: which entry of the flat state is which (:attr:`layout.size` entries).
+        continuous: the rule broadcasts continuously (nothing is held).
+        moves: the held values ``h`` are state (model and closed holds).
+        closes: the pull points ``r`` are state too (closed hold).
+        held: (N, n1) the broadcast values under the zero-order hold (constants of the ODE).
+    """
+
+    def __init__(self, loop: ContinuousLoop, trigger: Trigger):
         if trigger.n != loop.n:
-            raise ConfigError(f"trigger for {trigger.n} agents, the loop has {loop.n}")
+            raise BadShape(f"trigger for {trigger.n} agents, the loop has {loop.n}")
         self.loop, self.trigger = loop, trigger
         s, n = loop.system, loop.n
-        sizes = [
-            ("x", (n, s.n1)), ("x0", (s.n1,)), ("d", (n, s.m)), ("xhat", (n, s.n1)),
-            ("dhat", (n, s.m)), ("Dhat", (n, s.m, s.m)), ("s", (n, trigger.n_state)),
-        ]
         self.continuous = trigger.continuous
         # the held values move (and are state) under the model and closed holds; with continuous
         # communication every neighbour has the live estimate and there is nothing to hold
@@ -54,64 +62,41 @@ class FlatLoop:
         # one definition of q_i and of the pull point: the hold's
         self.closes = self.moves and hold.carries_pull
         self._closed = hold if self.closes else None
-        if self.moves:
-            sizes.append(("h", (n, s.n1)))
-        if self.closes:
-            sizes.append(("r", (n, s.n1)))
-        self.slices, start = {}, 0
-        for name, shape in sizes:
-            size = int(np.prod(shape))
-            self.slices[name] = (slice(start, start + size), shape)
-            start += size
-        self.size = start
+        self.layout = FlatLayout(n, s.n1, s.m, trigger.n_state, held=self.moves,
+                                 pulls=self.closes)
         self.law = loop.law()
         self.held = loop.xhat_init.copy()
-        self.agent_of = np.full(self.size, -1)
-        for name, (sl, shape) in self.slices.items():
-            if name != "x0":
-                self.agent_of[sl] = np.repeat(np.arange(n), int(np.prod(shape[1:])))
         self._build_linear()
 
-    def pack(self, **parts) -> np.ndarray:
-        """The flat state of ``parts`` (one array per slice name)."""
-        y = np.empty(self.size)
-        for name, (sl, _) in self.slices.items():
-            y[sl] = np.ravel(parts[name])
-        return y
-
     def initial(self) -> np.ndarray:
+        """(size,) the state at t = 0, right after every agent's first broadcast."""
         lp = self.loop
         held = {"h": lp.xhat_init} if self.moves else {}  # every agent broadcasts at t = 0
         if self.closes:
             held["r"] = self.pull(lp.xhat_init, lp.x0_init)
-        return self.pack(x=lp.x_init, x0=lp.x0_init, d=lp.d_init, xhat=lp.xhat_init,
+        return self.layout.pack(x=lp.x_init, x0=lp.x0_init, d=lp.d_init, xhat=lp.xhat_init,
                          dhat=lp.dhat_init, Dhat=lp.Dhat_init, s=self.trigger.initial_state(),
                          **held)
-
-    def _view_all(self, ys: np.ndarray, name: str) -> np.ndarray:
-        """(K, *shape) the slice ``name`` of states ``ys (size, K)``."""
-        sl, shape = self.slices[name]
-        return ys[sl].T.reshape((ys.shape[1], *shape))
 
     def held_all(self, ys: np.ndarray) -> np.ndarray:
         """(K, N, n1) the values the neighbours hold in states ``ys (size, K)``."""
         if self.continuous or self.moves:
-            return self._view_all(ys, "xhat" if self.continuous else "h")
+            return self.layout.view_all(ys, "xhat" if self.continuous else "h")
         return np.repeat(self.held[None], ys.shape[1], 0)
 
     def broadcast(self, y: np.ndarray, fire: np.ndarray) -> np.ndarray:
         """The agents where ``fire (N,)`` is true publish their estimates in state ``y``;
         returns the state to go on from (a new array when the held values are state, ``y``
         else)."""
-        xhat = self.view(y, "xhat")
+        xhat = self.layout.view(y, "xhat")
         if not self.moves:
             self.set_held(np.where(fire[:, None], xhat, self.held))
             return y
         y = y.copy()
-        h = self.view(y, "h")  # a view into the new y
+        h = self.layout.view(y, "h")  # a view into the new y
         h[fire] = xhat[fire]
         if self.closes:  # the senders' pull points, from what they hold after the broadcasts
-            self.view(y, "r")[fire] = self.pull(h, self.view(y, "x0"))[fire]
+            self.layout.view(y, "r")[fire] = self.pull(h, self.layout.view(y, "x0"))[fire]
         return y
 
     def pull(self, h: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -119,10 +104,6 @@ class FlatLoop:
         the leader ``x0 (n1,)`` (the ideal channel: everyone holds the same ``h``), as the
         sampled loop's :meth:`controllers.hold.ClosedLoopHold.pull` computes it."""
         return self._closed.pull(h, None, x0, self._all)
-
-    def view(self, y: np.ndarray, name: str) -> np.ndarray:
-        sl, shape = self.slices[name]
-        return y[sl].reshape(shape)
 
     def _build_linear(self) -> None:
         """Assemble the parts of the right-hand side that are linear in the state.
@@ -133,10 +114,10 @@ class FlatLoop:
         """
         lp, s, n = self.loop, self.loop.system, self.loop.n
         G1, G2 = lp.observer.G1, lp.observer.G2
-        M = np.zeros((self.size, self.size))
+        M = np.zeros((self.layout.size, self.layout.size))
 
         def blk(row, col, mat):
-            M[self.slices[row][0], self.slices[col][0]] += mat
+            M[self.layout.slices[row][0], self.layout.slices[col][0]] += mat
 
         eye = np.eye(n)
         comp = 1.0 if lp.compensate else 0.0
@@ -165,7 +146,7 @@ class FlatLoop:
             self._q, self._all = self._closed.q, np.arange(n)
         self.M = M
         # index pairs of the state-dependent Jacobian entries (see jac)
-        sl = self.slices
+        sl = self.layout.slices
         ia = np.arange(n * s.m)  # row (i, a) of dhat
         ib = np.arange(s.m)
         rows = sl["dhat"][0].start + np.repeat(ia, s.m)
@@ -190,7 +171,7 @@ class FlatLoop:
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
         """Right-hand side on the flat state (the fast path)."""
-        sl, s, lp = self.slices, self.loop.system, self.loop
+        sl, s, lp = self.layout.slices, self.loop.system, self.loop
         x = y[sl["x"][0]].reshape(sl["x"][1])
         x0 = y[sl["x0"][0]]
         d = y[sl["d"][0]].reshape(sl["d"][1])
@@ -231,7 +212,7 @@ class FlatLoop:
         With it an implicit solver restarts after an event for the price of one evaluation
         instead of a finite-difference Jacobian (one right-hand side per state).
         """
-        sl, s, lp = self.slices, self.loop.system, self.loop
+        sl, s, lp = self.layout.slices, self.loop.system, self.loop
         n, n1, m = lp.n, s.n1, s.m
         x = y[sl["x"][0]].reshape(sl["x"][1])
         d = y[sl["d"][0]].reshape(sl["d"][1])
@@ -294,8 +275,8 @@ class FlatLoop:
     def _held(self, y: np.ndarray) -> np.ndarray:
         """(N, n1) the values the neighbours hold in state ``y``."""
         if self.continuous:
-            return self.view(y, "xhat")
-        return self.view(y, "h") if self.moves else self.held
+            return self.layout.view(y, "xhat")
+        return self.layout.view(y, "h") if self.moves else self.held
 
     def margins(self, t: float, y: np.ndarray, last: np.ndarray) -> np.ndarray:
         """(N,) trigger margins at ``t`` for state ``y``; agents fire where <= 0."""
@@ -303,7 +284,7 @@ class FlatLoop:
 
     def margins_many(self, ts: np.ndarray, ys: np.ndarray, last: np.ndarray) -> np.ndarray:
         """(K, N) margins at times ``ts (K,)`` for states ``ys (size, K)``."""
-        sl = self.slices
+        sl = self.layout.slices
         k = len(ts)
         xhat = ys[sl["xhat"][0]].T.reshape(k, *sl["xhat"][1])
         x0 = ys[sl["x0"][0]].T  # (K, n1)
@@ -319,19 +300,12 @@ class FlatLoop:
         return self.trigger.margin(tcol, st, np.einsum("kij,kij->ki", eps, eps),
                                    np.einsum("kij,kij->ki", z, z), tcol - last)
 
-    def owner(self, k: int) -> tuple[str, int | None]:
-        """What entry ``k`` of the flat state is ("d of agent 2"), and its agent (None: leader)."""
-        agent = int(self.agent_of[k])
-        name = next(nm for nm, (sl, _) in self.slices.items() if sl.start <= k < sl.stop)
-        return f"{name} of {'the leader' if agent < 0 else f'agent {agent}'}", (
-            None if agent < 0 else agent)
-
     def check_finite(self, t: float, y: np.ndarray, recorder: Recorder) -> None:
         """Raise :class:`~controllers.errors.SimulationDiverged` (with the trajectory so far)
         when ``y`` has a non-finite entry, naming the time and the first such entry."""
         if np.all(np.isfinite(y)):
             return
-        what, agent = self.owner(int(np.flatnonzero(~np.isfinite(y))[0]))
+        what, agent = self.layout.owner(int(np.flatnonzero(~np.isfinite(y))[0]))
         raise recorder.diverged(
             self, f"the state became non-finite at t = {t:.6g} s ({what}); the example is "
             "stiff (paper-notes item 5): use a smaller step or an implicit method", t, agent)

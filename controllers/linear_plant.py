@@ -1,9 +1,10 @@
-"""The paper's plant, (3.2)-(3.3): N linear followers with exosystem disturbances, as true
-dynamics (what the observers do not see). The leader (3.1) is :class:`controllers.loop.Leader`.
+"""The linear plant, the paper's (3.2)-(3.3) (``plant = "linear"`` in a scenario file): N
+linear followers with exosystem disturbances, as true dynamics (what the observers do not
+see). The leader (3.1) is :class:`controllers.loop.Leader`.
 
 ``x_i' = A x_i + u_i + E1 d_i``, ``y_i = C x_i + E2 d_i``, ``d_i' = D_i d_i``.
 
-:class:`PaperPlant` also offers the sampled plant interface of the control loop
+:class:`LinearPlant` also offers the sampled plant interface of the control loop
 (``measure``, ``apply``, ``advance``), the same one the MuJoCo robots implement, so the
 one control loop drives either plant.
 """
@@ -19,8 +20,9 @@ from .observer import mat_vec
 from .system import LinearSystem, as_matrix
 
 
-class PaperPlant(Plant):
-    """True state of leader and followers.
+class LinearPlant(Plant):
+    """The linear plant as a sampled :class:`~controllers.loop.Plant`: the true state of
+    the followers (its actuators realise the input as given).
 
     Args:
         system: model matrices.

@@ -1,5 +1,6 @@
-"""Continuous-time closed loop: fast rhs vs plain rhs, Jacobian, Radau vs RK4, determinism,
-divergence reporting and argument checks."""
+"""The linear plant's continuous loop (controllers.continuous_loop, flat_loop, events,
+reference): fast rhs vs plain rhs, Jacobian, Radau vs RK4, determinism, divergence reporting
+and argument checks."""
 
 from __future__ import annotations
 
@@ -8,12 +9,12 @@ import warnings
 
 import numpy as np
 import pytest
-from reference_impl import flat_rhs
+from reference_impl import flat_loop_rhs
 
-from controllers.closed_loop import ClosedLoop, Trajectory
-from controllers.errors import ConfigError, SimulationDiverged
+from controllers.continuous_loop import ContinuousLoop, Trajectory
+from controllers.errors import BadShape, ConfigError, SimulationDiverged
 from controllers.events import simulate
-from controllers.flat_rhs import FlatLoop
+from controllers.flat_loop import FlatLoop
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
 from controllers.observer import ObserverGains
@@ -30,7 +31,7 @@ def paper():
     return load_linear("paper")
 
 
-def _vector_loop(seed: int = 4) -> ClosedLoop:
+def _vector_loop(seed: int = 4) -> ContinuousLoop:
     """A non-scalar loop (n1 = 2, n2 = 3, m = 2, N = 4) to exercise every index path."""
     rng = np.random.default_rng(seed)
     n, n1, n2, m = 4, 2, 3, 2
@@ -40,7 +41,7 @@ def _vector_loop(seed: int = 4) -> ClosedLoop:
                              [1.0, 2.0, 0.7, 0.3])
     gains = ObserverGains.from_values(system, n, rng.normal(size=(n, n1, n2)),
                                       rng.normal(size=(n, m, n2)), rng.normal(size=(n, m, n2)))
-    return ClosedLoop(system, graph, gains, CouplingGains(["sin(t)", 1.0, "cos(2*t)", 0.5]),
+    return ContinuousLoop(system, graph, gains, CouplingGains(["sin(t)", 1.0, "cos(2*t)", 0.5]),
                       rng.normal(size=(n, m, m)), rng.normal(size=(n, n1)),
                       rng.normal(size=(n, m)), rng.normal(size=n1), rng.normal(size=(n, n1)),
                       rng.normal(size=(n, m)), rng.normal(size=(n, m, m)))
@@ -57,10 +58,10 @@ def test_fast_rhs_equals_plain_rhs(paper, mechanism):
     for _, loop in _loops(paper):
         lp = FlatLoop(loop, make_trigger(mechanism, loop.n))
         for _ in range(5):
-            y = rng.normal(size=lp.size) * rng.uniform(0.1, 5.0)
+            y = rng.normal(size=lp.layout.size) * rng.uniform(0.1, 5.0)
             lp.set_held(rng.normal(size=lp.held.shape))
             t = float(rng.uniform(0, 10))
-            fast, plain = lp.rhs(t, y), flat_rhs(lp, t, y)
+            fast, plain = lp.rhs(t, y), flat_loop_rhs(lp, t, y)
             # two orderings of the same sums: round-off only (measured <= 1.5e-14 on |f| ~ 50)
             np.testing.assert_allclose(fast, plain, rtol=1e-12, atol=1e-12)
 
@@ -68,9 +69,9 @@ def test_fast_rhs_equals_plain_rhs(paper, mechanism):
 def _assert_jacobian_is_the_central_difference(lp, t, y):
     J = lp.jac(t, y)
     fd = np.empty_like(J)
-    for k in range(lp.size):
+    for k in range(lp.layout.size):
         h = 1e-6 * max(1.0, abs(y[k]))
-        e = np.zeros(lp.size)
+        e = np.zeros(lp.layout.size)
         e[k] = h
         fd[:, k] = (lp.rhs(t, y + e) - lp.rhs(t, y - e)) / (2 * h)
     # rhs is at most quadratic in y, so central differences are exact but for round-off
@@ -83,7 +84,7 @@ def test_jacobian_equals_central_differences(paper, mechanism):
     rng = np.random.default_rng(8)
     for _, loop in _loops(paper):
         lp = FlatLoop(loop, make_trigger(mechanism, loop.n))
-        y = rng.normal(size=lp.size)
+        y = rng.normal(size=lp.layout.size)
         lp.set_held(rng.normal(size=lp.held.shape))
         t = 0.77
         _assert_jacobian_is_the_central_difference(lp, t, y)
@@ -98,11 +99,11 @@ def test_model_hold_rhs_and_jacobian(paper, mechanism, hold):
     for _, loop in _loops(paper):
         loop = dataclasses.replace(loop, hold=hold)
         lp = FlatLoop(loop, make_trigger(mechanism, loop.n))
-        assert ("h" in lp.slices) == (mechanism != "continuous")  # nothing to hold there
-        assert ("r" in lp.slices) == (mechanism != "continuous" and hold == "closed")
-        y = rng.normal(size=lp.size) * 2.0
+        assert ("h" in lp.layout.slices) == (mechanism != "continuous")  # nothing to hold there
+        assert ("r" in lp.layout.slices) == (mechanism != "continuous" and hold == "closed")
+        y = rng.normal(size=lp.layout.size) * 2.0
         t = 1.3
-        np.testing.assert_allclose(lp.rhs(t, y), flat_rhs(lp, t, y), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(lp.rhs(t, y), flat_loop_rhs(lp, t, y), rtol=1e-12, atol=1e-12)
         _assert_jacobian_is_the_central_difference(lp, t, y)
 
 
@@ -156,7 +157,7 @@ def test_trajectory_records_what_it_says(paper):
     assert all(np.all(np.isfinite(getattr(tr, nm))) for nm in ("x", "xhat", "dhat", "Dhat"))
 
 
-def _diverging_loop(paper) -> ClosedLoop:
+def _diverging_loop(paper) -> ContinuousLoop:
     """Follower 2 gets D = 1000 and no observer injection: d_2 ~ exp(1000 t) overflows by
     t = ln(1e308) / 1000 ~ 0.71 s; nothing reaches the others (no broadcasts)."""
     loop = paper.closed_loop()
@@ -210,7 +211,7 @@ def test_argument_errors(paper):
         simulate_reference(loop, trig, 1.0, h=3e-4, dt_out=1e-3)
     with pytest.raises(ConfigError, match="unknown method 'Euler'; valid: Radau, DOP853"):
         simulate(loop, trig, 1.0, method="Euler")
-    with pytest.raises(ConfigError, match="trigger for 3 agents, the loop has 5"):
+    with pytest.raises(BadShape):  # a trigger for 3 agents, the loop has 5
         simulate(loop, make_trigger("static", 3), 1.0)
     with pytest.raises(ConfigError, match=r"x_init must have shape \(5, 1\), got shape \(4, 1\)"):
         dataclasses.replace(loop, x_init=np.zeros((4, 1)))
