@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BadShape, BadValue
 from .gains import CouplingGains
 from .graph import Graph
 from .system import LinearSystem
@@ -68,7 +68,7 @@ class ConsensusLaw:
         compensation_limit: float | None = None,
     ):
         if gains.n != graph.n:
-            raise ConfigError(f"{gains.n} coupling gains for {graph.n} followers")
+            raise BadShape(f"{gains.n} coupling gains for {graph.n} followers")
         self.system = system
         self._E1T = system.E1.T
         self.graph = graph
@@ -76,7 +76,7 @@ class ConsensusLaw:
         self.gains = gains
         self.compensate = compensate
         if compensation_limit is not None and not compensation_limit > 0:
-            raise ConfigError(f"compensation_limit must be > 0 or None, got {compensation_limit}")
+            raise BadValue(f"compensation_limit must be > 0 or None, got {compensation_limit}")
         self.compensation_limit = compensation_limit
 
     def cancellation(self, dhat: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .consensus import ConsensusLaw
-from .errors import ConfigError
+from .errors import BadShape
 from .gains import CouplingGains
 from .graph import Graph
 from .hold import make_hold
@@ -55,9 +55,9 @@ class ContinuousLoop:
         ):
             object.__setattr__(self, name, as_matrix(name, getattr(self, name), shape))
         if self.observer.n != n:
-            raise ConfigError(f"observer gains for {self.observer.n} agents, graph has {n}")
+            raise BadShape(f"observer gains for {self.observer.n} agents, graph has {n}")
         if self.coupling.n != n:
-            raise ConfigError(f"{self.coupling.n} coupling gains for {n} followers")
+            raise BadShape(f"{self.coupling.n} coupling gains for {n} followers")
         # an unknown name: UnknownName naming the valid holds
         make_hold(self.hold, s.A, self.graph, self.coupling)
 

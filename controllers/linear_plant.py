@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BadShape
 from .integrate import rk4_step
 from .loop import Plant
 from .observer import mat_vec
@@ -35,7 +35,7 @@ class LinearPlant(Plant):
     def __init__(self, system: LinearSystem, D, x_init, d_init, substeps: int = 10):
         x_init = np.asarray(x_init, dtype=float)
         if x_init.ndim != 2:
-            raise ConfigError(f"x(0) must have shape (N, {system.n1}), got {x_init.shape}")
+            raise BadShape(f"x(0) must have shape (N, {system.n1}), got {x_init.shape}")
         n = x_init.shape[0]
         self.system = system
         self.D = as_matrix("D", D, (n, system.m, system.m))

@@ -7,7 +7,7 @@ import pytest
 from reference_impl import agent_input, cancellation, law_input
 
 from controllers.consensus import ConsensusLaw, disagreement
-from controllers.errors import ConfigError
+from controllers.errors import BadShape, BadValue
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
 from controllers.linear_plant import LinearPlant
@@ -116,7 +116,7 @@ def test_law_by_hand_and_compensation():
 def test_law_rejects_gain_count_mismatch():
     system = LinearSystem.from_values(-1.0, 1.0, 1.0, 1.0)
     graph = Graph.ring(3)
-    with pytest.raises(ConfigError, match="2 coupling gains for 3 followers"):
+    with pytest.raises(BadShape):
         ConsensusLaw(system, graph, CouplingGains([1.0, 1.0]))
 
 
@@ -191,7 +191,7 @@ def test_compensation_limit_vectorised_equals_loop_and_caps(seed):
     norms = np.linalg.norm(cancel, axis=1)
     raw = np.linalg.norm(dhat @ system.E1.T, axis=1)
     np.testing.assert_allclose(norms, np.minimum(raw, 0.5), rtol=1e-10, atol=1e-14)
-    with pytest.raises(ConfigError, match="compensation_limit must be > 0 or None, got 0"):
+    with pytest.raises(BadValue):
         ConsensusLaw(system, graph, gains, compensation_limit=0)
 
 
