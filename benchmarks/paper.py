@@ -36,7 +36,7 @@ def compare(fast, ref) -> dict:
 def bench_paper(t_end: float = 10.0, h: float = 1e-4, mechanisms=("dynamic", "static"),
                 scenario: str = "paper", log=print) -> dict:
     sc = load_linear_scenario(scenario)
-    loop = sc.closed_loop()
+    loop = sc.continuous_loop()
     r = sc.run
     results = {}
     for mech in mechanisms:

@@ -2,7 +2,7 @@
 
 Every rule is written as a *margin* ``g_i`` that is positive while agent i stays silent; agent
 i broadcasts at the first instant its margin reaches zero. The continuous-time simulator of
-the paper plant locates that instant by root finding on ``g_i``; the sampled loop (robots)
+the linear plant locates that instant by root finding on ``g_i``; the sampled loop (robots)
 checks it at every control instant. Quantities, per agent i:
 
 * ``eps_i = xhat_i(t) - xhat_i(t_k)``: the estimate minus the last broadcast one, passed as
@@ -160,7 +160,6 @@ class Trigger:
         """Forget all events and restore the initial state."""
         self.state = self.initial_state()
         self.last = np.zeros(self.n)
-        self._t = 0.0
 
     def check_inplace(
         self, t: float, eps_sq: np.ndarray, z_sq: np.ndarray, dt: float,
@@ -267,7 +266,8 @@ class DynamicTrigger(Trigger):
         """Exact solution of (3.17) over [t, t+dt] with ``eps_sq`` held (zero-order hold).
 
         The factors that depend only on ``dt`` (and the parameters) are computed once per
-        ``dt``; the result is the same, bit for bit, as :meth:`step_state_reference`.
+        ``dt``; the result is the same, bit for bit, as the formula evaluated afresh (the
+        tests' plain reference, tests/reference_impl.py).
         """
         # the key holds xi's values, so an in-place change of xi (or a new array) is seen
         key = (dt, self.alpha, self.r1, self.xi.tobytes())
@@ -278,13 +278,6 @@ class DynamicTrigger(Trigger):
         _, decay, phi_r1, psi0 = c
         psi = psi0 * math.exp(-self.alpha * t)
         eta = decay * state[:, 0] + phi_r1 * eps_sq + self.r2 * psi
-        return eta[:, None]
-
-    def step_state_reference(self, t, dt, state, eps_sq):
-        """:meth:`step_state` with its factors computed afresh every call (the reference)."""
-        decay, phi, psi0 = self._zoh_factors(dt)
-        psi = psi0 * math.exp(-self.alpha * t)
-        eta = decay * state[:, 0] + phi * self.r1 * eps_sq + self.r2 * psi
         return eta[:, None]
 
     def max_dt(self) -> float:

@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.closed_loop import Trajectory
 from controllers.conditions import check_all
+from controllers.continuous_loop import Trajectory
 from controllers.errors import ConfigError
 from controllers.events import simulate
 from controllers.hold import HOLD_NAMES
@@ -56,7 +56,7 @@ def _run(args) -> Trajectory:
     source, seed, mechanism, params, hold = args
     sc = load_linear_scenario(source)
     r = sc.run
-    return simulate(sc.closed_loop(seed, hold=hold), sc.trigger(mechanism, **params), r.t_end,
+    return simulate(sc.continuous_loop(seed, hold=hold), sc.trigger(mechanism, **params), r.t_end,
                     dt_out=r.dt_out, method=r.method, rtol=r.rtol, atol=r.atol)
 
 
@@ -159,7 +159,7 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
     sc = load_linear_scenario(scenario)
     source = sc.raw["_source"]
     seed = sc.run.seed if seed is None else int(seed)
-    hold = sc.closed_loop(seed, hold=hold).hold  # checks the name before anything runs
+    hold = sc.continuous_loop(seed, hold=hold).hold  # checks the name before anything runs
     other = next(h for h in HOLD_NAMES if h != hold)
     checks = condition_report(sc)
     failed = [c for c in checks if not c.certified]

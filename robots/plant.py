@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 
 from controllers.errors import BadShape, BadValue
+from controllers.loop import Plant
 from models import build_model, make_terrain, robot_geometry, robot_prefix
 from models.paper_form import paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
@@ -60,8 +61,11 @@ def payload_qpos_address(model) -> int:
     return int(model.jnt_qposadr[model.joint(PAYLOAD_PREFIX + "root").id])
 
 
-class RobotPlant:
+class RobotPlant(Plant):
     """The N-robot carrier team as the paper's plant. See the module docstring.
+
+    Its drive saturates (:attr:`saturates`): :meth:`applied_input` says what the wheels
+    realised of the last input.
 
     Attributes:
         A (2, 2), C (4, 2), E1 (2, 4), E2 (4, 4): paper-model matrices.
@@ -76,6 +80,7 @@ class RobotPlant:
     n1 = 2
     n2 = 4
     m = 4
+    saturates = True
 
     def __init__(self, config: PlantConfig | None = None):
         cfg = PlantConfig() if config is None else config
@@ -308,11 +313,6 @@ class RobotPlant:
     def chassis_ids(self) -> np.ndarray:
         """(N,) body ids of the robots' chassis (e.g. for a tracking camera)."""
         return self._chassis.copy()
-
-    @property
-    def u(self) -> np.ndarray:
-        """(N, 2) the input last applied [m/s]."""
-        return self._u.copy()
 
     @property
     def v_cmd(self) -> np.ndarray:

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference_impl import agent_input, cancellation, law_input
 
 from controllers.consensus import ConsensusLaw, disagreement
-from controllers.errors import ConfigError
+from controllers.errors import BadShape, BadValue
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
+from controllers.linear_plant import LinearPlant
 from controllers.loop import Leader, SampledLoop
 from controllers.observer import Observer
-from controllers.paper_plant import PaperPlant
 from controllers.system import LinearSystem
 from scenarios.linear import load_linear_scenario
 
@@ -49,7 +50,7 @@ def test_vectorised_law_equals_per_agent_loop(seed, compensate):
         dhat = rng.normal(size=(n, m))
         u = law(t, held, x0, dhat)
         assert u.shape == (n, n1)
-        ref = np.array([law.input_of(i, t, held, x0, dhat[i]) for i in range(n)])
+        ref = np.array([agent_input(law, i, t, held, x0, dhat[i]) for i in range(n)])
         np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)  # round-off only
 
 
@@ -115,7 +116,7 @@ def test_law_by_hand_and_compensation():
 def test_law_rejects_gain_count_mismatch():
     system = LinearSystem.from_values(-1.0, 1.0, 1.0, 1.0)
     graph = Graph.ring(3)
-    with pytest.raises(ConfigError, match="2 coupling gains for 3 followers"):
+    with pytest.raises(BadShape):
         ConsensusLaw(system, graph, CouplingGains([1.0, 1.0]))
 
 
@@ -124,11 +125,12 @@ def _paper_loop(hold="zoh"):
     from controllers.hold import make_hold
 
     sc = load_linear_scenario("paper")
-    lp = sc.closed_loop()
-    plant = PaperPlant(sc.system, sc.D, lp.x_init, lp.d_init)
+    lp = sc.continuous_loop()
+    plant = LinearPlant(sc.system, sc.D, lp.x_init, lp.d_init)
     obs = Observer(sc.system, sc.observer, lp.xhat_init, lp.dhat_init, lp.Dhat_init)
     return SampledLoop(plant, obs, sc.trigger("static", threshold=0.01), lp.law(),
-                       Leader(sc.system.A, lp.x0_init), 1e-3, hold=make_hold(hold, sc.system.A))
+                       Leader(sc.system.A, lp.x0_init), 1e-3,
+                       hold=make_hold(hold, sc.system.A, lp.graph, lp.coupling))
 
 
 @pytest.mark.parametrize("hold", ["zoh", "model", "closed"])
@@ -183,21 +185,22 @@ def test_compensation_limit_vectorised_equals_loop_and_caps(seed):
     held, x0 = rng.normal(size=(n, n1)), rng.normal(size=n1)
     dhat = rng.normal(size=(n, m)) * np.where(rng.random(n) < 0.5, 0.01, 10.0)[:, None]
     u = law(0.4, held, x0, dhat)
-    ref = np.array([law.input_of(i, 0.4, held, x0, dhat[i]) for i in range(n)])
+    ref = np.array([agent_input(law, i, 0.4, held, x0, dhat[i]) for i in range(n)])
     np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)
     cancel = free(0.4, held, x0, np.zeros_like(dhat)) - u  # the subtracted E1 dhat term
     norms = np.linalg.norm(cancel, axis=1)
     raw = np.linalg.norm(dhat @ system.E1.T, axis=1)
     np.testing.assert_allclose(norms, np.minimum(raw, 0.5), rtol=1e-10, atol=1e-14)
-    with pytest.raises(ConfigError, match="compensation_limit must be > 0 or None, got 0"):
+    with pytest.raises(BadValue):
         ConsensusLaw(system, graph, gains, compensation_limit=0)
 
 
 @pytest.mark.parametrize("gain", [1.0, 0.7, "1 + sin(t)/4"])
 @pytest.mark.parametrize("limit", [None, 0.5])
 def test_fast_law_matches_the_plain_reference_and_loop(gain, limit):
-    """__call__ (-(L + Gamma) held + gamma x0, constant gains once) against reference()
-    (disagreement() as written) and input_of (a loop over agents): round-off only."""
+    """__call__ (-(L + Gamma) held + gamma x0, constant gains once) against the plain
+    references law_input (the equation as written) and agent_input (a loop over agents):
+    round-off only."""
     rng, graph, system, _ = _random_setup(5)
     gains = CouplingGains([gain] * graph.n)
     for compensate in (True, False):
@@ -208,9 +211,9 @@ def test_fast_law_matches_the_plain_reference_and_loop(gain, limit):
             held, x0 = rng.normal(size=(n, n1)), rng.normal(size=n1)
             dhat = rng.normal(size=(n, m)) * rng.choice([0.01, 10.0], n)[:, None]
             u = law(t, held, x0, dhat)
-            np.testing.assert_allclose(u, law.reference(t, held, x0, dhat), rtol=0,
+            np.testing.assert_allclose(u, law_input(law, t, held, x0, dhat), rtol=0,
                                        atol=1e-12)
-            ref = np.array([law.input_of(i, t, held, x0, dhat[i]) for i in range(n)])
+            ref = np.array([agent_input(law, i, t, held, x0, dhat[i]) for i in range(n)])
             np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)
             np.testing.assert_array_equal(law.cancellation(dhat),
-                                          law.cancellation_reference(dhat))
+                                          cancellation(law, dhat))

@@ -83,7 +83,7 @@ def paper():
 
 
 def test_continuous_simulator_keeps_the_dwell_and_agrees_with_the_reference(paper):
-    loop = paper.closed_loop()
+    loop = paper.continuous_loop()
     c, dwell = 0.01, 0.05
     # measured: without the dwell [14, 0, 0, 5, 0] events, the shortest gap 4.1e-3 s; with
     # it [6, 0, 0, 4, 0], gaps of at least 0.05 s

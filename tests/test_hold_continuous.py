@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from controllers.closed_loop import Trajectory
+from controllers.continuous_loop import Trajectory
 from controllers.errors import ConfigError
 from controllers.events import simulate
-from controllers.flat_rhs import FlatLoop
+from controllers.flat_loop import FlatLoop
 from controllers.reference import simulate_reference
 from controllers.triggers import make_trigger
 from scenarios import load
@@ -26,15 +26,15 @@ def paper():
 
 
 def test_a_broadcast_resets_only_the_firing_agents_hold(paper):
-    lp = FlatLoop(dataclasses.replace(paper.closed_loop(), hold="model"),
+    lp = FlatLoop(dataclasses.replace(paper.continuous_loop(), hold="model"),
                   make_trigger("static", paper.n))
-    y = np.random.default_rng(3).normal(size=lp.size)
+    y = np.random.default_rng(3).normal(size=lp.layout.size)
     fire = np.array([True, False, False, True, False])
     y2 = lp.broadcast(y, fire)
-    np.testing.assert_array_equal(lp.view(y2, "h")[fire], lp.view(y, "xhat")[fire])
-    np.testing.assert_array_equal(lp.view(y2, "h")[~fire], lp.view(y, "h")[~fire])
-    mask = np.ones(lp.size, bool)
-    mask[lp.slices["h"][0]] = False
+    np.testing.assert_array_equal(lp.layout.view(y2, "h")[fire], lp.layout.view(y, "xhat")[fire])
+    np.testing.assert_array_equal(lp.layout.view(y2, "h")[~fire], lp.layout.view(y, "h")[~fire])
+    mask = np.ones(lp.layout.size, bool)
+    mask[lp.layout.slices["h"][0]] = False
     np.testing.assert_array_equal(y2[mask], y[mask])
     assert not np.shares_memory(y, y2)
 
@@ -57,7 +57,7 @@ def _worst_propagation_error(tr: Trajectory, A: np.ndarray) -> float:
 
 
 def test_model_hold_radau_agrees_with_rk4_reference_and_propagates_exactly(paper):
-    loop = paper.closed_loop(hold="model")
+    loop = paper.continuous_loop(hold="model")
     fast = simulate(loop, paper.trigger("static", threshold=0.005), 1.0, dt_out=1e-2)
     ref = simulate_reference(loop, paper.trigger("static", threshold=0.005), 1.0, h=1e-4,
                              dt_out=1e-2)
@@ -88,7 +88,7 @@ def test_a_team_in_consensus_sends_nothing_under_a_predictive_hold(paper, mechan
     is the leader) and the zero-order hold does not."""
     n = paper.n
     ones, zeros = np.ones((n, 1)), np.zeros((n, 1))
-    base = dataclasses.replace(paper.closed_loop(), x_init=ones, x0_init=np.ones(1),
+    base = dataclasses.replace(paper.continuous_loop(), x_init=ones, x0_init=np.ones(1),
                                xhat_init=ones, d_init=zeros, dhat_init=zeros,
                                Dhat_init=np.zeros((n, 1, 1)))
     sent = {}
@@ -102,16 +102,16 @@ def test_a_team_in_consensus_sends_nothing_under_a_predictive_hold(paper, mechan
 
 def test_hold_is_read_from_the_network_table_and_checked(paper):
     data = load("paper")
-    assert parse(data).hold == "zoh" and paper.closed_loop().hold == "zoh"
+    assert parse(data).hold == "zoh" and paper.continuous_loop().hold == "zoh"
     sc = parse({**data, "network": {"hold": "model"}})
-    assert sc.closed_loop().hold == "model" and sc.closed_loop(hold="zoh").hold == "zoh"
+    assert sc.continuous_loop().hold == "model" and sc.continuous_loop(hold="zoh").hold == "zoh"
     with pytest.raises(ConfigError, match=r"\[network\] hold 'foh' is unknown here; valid holds: "
                                           r"zoh, model, closed$"):
         parse({**data, "network": {"hold": "foh"}})
     with pytest.raises(ConfigError, match=r"unknown key 'loss' in \[network\]; valid keys: hold"):
         parse({**data, "network": {"hold": "model", "loss": 0.1}})
     with pytest.raises(ConfigError, match="unknown hold 'foh'; valid holds: zoh, model, closed$"):
-        paper.closed_loop(hold="foh")
+        paper.continuous_loop(hold="foh")
 
 
 def test_the_sweeps_linear_task_takes_the_hold():
@@ -135,7 +135,7 @@ def test_the_tradeoff_figure_draws_every_hold_it_is_given(paper, pair):
 
     from experiments.paper_figures import paper_figures
 
-    dyn = simulate(paper.closed_loop(), paper.trigger("dynamic"), 0.2, dt_out=1e-2)
+    dyn = simulate(paper.continuous_loop(), paper.trigger("dynamic"), 0.2, dt_out=1e-2)
     curve = [{"mechanism": m, "hold": h, "deviation": 1e-3 * (k + 1), "transmissions": 3 + k,
               "x": k} for h in pair for m in ("static", "periodic", "dynamic") for k in (0, 1)]
     figs = paper_figures(dyn, [], np.zeros((paper.n, 1, 1)), curve)

@@ -210,9 +210,9 @@ def test_trigger_overrides_and_closed_loop_seed():
     assert sc.trigger("dynamic", r4=3.0).r4 == 3.0 and sc.trigger("dynamic").r4 == 1.0
     with pytest.raises(ConfigError, match="has no parameter 'r9'"):
         sc.trigger("dynamic", r9=1.0)
-    a, b = sc.closed_loop(), sc.closed_loop(sc.run.seed)
+    a, b = sc.continuous_loop(), sc.continuous_loop(sc.run.seed)
     np.testing.assert_array_equal(a.x_init, b.x_init)
-    assert sc.closed_loop(compensate=False).compensate is False
+    assert sc.continuous_loop(compensate=False).compensate is False
 
 
 def test_extends_merges_tables_and_replaces_the_rest(tmp_path):

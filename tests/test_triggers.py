@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from reference_impl import dynamic_step_state
 from scipy.integrate import solve_ivp
 
 from controllers.errors import ConfigError
@@ -174,7 +175,7 @@ def paper():
 
 def test_continuous_static_events_are_exact_threshold_crossings(paper):
     c = 0.01
-    tr = simulate(paper.closed_loop(), paper.trigger("static", threshold=c), 0.5, dt_out=1e-3)
+    tr = simulate(paper.continuous_loop(), paper.trigger("static", threshold=c), 0.5, dt_out=1e-3)
     assert tr.counts.sum() >= 10  # measured [14, 0, 0, 5, 0]
     # the min inter-event time (4.1e-3 s) exceeds dt_out: at most one event per grid interval,
     # so each jump of the held estimate is xhat(t_e) - held_before = eps at the event.
@@ -195,7 +196,7 @@ def test_continuous_static_events_are_exact_threshold_crossings(paper):
 def test_continuous_dynamic_events_are_margin_zeros(paper):
     kw = dict(r4=20.0)  # a larger r4 makes the paper's dynamic rule fire early on (seed 1)
     p = paper.triggers["dynamic"] | kw
-    loop = paper.closed_loop()
+    loop = paper.continuous_loop()
     tr = simulate(loop, paper.trigger("dynamic", **kw), 0.25, dt_out=1e-3)
     assert tr.counts.tolist() == [7, 0, 0, 3, 0]  # measured
     eta = tr.trigger_state[..., 0]
@@ -222,7 +223,7 @@ def test_continuous_dynamic_events_are_margin_zeros(paper):
 
 
 def test_continuous_periodic_events_every_period(paper):
-    tr = simulate(paper.closed_loop(), paper.trigger("periodic", period=0.1), 0.5, dt_out=1e-2)
+    tr = simulate(paper.continuous_loop(), paper.trigger("periodic", period=0.1), 0.5, dt_out=1e-2)
     for ev in tr.events:
         np.testing.assert_allclose(ev, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5][: len(ev)], atol=1e-8)
         assert len(ev) >= 5  # 0.5 itself may fall on the last step or not
@@ -344,7 +345,7 @@ def test_proposition2_sampled_eta_stays_positive_adversarial_eps(p, dt_frac, dat
 @given(seed=st.integers(0, 10_000), r4=st.floats(1.0, 30.0), eta0=st.floats(0.01, 1.0))
 def test_proposition2_continuous_eta_stays_positive(seed, r4, eta0):
     sc = load_linear_scenario("paper")
-    tr = simulate(sc.closed_loop(seed), sc.trigger("dynamic", r4=r4, eta0=eta0), 0.5,
+    tr = simulate(sc.continuous_loop(seed), sc.trigger("dynamic", r4=r4, eta0=eta0), 0.5,
                   dt_out=1e-2)
     assert np.all(np.isfinite(tr.trigger_state))
     assert tr.trigger_state.min() > 0
@@ -362,7 +363,7 @@ def test_dynamic_step_state_with_cached_factors_is_bitwise_the_reference():
                 state = rng.uniform(1e-4, 1e-2, (4, 1))
                 eps = rng.uniform(0, 1e-3, 4)
                 np.testing.assert_array_equal(tr.step_state(t, dt, state, eps),
-                                              tr.step_state_reference(t, dt, state, eps))
+                                              dynamic_step_state(tr, t, dt, state, eps))
 
 
 def test_dynamic_cached_step_follows_parameter_changes():
@@ -376,4 +377,4 @@ def test_dynamic_cached_step_follows_parameter_changes():
                    lambda: setattr(tr, "r2", 0.2), lambda: setattr(tr, "xi", np.full(3, 0.7))):
         change()
         np.testing.assert_array_equal(tr.step_state(1.0, 0.02, state, eps),
-                                      tr.step_state_reference(1.0, 0.02, state, eps))
+                                      dynamic_step_state(tr, 1.0, 0.02, state, eps))

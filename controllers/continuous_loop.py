@@ -1,6 +1,9 @@
-"""What defines a run of the paper plant (:class:`ClosedLoop`) and what a run records
-(:class:`Trajectory`); the simulators are :mod:`controllers.events` (fast, exact event
-location) and :mod:`controllers.reference` (plain fixed-step RK4)."""
+"""The linear plant's loop in continuous time: what defines a run (:class:`ContinuousLoop`)
+and what a run records (:class:`Trajectory`); the simulators are :mod:`controllers.events`
+(fast, exact event location) and :mod:`controllers.reference` (plain fixed-step RK4), both on
+the flat ODE of :mod:`controllers.flat_loop`.
+
+(The sampled loop, for either plant, is :class:`controllers.loop.SampledLoop`.)"""
 
 from __future__ import annotations
 
@@ -9,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .consensus import ConsensusLaw
-from .errors import ConfigError
+from .errors import BadShape
 from .gains import CouplingGains
 from .graph import Graph
 from .hold import make_hold
@@ -18,8 +21,8 @@ from .system import LinearSystem, as_matrix
 
 
 @dataclass(frozen=True)
-class ClosedLoop:
-    """Everything that defines a run of the paper plant except the trigger.
+class ContinuousLoop:
+    """Everything that defines a continuous-time run of the linear plant except the trigger.
 
     Shapes: ``D (N, m, m)``, ``x_init (N, n1)``, ``d_init (N, m)``, ``x0_init (n1,)``,
     ``xhat_init (N, n1)``, ``dhat_init (N, m)``, ``Dhat_init (N, m, m)``.
@@ -52,10 +55,11 @@ class ClosedLoop:
         ):
             object.__setattr__(self, name, as_matrix(name, getattr(self, name), shape))
         if self.observer.n != n:
-            raise ConfigError(f"observer gains for {self.observer.n} agents, graph has {n}")
+            raise BadShape(f"observer gains for {self.observer.n} agents, graph has {n}")
         if self.coupling.n != n:
-            raise ConfigError(f"{self.coupling.n} coupling gains for {n} followers")
-        make_hold(self.hold, s.A)  # an unknown name: ConfigError naming the valid holds
+            raise BadShape(f"{self.coupling.n} coupling gains for {n} followers")
+        # an unknown name: UnknownName naming the valid holds
+        make_hold(self.hold, s.A, self.graph, self.coupling)
 
     @property
     def n(self) -> int:

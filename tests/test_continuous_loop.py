@@ -1,5 +1,6 @@
-"""Continuous-time closed loop: fast rhs vs plain rhs, Jacobian, Radau vs RK4, determinism,
-divergence reporting and argument checks."""
+"""The linear plant's continuous loop (controllers.continuous_loop, flat_loop, events,
+reference): fast rhs vs plain rhs, Jacobian, Radau vs RK4, determinism, divergence reporting
+and argument checks."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ import warnings
 
 import numpy as np
 import pytest
+from reference_impl import flat_loop_rhs
 
-from controllers.closed_loop import ClosedLoop, Trajectory
-from controllers.errors import ConfigError, SimulationDiverged
+from controllers.continuous_loop import ContinuousLoop, Trajectory
+from controllers.errors import BadShape, ConfigError, SimulationDiverged
 from controllers.events import simulate
-from controllers.flat_rhs import FlatLoop
+from controllers.flat_loop import FlatLoop
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
 from controllers.observer import ObserverGains
@@ -29,7 +31,7 @@ def paper():
     return load_linear_scenario("paper")
 
 
-def _vector_loop(seed: int = 4) -> ClosedLoop:
+def _vector_loop(seed: int = 4) -> ContinuousLoop:
     """A non-scalar loop (n1 = 2, n2 = 3, m = 2, N = 4) to exercise every index path."""
     rng = np.random.default_rng(seed)
     n, n1, n2, m = 4, 2, 3, 2
@@ -39,14 +41,14 @@ def _vector_loop(seed: int = 4) -> ClosedLoop:
                              [1.0, 2.0, 0.7, 0.3])
     gains = ObserverGains.from_values(system, n, rng.normal(size=(n, n1, n2)),
                                       rng.normal(size=(n, m, n2)), rng.normal(size=(n, m, n2)))
-    return ClosedLoop(system, graph, gains, CouplingGains(["sin(t)", 1.0, "cos(2*t)", 0.5]),
+    return ContinuousLoop(system, graph, gains, CouplingGains(["sin(t)", 1.0, "cos(2*t)", 0.5]),
                       rng.normal(size=(n, m, m)), rng.normal(size=(n, n1)),
                       rng.normal(size=(n, m)), rng.normal(size=n1), rng.normal(size=(n, n1)),
                       rng.normal(size=(n, m)), rng.normal(size=(n, m, m)))
 
 
 def _loops(paper):
-    yield "paper", paper.closed_loop()
+    yield "paper", paper.continuous_loop()
     yield "vector", _vector_loop()
 
 
@@ -56,10 +58,10 @@ def test_fast_rhs_equals_plain_rhs(paper, mechanism):
     for _, loop in _loops(paper):
         lp = FlatLoop(loop, make_trigger(mechanism, loop.n))
         for _ in range(5):
-            y = rng.normal(size=lp.size) * rng.uniform(0.1, 5.0)
+            y = rng.normal(size=lp.layout.size) * rng.uniform(0.1, 5.0)
             lp.set_held(rng.normal(size=lp.held.shape))
             t = float(rng.uniform(0, 10))
-            fast, plain = lp.rhs(t, y), lp.rhs_plain(t, y)
+            fast, plain = lp.rhs(t, y), flat_loop_rhs(lp, t, y)
             # two orderings of the same sums: round-off only (measured <= 1.5e-14 on |f| ~ 50)
             np.testing.assert_allclose(fast, plain, rtol=1e-12, atol=1e-12)
 
@@ -67,9 +69,9 @@ def test_fast_rhs_equals_plain_rhs(paper, mechanism):
 def _assert_jacobian_is_the_central_difference(lp, t, y):
     J = lp.jac(t, y)
     fd = np.empty_like(J)
-    for k in range(lp.size):
+    for k in range(lp.layout.size):
         h = 1e-6 * max(1.0, abs(y[k]))
-        e = np.zeros(lp.size)
+        e = np.zeros(lp.layout.size)
         e[k] = h
         fd[:, k] = (lp.rhs(t, y + e) - lp.rhs(t, y - e)) / (2 * h)
     # rhs is at most quadratic in y, so central differences are exact but for round-off
@@ -82,7 +84,7 @@ def test_jacobian_equals_central_differences(paper, mechanism):
     rng = np.random.default_rng(8)
     for _, loop in _loops(paper):
         lp = FlatLoop(loop, make_trigger(mechanism, loop.n))
-        y = rng.normal(size=lp.size)
+        y = rng.normal(size=lp.layout.size)
         lp.set_held(rng.normal(size=lp.held.shape))
         t = 0.77
         _assert_jacobian_is_the_central_difference(lp, t, y)
@@ -97,16 +99,16 @@ def test_model_hold_rhs_and_jacobian(paper, mechanism, hold):
     for _, loop in _loops(paper):
         loop = dataclasses.replace(loop, hold=hold)
         lp = FlatLoop(loop, make_trigger(mechanism, loop.n))
-        assert ("h" in lp.slices) == (mechanism != "continuous")  # nothing to hold there
-        assert ("r" in lp.slices) == (mechanism != "continuous" and hold == "closed")
-        y = rng.normal(size=lp.size) * 2.0
+        assert ("h" in lp.layout.slices) == (mechanism != "continuous")  # nothing to hold there
+        assert ("r" in lp.layout.slices) == (mechanism != "continuous" and hold == "closed")
+        y = rng.normal(size=lp.layout.size) * 2.0
         t = 1.3
-        np.testing.assert_allclose(lp.rhs(t, y), lp.rhs_plain(t, y), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(lp.rhs(t, y), flat_loop_rhs(lp, t, y), rtol=1e-12, atol=1e-12)
         _assert_jacobian_is_the_central_difference(lp, t, y)
 
 
 def test_radau_agrees_with_rk4_reference(paper):
-    loop = paper.closed_loop()
+    loop = paper.continuous_loop()
     fast = simulate(loop, paper.trigger("static", threshold=0.02), 1.0, dt_out=1e-2)
     ref = simulate_reference(loop, paper.trigger("static", threshold=0.02), 1.0, h=1e-4,
                              dt_out=1e-2)
@@ -123,8 +125,8 @@ def test_radau_agrees_with_rk4_reference(paper):
 
 def test_same_seed_same_run_other_seed_other_run(paper):
     trig = {"threshold": 0.05}
-    a = simulate(paper.closed_loop(3), paper.trigger("static", **trig), 0.5, dt_out=1e-2)
-    b = simulate(paper.closed_loop(3), paper.trigger("static", **trig), 0.5, dt_out=1e-2)
+    a = simulate(paper.continuous_loop(3), paper.trigger("static", **trig), 0.5, dt_out=1e-2)
+    b = simulate(paper.continuous_loop(3), paper.trigger("static", **trig), 0.5, dt_out=1e-2)
     for f in dataclasses.fields(Trajectory):
         if f.name in ("events", "stats", "mechanism"):
             continue
@@ -132,21 +134,21 @@ def test_same_seed_same_run_other_seed_other_run(paper):
     for ea, eb in zip(a.events, b.events, strict=True):
         np.testing.assert_array_equal(ea, eb)
     assert a.counts.sum() > 0
-    c = paper.closed_loop(4)
-    assert not np.array_equal(c.x_init, paper.closed_loop(3).x_init)
-    assert not np.array_equal(c.d_init, paper.closed_loop(3).d_init)
-    assert not np.array_equal(c.x0_init, paper.closed_loop(3).x0_init)
+    c = paper.continuous_loop(4)
+    assert not np.array_equal(c.x_init, paper.continuous_loop(3).x_init)
+    assert not np.array_equal(c.d_init, paper.continuous_loop(3).d_init)
+    assert not np.array_equal(c.x0_init, paper.continuous_loop(3).x0_init)
     # the drawn initial states follow the scenario: uniform in [-2, 2]
     assert np.abs(c.x_init).max() <= 2.0 and np.abs(c.d_init).max() <= 2.0
 
 
 def test_trajectory_records_what_it_says(paper):
-    tr = simulate(paper.closed_loop(), paper.trigger("dynamic"), 0.5, dt_out=1e-2)
+    tr = simulate(paper.continuous_loop(), paper.trigger("dynamic"), 0.5, dt_out=1e-2)
     k = len(tr.t)
     assert k == 51 and tr.t[-1] == 0.5
     assert tr.x.shape == (k, 5, 1) and tr.Dhat.shape == (k, 5, 1, 1)
     assert tr.trigger_state.shape == (k, 5, 1)
-    np.testing.assert_array_equal(tr.x[0], paper.closed_loop().x_init)
+    np.testing.assert_array_equal(tr.x[0], paper.continuous_loop().x_init)
     np.testing.assert_allclose(tr.trigger_state[0, :, 0], 0.1)  # eta0 of the paper preset
     # the leader is exact: x0(t) = exp(A t) x0(0)
     np.testing.assert_allclose(tr.x0[:, 0], np.exp(-12.0 * tr.t) * tr.x0[0, 0],
@@ -155,10 +157,10 @@ def test_trajectory_records_what_it_says(paper):
     assert all(np.all(np.isfinite(getattr(tr, nm))) for nm in ("x", "xhat", "dhat", "Dhat"))
 
 
-def _diverging_loop(paper) -> ClosedLoop:
+def _diverging_loop(paper) -> ContinuousLoop:
     """Follower 2 gets D = 1000 and no observer injection: d_2 ~ exp(1000 t) overflows by
     t = ln(1e308) / 1000 ~ 0.71 s; nothing reaches the others (no broadcasts)."""
-    loop = paper.closed_loop()
+    loop = paper.continuous_loop()
     D = loop.D.copy()
     D[2] = 1000.0
     G1, G2, P = (a.copy() for a in (loop.observer.G1, loop.observer.G2, loop.observer.P))
@@ -198,7 +200,7 @@ def test_reference_divergence_names_time_and_agent(paper):
 
 
 def test_argument_errors(paper):
-    loop = paper.closed_loop()
+    loop = paper.continuous_loop()
     trig = paper.trigger("static")
     with pytest.raises(ConfigError, match=r"t_end = 1.0 must be a positive multiple of "
                                           r"dt_out = 0.3"):
@@ -209,7 +211,7 @@ def test_argument_errors(paper):
         simulate_reference(loop, trig, 1.0, h=3e-4, dt_out=1e-3)
     with pytest.raises(ConfigError, match="unknown method 'Euler'; valid: Radau, DOP853"):
         simulate(loop, trig, 1.0, method="Euler")
-    with pytest.raises(ConfigError, match="trigger for 3 agents, the loop has 5"):
+    with pytest.raises(BadShape):  # a trigger for 3 agents, the loop has 5
         simulate(loop, make_trigger("static", 3), 1.0)
     with pytest.raises(ConfigError, match=r"x_init must have shape \(5, 1\), got shape \(4, 1\)"):
         dataclasses.replace(loop, x_init=np.zeros((4, 1)))
