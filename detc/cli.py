@@ -3,6 +3,8 @@
 Bad input (a scenario key that does not exist, a matrix of the wrong shape, a graph that is
 not connected, ...) ends with ``error: <what is wrong>`` and exit status 2, not a traceback;
 a missing or broken dependency ends with a line naming it and the install command (exit 5);
+a run that diverges ends with exit 3, and a robot run that stops early (diverged, a robot on
+its back, the payload on the ground) with exit 4, after writing what it has;
 Ctrl-C (SIGINT) and SIGTERM stop a job after it has written what it has done, with exit
 status 130 and 143 (:mod:`controllers.interrupt`).
 This module imports only the standard library at the top, so that line can always be said.
@@ -15,9 +17,12 @@ import sys
 import warnings
 from pathlib import Path
 
+from .args import seed_arg
 from .deps import dependency_message, is_internal
 
-EXIT_CONFIG, EXIT_DIVERGED, EXIT_DEPENDENCY = 2, 3, 5  # interrupted: 128 + signal (130, 143)
+#: exit statuses: bad input, a diverged run, a robot run that stopped early (it has said why
+#: and where its partial results are), a missing dependency; interrupted: 128 + the signal
+EXIT_CONFIG, EXIT_DIVERGED, EXIT_STOPPED, EXIT_DEPENDENCY = 2, 3, 4, 5
 
 
 def _cmd_paper(args) -> int:
@@ -51,15 +56,6 @@ def _cmd_check(args) -> int:
     if note:
         print(f"note: {note}")
     return 0
-
-
-def _seed_arg(text: str) -> int:
-    from scenarios import seed_arg
-
-    return seed_arg(text)
-
-
-_seed_arg.__name__ = "seed"  # argparse names the type in its message
 
 
 def _cmd_bench(args) -> int:
@@ -121,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("paper", help="the paper's Section 4 example: figures 2-8 and a summary")
     q.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
-    q.add_argument("--seed", type=_seed_arg, default=None, help="seed of the initial state")
+    q.add_argument("--seed", type=seed_arg, default=None, help="seed of the initial state")
     q.add_argument("--scenario", default="paper", help="a linear scenario name or TOML path")
     q.add_argument("--workers", type=int, default=None, help="processes (default: 2)")
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
@@ -146,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "error")
     q.add_argument("scenario", nargs="*", help="robot scenarios (default transport); with "
                    "several, each writes OUT/NAME/")
-    q.add_argument("--seeds", type=_seed_arg, nargs="+", default=[0, 1, 2, 3])
+    q.add_argument("--seeds", type=seed_arg, nargs="+", default=[0, 1, 2, 3])
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
                    help="hold of the event rules and of the --periods clocks (default: the "
                    "scenario's [network] hold: closed for transport, station and loop)")

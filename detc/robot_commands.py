@@ -8,10 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from controllers.hold import HOLD_NAMES
-from controllers.triggers import TRIGGER_NAMES
-from scenarios import seed_arg
-
+from .args import seed_arg
+from .cli import EXIT_STOPPED
 from .view_command import add_view_command
 
 
@@ -42,6 +40,8 @@ def network_overrides(args) -> dict:
 
 def add_network_options(q) -> None:
     """``--hold``, ``--loss``, ``--burst``, ``--delay``, ``--jitter`` (override [network])."""
+    from controllers.hold import HOLD_NAMES
+
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
                    help="what a broadcast stands for between broadcasts: zoh (the paper's), "
                         "model (propagated with A) or closed (also the sender's return to the "
@@ -63,7 +63,7 @@ def _cmd_run(args) -> int:
     try:
         r = run_transport(sc, args.out, video=not args.no_video, progress=not args.quiet)
     except RunStopped:
-        return 4  # run_transport has said what happened and where the partial results are
+        return EXIT_STOPPED  # run_transport has said what happened and where the results are
     team, pay = r.team, r.payload
     print(f"{sc.name}: {sc.n} robots, trigger {r.trigger}, compensation "
           f"{'on' if r.compensation else 'off'}, {r.seconds_simulated:.1f} s simulated in "
@@ -94,6 +94,9 @@ def _cmd_model(args) -> int:
 
 
 def add_commands(sub) -> None:
+    """Add ``run``, ``model`` and ``view`` to the ``detc`` subparsers ``sub``."""
+    from controllers.triggers import TRIGGER_NAMES
+
     q = sub.add_parser("run", help="MuJoCo transport demo: video, logs, figures, summary")
     q.add_argument("scenario", nargs="?", default="transport")
     q.add_argument("--out", default="out/transport")

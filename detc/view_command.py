@@ -2,27 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import ipaddress
-import math
 import sys
 
-from controllers.errors import ConfigError
-from controllers.triggers import TRIGGER_NAMES
-from scenarios import seed_arg
-
-
-def _speed(text: str) -> float:
-    """--speed: a positive factor (sim seconds per wall second) or ``max``."""
-    if text.strip().lower() == "max":
-        return math.inf
-    try:
-        v = float(text)
-    except ValueError:
-        v = -1.0
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a factor > 0 or 'max', got {text!r}")
-    return v
+from .args import seed_arg, speed_arg
 
 
 def host_warning(host: str) -> str | None:
@@ -42,6 +25,7 @@ def host_warning(host: str) -> str | None:
 
 def _cmd_view(args) -> int:
     import scenarios
+    from controllers.errors import ConfigError
     from viewer.page import Viewer
     from viewer.session import ReplaySession, SimSession
 
@@ -71,6 +55,8 @@ def _cmd_view(args) -> int:
 
 def add_view_command(sub) -> None:
     """Add ``view`` to the ``detc`` subcommands (``sub``: argparse subparsers)."""
+    from controllers.triggers import TRIGGER_NAMES
+
     q = sub.add_parser("view", help="live browser viewer (viser) of a robot scenario, "
                                     "or --replay of a recorded run")
     q.add_argument("scenario", nargs="?", default=None,
@@ -89,7 +75,7 @@ def add_view_command(sub) -> None:
     add_network_options(q)
     q.add_argument("--no-compensation", action="store_true",
                    help="start with the -E1 dhat term of the law off")
-    q.add_argument("--speed", type=_speed, default=1.0,
+    q.add_argument("--speed", type=speed_arg, default=1.0,
                    help="playback speed: sim seconds per wall second, or max (default 1)")
     q.add_argument("--fps", type=float, default=30.0, help="scene updates per second (<= 30)")
     q.add_argument("--paused", action="store_true", help="start paused")

@@ -168,17 +168,6 @@ def check_seed(value, where: str) -> int:
     return int(value)
 
 
-def seed_arg(text: str) -> int:
-    """argparse ``type=`` for a seed: refuses what :func:`check_seed` refuses, before any run."""
-    import argparse
-
-    try:
-        return check_seed(int(text), "the seed")
-    except (ValueError, ConfigError) as exc:
-        raise argparse.ArgumentTypeError(f"{text!r}: a seed is a whole number in 0..{MAX_SEED}"
-                                         ) from exc
-
-
 def json_safe(obj):
     """A copy of ``obj`` for ``json.dump(..., allow_nan=False)``: NaN and infinities become
     null, numpy scalars and arrays become Python numbers and lists."""

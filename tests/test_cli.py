@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -99,3 +100,54 @@ def test_claims_refuses_two_scenarios_that_would_share_an_output_folder(tmp_path
     assert ("would share an output folder OUT/NAME/ (transport, transport): give each "
             "scenario once") in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_command_modules_import_only_the_standard_library():
+    # detc/ imports the rest inside the command that needs it (docs/architecture.md), so the
+    # parser can always be built and a missing dependency named
+    code = ("import sys\n"
+            "before = set(sys.modules)\n"
+            "import detc.args, detc.cli, detc.deps, detc.robot_commands\n"
+            "import detc.sweep_commands, detc.view_command\n"
+            "print(' '.join(sorted({m.split('.')[0] for m in set(sys.modules) - before})))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    loaded = set(r.stdout.split())
+    assert "detc" in loaded
+    assert loaded - {"detc"} <= set(sys.stdlib_module_names)
+
+
+@pytest.mark.parametrize(("text", "value"), [("0", 0), ("7", 7), ("4294967295", 2**32 - 1)])
+def test_a_seed_argument_is_a_whole_number_in_the_portable_range(text, value):
+    from detc.args import seed_arg
+
+    assert seed_arg(text) == value
+
+
+@pytest.mark.parametrize("text", ["-1", "4294967296", "1.5", "one", ""])
+def test_a_seed_argument_out_of_range_or_not_whole_is_refused(text):
+    import argparse
+
+    from detc.args import seed_arg
+
+    with pytest.raises(argparse.ArgumentTypeError, match="a seed is a whole number in 0.."):
+        seed_arg(text)
+
+
+@pytest.mark.parametrize(("text", "value"), [("max", math.inf), ("MAX ", math.inf), ("2", 2.0),
+                                             ("0.25", 0.25)])
+def test_a_speed_argument_is_a_positive_factor_or_max(text, value):
+    from detc.args import speed_arg
+
+    assert speed_arg(text) == value
+
+
+@pytest.mark.parametrize("text", ["0", "-1", "nan", "inf", "fast"])
+def test_a_speed_argument_that_is_not_a_positive_factor_is_refused(text):
+    import argparse
+
+    from detc.args import speed_arg
+
+    with pytest.raises(argparse.ArgumentTypeError, match="a factor > 0 or 'max'"):
+        speed_arg(text)
