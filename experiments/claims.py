@@ -100,7 +100,7 @@ def _run(task: dict) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         try:
             result = run_transport(sc, tmp, trigger=task["trigger"], video=False,
-                                   progress=False, figures=False, log=lambda *a: None)
+                                   progress=False, figures=False)
         except RunStopped as exc:
             result = exc.result
     return claims_row(task, result)

@@ -241,8 +241,7 @@ def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stoppe
 
 
 def run_transport(sc: TransportScenario, out: Path | str, trigger: str | None = None,
-                  video: bool = True, progress: bool = True, figures: bool = True,
-                  log=print) -> RunResult:
+                  video: bool = True, progress: bool = True, figures: bool = True) -> RunResult:
     """Run a robot scenario headless and write its outputs; returns the run's result
     (``summary.json`` is its :meth:`~robots.result.RunResult.summary`).
 

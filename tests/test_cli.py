@@ -151,3 +151,15 @@ def test_a_speed_argument_that_is_not_a_positive_factor_is_refused(text):
 
     with pytest.raises(argparse.ArgumentTypeError, match="a factor > 0 or 'max'"):
         speed_arg(text)
+
+
+def test_a_robot_run_that_stops_early_exits_with_the_stopped_status(monkeypatch, tmp_path):
+    import robots.run
+    from detc.cli import EXIT_STOPPED, main
+
+    def stops(sc, out, **kw):  # run_transport has written the partial results and said so
+        raise robots.run.RunStopped("t = 0.40 s: the payload fell", result=None)
+
+    monkeypatch.setattr(robots.run, "run_transport", stops)
+    assert main(["run", "--no-video", "--quiet", "--out", str(tmp_path / "o")]) == EXIT_STOPPED
+    assert EXIT_STOPPED == 4

@@ -139,8 +139,7 @@ def test_robot_scenario_reads_the_dwell_and_each_robot_keeps_it(tmp_path):
     data = scenarios.load("transport")
     data["trigger"]["dynamic"]["dwell"] = 0.7  # not the preset's 0.5: the file's value is read
     sc = parse(data, seconds=6.0, seed=0)
-    s = run_transport(sc, tmp_path / "run", video=False, figures=False, progress=False,
-                      log=lambda *a: None)
+    s = run_transport(sc, tmp_path / "run", video=False, figures=False, progress=False)
     log = np.load(tmp_path / "run" / "log.npz")
     # the log lists each robot's instants, its t = 0 broadcast (not counted) first
     assert s.team.transmissions_total == np.sum(log["event_times"] > 0) > 0

@@ -15,8 +15,7 @@ from scenarios import json_safe
 
 def test_summary_sweep_row_and_claims_row_of_one_run_agree(tmp_path):
     sc = load_transport("transport", seconds=1.0, seed=0, mechanism="periodic")
-    result = run_transport(sc, tmp_path, video=False, progress=False, figures=False,
-                           log=lambda *a: None)
+    result = run_transport(sc, tmp_path, video=False, progress=False, figures=False)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary == json.loads(json.dumps(json_safe(result.summary())))
     sweep = robot_metrics(result)
@@ -44,8 +43,7 @@ def test_copies_are_counted_per_link_sent_and_delivered(tmp_path):
     # ring of 4: each robot hears its two neighbours; with 30 % loss some copies are lost
     sc = load_transport("transport", seconds=1.0, seed=0, mechanism="periodic",
                         network={"loss": 0.3})
-    result = run_transport(sc, tmp_path, video=False, progress=False, figures=False,
-                           log=lambda *a: None)
+    result = run_transport(sc, tmp_path, video=False, progress=False, figures=False)
     sent = {r.robot: r.transmissions for r in result.robots}
     for r in result.robots:
         assert set(r.copies_heard_from) == {str((r.robot - 1) % 4), str((r.robot + 1) % 4)}

@@ -61,7 +61,7 @@ def test_observer_tracks_the_felt_disturbance():
 
 def test_run_writes_summary_log_and_figures(tmp_path):
     sc = load_transport("transport", seconds=1.0)
-    s = run_transport(sc, tmp_path, video=False, progress=False, log=lambda *a: None)
+    s = run_transport(sc, tmp_path, video=False, progress=False)
     data = json.loads((tmp_path / "summary.json").read_text())
     assert data == json.loads(json.dumps(s.summary()))
     assert len(data["robots"]) == 4
@@ -82,7 +82,7 @@ def test_diverging_run_stops_with_a_message_and_keeps_its_logs(tmp_path):
     data["push"]["direction"] = 1.5707963
     sc = parse(data, seconds=4.0)
     with pytest.raises(RunStopped) as info:
-        run_transport(sc, tmp_path, video=False, progress=False, log=lambda *a: None)
+        run_transport(sc, tmp_path, video=False, progress=False)
     msg = str(info.value)
     assert "t = " in msg and ("tipped" in msg or "ground" in msg or "non-finite" in msg)
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -114,8 +114,7 @@ def test_bad_scenarios_fail_before_the_run(edit, match):
 
 def _team_error(tmp_path, name, **kw):
     sc = load_transport("transport", **kw)
-    s = run_transport(sc, tmp_path / name, video=False, figures=False, progress=False,
-                      log=lambda *a: None)
+    s = run_transport(sc, tmp_path / name, video=False, figures=False, progress=False)
     return s
 
 
@@ -143,8 +142,7 @@ def test_the_model_hold_talks_far_less_at_no_larger_error(tmp_path):
         # zero-order rule at one message per robot per 0.5 s (44 in 6 s, at 0.13 m)
         data["trigger"]["dynamic"]["dwell"] = 0.0
         sc = parse(data, seconds=6.0, seed=0, hold=hold)
-        return run_transport(sc, tmp_path / hold, video=False, figures=False, progress=False,
-                             log=lambda *a: None).team
+        return run_transport(sc, tmp_path / hold, video=False, figures=False, progress=False).team
 
     zoh, model = run("zoh"), run("model")
     assert model.transmissions_total <= 0.5 * zoh.transmissions_total, (model, zoh)
@@ -197,7 +195,7 @@ def test_station_dynamic_trigger_beats_a_clock_of_similar_budget(tmp_path):
             data["trigger"]["periodic"]["period"] = period
         sc = parse(data, seconds=8.0, seed=seed, hold=hold)
         s = run_transport(sc, tmp_path / f"{trigger}{period}-{seed}", trigger=trigger,
-                          video=False, figures=False, progress=False, log=lambda *a: None)
+                          video=False, figures=False, progress=False)
         return s.team.transmissions_total, s.team.rms_consensus_error
 
     dyn = [run(seed, "dynamic") for seed in (0, 1, 2)]

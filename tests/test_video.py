@@ -115,7 +115,7 @@ def test_a_run_with_video_writes_the_preview_and_the_state(tmp_path):
     import imageio.v3 as iio
 
     sc = parse(scenarios.load("transport"), robots=2, seconds=0.4, resolution="160x120")
-    run_transport(sc, tmp_path, progress=False, figures=False, log=lambda *a: None)
+    run_transport(sc, tmp_path, progress=False, figures=False)
     sheet = iio.imread(tmp_path / "preview.png")
     assert sheet.shape == (120, 240, 3)  # 2 x 3 frames at half size
     assert iio.immeta(tmp_path / "video.mp4")["size"] == (160, 120)
@@ -123,8 +123,7 @@ def test_a_run_with_video_writes_the_preview_and_the_state(tmp_path):
 
 def test_log_qpos_reproduces_the_recorded_poses(tmp_path):
     sc = parse(scenarios.load("transport"), robots=3, seconds=0.4)
-    run_transport(sc, tmp_path, video=False, progress=False, figures=False,
-                  log=lambda *a: None)
+    run_transport(sc, tmp_path, video=False, progress=False, figures=False)
     log = np.load(tmp_path / "log.npz")
     plant, _ = build(sc)  # a fresh model
     m, d = plant.model, plant.data

@@ -761,7 +761,7 @@ def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     sc = load_transport(robots=3, seconds=1.0)
     with contextlib.suppress(RunStopped):
-        run_transport(sc, out, video=False, progress=False, log=lambda *_: None)
+        run_transport(sc, out, video=False, progress=False)
     return out
 
 

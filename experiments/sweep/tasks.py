@@ -252,8 +252,7 @@ def _run_robots(task: dict) -> dict:
     with tempfile.TemporaryDirectory(prefix="detc-sweep-") as tmp:
         out = Path(keep) if keep else Path(tmp)
         try:
-            result = run_transport(sc, out, video=False, progress=False, figures=bool(keep),
-                                   log=lambda *a, **k: None)
+            result = run_transport(sc, out, video=False, progress=False, figures=bool(keep))
             status, message = "ok", ""
         except RunStopped as exc:
             result, status, message = exc.result, "stopped", str(exc)
