@@ -453,3 +453,15 @@ def trigger_params(name: str) -> tuple[str, ...]:
     if name not in _PARAMS:
         raise ConfigError(f"unknown trigger {name!r}; valid triggers: {', '.join(TRIGGER_NAMES)}")
     return _PARAMS[name]
+
+
+def trigger_parameters(trigger: Trigger) -> dict:
+    """The parameters ``trigger`` runs with, in the order of :func:`trigger_params`, ready for
+    JSON (per-agent arrays as lists): the one record of a run's rule, in ``summary.json`` of
+    ``detc run`` and ``detc paper`` and in the sweep's rows. Units as the rule's fields
+    (``period`` and ``dwell`` [s])."""
+    out = {}
+    for key in trigger_params(trigger.name):
+        value = getattr(trigger, key)
+        out[key] = value.tolist() if isinstance(value, np.ndarray) else value
+    return out

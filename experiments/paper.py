@@ -41,6 +41,7 @@ from controllers.errors import ConfigError
 from controllers.events import simulate
 from controllers.hold import HOLD_NAMES
 from controllers.interrupt import as_interrupted, stopped_text
+from controllers.triggers import trigger_parameters
 from scenarios import json_safe
 from scenarios.linear import LinearScenario, load_linear
 
@@ -219,9 +220,7 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
         if name == "periodic":
             s["period"] = per
         if name == "dynamic":
-            s["parameters"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                               for k, v in vars(sc.trigger("dynamic")).items()
-                               if k in ("xi", "r1", "r2", "r3", "r4", "alpha", "eta0", "dwell")}
+            s["parameters"] = trigger_parameters(sc.trigger("dynamic"))
         mechanisms[name] = s
     summary = {
         "scenario": sc.name,

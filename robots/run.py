@@ -42,6 +42,7 @@ from controllers.errors import SimulationDiverged
 from controllers.interrupt import as_interrupted, deferred, stopped_text
 from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
+from controllers.triggers import trigger_parameters
 from scenarios import json_safe
 
 from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics
@@ -49,17 +50,6 @@ from .scenario import TransportScenario
 from .session import TransportRow, step_once
 
 DELIVERED_TOLERANCE_M = 0.3
-
-
-def trigger_parameters(trigger) -> dict:
-    """The parameters a trigger object actually runs with (JSON-ready)."""
-    from controllers.triggers import trigger_params
-
-    out = {}
-    for k in trigger_params(trigger.name):
-        v = getattr(trigger, k)
-        out[k] = v.tolist() if isinstance(v, np.ndarray) else v
-    return out
 
 
 class RunStopped(RuntimeError):

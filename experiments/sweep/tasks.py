@@ -184,7 +184,7 @@ def _run_linear(task: dict) -> dict:
             float(rms(np.linalg.norm(traj.disturbance_error, axis=-1))),
         "min_inter_event_time": min(mins) if mins else None,
         "seconds_simulated": float(traj.t[-1]),
-        "trigger_parameters": json.dumps(_trigger_params_of(trig, sc.triggers, p)),
+        "trigger_parameters": json.dumps(_given_trigger_params(sc.triggers, p)),
     }
     if task["options"].get("reference", True):
         x_ref = _reference_x(task, sc, loop)
@@ -192,7 +192,12 @@ def _run_linear(task: dict) -> dict:
     return out
 
 
-def _trigger_params_of(trig, scenario_triggers: dict, p: dict) -> dict:
+def _given_trigger_params(scenario_triggers: dict, p: dict) -> dict:
+    """The paper plant's ``trigger_parameters``: the rule's parameters as the scenario's
+    ``[trigger.NAME]`` table and the sweep give them (one number for a per-agent parameter
+    stays one number; a parameter left at its default is not listed). This is the form these
+    rows have always had; the robot rows record the trigger object's full set
+    (:func:`controllers.triggers.trigger_parameters`)."""
     params = dict(scenario_triggers.get(p["mechanism"], {}))
     params.update(_trigger_overrides(p))
     return params
