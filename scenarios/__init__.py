@@ -18,7 +18,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from controllers.errors import ConfigError
+from controllers.errors import BadValue, ConfigError, MissingKey, UnknownKey
 
 HERE = Path(__file__).resolve().parent
 
@@ -95,18 +95,20 @@ def load(name_or_path: str | Path, _chain: tuple = ()) -> dict:
 
 
 def check_keys(table: dict, allowed, where: str, required=()) -> None:
-    """Raise :class:`ConfigError` naming any key of ``table`` not in ``allowed``."""
+    """Raise :class:`UnknownKey` naming any key of ``table`` not in ``allowed`` (and the valid
+    ones), :class:`MissingKey` for a key of ``required`` it lacks, :class:`BadValue` when
+    ``table`` is not a table."""
     if not isinstance(table, dict):
-        raise ConfigError(f"[{where}] must be a table, got {type(table).__name__}")
+        raise BadValue(f"[{where}] must be a table, got {type(table).__name__}")
     allowed = set(allowed)
     for key in table:
         if key not in allowed:
-            raise ConfigError(
-                f"unknown key {key!r} in [{where}]; valid keys: {', '.join(sorted(allowed))}"
-            )
+            raise UnknownKey(
+                f"unknown key {key!r} in [{where}]; valid keys: {', '.join(sorted(allowed))}",
+                key=key, where=where, valid=sorted(allowed))
     for key in required:
         if key not in table:
-            raise ConfigError(f"[{where}] is missing the key {key!r}")
+            raise MissingKey(f"[{where}] is missing the key {key!r}")
 
 
 def trigger_tables(trig: dict, n: int, extra=()) -> dict[str, dict]:
@@ -130,28 +132,29 @@ def trigger_tables(trig: dict, n: int, extra=()) -> dict[str, dict]:
 
 
 def check_number(value, where: str, *, positive=False, nonneg=False, integer=False):
-    """A finite number read from a file, or a ConfigError naming ``where`` and the bad value."""
+    """A finite number read from a file, or a :class:`BadValue` naming ``where`` and the bad
+    value."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         kind = "a whole number" if integer else "a number"
-        raise ConfigError(f"{where} must be {kind}, got {value!r} ({type(value).__name__})")
+        raise BadValue(f"{where} must be {kind}, got {value!r} ({type(value).__name__})")
     if not math.isfinite(value):
-        raise ConfigError(f"{where} must be finite, got {value!r}")
+        raise BadValue(f"{where} must be finite, got {value!r}")
     if integer and int(value) != value:
-        raise ConfigError(f"{where} must be a whole number, got {value!r}")
+        raise BadValue(f"{where} must be a whole number, got {value!r}")
     if positive and not value > 0:
-        raise ConfigError(f"{where} must be > 0, got {value!r}")
+        raise BadValue(f"{where} must be > 0, got {value!r}")
     if nonneg and value < 0:
-        raise ConfigError(f"{where} must be >= 0, got {value!r}")
+        raise BadValue(f"{where} must be >= 0, got {value!r}")
     return int(value) if integer else float(value)
 
 
 def number(table: dict, key: str, where: str, default=None, positive=False, integer=False,
            nonneg=False):
     """Read the finite number ``table[key]`` of the table ``[where]`` (``default`` when the key
-    is absent; a missing key without a default is an error)."""
+    is absent; a missing key without a default is a :class:`MissingKey`)."""
     if key not in table:
         if default is None:
-            raise ConfigError(f"[{where}] is missing the key {key!r}")
+            raise MissingKey(f"[{where}] is missing the key {key!r}")
         return default
     return check_number(table[key], f"[{where}] {key}", positive=positive, nonneg=nonneg,
                         integer=integer)

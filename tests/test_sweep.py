@@ -13,7 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from controllers.errors import ConfigError
+from controllers.errors import BadValue, ConfigError, MissingKey, UnknownKey, UnknownName
+from controllers.hold import HOLD_NAMES
+from controllers.triggers import TRIGGER_NAMES
 from detc.cli import main
 from experiments import sweep as sw
 from experiments.report import winners, write_report
@@ -190,57 +192,97 @@ def test_ctrl_c_stops_the_sweep_and_its_workers(tmp_path):
             f"/proc/{pid}/status").read_text().lower(), f"worker {pid} still running"
 
 
+MECH = "[[mechanisms]]\nname = 'dynamic'\n"
+LINEAR_GRID = ("amplitude", "hold", "seeds")
+
+#: (id, sweep file, the error's type, and its key and valid keys (UnknownKey), its name and
+#: valid names (UnknownName), or the place the message must name)
 BAD = [
-    ("plant = 'linear'\n[grid]\namplitud = [1.0]\n[[mechanisms]]\nname = 'dynamic'\n",
-     "unknown parameter 'amplitud'"),
-    ("plant = 'linear'\nspeed = 2\n[[mechanisms]]\nname = 'dynamic'\n",
-     "unknown parameter 'speed'"),
-    ("plant = 'linear'\n[grid]\namplitude = []\n[[mechanisms]]\nname = 'dynamic'\n",
+    ("grid key", f"plant = 'linear'\n[grid]\namplitud = [1.0]\n{MECH}", UnknownKey,
+     {"key": "amplitud", "valid": LINEAR_GRID}),
+    ("study key", f"plant = 'linear'\nspeed = 2\n{MECH}", UnknownKey, {"key": "speed"}),
+    ("empty axis", f"plant = 'linear'\n[grid]\namplitude = []\n{MECH}", BadValue,
      "grid.amplitude is empty"),
-    ("plant = 'linear'\n[grid]\namplitude = ['big']\n[[mechanisms]]\nname = 'dynamic'\n",
-     "grid.amplitude[0] must be a number, got 'big'"),
-    ("plant = 'linear'\n[grid]\nseeds = [1.5]\n[[mechanisms]]\nname = 'dynamic'\n",
-     "grid.seeds[0] must be a whole number"),
-    ("plant = 'linear'\nseconds = '1'\n[[mechanisms]]\nname = 'dynamic'\n",
-     "seconds must be a number, got '1'"),
-    ("plant = 'linear'\n[grid]\nfriction = [0.1]\n[[mechanisms]]\nname = 'dynamic'\n",
-     "unknown parameter 'friction' in study 'linear' [grid] (linear plant)"),
-    ("plant = 'linear'\n[[mechanisms]]\nname = 'smart'\n", "unknown mechanism 'smart'"),
-    ("plant = 'linear'\n[[mechanisms]]\nname = 'static'\nthreshold = []\n",
-     "threshold is empty"),
-    ("plant = 'linear'\n[[mechanisms]]\nname = 'periodic'\nthreshold = [0.1]\n",
-     "unknown parameter 'threshold' in study 'linear' mechanisms[0] (periodic)"),
-    ("plant = 'linear'\n[[mechanisms]]\nname = 'periodic'\nperiod = [-0.1]\n",
-     "period must be > 0"),
-    ("plant = 'linear'\n", "mechanisms: none given"),
-    ("plant = 'boat'\n[[mechanisms]]\nname = 'dynamic'\n", "plant must be one of linear, robots"),
-    ("[[mechanisms]]\nname = 'dynamic'\n", "needs plant"),
-    ("plant = 'linear'\nscenario = 'nowhere'\n[[mechanisms]]\nname = 'dynamic'\n",
-     "no scenario 'nowhere'"),
-    ("plant = 'linear'\n[grid]\namplitude = [1.0, 1.0]\n[[mechanisms]]\nname = 'dynamic'\n",
-     "repeats a value"),
+    ("not a number", f"plant = 'linear'\n[grid]\namplitude = ['big']\n{MECH}", BadValue,
+     "grid.amplitude[0]"),
+    ("not whole", f"plant = 'linear'\n[grid]\nseeds = [1.5]\n{MECH}", BadValue,
+     "grid.seeds[0]"),
+    ("seconds", f"plant = 'linear'\nseconds = '1'\n{MECH}", BadValue, "seconds"),
+    ("robot axis", f"plant = 'linear'\n[grid]\nfriction = [0.1]\n{MECH}", UnknownKey,
+     {"key": "friction", "valid": LINEAR_GRID}),
+    ("mechanism", "plant = 'linear'\n[[mechanisms]]\nname = 'smart'\n", UnknownName,
+     {"name": "smart", "valid": TRIGGER_NAMES}),
+    ("empty parameter", "plant = 'linear'\n[[mechanisms]]\nname = 'static'\nthreshold = []\n",
+     BadValue, "mechanisms[0].threshold is empty"),
+    ("parameter", "plant = 'linear'\n[[mechanisms]]\nname = 'periodic'\nthreshold = [0.1]\n",
+     UnknownKey, {"key": "threshold", "valid": ("name", "period")}),
+    ("parameter value",
+     "plant = 'linear'\n[[mechanisms]]\nname = 'periodic'\nperiod = [-0.1]\n", ConfigError,
+     "periodic(period=-0.1)"),
+    ("no mechanisms", "plant = 'linear'\n", MissingKey, "mechanisms"),
+    ("plant", f"plant = 'boat'\n{MECH}", UnknownName,
+     {"name": "boat", "valid": ("linear", "robots")}),
+    ("no plant", MECH, MissingKey, "plant"),
+    ("scenario", f"plant = 'linear'\nscenario = 'nowhere'\n{MECH}", ConfigError, "'nowhere'"),
+    ("repeat", f"plant = 'linear'\n[grid]\namplitude = [1.0, 1.0]\n{MECH}", BadValue,
+     "grid.amplitude repeats"),
 ]
 
 
-@pytest.mark.parametrize(("text", "message"), BAD, ids=[m for _, m in BAD])
-def test_a_bad_sweep_file_is_refused_before_any_run(tmp_path, text, message):
+def _assert_refusal(exc, kind, expect) -> None:
+    """``exc`` is a ``kind``; ``expect``: its attributes (a dict) or a part of its message."""
+    assert isinstance(exc, kind), f"{type(exc).__name__}: {exc}"
+    if isinstance(expect, dict):
+        for attr, value in expect.items():
+            assert getattr(exc, attr) == value, (attr, getattr(exc, attr))
+    else:
+        assert expect in str(exc)
+
+
+@pytest.mark.parametrize(("text", "kind", "expect"), [b[1:] for b in BAD],
+                         ids=[b[0] for b in BAD])
+def test_a_bad_sweep_file_is_refused_before_any_run(tmp_path, text, kind, expect):
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(ConfigError) as exc:
         sw.run_sweep(path, tmp_path / "out", workers=0, progress=False, log=lambda *a: None)
-    assert message in str(exc.value)
+    _assert_refusal(exc.value, kind, expect)
     assert not (tmp_path / "out").exists()
+
+
+def test_an_unknown_sweep_key_is_worded_as_in_a_scenario_file():
+    text = f"plant = 'linear'\n[grid]\namplitud = [1.0]\n{MECH}"
+    with pytest.raises(UnknownKey) as exc:
+        sw.parse_sweep(tomllib.loads(text))
+    assert str(exc.value) == ("unknown key 'amplitud' in [study 'linear' grid (linear plant)]; "
+                              "valid keys: amplitude, hold, seeds")
+    assert exc.value.where == "study 'linear' grid (linear plant)"
+
+
+def test_a_sweep_file_may_extend_another(tmp_path):
+    tiny_file(tmp_path, name="base.toml")
+    (tmp_path / "short.toml").write_text('extends = "base.toml"\nname = "short"\n'
+                                         "seconds = 0.1\n")
+    sweep = sw.load_sweep(tmp_path / "short.toml")
+    base = sw.load_sweep(tmp_path / "base.toml")
+    (st,) = sweep.studies
+    assert sweep.name == "short" and st.seconds == 0.1 and base.studies[0].seconds == 0.2
+    assert st.grid == base.studies[0].grid and st.variants == base.studies[0].variants
+    assert sweep.source == str(tmp_path / "short.toml")
 
 
 def test_cli_bad_sweep_prints_error_and_exits_2(tmp_path, capsys):
     path = tmp_path / "bad.toml"
-    path.write_text(BAD[0][0])
+    path.write_text(BAD[0][1])
     assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and "amplitud" in err
-    assert "valid: amplitude, hold, seeds" in err
+    assert err.startswith("error: unknown key 'amplitud'") and err.count("\n") == 1
+    assert "valid keys: amplitude, hold, seeds" in err
     assert main(["sweep", "no-such-sweep"]) == 2
     assert "built-in sweeps are full, network, quick" in capsys.readouterr().err
+    with pytest.raises(UnknownName) as exc:
+        sw.load_sweep("no-such-sweep")
+    assert exc.value.valid == ("full", "network", "quick")
 
 
 def test_cli_finds_the_builtin_quick_sweep(capsys):
@@ -433,29 +475,32 @@ def test_network_axes_default_to_the_scenarios_values():
 
 
 BAD_NET = [
-    ('loss = [0.1, 1.0]', "grid.loss[1] = 1.0: a loss probability is in [0, 1)"),
-    ('loss = [-0.1]', "grid.loss[0] must be >= 0"),
-    ('delay = [-0.05]', "grid.delay[0] must be >= 0"),
-    ('hold = ["zoh", "kalman"]',
-     "grid.hold[1] = 'kalman' is not a hold; valid holds: zoh, model, closed"),
-    ('hold = []', "grid.hold is empty"),
-    ('burst = [0.5]', "a mean burst length is >= 1"),
-    ('fail_robot = [1]', "grid.fail_robot and grid.fail_time go together"),
-    ('fail_robot = [7]\nfail_time = [1.0]', "fail_robot = 7 is outside the team 0..3"),
+    ("loss 1", 'loss = [0.1, 1.0]', BadValue, "grid.loss[1] = 1.0: a loss probability is in "
+                                             "[0, 1)"),
+    ("loss < 0", 'loss = [-0.1]', BadValue, "grid.loss[0]"),
+    ("delay < 0", 'delay = [-0.05]', BadValue, "grid.delay[0]"),
+    ("hold", 'hold = ["zoh", "kalman"]', UnknownName, {"name": "kalman", "valid": HOLD_NAMES}),
+    ("no hold", 'hold = []', BadValue, "grid.hold is empty"),
+    ("burst", 'burst = [0.5]', BadValue, "grid.burst[0]"),
+    ("failure time", 'fail_robot = [1]', MissingKey, "grid.fail_time"),
+    ("failed robot", 'fail_robot = [7]\nfail_time = [1.0]', ConfigError,
+     "fail_robot = 7 is outside the team 0..3"),
 ]
 
 
-@pytest.mark.parametrize(("grid", "message"), BAD_NET, ids=[m for _, m in BAD_NET])
-def test_bad_network_axes_are_refused_before_any_run(grid, message):
+@pytest.mark.parametrize(("grid", "kind", "expect"), [b[1:] for b in BAD_NET],
+                         ids=[b[0] for b in BAD_NET])
+def test_bad_network_axes_are_refused_before_any_run(grid, kind, expect):
     with pytest.raises(ConfigError) as exc:
         sw.parse_sweep(tomllib.loads(NET.format(grid=grid)))
-    assert message in str(exc.value)
+    _assert_refusal(exc.value, kind, expect)
 
 
 def test_radio_axes_on_the_paper_plant_are_refused():
     text = "plant = 'linear'\n[grid]\nloss = [0.2]\n[[mechanisms]]\nname = 'dynamic'\n"
-    with pytest.raises(ConfigError, match="grid.loss: the radio axes .* robot plant only"):
+    with pytest.raises(UnknownKey, match="grid.loss: the radio axes .* robot plant only") as exc:
         sw.parse_sweep(tomllib.loads(text))
+    assert exc.value.key == "loss" and exc.value.valid == LINEAR_GRID
 
 
 def test_the_hold_is_an_axis_of_the_paper_plant_too(tmp_path):
@@ -479,9 +524,9 @@ def test_the_closed_hold_is_an_axis_of_both_plants():
     text = "plant = 'linear'\n[grid]\nhold = ['{}']\n[[mechanisms]]\nname = 'dynamic'\n"
     assert sw.parse_sweep(tomllib.loads(text.format("closed"))).studies[0].grid["hold"] == [
         "closed"]
-    with pytest.raises(ConfigError, match=r"grid.hold\[0\] = 'foh' is not a hold; valid "
-                                          r"holds: zoh, model, closed"):
+    with pytest.raises(UnknownName, match=r"grid.hold\[0\] = 'foh' is not a hold") as exc:
         sw.parse_sweep(tomllib.loads(text.format("foh")))
+    assert exc.value.name == "foh" and exc.value.valid == HOLD_NAMES
 
 
 def test_a_study_with_both_holds_is_reported_per_hold():

@@ -43,6 +43,10 @@ One study at top level::
     name = "periodic"
     period = [0.05, 0.2]           # [s]
 
+A sweep file is read as a scenario file is (:func:`scenarios.load`): it may start from another
+sweep file, ``extends = "base.toml"`` (relative to this file), and list only what it changes;
+unknown keys are refused with the valid ones (:func:`scenarios.check_keys`).
+
 Several studies in one file: put each under ``[[study]]`` (its grid in ``[study.grid]``, its
 mechanisms in ``[[study.mechanisms]]``); ``name`` and ``description`` stay at top level.
 Trigger parameters not given keep the scenario's values (``[trigger.NAME]``).
@@ -59,15 +63,16 @@ Results go to ``DIR/results.csv`` (see :mod:`experiments.sweep.results`); the ru
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from controllers.errors import ConfigError
+import scenarios
+from controllers.errors import BadValue, ConfigError, MissingKey, UnknownKey, UnknownName
+from controllers.hold import HOLD_NAMES
 from controllers.triggers import TRIGGER_NAMES, trigger_params
-from scenarios import check_number
 
 from .tasks import (
     NETWORK_PARAMS,
@@ -92,6 +97,12 @@ STUDY_KEYS = {
     "robots": ("robots", "keep_outputs"),
 }
 TOP_KEYS = ("name", "description", "study")
+#: the checks of each number axis (:func:`scenarios.check_number`'s keywords)
+GRID_CHECKS = {"amplitude": {"nonneg": True}, "frequency": {"nonneg": True},
+               "friction": {"positive": True}, "seeds": {"integer": True, "nonneg": True},
+               "loss": {"nonneg": True}, "delay": {"nonneg": True}, "jitter": {"nonneg": True},
+               "burst": {"positive": True}, "fail_robot": {"integer": True, "nonneg": True},
+               "fail_time": {"nonneg": True}}
 
 
 @dataclass(frozen=True)
@@ -147,69 +158,79 @@ def _where(study: str, key: str) -> str:
     return f"study {study!r}: {key}"
 
 
-def _values(value, where: str, **checks) -> list:
-    """A number or a non-empty list of numbers, as a list; errors name ``where``."""
+def _in_context(exc: ConfigError, context: str) -> ConfigError:
+    """``exc`` with its type and attributes, its message prefixed by ``context``."""
+    out = copy.copy(exc)
+    out.args = (f"{context}: {exc}",)
+    return out
+
+
+def _axis(value, where: str, item, hint: str = "value") -> list:
+    """A value or a non-empty list of distinct values, as a list; ``item(v, where)`` checks
+    (and returns) one of them; errors name ``where`` (``grid.amplitude[1]``)."""
     items = value if isinstance(value, list) else [value]
     if not items:
-        raise ConfigError(f"{where} is empty; give at least one value")
-    out = [check_number(v, f"{where}[{k}]" if isinstance(value, list) else where, **checks)
+        raise BadValue(f"{where} is empty; give at least one {hint}")
+    out = [item(v, f"{where}[{k}]" if isinstance(value, list) else where)
            for k, v in enumerate(items)]
     if len(set(out)) != len(out):
-        raise ConfigError(f"{where} repeats a value: {value!r}")
+        raise BadValue(f"{where} repeats a value: {value!r}")
     return out
+
+
+def _values(value, where: str, **checks) -> list:
+    """A number or a non-empty list of numbers (``checks``: those of
+    :func:`scenarios.check_number`), as a list."""
+    return _axis(value, where, lambda v, w: scenarios.check_number(v, w, **checks))
+
+
+def _hold_name(value, where: str) -> str:
+    """One hold name of :data:`controllers.hold.HOLD_NAMES`."""
+    if not isinstance(value, str) or value not in HOLD_NAMES:
+        raise UnknownName(f"{where} = {value!r} is not a hold; valid holds: "
+                          f"{', '.join(HOLD_NAMES)}", name=value, valid=HOLD_NAMES)
+    return value
 
 
 def _holds(value, where: str) -> list[str]:
     """A hold name or a non-empty list of them (:data:`controllers.hold.HOLD_NAMES`)."""
-    from controllers.hold import HOLD_NAMES as valid
-
-    items = value if isinstance(value, list) else [value]
-    if not items:
-        raise ConfigError(f"{where} is empty; give at least one of {', '.join(valid)}")
-    for k, v in enumerate(items):
-        if not isinstance(v, str) or v not in valid:
-            raise ConfigError(f"{where}[{k}] = {v!r} is not a hold; valid holds: "
-                              f"{', '.join(valid)}")
-    if len(set(items)) != len(items):
-        raise ConfigError(f"{where} repeats a value: {value!r}")
-    return list(items)
+    return _axis(value, where, _hold_name, hint="of " + ", ".join(HOLD_NAMES))
 
 
 def _check_radio(grid: dict, study: str) -> None:
     """The radio's axes, checked as a whole: loss in [0, 1), a failure with its time."""
     for k, v in enumerate(grid["loss"]):
         if not v < 1:
-            raise ConfigError(f"study {study!r} grid.loss[{k}] = {v!r}: a loss probability is "
-                              "in [0, 1)")
+            raise BadValue(f"study {study!r} grid.loss[{k}] = {v!r}: a loss probability is "
+                           "in [0, 1)")
     for k, v in enumerate(grid["burst"]):
         if not v >= 1:
-            raise ConfigError(f"study {study!r} grid.burst[{k}] = {v!r}: a mean burst length "
-                              "is >= 1 packet")
+            raise BadValue(f"study {study!r} grid.burst[{k}] = {v!r}: a mean burst length "
+                           "is >= 1 packet")
     robot, when = grid["fail_robot"] != [None], grid["fail_time"] != [None]
     if robot != when:
-        raise ConfigError(f"study {study!r}: grid.fail_robot and grid.fail_time go together "
-                          "(give both or neither)")
+        raise MissingKey(f"study {study!r}: grid.fail_robot and grid.fail_time go together "
+                         "(give both or neither)")
 
 
-def _check_keys(table, allowed, where: str) -> None:
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where} must be a table, got {type(table).__name__}")
-    for key in table:
-        if key not in allowed:
-            raise ConfigError(f"unknown parameter {key!r} in {where}; valid: "
-                              + ", ".join(sorted(allowed)))
+def _flag(raw: dict, key: str, default: bool, study: str) -> bool:
+    """The true-or-false study option ``key``."""
+    value = raw.get(key, default)
+    if not isinstance(value, bool):
+        raise BadValue(f"{_where(study, key)} must be true or false, got {value!r}")
+    return value
 
 
 def _scenario_data(spec: str, base: Path | None, plant: str, where: str) -> tuple[str, dict]:
-    import scenarios
-
+    """The scenario ``spec`` (a built-in name, or a path relative to the sweep file's folder
+    ``base``) read with :func:`scenarios.load`; it must be a scenario of ``plant``."""
     path = Path(spec)
     if base is not None and path.suffix and not path.is_absolute() and (base / path).exists():
         path = base / path
     data = scenarios.load(path if path.suffix else spec)
     got = data.get("plant", "linear")
     if got != plant:
-        raise ConfigError(f"{where}: scenario {spec!r} is a {got!r} scenario, not {plant!r}")
+        raise BadValue(f"{where}: scenario {spec!r} is a {got!r} scenario, not {plant!r}")
     return spec, data
 
 
@@ -218,122 +239,159 @@ def _scalar_of(table: dict, key: str):
     return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
 
 
-def _parse_study(raw: dict, base: Path | None, index: int) -> Study:
+@dataclass(frozen=True)
+class _Settings:
+    """What a study takes from its scenario: the horizon [s], the plant's options, and the
+    value of each grid axis the study does not set."""
+
+    seconds: float
+    options: dict
+    defaults: dict
+
+
+def _study_name(raw: dict, index: int) -> tuple[str, str]:
+    """The study's name and plant (``raw``: its table, ``index``: its place in the file)."""
     plant = raw.get("plant")
     label = raw.get("name", plant if isinstance(plant, str) else f"#{index + 1}")
     if plant not in PLANTS:
-        raise ConfigError(f"study {label!r}: plant must be one of {', '.join(PLANTS)}, "
-                          f"got {plant!r}")
+        raise UnknownName(f"study {label!r}: plant must be one of {', '.join(PLANTS)}, "
+                          f"got {plant!r}", name=plant, valid=PLANTS)
     name = raw.get("name", plant)
     if not isinstance(name, str):
-        raise ConfigError(f"study name must be a string, got {name!r}")
-    _check_keys(raw, STUDY_KEYS["common"] + STUDY_KEYS[plant], f"study {name!r} ({plant})")
+        raise BadValue(f"study name must be a string, got {name!r}")
+    return name, plant
+
+
+def _study_scenario(raw: dict, base: Path | None, name: str, plant: str) -> tuple[str, dict]:
+    """The study's scenario name or path (default: the plant's preset) and its table."""
     scen = raw.get("scenario", DEFAULT_SCENARIO[plant])
     if not isinstance(scen, str):
-        raise ConfigError(f"{_where(name, 'scenario')} must be a name or a path, got {scen!r}")
-    scen, data = _scenario_data(scen, base, plant, f"study {name!r}")
-    options: dict = {}
-    if plant == "linear":
-        from scenarios.linear import parse as parse_linear
+        raise BadValue(f"{_where(name, 'scenario')} must be a name or a path, got {scen!r}")
+    return _scenario_data(scen, base, plant, f"study {name!r}")
 
-        sc = parse_linear(data)
-        seconds = check_number(raw.get("seconds", sc.run.t_end), _where(name, "seconds"),
-                          positive=True)
-        options["dt_out"] = check_number(raw.get("dt_out", sc.run.dt_out), _where(name, "dt_out"),
+
+def _linear_settings(raw: dict, data: dict, name: str) -> _Settings:
+    """The paper plant's horizon, output step ``dt_out`` [s] (the horizon a multiple of it),
+    ``reference`` flag, and the scenario's amplitude 1, seed and hold."""
+    from scenarios.linear import parse as parse_linear
+
+    sc = parse_linear(data)
+    seconds = scenarios.check_number(raw.get("seconds", sc.run.t_end),
+                                     _where(name, "seconds"), positive=True)
+    dt_out = scenarios.check_number(raw.get("dt_out", sc.run.dt_out), _where(name, "dt_out"),
                                     positive=True)
-        steps = seconds / options["dt_out"]
-        if abs(steps - round(steps)) > 1e-6:
-            raise ConfigError(f"{_where(name, 'seconds')} = {seconds} is not a multiple of "
-                              f"dt_out = {options['dt_out']}")
-        ref = raw.get("reference", True)
-        if not isinstance(ref, bool):
-            raise ConfigError(f"{_where(name, 'reference')} must be true or false, got {ref!r}")
-        options["reference"] = ref
-        defaults = {"amplitude": 1.0, "seeds": sc.run.seed, "hold": sc.hold}
-    else:
-        from robots.scenario import parse as parse_robots
+    steps = seconds / dt_out
+    if abs(steps - round(steps)) > 1e-6:
+        raise BadValue(f"{_where(name, 'seconds')} = {seconds} is not a multiple of "
+                       f"dt_out = {dt_out}")
+    options = {"dt_out": dt_out, "reference": _flag(raw, "reference", True, name)}
+    return _Settings(seconds, options,
+                     {"amplitude": 1.0, "seeds": sc.run.seed, "hold": sc.hold})
 
-        if "robots" in raw:
-            options["robots"] = check_number(raw["robots"], _where(name, "robots"), positive=True,
-                                        integer=True)
-        keep = raw.get("keep_outputs", False)
-        if not isinstance(keep, bool):
-            raise ConfigError(f"{_where(name, 'keep_outputs')} must be true or false, "
-                              f"got {keep!r}")
-        options["keep_outputs"] = keep
-        sc = parse_robots(data, robots=options.get("robots"))
-        seconds = check_number(raw.get("seconds", sc.seconds), _where(name, "seconds"),
-                          positive=True)
-        push = data.get("push", {})
-        patches = data.get("patches", [])
-        frictions = {_scalar_of(p, "friction") for p in patches}
-        scene_seed = data.get("scene", {}).get("seed", sc.seed)
-        defaults = {"amplitude": _scalar_of(push, "amplitude"),
-                    "frequency": _scalar_of(push, "frequency"),
-                    "friction": frictions.pop() if len(frictions) == 1 else None,
-                    "seeds": scene_seed}
-    grid_raw = raw.get("grid", {})
-    if plant == "linear" and isinstance(grid_raw, dict):
-        radio = [k for k in NETWORK_GRID_KEYS if k in grid_raw and k != "hold"]
-        if radio:
-            radio_keys = [k for k in NETWORK_GRID_KEYS if k != "hold"]
-            raise ConfigError(
-                f"study {name!r} grid.{radio[0]}: the radio axes ({', '.join(radio_keys)}) "
-                "apply to the robot plant only; the paper plant's sweep runs its "
-                "continuous-time simulator over an ideal network (hold is an axis of both)")
-    _check_keys(grid_raw, GRID_KEYS[plant], f"study {name!r} [grid] ({plant} plant)")
-    checks = {"amplitude": {"nonneg": True}, "frequency": {"nonneg": True},
-              "friction": {"positive": True}, "seeds": {"integer": True, "nonneg": True},
-              "loss": {"nonneg": True}, "delay": {"nonneg": True}, "jitter": {"nonneg": True},
-              "burst": {"positive": True}, "fail_robot": {"integer": True, "nonneg": True},
-              "fail_time": {"nonneg": True}}
-    if plant == "robots":
-        ch = sc.channel
-        defaults.update(hold=sc.hold, loss=ch.loss, delay=ch.latency, jitter=ch.jitter,
-                        burst=ch.burst, fail_robot=ch.fail_robot, fail_time=ch.fail_time)
+
+def _robot_settings(raw: dict, data: dict, name: str) -> _Settings:
+    """The robot plant's horizon, team size and ``keep_outputs`` flag, and the scenario's
+    push, friction (when every patch has the same), terrain seed, hold and radio."""
+    from robots.scenario import parse as parse_robots
+
+    options: dict = {}
+    if "robots" in raw:
+        options["robots"] = scenarios.check_number(raw["robots"], _where(name, "robots"),
+                                                   positive=True, integer=True)
+    options["keep_outputs"] = _flag(raw, "keep_outputs", False, name)
+    sc = parse_robots(data, robots=options.get("robots"))
+    seconds = scenarios.check_number(raw.get("seconds", sc.seconds), _where(name, "seconds"),
+                                     positive=True)
+    push = data.get("push", {})
+    frictions = {_scalar_of(p, "friction") for p in data.get("patches", [])}
+    ch = sc.channel
+    defaults = {"amplitude": _scalar_of(push, "amplitude"),
+                "frequency": _scalar_of(push, "frequency"),
+                "friction": frictions.pop() if len(frictions) == 1 else None,
+                "seeds": data.get("scene", {}).get("seed", sc.seed),
+                "hold": sc.hold, "loss": ch.loss, "delay": ch.latency, "jitter": ch.jitter,
+                "burst": ch.burst, "fail_robot": ch.fail_robot, "fail_time": ch.fail_time}
+    return _Settings(seconds, options, defaults)
+
+
+def _refuse_radio_on_the_paper_plant(grid_raw, name: str) -> None:
+    """The radio's axes belong to the robot plant: say so, rather than only "unknown key"."""
+    if not isinstance(grid_raw, dict):
+        return
+    radio = [k for k in NETWORK_GRID_KEYS if k in grid_raw and k != "hold"]
+    if radio:
+        radio_keys = [k for k in NETWORK_GRID_KEYS if k != "hold"]
+        raise UnknownKey(
+            f"study {name!r} grid.{radio[0]}: the radio axes ({', '.join(radio_keys)}) "
+            "apply to the robot plant only; the paper plant's sweep runs its "
+            "continuous-time simulator over an ideal network (hold is an axis of both)",
+            key=radio[0], where=f"study {name!r} grid", valid=sorted(GRID_KEYS["linear"]))
+
+
+def _parse_grid(grid_raw, plant: str, defaults: dict, name: str) -> dict:
+    """Every axis of the plant's grid as a list: the values given, else the scenario's."""
+    if plant == "linear":
+        _refuse_radio_on_the_paper_plant(grid_raw, name)
+    scenarios.check_keys(grid_raw, GRID_KEYS[plant], f"study {name!r} grid ({plant} plant)")
     grid = {}
     for key in GRID_KEYS[plant]:
+        where = f"study {name!r} grid.{key}"
         if key not in grid_raw:
             grid[key] = [defaults[key]]
         elif key == "hold":
-            grid[key] = _holds(grid_raw[key], f"study {name!r} grid.hold")
+            grid[key] = _holds(grid_raw[key], where)
         else:
-            grid[key] = _values(grid_raw[key], f"study {name!r} grid.{key}", **checks[key])
+            grid[key] = _values(grid_raw[key], where, **GRID_CHECKS[key])
     if plant == "robots":
         _check_radio(grid, name)
+    return grid
+
+
+def _parse_study(raw: dict, base: Path | None, index: int) -> Study:
+    """One study table, validated (see the module docstring); errors before any run."""
+    name, plant = _study_name(raw, index)
+    scenarios.check_keys(raw, STUDY_KEYS["common"] + STUDY_KEYS[plant],
+                         f"study {name!r} ({plant} plant)")
+    scen, data = _study_scenario(raw, base, name, plant)
+    settings = (_linear_settings if plant == "linear" else _robot_settings)(raw, data, name)
+    grid_raw = raw.get("grid", {})
+    grid = _parse_grid(grid_raw, plant, settings.defaults, name)
     if plant == "robots" and "friction" in grid_raw and not data.get("patches"):
-        raise ConfigError(f"study {name!r} grid.friction: scenario {scen!r} has no patches")
+        raise BadValue(f"study {name!r} grid.friction: scenario {scen!r} has no patches")
     variants = _parse_mechanisms(raw.get("mechanisms"), name)
-    study = Study(name=name, plant=plant, scenario=scen, scenario_data=data, seconds=seconds,
-                  grid=grid, variants=variants, options=options)
+    study = Study(name=name, plant=plant, scenario=scen, scenario_data=data,
+                  seconds=settings.seconds, grid=grid, variants=variants,
+                  options=settings.options)
     _validate_variants(study)
     return study
 
 
 def _parse_mechanisms(raw, study: str) -> tuple:
+    """The ``[[mechanisms]]`` tables as ``((name, {param: value}), ...)``: every combination
+    of the listed parameter values, each once."""
     where = f"study {study!r} mechanisms"
     if raw is None:
-        raise ConfigError(f"{where}: none given; add [[mechanisms]] tables with a name, one of "
-                          + ", ".join(TRIGGER_NAMES))
+        raise MissingKey(f"{where}: none given; add [[mechanisms]] tables with a name, one of "
+                         + ", ".join(TRIGGER_NAMES))
     if not isinstance(raw, list) or not raw:
-        raise ConfigError(f"{where} must be a non-empty array of tables ([[mechanisms]]), "
-                          f"got {raw!r}")
+        raise BadValue(f"{where} must be a non-empty array of tables ([[mechanisms]]), "
+                       f"got {raw!r}")
     variants = []
     for k, m in enumerate(raw):
         w = f"{where}[{k}]"
         if not isinstance(m, dict):
-            raise ConfigError(f"{w} must be a table, got {m!r}")
+            raise BadValue(f"{w} must be a table, got {m!r}")
         mech = m.get("name")
         if mech not in TRIGGER_NAMES:
-            raise ConfigError(f"{w}: unknown mechanism {mech!r}; valid: "
-                              + ", ".join(TRIGGER_NAMES))
-        _check_keys(m, ("name", *trigger_params(mech)), f"{w} ({mech})")
+            raise UnknownName(f"{w}: unknown mechanism {mech!r}; valid: "
+                              + ", ".join(TRIGGER_NAMES), name=mech, valid=TRIGGER_NAMES)
+        scenarios.check_keys(m, ("name", *trigger_params(mech)), f"{w} ({mech})")
         keys = [p for p in trigger_params(mech) if p in m]
         lists = [_values(m[p], f"{w}.{p}") for p in keys]
         for combo in itertools.product(*lists):
             params = dict(zip(keys, combo, strict=True))
             if (mech, params) in variants:
-                raise ConfigError(f"{w}: mechanism {mech} {params} is listed twice")
+                raise BadValue(f"{w}: mechanism {mech} {params} is listed twice")
             variants.append((mech, params))
     return tuple(variants)
 
@@ -342,16 +400,24 @@ def _validate_variants(st: Study) -> None:
     """Build every trigger variant with the scenario's defaults, and for the robots parse the
     scenario with each grid value and each variant once: errors come before any run."""
     if st.plant == "linear":
-        from scenarios.linear import parse as parse_linear
+        _validate_linear_variants(st)
+    else:
+        _validate_robot_variants(st)
 
-        sc = parse_linear(st.scenario_data)
-        for mech, params in st.variants:
-            try:
-                sc.trigger(mech, **params)
-            except ConfigError as exc:
-                raise ConfigError(f"study {st.name!r}, {variant_label(mech, params)}: "
-                                  f"{exc}") from None
-        return
+
+def _validate_linear_variants(st: Study) -> None:
+    from scenarios.linear import parse as parse_linear
+
+    sc = parse_linear(st.scenario_data)
+    for mech, params in st.variants:
+        try:
+            sc.trigger(mech, **params)
+        except ConfigError as exc:
+            raise _in_context(exc, f"study {st.name!r}, {variant_label(mech, params)}"
+                              ) from None
+
+
+def _validate_robot_variants(st: Study) -> None:
     from robots.scenario import parse as parse_robots
 
     first = {k: v[0] for k, v in st.grid.items()}
@@ -365,28 +431,54 @@ def _validate_variants(st: Study) -> None:
                          robots=st.options.get("robots"), seed=p["seed"], seconds=st.seconds,
                          mechanism=mech)
         except ConfigError as exc:
-            raise ConfigError(f"study {st.name!r}, {variant_label(mech, params)}, grid "
-                              f"{values}: {exc}") from None
+            raise _in_context(exc, f"study {st.name!r}, {variant_label(mech, params)}, grid "
+                              f"{values}") from None
 
 
-def load_sweep(name_or_path: str | Path) -> Sweep:
-    """Read and validate a sweep file: a built-in name (``quick``, ``full``) or a TOML path.
-
-    Raises :class:`ConfigError` naming the bad key or value before anything runs.
-    """
+def _sweep_file(name_or_path: str | Path) -> Path:
+    """The file of a built-in sweep (``quick``, ``full``, ...: :func:`builtin_sweeps`) or of a
+    path; :class:`UnknownName` naming the built-in sweeps when there is none."""
     text = str(name_or_path)
     path = Path(text)
     if not path.suffix and (SWEEPS_DIR / f"{text}.toml").exists():
         path = SWEEPS_DIR / f"{text}.toml"
     if not path.is_file():
-        raise ConfigError(f"no sweep {text!r}: not a file, and the built-in sweeps are "
-                          + ", ".join(builtin_sweeps()))
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        raise UnknownName(f"no sweep {text!r}: not a file, and the built-in sweeps are "
+                          + ", ".join(builtin_sweeps()), name=text, valid=builtin_sweeps())
+    return path
+
+
+def load_sweep(name_or_path: str | Path) -> Sweep:
+    """Read and validate a sweep file: a built-in name (:func:`builtin_sweeps`) or a TOML path.
+
+    The file is read as a scenario file is (:func:`scenarios.load`, so ``extends`` works the
+    same way). Raises a :class:`ConfigError` naming the bad key or value before anything runs.
+    """
+    path = _sweep_file(name_or_path)
+    raw = scenarios.load(path)
+    raw.pop("_source")  # the sweep records the path as given (sweep.json, the report)
     return parse_sweep(raw, source=str(path), name=path.stem)
+
+
+def _studies_of(raw: dict) -> list:
+    """The study tables of a sweep table: its ``[[study]]`` array, or the one study at top
+    level (named after its plant)."""
+    if "study" in raw:
+        scenarios.check_keys(raw, TOP_KEYS, "sweep")
+        studies = raw["study"]
+        if not isinstance(studies, list) or not studies:
+            raise BadValue("[[study]] must be a non-empty array of tables")
+        return studies
+    allowed = {*STUDY_KEYS["common"], *STUDY_KEYS["linear"], *STUDY_KEYS["robots"],
+               "description"}
+    scenarios.check_keys(raw, allowed, "sweep")
+    if "plant" not in raw:
+        raise MissingKey("the sweep file needs plant = \"linear\" or \"robots\" "
+                         "(or [[study]] tables)")
+    study = {k: v for k, v in raw.items() if k != "description"}
+    if "name" in raw:
+        study["name"] = raw["plant"]
+    return [study]
 
 
 def parse_sweep(raw: dict, source: str = "<table>", name: str = "sweep") -> Sweep:
@@ -396,30 +488,15 @@ def parse_sweep(raw: dict, source: str = "<table>", name: str = "sweep") -> Swee
     name = raw.get("name", name)
     desc = raw.get("description", "")
     if not isinstance(name, str) or not isinstance(desc, str):
-        raise ConfigError("sweep name and description must be strings")
-    if "study" in raw:
-        _check_keys(raw, TOP_KEYS, "the sweep file (with [[study]] tables)")
-        studies_raw = raw["study"]
-        if not isinstance(studies_raw, list) or not studies_raw:
-            raise ConfigError("[[study]] must be a non-empty array of tables")
-    else:
-        allowed = set(STUDY_KEYS["common"]) | set(STUDY_KEYS["linear"]) | set(
-            STUDY_KEYS["robots"]) | {"description"}
-        _check_keys(raw, allowed, "the sweep file")
-        studies_raw = [{k: v for k, v in raw.items() if k not in ("description",)}]
-        if "plant" not in raw:
-            raise ConfigError("the sweep file needs plant = \"linear\" or \"robots\" "
-                              "(or [[study]] tables)")
-        if "name" in raw:
-            studies_raw[0]["name"] = raw["plant"]
+        raise BadValue("sweep name and description must be strings")
     studies = [_parse_study(s, base, k) if isinstance(s, dict) else _bad_study(s, k)
-               for k, s in enumerate(studies_raw)]
+               for k, s in enumerate(_studies_of(raw))]
     names = [s.name for s in studies]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
-        raise ConfigError(f"study names must differ; {sorted(dup)[0]!r} is used twice")
+        raise BadValue(f"study names must differ; {sorted(dup)[0]!r} is used twice")
     return Sweep(name=name, description=desc, source=source, studies=tuple(studies))
 
 
 def _bad_study(s, k):
-    raise ConfigError(f"[[study]] entry {k} must be a table, got {s!r}")
+    raise BadValue(f"[[study]] entry {k} must be a table, got {s!r}")
