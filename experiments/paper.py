@@ -162,36 +162,16 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
     seed = sc.run.seed if seed is None else int(seed)
     hold = sc.closed_loop(seed, hold=hold).hold  # checks the name before anything runs
     other = next(h for h in HOLD_NAMES if h != hold)
-    checks = condition_report(sc)
-    failed = [c for c in checks if not c.certified]
-    if failed:
-        msg = ("the paper's sufficient conditions are not all certified for this scenario "
-               f"({len(failed)} of {len(checks)} fail; `detc check {source}` lists them): "
-               + "; ".join(c.name for c in failed[:4]) + (" ..." if len(failed) > 4 else ""))
-        warnings.warn(msg, stacklevel=2)
-        log(f"warning: {msg}")
-    grids = {"static": ("threshold", STATIC_GRID), "periodic": ("period", PERIODIC_GRID)}
-    jobs = [(source, seed, "dynamic", {}, hold), (source, seed, "continuous", {}, hold),
-            (source, seed, "static", {}, hold), (source, seed, "dynamic", {}, other)]
-    grid_jobs = [(m, key, float(v)) for m, (key, values) in grids.items() for v in values]
-    for h in (hold, other):
-        jobs += [(source, seed, m, {key: v}, h) for m, key, v in grid_jobs]
+    checks = _checked_conditions(sc, source, log)
+    grids = _grids()
+    jobs, grid_jobs = _first_jobs(source, seed, hold, other, grids)
     finished: dict[int, Trajectory] = {}
     try:
         with supervised(_executor(workers)) as executor:
-            for i, tr, error in executor.run(_run, jobs):
-                if error is not None:
-                    raise error
-                finished[i] = tr
-            done = [finished[i] for i in range(len(jobs))]
+            done = _run_jobs(executor, jobs, finished)
             dyn, cont, fixed, dyn_other = done[:4]
-            first, k = {}, 4
-            for m, (_, values) in grids.items():
-                first[m] = done[k : k + len(values)]
-                k += len(values)
-            other_curves = [_curve(m, key, v, tr, cont, other)
-                            for (m, key, v), tr in zip(grid_jobs, done[k:], strict=True)]
-            other_curves.append(_curve("dynamic", None, None, dyn_other, cont, other))
+            first, other_runs = _grid_runs(done[4:], grids)
+            other_curves = _other_hold_curves(grid_jobs, other_runs, dyn_other, cont, other)
             target = deviation(dyn, cont)
             log(f"dynamic: {int(dyn.counts.sum())} transmissions, deviation from continuous "
                 f"{target:.3g} ({hold} hold; {other} hold: {int(dyn_other.counts.sum())}, "
@@ -208,46 +188,130 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
     (thr, static), (per, periodic) = best["static"], best["periodic"]
     runs = {"dynamic": dyn, "static": static, "static_fixed": fixed, "periodic": periodic,
             "continuous": cont}
-    mechanisms = {}
-    for name, tr in runs.items():
-        s = summarize(tr, cont)
-        if name == "static":
-            s["threshold"] = thr
-            s["rule"] = "|eps_i|^2 >= threshold, threshold matched to the dynamic rule"
-        if name == "static_fixed":
-            s["threshold"] = sc.trigger("static").threshold
-            s["rule"] = "|eps_i|^2 >= threshold, the scenario's fixed threshold"
-        if name == "periodic":
-            s["period"] = per
-        if name == "dynamic":
-            s["parameters"] = trigger_parameters(sc.trigger("dynamic"))
-        mechanisms[name] = s
-    summary = {
+    curves = curves + [_curve("dynamic", None, None, dyn, cont, hold)] + other_curves
+    summary = _summary(sc, seed, hold, _mechanisms(sc, runs, thr, per), curves, checks)
+    if figures:
+        summary["figures"] = _save_figures(out, sc, dyn, (static, thr), fixed, curves)
+    save_trajectories(runs, out)
+    summary["wall_time_s"] = time.perf_counter() - wall
+    _write_summary(out, summary)
+    log(table(summary))
+    return summary
+
+
+def _checked_conditions(sc: LinearScenario, source: str, log) -> list:
+    """The paper's conditions for the scenario; a warning (and a ``log`` line) when some are
+    not certified: the job still runs."""
+    checks = condition_report(sc)
+    failed = [c for c in checks if not c.certified]
+    if failed:
+        msg = ("the paper's sufficient conditions are not all certified for this scenario "
+               f"({len(failed)} of {len(checks)} fail; `detc check {source}` lists them): "
+               + "; ".join(c.name for c in failed[:4]) + (" ..." if len(failed) > 4 else ""))
+        warnings.warn(msg, stacklevel=3)  # at the caller of run_paper
+        log(f"warning: {msg}")
+    return checks
+
+
+def _grids() -> dict:
+    """Each baseline's parameter and the grid of its first runs: ``{mechanism: (key,
+    values)}`` (the static threshold, the periodic period [s])."""
+    return {"static": ("threshold", STATIC_GRID), "periodic": ("period", PERIODIC_GRID)}
+
+
+def _first_jobs(source: str, seed: int, hold: str, other: str, grids: dict):
+    """The first batch: the dynamic, continuous and fixed-threshold static runs and the
+    dynamic run with the ``other`` hold, then every grid point with ``hold`` and with
+    ``other``. Returns the jobs (for :func:`_run`) and the grid points ``(mechanism, key,
+    value)``."""
+    jobs = [(source, seed, "dynamic", {}, hold), (source, seed, "continuous", {}, hold),
+            (source, seed, "static", {}, hold), (source, seed, "dynamic", {}, other)]
+    grid_jobs = [(m, key, float(v)) for m, (key, values) in grids.items() for v in values]
+    for h in (hold, other):
+        jobs += [(source, seed, m, {key: v}, h) for m, key, v in grid_jobs]
+    return jobs, grid_jobs
+
+
+def _run_jobs(executor, jobs: list, finished: dict) -> list[Trajectory]:
+    """Run ``jobs``; each run goes into ``finished`` (by index) as it ends, so that an
+    interruption keeps it. Returns the runs in the order of the jobs."""
+    for i, tr, error in executor.run(_run, jobs):
+        if error is not None:
+            raise error
+        finished[i] = tr
+    return [finished[i] for i in range(len(jobs))]
+
+
+def _grid_runs(runs: list, grids: dict) -> tuple[dict, list]:
+    """The grid runs of the first batch (after its four single runs) split: per mechanism
+    the runs with the job's hold, then the list of runs with the other hold."""
+    first, k = {}, 0
+    for m, (_, values) in grids.items():
+        first[m] = runs[k : k + len(values)]
+        k += len(values)
+    return first, runs[k:]
+
+
+def _other_hold_curves(grid_jobs: list, runs: list, dyn_other: Trajectory, cont: Trajectory,
+                       other: str) -> list[dict]:
+    """The trade-off points of the other hold: its grid runs, then its dynamic run."""
+    curves = [_curve(m, key, v, tr, cont, other)
+              for (m, key, v), tr in zip(grid_jobs, runs, strict=True)]
+    curves.append(_curve("dynamic", None, None, dyn_other, cont, other))
+    return curves
+
+
+def _mechanisms(sc: LinearScenario, runs: dict[str, Trajectory], threshold: float,
+                period: float) -> dict:
+    """Each run's summary against the continuous run, with what names its rule: the matched
+    ``threshold`` and ``period`` [s], the scenario's fixed threshold, the dynamic rule's
+    parameters."""
+    cont = runs["continuous"]
+    notes = {
+        "static": {"threshold": threshold,
+                   "rule": "|eps_i|^2 >= threshold, threshold matched to the dynamic rule"},
+        "static_fixed": {"threshold": sc.trigger("static").threshold,
+                         "rule": "|eps_i|^2 >= threshold, the scenario's fixed threshold"},
+        "periodic": {"period": period},
+        "dynamic": {"parameters": trigger_parameters(sc.trigger("dynamic"))},
+    }
+    return {name: {**summarize(tr, cont), **notes.get(name, {})} for name, tr in runs.items()}
+
+
+def _summary(sc: LinearScenario, seed: int, hold: str, mechanisms: dict, curves: list,
+             checks) -> dict:
+    """The job's summary (without its figures and wall time)."""
+    return {
         "scenario": sc.name,
-        "source": source,
+        "source": sc.raw["_source"],
         "seed": seed,
         "hold": hold,
         "t_end": sc.run.t_end,
         "transmissions_counted": "broadcasts after t = 0 (every agent also broadcasts at t = 0)",
         "matched_on": "deviation_from_continuous (RMS over time and agents of |x - x_cont|)",
         "mechanisms": mechanisms,
-        "curves": curves + [_curve("dynamic", None, None, dyn, cont, hold)] + other_curves,
+        "curves": curves,
         "conditions": _conditions(checks),
     }
-    if figures:
-        from .paper_figures import paper_figures, save_figures
 
-        fixed_thr = sc.trigger("static").threshold
-        figs = paper_figures(dyn, [(static, f"|eps_i|^2 >= {thr:.3g} (matched)"),
-                                   (fixed, f"|eps_i|^2 >= {fixed_thr:.3g} (scenario's fixed)")],
-                             sc.D, summary["curves"])
-        summary["figures"] = [p.name for p in save_figures(figs, out)]
-    save_trajectories(runs, out)
-    summary["wall_time_s"] = time.perf_counter() - wall
+
+def _save_figures(out: Path, sc: LinearScenario, dyn: Trajectory, matched: tuple,
+                  fixed: Trajectory, curves: list) -> list[str]:
+    """Figures 2-9 (``matched``: the matched static run and its threshold); their names."""
+    from .paper_figures import paper_figures, save_figures
+
+    static, thr = matched
+    fixed_thr = sc.trigger("static").threshold
+    figs = paper_figures(dyn, [(static, f"|eps_i|^2 >= {thr:.3g} (matched)"),
+                               (fixed, f"|eps_i|^2 >= {fixed_thr:.3g} (scenario's fixed)")],
+                         sc.D, curves)
+    return [p.name for p in save_figures(figs, out)]
+
+
+def _write_summary(out: Path, summary: dict) -> None:
+    """``out/summary.json`` (NaN and infinities as null)."""
     with open(out / "summary.json", "w") as fh:
         json.dump(json_safe(summary), fh, indent=2, allow_nan=False)
-    log(table(summary))
-    return summary
 
 
 def _conditions(checks) -> list[dict]:
@@ -312,8 +376,7 @@ def _write_interrupted(out: Path, sc: LinearScenario, seed: int, jobs: list,
         summary["figures"] = [p.name for p in save_figures(figs, out)]
     if runs:
         save_trajectories(runs, out)
-    with open(out / "summary.json", "w") as fh:
-        json.dump(json_safe(summary), fh, indent=2, allow_nan=False)
+    _write_summary(out, summary)
     log(f"{stopped}: wrote {out}/summary.json with {len(runs)} finished runs"
         + (f" and {len(summary['figures'])} figures" if "figures" in summary else ""))
 
