@@ -19,6 +19,7 @@ from pathlib import Path
 
 from .args import seed_arg
 from .deps import dependency_message, is_internal
+from .out import check_out_dir
 
 #: exit statuses: bad input, a diverged run, a robot run that stopped early (it has said why
 #: and where its partial results are), a missing dependency; interrupted: 128 + the signal
@@ -28,6 +29,7 @@ EXIT_CONFIG, EXIT_DIVERGED, EXIT_STOPPED, EXIT_DEPENDENCY = 2, 3, 4, 5
 def _cmd_paper(args) -> int:
     from experiments.paper import run_paper
 
+    check_out_dir(args.out)
     warnings.simplefilter("ignore", UserWarning)  # run_paper prints its own warning line
     run_paper(Path(args.out), args.scenario, seed=args.seed, workers=args.workers,
               hold=args.hold)
@@ -101,8 +103,10 @@ def _cmd_claims(args) -> int:
     if len(set(stems)) < len(stems):
         raise ConfigError(f"scenarios {names} would share an output folder OUT/NAME/ "
                           f"({', '.join(stems)}): give each scenario once")
-    for name, stem in zip(names, stems, strict=True):
-        out = Path(args.out) / stem if len(names) > 1 else Path(args.out)
+    outs = [Path(args.out) / stem if len(names) > 1 else Path(args.out) for stem in stems]
+    for out in outs:  # every folder before the first run
+        check_out_dir(out)
+    for name, out in zip(names, outs, strict=True):
         run_claims(name, seeds=args.seeds, periods=args.periods, zoh_periods=args.zoh_periods,
                    hold=args.hold, seconds=args.seconds, tolerance=args.tolerance,
                    workers=args.workers, out=out)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from .args import seed_arg
 from .cli import EXIT_STOPPED
+from .out import check_out_dir, check_out_file
 from .view_command import add_view_command
 
 
@@ -59,6 +60,7 @@ def _cmd_run(args) -> int:
     from robots.run import RunStopped, run_transport
     from robots.scenario import load_transport
 
+    check_out_dir(args.out)
     sc = load_transport(args.scenario, **_overrides(args))
     try:
         r = run_transport(sc, args.out, video=not args.no_video, progress=not args.quiet)
@@ -85,6 +87,7 @@ def _cmd_model(args) -> int:
     from models import to_xml
     from robots.scenario import load_transport
 
+    check_out_file(args.out)
     sc = load_transport(args.scenario, **_overrides(args))
     xml = to_xml(sc.plant_config.scene)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .out import check_out_dir
+
 
 def _cmd_sweep(args) -> int:
     from experiments.sweep import builtin_sweeps, load_sweep, run_sweep
@@ -18,6 +20,7 @@ def _cmd_sweep(args) -> int:
             print(f"  {st.name} ({st.plant}, {st.scenario}, T = {st.seconds:g} s): "
                   f"{st.n_runs} = {grid}, {len(st.variants)} trigger variants")
         return 0
+    check_out_dir(out)
     res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
                     progress=not args.quiet)
     print(res.line())
@@ -33,16 +36,19 @@ def _cmd_sweep(args) -> int:
 def _cmd_report(args) -> int:
     from experiments.report import write_report
 
-    path = write_report(Path(args.dir))
+    path = write_report(check_out_dir(args.dir, what="the sweep's folder"))
     print(f"wrote {path} and its figures")
     return 0
 
 
 def add_commands(sub) -> None:
     """Add ``sweep`` and ``report`` to the ``detc`` subparsers ``sub``."""
+    from experiments.sweep import builtin_sweeps
+
     q = sub.add_parser("sweep", help="a grid of runs (disturbance, friction, trigger, seed) "
                        "into DIR/results.csv")
-    q.add_argument("sweep", help="a built-in sweep (quick, full) or a sweep TOML file")
+    q.add_argument("sweep", help=f"a built-in sweep ({', '.join(builtin_sweeps())}) or a "
+                   "sweep TOML file")
     q.add_argument("--out", default=None, help="output folder (default out/sweep-NAME)")
     q.add_argument("--workers", type=int, default=None,
                    help="local processes (default: all cores; 0: in this process)")

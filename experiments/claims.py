@@ -53,7 +53,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from controllers.errors import ConfigError
+from controllers.errors import BadOutput, ConfigError
 from controllers.interrupt import as_interrupted, stopped_text
 
 from .sweep.executors import make_executor, supervised
@@ -328,7 +328,7 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
         out.mkdir(parents=True, exist_ok=True)
         fh = open(out / "claims.csv", "w", newline="")
     except OSError as exc:
-        raise ConfigError(f"cannot write the results to {out}: {exc}") from None
+        raise BadOutput(f"cannot write the results to {out}: {exc}") from None
     rows = []
 
     def record(r, w):

@@ -107,7 +107,7 @@ def test_the_command_modules_import_only_the_standard_library():
     # parser can always be built and a missing dependency named
     code = ("import sys\n"
             "before = set(sys.modules)\n"
-            "import detc.args, detc.cli, detc.deps, detc.robot_commands\n"
+            "import detc.args, detc.cli, detc.deps, detc.out, detc.robot_commands\n"
             "import detc.sweep_commands, detc.view_command\n"
             "print(' '.join(sorted({m.split('.')[0] for m in set(sys.modules) - before})))")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
@@ -163,3 +163,97 @@ def test_a_robot_run_that_stops_early_exits_with_the_stopped_status(monkeypatch,
     monkeypatch.setattr(robots.run, "run_transport", stops)
     assert main(["run", "--no-video", "--quiet", "--out", str(tmp_path / "o")]) == EXIT_STOPPED
     assert EXIT_STOPPED == 4
+
+
+@pytest.fixture
+def unwritable(tmp_path) -> Path:
+    """A folder in which no file can be written: read-only by its mode, or, for root (whom
+    modes do not stop), /sys, a file system that takes no files."""
+    folder = tmp_path / "read-only"
+    folder.mkdir()
+    folder.chmod(0o500)
+    if not os.access(folder, os.W_OK):
+        yield folder
+    elif Path("/sys").is_dir() and _takes_no_file("/sys"):
+        yield Path("/sys")
+    else:
+        pytest.skip("no folder here refuses a file")
+    folder.chmod(0o700)
+
+
+def _takes_no_file(folder: str) -> bool:
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return False
+    except OSError:
+        return True
+
+
+#: every command that writes, with an output (``{}``: the place to write) and its input
+WRITERS = {
+    "paper": ["paper", "--out", "{}"],
+    "run": ["run", "--no-video", "--out", "{}"],
+    "model": ["model", "--out", "{}/scene.xml"],
+    "sweep": ["sweep", "quick", "--out", "{}"],
+    "report": ["report", "{}"],
+    "claims": ["claims", "--seeds", "0", "--out", "{}"],
+    "claims of two": ["claims", "transport", "station", "--out", "{}"],
+}
+
+
+def _refused(argv, capsys) -> str:
+    from detc.cli import EXIT_CONFIG, main
+
+    assert main(argv) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1, err  # one line, no traceback
+    return err
+
+
+@pytest.mark.parametrize("command", WRITERS, ids=list(WRITERS))
+def test_an_output_folder_that_cannot_be_made_is_refused_before_anything_runs(
+        command, tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder\n")
+    target = blocker / "x"
+    argv = [a.format(target) for a in WRITERS[command]]
+    err = _refused(argv, capsys)
+    assert f"{blocker} is a file, not a folder" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]  # nothing was written
+
+
+@pytest.mark.parametrize("command", WRITERS, ids=list(WRITERS))
+def test_an_output_folder_that_cannot_be_written_is_refused_before_anything_runs(
+        command, unwritable, capsys):
+    before = sorted(p.name for p in unwritable.iterdir())
+    argv = [a.format(unwritable) for a in WRITERS[command]]
+    err = _refused(argv, capsys)
+    assert f" in {unwritable}: " in err  # cannot write in it, or make a folder in it
+    assert sorted(p.name for p in unwritable.iterdir()) == before
+
+
+def test_the_output_checks_raise_bad_output_and_make_nothing(tmp_path, unwritable):
+    from controllers.errors import BadOutput
+    from detc.out import check_out_dir, check_out_file
+
+    new = tmp_path / "a" / "b"
+    assert check_out_dir(new) == new and not (tmp_path / "a").exists()
+    assert check_out_file(new / "scene.xml") == new / "scene.xml"
+    assert check_out_dir(tmp_path) == tmp_path
+    with pytest.raises(BadOutput, match="cannot make a folder in"):
+        check_out_dir(unwritable / "new")
+    with pytest.raises(BadOutput, match="is a folder, not a file"):
+        check_out_file(tmp_path)
+    existing = tmp_path / "scene.xml"
+    existing.write_text("<mujoco/>")
+    assert check_out_file(existing) == existing and existing.read_text() == "<mujoco/>"
+
+
+def test_sweep_help_lists_every_builtin_sweep():
+    from experiments.sweep import builtin_sweeps
+
+    text = _detc("sweep", "--help").stdout
+    assert "network" in builtin_sweeps()
+    assert f"a built-in sweep ({', '.join(builtin_sweeps())})" in " ".join(text.split())
