@@ -84,9 +84,9 @@ def _cmd_bench(args) -> int:
         bench_longrun(run_seconds=secs, view_seconds=secs)
         return 0
     if args.seconds is not None:
-        from controllers.errors import ConfigError
+        from controllers.errors import BadValue
 
-        raise ConfigError("--seconds applies to the paper, transport, viewer and longrun "
+        raise BadValue("--seconds applies to the paper, transport, viewer and longrun "
                           "benchmarks, not to sweep")
     from benchmarks.sweep import bench_sweep
 
@@ -95,13 +95,13 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_claims(args) -> int:
-    from controllers.errors import ConfigError
+    from controllers.errors import BadOutput
     from experiments.claims import run_claims
 
     names = args.scenario or ["transport"]
     stems = [Path(name).stem for name in names]
     if len(set(stems)) < len(stems):
-        raise ConfigError(f"scenarios {names} would share an output folder OUT/NAME/ "
+        raise BadOutput(f"scenarios {names} would share an output folder OUT/NAME/ "
                           f"({', '.join(stems)}): give each scenario once")
     outs = [Path(args.out) / stem if len(names) > 1 else Path(args.out) for stem in stems]
     for out in outs:  # every folder before the first run

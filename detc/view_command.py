@@ -25,12 +25,12 @@ def host_warning(host: str) -> str | None:
 
 def _cmd_view(args) -> int:
     import scenarios
-    from controllers.errors import ConfigError
+    from controllers.errors import BadValue
     from viewer.page import Viewer
     from viewer.session import ReplaySession, SimSession
 
     if not 0 < args.fps <= 30:
-        raise ConfigError(f"--fps must be in (0, 30], got {args.fps:g}")
+        raise BadValue(f"--fps must be in (0, 30], got {args.fps:g}")
 
     if args.replay:
         data = scenarios.load(args.scenario) if args.scenario else None

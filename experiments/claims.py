@@ -53,7 +53,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from controllers.errors import BadOutput, ConfigError
+from controllers.errors import BadOutput, BadValue, UnknownName
 from controllers.interrupt import as_interrupted, stopped_text
 
 from .sweep.executors import make_executor, supervised
@@ -272,12 +272,12 @@ def _check_periods(name: str, periods, ctrl_dt: float) -> list[float]:
     periods = list(periods)
     if not periods or any(not (isinstance(p, (int, float)) and p > 0 and math.isfinite(p))
                           for p in periods):
-        raise ConfigError(f"{name} must be positive numbers [s], got {periods}")
+        raise BadValue(f"{name} must be positive numbers [s], got {periods}")
     if _repeated(periods):
-        raise ConfigError(f"{name} repeat {_repeated(periods)}: give each period once")
+        raise BadValue(f"{name} repeat {_repeated(periods)}: give each period once")
     off = [p for p in periods if abs(p / ctrl_dt - round(p / ctrl_dt)) > 1e-9]
     if off:
-        raise ConfigError(f"{name} {off} are not multiples of ctrl_dt = {ctrl_dt} s (the "
+        raise BadValue(f"{name} {off} are not multiples of ctrl_dt = {ctrl_dt} s (the "
                           "periodic rule is checked once per control step)")
     return [float(p) for p in periods]
 
@@ -298,21 +298,22 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     from scenarios import load
 
     if hold is not None and hold not in HOLD_NAMES:
-        raise ConfigError(f"hold {hold!r} is unknown; valid holds: {', '.join(HOLD_NAMES)}")
+        raise UnknownName(f"hold {hold!r} is unknown; valid holds: {', '.join(HOLD_NAMES)}",
+                          name=hold, valid=HOLD_NAMES)
     if not tolerance >= 1:
-        raise ConfigError(f"tolerance must be >= 1 (a factor on the rule's error), "
+        raise BadValue(f"tolerance must be >= 1 (a factor on the rule's error), "
                           f"got {tolerance}")
     if not seeds:
-        raise ConfigError("give at least one seed")
+        raise BadValue("give at least one seed")
     bad = [s for s in seeds if int(s) != s or s < 0]
     if bad:
-        raise ConfigError(f"seeds must be integers >= 0, got {bad}")
+        raise BadValue(f"seeds must be integers >= 0, got {bad}")
     if _repeated(seeds):
-        raise ConfigError(f"seeds repeat {_repeated(seeds)}: give each seed once (a seed's "
+        raise BadValue(f"seeds repeat {_repeated(seeds)}: give each seed once (a seed's "
                           "verdict needs each of its runs once)")
     data = load(scenario)
     if data.get("plant") != "robots":
-        raise ConfigError(f"detc claims needs a robot scenario (plant = \"robots\"); "
+        raise BadValue(f"detc claims needs a robot scenario (plant = \"robots\"); "
                           f"{scenario!r} has plant = {data.get('plant')!r}")
     sc = parse(copy.deepcopy(data), seconds=seconds)  # every scenario error before any run
     if hold is None:

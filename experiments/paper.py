@@ -37,7 +37,7 @@ import numpy as np
 
 from controllers.closed_loop import Trajectory
 from controllers.conditions import check_all
-from controllers.errors import ConfigError
+from controllers.errors import BadValue
 from controllers.events import simulate
 from controllers.hold import HOLD_NAMES
 from controllers.interrupt import as_interrupted, stopped_text
@@ -66,7 +66,7 @@ def _executor(workers: int | None):
     processes (default: one per core, at most 2: the job has two parallel batches of about a
     dozen runs), or inline when there is one core or ``workers == 1``."""
     if workers is not None and workers < 1:
-        raise ConfigError(f"workers must be >= 1, got {workers}")
+        raise BadValue(f"workers must be >= 1, got {workers}")
     n = workers or min(2, os.cpu_count() or 1)
     return make_executor(n if n > 1 else 0, None, n)
 

@@ -6,7 +6,8 @@ import csv
 
 import pytest
 
-from controllers.errors import ConfigError
+from controllers.errors import BadValue, ConfigError, UnknownName
+from controllers.hold import HOLD_NAMES
 from experiments.claims import markdown, matched_clock, run_claims, summarize
 
 
@@ -84,7 +85,7 @@ def test_stopped_runs_and_silent_dynamic_rule_get_honest_verdicts():
 
 
 def test_claims_needs_a_robot_scenario(tmp_path):
-    with pytest.raises(ConfigError, match="needs a robot scenario"):
+    with pytest.raises(BadValue, match="needs a robot scenario"):
         run_claims("paper", seeds=[0], periods=[0.5], seconds=1.0, workers=0, out=tmp_path)
 
 
@@ -108,21 +109,24 @@ def test_a_tiny_grid_writes_rows_and_table(tmp_path):
     assert verdicts[0]["compensation_ratio"] > 0 and verdicts[0]["clock_10hz"] is not None
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"periods": [0.1, -1.0]}, "periods must be positive"),
-    ({"zoh_periods": [float("nan")]}, "zoh periods must be positive"),
-    ({"tolerance": 0.5}, "tolerance must be >= 1"),
-    ({"seeds": []}, "at least one seed"),
-    ({"seconds": 0.03}, "multiple of ctrl_dt"),
-    ({"periods": [0.15]}, r"periods \[0.15\] are not multiples of ctrl_dt = 0.02"),
-    ({"seeds": [-1]}, "seeds must be integers >= 0"),
-    ({"hold": "foh"}, "hold 'foh' is unknown; valid holds: zoh, model, closed"),
-    ({"seeds": [0, 1, 0]}, r"seeds repeat \[0\]: give each seed once"),
-    ({"zoh_periods": [0.2, 0.2]}, r"zoh periods repeat \[0.2\]: give each period once"),
+@pytest.mark.parametrize("kw, kind, names", [
+    ({"periods": [0.1, -1.0]}, BadValue, "periods"),
+    ({"zoh_periods": [float("nan")]}, BadValue, "zoh periods"),
+    ({"tolerance": 0.5}, BadValue, "tolerance"),
+    ({"seeds": []}, BadValue, "seed"),
+    ({"seconds": 0.03}, ConfigError, "multiple of ctrl_dt"),
+    ({"periods": [0.15]}, BadValue, "not multiples of ctrl_dt = 0.02"),
+    ({"seeds": [-1]}, BadValue, "seeds"),
+    ({"hold": "foh"}, UnknownName, "'foh'"),
+    ({"seeds": [0, 1, 0]}, BadValue, "seeds repeat [0]"),
+    ({"zoh_periods": [0.2, 0.2]}, BadValue, "zoh periods repeat [0.2]"),
 ])
-def test_bad_arguments_fail_before_any_run(tmp_path, kw, match):
+def test_bad_arguments_fail_before_any_run(tmp_path, kw, kind, names):
     args = {"seeds": [0], "periods": [0.5], "seconds": 1.0, "workers": 0, "out": tmp_path,
             "log": lambda *a: None, **kw}
-    with pytest.raises(ConfigError, match=match):
+    with pytest.raises(kind) as exc:
         run_claims("transport", **args)
+    assert names in str(exc.value)  # the argument and, where it is the point, the rule
+    if kind is UnknownName:
+        assert exc.value.name == "foh" and exc.value.valid == HOLD_NAMES
     assert not (tmp_path / "claims.csv").exists()

@@ -327,7 +327,7 @@ def test_the_same_sweep_runs_on_a_dask_cluster(tmp_path, tiny_done):
 def test_unreachable_scheduler_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"):
         sw.DaskExecutor("tcp://127.0.0.1:1", timeout=1.0)
-    with pytest.raises(ConfigError, match="--workers applies to local runs"):
+    with pytest.raises(BadValue, match="--workers applies to local runs"):
         sw.make_executor(2, "tcp://127.0.0.1:1", 1)
 
 

@@ -28,7 +28,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from controllers.errors import ConfigError
+from controllers.errors import BadValue, ConfigError
 from controllers.interrupt import interruptible
 
 
@@ -100,7 +100,7 @@ class LocalExecutor(_Executor):
 
         self.workers = workers or os.cpu_count() or 1
         if self.workers < 1:
-            raise ConfigError(f"--workers must be >= 1, got {workers}")
+            raise BadValue(f"--workers must be >= 1, got {workers}")
         self.pool = ProcessPoolExecutor(self.workers,
                                         mp_context=multiprocessing.get_context("spawn"),
                                         initializer=_worker_init)
@@ -177,12 +177,12 @@ def make_executor(workers: int | None, scheduler: str | None, n_tasks: int) -> _
     ``workers`` (default: all cores, at most one per task)."""
     if scheduler:
         if workers is not None:
-            raise ConfigError("--workers applies to local runs; with --scheduler the cluster's "
+            raise BadValue("--workers applies to local runs; with --scheduler the cluster's "
                               "workers run the sweep")
         return DaskExecutor(scheduler)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 0):
-        raise ConfigError(f"workers must be a whole number >= 0, got {workers!r}")
+        raise BadValue(f"workers must be a whole number >= 0, got {workers!r}")
     if workers == 0:
         return InlineExecutor()
     return LocalExecutor(max(1, min(workers or os.cpu_count() or 1, n_tasks)))
