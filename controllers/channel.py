@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BadValue
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ class ChannelConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
                     or not ok(v):
-                raise ConfigError(f"[network] {name} must be {valid}, got {v!r}")
+                raise BadValue(f"[network] {name} must be {valid}, got {v!r}")
             object.__setattr__(self, name, float(v))
 
         num("loss", lambda v: 0 <= v < 1, "a probability in [0, 1)")
@@ -75,28 +75,28 @@ class ChannelConfig:
         num("latency", lambda v: v >= 0, "a delay >= 0 s")
         num("jitter", lambda v: v >= 0, "a delay bound >= 0 s")
         if self.burst > 1 and self.loss > self.burst / (self.burst + 1):
-            raise ConfigError(
+            raise BadValue(
                 f"[network] loss = {self.loss:g} with burst = {self.burst:g} is impossible for "
                 f"a Gilbert-Elliott channel: loss must be <= burst / (burst + 1) = "
                 f"{self.burst / (self.burst + 1):.3g}")
         if (self.fail_robot is None) != (self.fail_time is None):
-            raise ConfigError("[network] fail_robot and fail_time go together: give both or "
+            raise BadValue("[network] fail_robot and fail_time go together: give both or "
                               "neither")
         if self.fail_robot is not None:
             if isinstance(self.fail_robot, bool) or not isinstance(self.fail_robot, int) \
                     or self.fail_robot < 0:
-                raise ConfigError(f"[network] fail_robot must be a follower index >= 0, got "
+                raise BadValue(f"[network] fail_robot must be a follower index >= 0, got "
                                   f"{self.fail_robot!r}")
             num("fail_time", lambda v: v >= 0, "a time >= 0 s")
         if self.heartbeat is not None:
             num("heartbeat", lambda v: v > 0, "a longest silence > 0 s (or absent: none)")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ConfigError(f"[network] seed must be a whole number >= 0, got {self.seed!r}")
+            raise BadValue(f"[network] seed must be a whole number >= 0, got {self.seed!r}")
 
     def check_team(self, n: int) -> None:
         """Refuse a failing robot outside a team of ``n`` followers."""
         if self.fail_robot is not None and self.fail_robot >= n:
-            raise ConfigError(f"[network] fail_robot = {self.fail_robot} is outside the team "
+            raise BadValue(f"[network] fail_robot = {self.fail_robot} is outside the team "
                               f"0..{n - 1}")
 
     @property

@@ -26,7 +26,7 @@ import numpy as np
 from scipy import integrate, optimize
 
 from .continuous_loop import ContinuousLoop, Trajectory
-from .errors import ConfigError
+from .errors import UnknownName
 from .flat_loop import FlatLoop
 from .recorder import Recorder, constant
 from .triggers import Trigger
@@ -62,7 +62,7 @@ def simulate(
         restarts and wall time.
     """
     if method not in SOLVERS:
-        raise ConfigError(f"unknown method {method!r}; valid: {', '.join(SOLVERS)}")
+        raise UnknownName(f"unknown method {method!r}; valid: {', '.join(SOLVERS)}")
     wall = _time.perf_counter()
     lp = FlatLoop(loop, trigger)
     rec = Recorder(loop.n, t_end, dt_out)

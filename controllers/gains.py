@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BadValue
 
 FUNCTIONS = {
     "sin": math.sin,
@@ -41,40 +41,40 @@ def compile_gain(text: str | float, name: str = "k"):
     if isinstance(text, int | float):
         value = float(text)
         if not math.isfinite(value):
-            raise ConfigError(f"{name} = {text!r} is not finite")
+            raise BadValue(f"{name} = {text!r} is not finite")
         return lambda t, v=value: v
     if not isinstance(text, str):
-        raise ConfigError(f"{name} must be a number or an expression string, got {text!r}")
+        raise BadValue(f"{name} must be a number or an expression string, got {text!r}")
     try:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
-        raise ConfigError(f"{name} = {text!r} is not a valid expression: {exc.msg}") from None
+        raise BadValue(f"{name} = {text!r} is not a valid expression: {exc.msg}") from None
     for node in ast.walk(tree):
         if not isinstance(node, _ALLOWED):
-            raise ConfigError(
+            raise BadValue(
                 f"{name} = {text!r} uses {type(node).__name__}, which is not allowed; "
                 "use numbers, t, pi, e, + - * / ** and " + ", ".join(sorted(FUNCTIONS))
             )
         if isinstance(node, ast.Name) and node.id not in FUNCTIONS | CONSTANTS | {"t": 0}:
-            raise ConfigError(
+            raise BadValue(
                 f"{name} = {text!r} names {node.id!r}; valid names are t, pi, e, "
                 + ", ".join(sorted(FUNCTIONS))
             )
         if isinstance(node, ast.Constant) and (
             isinstance(node.value, bool) or not isinstance(node.value, int | float)
         ):
-            raise ConfigError(f"{name} = {text!r} has the constant {node.value!r}; only numbers "
+            raise BadValue(f"{name} = {text!r} has the constant {node.value!r}; only numbers "
                               "are allowed")
         if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow) and not (
             isinstance(node.right, ast.Constant) and abs(node.right.value) <= 8
         ):
-            raise ConfigError(f"{name} = {text!r}: an exponent must be a number between -8 and "
+            raise BadValue(f"{name} = {text!r}: an exponent must be a number between -8 and "
                               "8 (use exp() for growth)")
         if isinstance(node, ast.Call) and not (
             isinstance(node.func, ast.Name) and node.func.id in FUNCTIONS
         ):
             called = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
-            raise ConfigError(
+            raise BadValue(
                 f"{name} = {text!r} calls {called!r}, which is not an allowed function; "
                 "valid functions are " + ", ".join(sorted(FUNCTIONS))
             )
@@ -87,7 +87,7 @@ def compile_gain(text: str | float, name: str = "k"):
     try:
         gain(0.0)
     except (ValueError, ZeroDivisionError, OverflowError) as exc:
-        raise ConfigError(f"{name} = {text!r} cannot be evaluated at t = 0: {exc}") from None
+        raise BadValue(f"{name} = {text!r} cannot be evaluated at t = 0: {exc}") from None
     return gain
 
 
@@ -101,7 +101,7 @@ class CouplingGains:
     def __init__(self, expressions: Sequence[str | float]):
         self.expressions = [e if isinstance(e, str) else float(e) for e in expressions]
         if len(self.expressions) == 0:
-            raise ConfigError("at least one coupling gain is needed")
+            raise BadValue("at least one coupling gain is needed")
         uniq: dict = {}
         self._index = np.empty(len(self.expressions), dtype=int)
         for i, e in enumerate(self.expressions):
@@ -137,7 +137,7 @@ class CouplingGains:
         vals = self._sample(t_end, samples)
         if not np.all(np.isfinite(vals)):
             bad = int(np.argwhere(~np.isfinite(vals))[0][0])
-            raise ConfigError(
+            raise BadValue(
                 f"coupling gain {self.expressions[int(np.flatnonzero(self._index == bad)[0])]!r} "
                 f"is not finite on [0, {t_end}]"
             )
@@ -161,7 +161,7 @@ class CouplingGains:
                     out[k, j] = f(t)
                 except (ValueError, ZeroDivisionError, OverflowError) as exc:
                     expr = self.expressions[int(np.flatnonzero(self._index == k)[0])]
-                    raise ConfigError(
+                    raise BadValue(
                         f"coupling gain {expr!r} cannot be evaluated at t = {t:.6g}: {exc}"
                     ) from None
         return out

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BadGraph, BadShape, BadValue
 
 
 def ring_edges(n: int) -> list[tuple[int, int]]:
@@ -52,36 +52,36 @@ class Graph:
         adj = np.array(self.adjacency, dtype=float)
         pin = np.array(self.pinning, dtype=float).reshape(-1)
         if adj.ndim != 2 or adj.shape[0] != adj.shape[1]:
-            raise ConfigError(f"adjacency must be a square (N, N) matrix, got shape {adj.shape}")
+            raise BadShape(f"adjacency must be a square (N, N) matrix, got shape {adj.shape}")
         n = adj.shape[0]
         if n < 1:
-            raise ConfigError("the graph needs at least one follower, got N = 0")
+            raise BadValue("the graph needs at least one follower, got N = 0")
         if not np.all(np.isfinite(adj)):
-            raise ConfigError("adjacency has a non-finite weight")
+            raise BadValue("adjacency has a non-finite weight")
         if not np.allclose(adj, adj.T, atol=1e-12):
             i, j = np.argwhere(~np.isclose(adj, adj.T, atol=1e-12))[0]
-            raise ConfigError(
+            raise BadValue(
                 f"the graph must be undirected: a[{i},{j}] = {adj[i, j]} but "
                 f"a[{j},{i}] = {adj[j, i]}"
             )
         if np.any(adj < 0):
             i, j = np.argwhere(adj < 0)[0]
-            raise ConfigError(f"weights must be non-negative: a[{i},{j}] = {adj[i, j]}")
+            raise BadValue(f"weights must be non-negative: a[{i},{j}] = {adj[i, j]}")
         if np.any(np.diag(adj) != 0):
             i = int(np.flatnonzero(np.diag(adj))[0])
-            raise ConfigError(f"self-loops are not allowed: a[{i},{i}] = {adj[i, i]}")
+            raise BadValue(f"self-loops are not allowed: a[{i},{i}] = {adj[i, i]}")
         if pin.shape != (n,):
-            raise ConfigError(f"pinning must have shape ({n},) for {n} followers, got {pin.shape}")
+            raise BadShape(f"pinning must have shape ({n},) for {n} followers, got {pin.shape}")
         if not np.all(np.isfinite(pin)) or np.any(pin < 0):
-            raise ConfigError(f"pinning gains must be finite and >= 0, got {pin.tolist()}")
+            raise BadValue(f"pinning gains must be finite and >= 0, got {pin.tolist()}")
         if not np.any(pin > 0):
-            raise ConfigError(
+            raise BadGraph(
                 "no follower is pinned to the leader: at least one pinning gain gamma_i must be "
                 "> 0"
             )
         comps = connected_components(adj)
         if len(comps) > 1:
-            raise ConfigError(
+            raise BadGraph(
                 f"the follower graph is not connected: components {comps} "
                 "(followers numbered from 0)"
             )
@@ -96,11 +96,11 @@ class Graph:
         """From a Laplacian ``L`` (rows sum to zero, off-diagonal <= 0)."""
         lap = np.array(laplacian, dtype=float)
         if lap.ndim != 2 or lap.shape[0] != lap.shape[1]:
-            raise ConfigError(f"laplacian must be a square (N, N) matrix, got shape {lap.shape}")
+            raise BadShape(f"laplacian must be a square (N, N) matrix, got shape {lap.shape}")
         rows = lap.sum(axis=1)
         if not np.allclose(rows, 0.0, atol=1e-9):
             i = int(np.argmax(np.abs(rows)))
-            raise ConfigError(f"laplacian row {i} sums to {rows[i]}, not 0")
+            raise BadValue(f"laplacian row {i} sums to {rows[i]}, not 0")
         adj = -lap.copy()
         np.fill_diagonal(adj, 0.0)
         return cls(adj, pinning)
@@ -111,12 +111,12 @@ class Graph:
         adj = np.zeros((n, n))
         weights = [1.0] * len(edges) if weights is None else list(weights)
         if len(weights) != len(edges):
-            raise ConfigError(f"{len(edges)} edges but {len(weights)} weights")
+            raise BadShape(f"{len(edges)} edges but {len(weights)} weights")
         for (i, j), w in zip(edges, weights, strict=True):
             if not (0 <= i < n and 0 <= j < n):
-                raise ConfigError(f"edge ({i}, {j}) names a follower outside 0..{n - 1}")
+                raise BadValue(f"edge ({i}, {j}) names a follower outside 0..{n - 1}")
             if i == j:
-                raise ConfigError(f"edge ({i}, {j}) is a self-loop")
+                raise BadValue(f"edge ({i}, {j}) is a self-loop")
             adj[i, j] = adj[j, i] = float(w)
         return cls(adj, pinning)
 
@@ -127,7 +127,7 @@ class Graph:
         pin = np.zeros(n)
         for p in pinned:
             if not 0 <= p < n:
-                raise ConfigError(f"pinned follower {p} is outside 0..{n - 1}")
+                raise BadValue(f"pinned follower {p} is outside 0..{n - 1}")
             pin[p] = gamma
         return cls.from_edges(n, edges, pin, [weight] * len(edges))
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .channel import Channel, ChannelConfig
-from .errors import BadShape, ConfigError
+from .errors import BadShape, BadValue
 from .graph import Graph
 from .hold import Hold, ZeroOrderHold
 
@@ -72,7 +72,7 @@ class Network:
         self._pull = self._views_pull = None
         if self.hold.carries_pull:
             if x0 is None:
-                raise ConfigError(f"the {self.hold.name} hold needs the leader's x0 at t = 0")
+                raise BadValue(f"the {self.hold.name} hold needs the leader's x0 at t = 0")
             everyone = np.arange(n)
             self._pull = self.hold.pull(self._held, self._views, x0, everyone)
             if self._views is not None:
@@ -124,7 +124,7 @@ class Network:
             return
         self._held[idx] = xhat[idx]
         if self._pull is not None and x0 is None:
-            raise ConfigError(f"a broadcast under the {self.hold.name} hold needs x0")
+            raise BadValue(f"a broadcast under the {self.hold.name} hold needs x0")
         t = float(t)
         ch = self._channel
         if ch is None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .continuous_loop import Trajectory
-from .errors import ConfigError, SimulationDiverged
+from .errors import BadValue, SimulationDiverged
 from .flat_loop import FlatLoop
 
 
@@ -20,7 +20,7 @@ class Recorder:
     def __init__(self, n: int, t_end: float, dt_out: float):
         k = int(round(t_end / dt_out))
         if k < 1 or abs(k * dt_out - t_end) > 1e-9 * max(1.0, t_end):
-            raise ConfigError(f"t_end = {t_end} must be a positive multiple of dt_out = {dt_out}")
+            raise BadValue(f"t_end = {t_end} must be a positive multiple of dt_out = {dt_out}")
         self.grid = np.linspace(0.0, t_end, k + 1)
         self.next = 0
         self.samples: list[np.ndarray] = []

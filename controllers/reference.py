@@ -11,7 +11,7 @@ import time as _time
 import numpy as np
 
 from .continuous_loop import ContinuousLoop, Trajectory
-from .errors import ConfigError
+from .errors import BadValue
 from .flat_loop import FlatLoop
 from .integrate import rk4_step
 from .recorder import Recorder, constant
@@ -32,7 +32,7 @@ def simulate_reference(
     rec = Recorder(loop.n, t_end, dt_out)
     per = int(round(dt_out / h))
     if per < 1 or abs(per * h - dt_out) > 1e-12:
-        raise ConfigError(f"dt_out = {dt_out} must be a multiple of h = {h}")
+        raise BadValue(f"dt_out = {dt_out} must be a multiple of h = {h}")
     nsteps = int(round(t_end / h))
     last = np.zeros(loop.n)
     y = lp.initial()

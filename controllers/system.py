@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import BadShape, BadValue
 
 
 def as_matrix(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -25,7 +25,7 @@ def as_matrix(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndar
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{name}: cannot read {value!r} as a numeric array ({exc})") from None
+        raise BadValue(f"{name}: cannot read {value!r} as a numeric array ({exc})") from None
     if shape is not None:
         if arr.ndim == 0 and len(shape) == 2 and shape[0] == shape[1] == 1:
             arr = arr.reshape(1, 1)
@@ -33,10 +33,10 @@ def as_matrix(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndar
             arr = arr.reshape(1)
         want = tuple(s for s in shape)
         if arr.shape != want:
-            raise ConfigError(f"{name} must have shape {want}, got shape {arr.shape}")
+            raise BadShape(f"{name} must have shape {want}, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ConfigError(f"{name} has a non-finite entry at index {tuple(int(i) for i in bad)}")
+        raise BadValue(f"{name} has a non-finite entry at index {tuple(int(i) for i in bad)}")
     return arr
 
 
@@ -57,7 +57,7 @@ def per_agent(name: str, value, n: int, shape: tuple[int, int]) -> np.ndarray:
         return as_matrix(name, arr, (n,)).reshape(n, 1, 1)
     if arr.ndim == 0 and shape == (1, 1):
         return np.full((n, 1, 1), float(as_matrix(name, arr)))
-    raise ConfigError(
+    raise BadShape(
         f"{name} must have shape ({n}, {shape[0]}, {shape[1]}) (one per agent) or "
         f"{shape} (shared), got shape {arr.shape}"
     )
@@ -88,13 +88,13 @@ class LinearSystem:
         C_ = np.array(C, dtype=float)
         C_ = C_.reshape(1, 1) if C_.ndim == 0 else C_
         if C_.ndim != 2:
-            raise ConfigError(f"C must be a matrix (n2, n1) = (?, {n1}), got shape {C_.shape}")
+            raise BadShape(f"C must be a matrix (n2, n1) = (?, {n1}), got shape {C_.shape}")
         n2 = C_.shape[0]
         C_ = as_matrix("C", C_, (n2, n1))
         E1_ = np.array(E1, dtype=float)
         E1_ = E1_.reshape(1, 1) if E1_.ndim == 0 else E1_
         if E1_.ndim != 2:
-            raise ConfigError(f"E1 must be a matrix (n1, m) = ({n1}, ?), got shape {E1_.shape}")
+            raise BadShape(f"E1 must be a matrix (n1, m) = ({n1}, ?), got shape {E1_.shape}")
         m = E1_.shape[1]
         E1_ = as_matrix("E1", E1_, (n1, m))
         E2_ = as_matrix("E2", E2, (n2, m))

@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ConfigError, UnknownName
+from .errors import BadShape, BadValue, ConfigError, UnknownKey, UnknownName
 
 TRIGGER_NAMES = ("dynamic", "static", "relative", "periodic", "continuous")
 
@@ -64,7 +64,7 @@ TRIGGER_NAMES = ("dynamic", "static", "relative", "periodic", "continuous")
 def _positive(name: str, value: float) -> float:
     value = float(value)
     if not (math.isfinite(value) and value > 0):
-        raise ConfigError(f"{name} must be > 0, got {value}")
+        raise BadValue(f"{name} must be > 0, got {value}")
     return value
 
 
@@ -74,7 +74,7 @@ def _per_agent(name: str, value, n: int) -> np.ndarray:
     if arr.ndim == 0 or arr.shape == (1,):
         return np.full(n, float(arr.reshape(-1)[0]))
     if arr.shape != (n,):
-        raise ConfigError(
+        raise BadShape(
             f"{name} must be one number or {n} (one per agent), got shape {arr.shape}"
         )
     return arr.copy()
@@ -105,10 +105,10 @@ class Trigger:
 
     def __post_init__(self):
         if int(self.n) < 1:
-            raise ConfigError(f"a trigger needs at least one agent, got n = {self.n}")
+            raise BadValue(f"a trigger needs at least one agent, got n = {self.n}")
         dwell = float(self.dwell)
         if not (math.isfinite(dwell) and dwell >= 0):
-            raise ConfigError(f"trigger {self.name!r}: dwell must be a finite number of "
+            raise BadValue(f"trigger {self.name!r}: dwell must be a finite number of "
                               f"seconds >= 0, got {self.dwell!r}")
         if dwell and not self.takes_dwell:
             raise _no_dwell(self.name)
@@ -216,17 +216,17 @@ class DynamicTrigger(Trigger):
         xi, eta0 = (_per_agent(nm, v, int(self.n)) for nm, v in (("xi", self.xi),
                                                                   ("eta0", self.eta0)))
         if not np.all(np.isfinite(xi)) or np.any(xi <= 0):
-            raise ConfigError(f"xi must be > 0 for every agent, got {xi.tolist()}")
+            raise BadValue(f"xi must be > 0 for every agent, got {xi.tolist()}")
         if not np.all(np.isfinite(eta0)) or np.any(eta0 <= 0):
-            raise ConfigError(f"eta(0) must be > 0 for every agent, got {eta0.tolist()}")
+            raise BadValue(f"eta(0) must be > 0 for every agent, got {eta0.tolist()}")
         if not self.r1 < 0:
-            raise ConfigError(f"r1 must be < 0 (constraint under (3.16)), got r1 = {self.r1}")
+            raise BadValue(f"r1 must be < 0 (constraint under (3.16)), got r1 = {self.r1}")
         if not self.r3 < 0:
-            raise ConfigError(f"r3 must be < 0 (constraint under (3.16)), got r3 = {self.r3}")
+            raise BadValue(f"r3 must be < 0 (constraint under (3.16)), got r3 = {self.r3}")
         if not self.r4 > 0:
-            raise ConfigError(f"r4 must be > 0 (constraint under (3.16)), got r4 = {self.r4}")
+            raise BadValue(f"r4 must be > 0 (constraint under (3.16)), got r4 = {self.r4}")
         if not (math.isfinite(self.alpha) and self.alpha >= 0):
-            raise ConfigError(f"alpha must be >= 0, got {self.alpha}")
+            raise BadValue(f"alpha must be >= 0, got {self.alpha}")
         self.xi, self.eta0 = xi, eta0
         self._dt_cache = None
         super().__post_init__()
@@ -401,7 +401,7 @@ _PARAMS = {
 def _no_dwell(name: str) -> ConfigError:
     """The error for a dwell given to a rule that takes none, naming those that do."""
     takers = ", ".join(k for k, cls in TRIGGER_CLASSES.items() if cls.takes_dwell)
-    return ConfigError(f"trigger {name!r} takes no dwell (it is a clock or always "
+    return UnknownKey(f"trigger {name!r} takes no dwell (it is a clock or always "
                        f"broadcasts); dwell applies to: {takers}")
 
 
@@ -414,7 +414,7 @@ def make_trigger(name: str, n: int, **params) -> Trigger:
     if "dwell" in extra:
         raise _no_dwell(name)
     if extra:
-        raise ConfigError(
+        raise UnknownKey(
             f"trigger {name!r} has no parameter {sorted(extra)[0]!r}; valid: "
             + (", ".join(_PARAMS[name]) or "none")
         )
@@ -440,7 +440,7 @@ def _check_number(trigger: str, key: str, value) -> None:
             real(v) for v in np.ravel(np.asarray(value, dtype=object))) and np.ndim(value) == 1:
         return
     what = "a finite number" + (" or one per agent" if key in PER_AGENT else "")
-    raise ConfigError(f"trigger {trigger!r}: {key} must be {what}, got {value!r}")
+    raise BadValue(f"trigger {trigger!r}: {key} must be {what}, got {value!r}")
 
 
 def trigger_params(name: str) -> tuple[str, ...]:
@@ -449,3 +449,15 @@ def trigger_params(name: str) -> tuple[str, ...]:
         raise UnknownName(f"unknown trigger {name!r}; valid triggers: "
                           f"{', '.join(TRIGGER_NAMES)}", name=name, valid=TRIGGER_NAMES)
     return _PARAMS[name]
+
+
+def trigger_parameters(trigger: Trigger) -> dict:
+    """The parameters ``trigger`` runs with, in the order of :func:`trigger_params`, ready for
+    JSON (per-agent arrays as lists): the one record of a run's rule, in ``summary.json`` of
+    ``detc run`` and ``detc paper`` and in the sweep's rows. Units as the rule's fields
+    (``period`` and ``dwell`` [s])."""
+    out = {}
+    for key in trigger_params(trigger.name):
+        value = getattr(trigger, key)
+        out[key] = value.tolist() if isinstance(value, np.ndarray) else value
+    return out

@@ -63,9 +63,9 @@ def _out_dir(out) -> Path | None:
     """``out`` as a Path, refused now (BadOutput) if it cannot be made or written."""
     if out is None:
         return None
-    from detc.out import writable_dir
+    from detc.out import check_out_dir
 
-    return writable_dir(out)
+    return check_out_dir(out, "out")
 
 
 def run(scenario="transport", *, seed: int | None = None, seconds: float | None = None,

@@ -3,6 +3,8 @@
 Bad input (a scenario key that does not exist, a matrix of the wrong shape, a graph that is
 not connected, ...) ends with ``error: <what is wrong>`` and exit status 2, not a traceback;
 a missing or broken dependency ends with a line naming it and the install command (exit 5);
+a run that diverges ends with exit 3, and a robot run that stops early (diverged, a robot on
+its back, the payload on the ground) with exit 4, after writing what it has;
 Ctrl-C (SIGINT) and SIGTERM stop a job after it has written what it has done, with exit
 status 130 and 143 (:mod:`controllers.interrupt`).
 This module imports only the standard library at the top, so that line can always be said.
@@ -15,14 +17,19 @@ import sys
 import warnings
 from pathlib import Path
 
+from .args import seed_arg
 from .deps import dependency_message, is_internal
+from .out import check_out_dir
 
-EXIT_CONFIG, EXIT_DIVERGED, EXIT_DEPENDENCY = 2, 3, 5  # interrupted: 128 + signal (130, 143)
+#: exit statuses: bad input, a diverged run, a robot run that stopped early (it has said why
+#: and where its partial results are), a missing dependency; interrupted: 128 + the signal
+EXIT_CONFIG, EXIT_DIVERGED, EXIT_STOPPED, EXIT_DEPENDENCY = 2, 3, 4, 5
 
 
 def _cmd_paper(args) -> int:
     from experiments.paper import run_paper
 
+    check_out_dir(args.out)
     warnings.simplefilter("ignore", UserWarning)  # run_paper prints its own warning line
     run_paper(Path(args.out), args.scenario, seed=args.seed, workers=args.workers,
               hold=args.hold)
@@ -53,15 +60,6 @@ def _cmd_check(args) -> int:
     return 0
 
 
-def _seed_arg(text: str) -> int:
-    from scenarios import seed_arg
-
-    return seed_arg(text)
-
-
-_seed_arg.__name__ = "seed"  # argparse names the type in its message
-
-
 def _cmd_bench(args) -> int:
     if args.what == "paper":
         from benchmarks.paper import bench_paper, bench_paper_job
@@ -86,9 +84,9 @@ def _cmd_bench(args) -> int:
         bench_longrun(run_seconds=secs, view_seconds=secs)
         return 0
     if args.seconds is not None:
-        from controllers.errors import ConfigError
+        from controllers.errors import BadValue
 
-        raise ConfigError("--seconds applies to the paper, transport, viewer and longrun "
+        raise BadValue("--seconds applies to the paper, transport, viewer and longrun "
                           "benchmarks, not to sweep")
     from benchmarks.sweep import bench_sweep
 
@@ -97,16 +95,18 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_claims(args) -> int:
-    from controllers.errors import ConfigError
+    from controllers.errors import BadOutput
     from experiments.claims import run_claims
 
     names = args.scenario or ["transport"]
     stems = [Path(name).stem for name in names]
     if len(set(stems)) < len(stems):
-        raise ConfigError(f"scenarios {names} would share an output folder OUT/NAME/ "
+        raise BadOutput(f"scenarios {names} would share an output folder OUT/NAME/ "
                           f"({', '.join(stems)}): give each scenario once")
-    for name, stem in zip(names, stems, strict=True):
-        out = Path(args.out) / stem if len(names) > 1 else Path(args.out)
+    outs = [Path(args.out) / stem if len(names) > 1 else Path(args.out) for stem in stems]
+    for out in outs:  # every folder before the first run
+        check_out_dir(out)
+    for name, out in zip(names, outs, strict=True):
         run_claims(name, seeds=args.seeds, periods=args.periods, zoh_periods=args.zoh_periods,
                    hold=args.hold, seconds=args.seconds, tolerance=args.tolerance,
                    workers=args.workers, out=out)
@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("paper", help="the paper's Section 4 example: figures 2-8 and a summary")
     q.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
-    q.add_argument("--seed", type=_seed_arg, default=None, help="seed of the initial state")
+    q.add_argument("--seed", type=seed_arg, default=None, help="seed of the initial state")
     q.add_argument("--scenario", default="paper", help="a linear scenario name or TOML path")
     q.add_argument("--workers", type=int, default=None, help="processes (default: 2)")
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
@@ -146,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "error")
     q.add_argument("scenario", nargs="*", help="robot scenarios (default transport); with "
                    "several, each writes OUT/NAME/")
-    q.add_argument("--seeds", type=_seed_arg, nargs="+", default=[0, 1, 2, 3])
+    q.add_argument("--seeds", type=seed_arg, nargs="+", default=[0, 1, 2, 3])
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
                    help="hold of the event rules and of the --periods clocks (default: the "
                    "scenario's [network] hold: closed for transport, station and loop)")

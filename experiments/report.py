@@ -24,7 +24,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from controllers.errors import ConfigError
+from controllers.errors import BadValue
 
 from .network_figures import has_network_axes, network_figure, network_section
 from .sweep import read_results
@@ -214,7 +214,7 @@ def write_report(out: Path | str) -> Path:
     out = Path(out)
     rows = read_results(out)
     if not rows:
-        raise ConfigError(f"no results in {out}: expected {out / 'results.csv'} with at least "
+        raise BadValue(f"no results in {out}: expected {out / 'results.csv'} with at least "
                           "one run (run `detc sweep SWEEP --out DIR` first)")
     manifest = {}
     if (out / "sweep.json").exists():

@@ -18,7 +18,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from controllers.errors import BadValue, ConfigError, MissingKey, UnknownKey, UnknownName
+from controllers.errors import BadValue, MissingKey, UnknownKey, UnknownName
 
 HERE = Path(__file__).resolve().parent
 
@@ -199,7 +199,8 @@ def trigger_tables(trig: dict, n: int, extra=()) -> dict[str, dict]:
 
 
 def check_number(value, where: str, *, positive=False, nonneg=False, integer=False):
-    """A finite number read from a file, or a ConfigError naming ``where`` and the bad value."""
+    """A finite number read from a file, or a :class:`BadValue` naming ``where`` and the bad
+    value."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         kind = "a whole number" if integer else "a number"
         raise BadValue(f"{where} must be {kind}, got {value!r} ({type(value).__name__})")
@@ -217,7 +218,7 @@ def check_number(value, where: str, *, positive=False, nonneg=False, integer=Fal
 def number(table: dict, key: str, where: str, default=None, positive=False, integer=False,
            nonneg=False):
     """Read the finite number ``table[key]`` of the table ``[where]`` (``default`` when the key
-    is absent; a missing key without a default is an error)."""
+    is absent; a missing key without a default is a :class:`MissingKey`)."""
     if key not in table:
         if default is None:
             raise MissingKey(f"[{where}] is missing the key {key!r}")
@@ -235,17 +236,6 @@ def check_seed(value, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
         raise BadValue(f"{where} must be a whole number in 0..{MAX_SEED}, got {value!r}")
     return int(value)
-
-
-def seed_arg(text: str) -> int:
-    """argparse ``type=`` for a seed: refuses what :func:`check_seed` refuses, before any run."""
-    import argparse
-
-    try:
-        return check_seed(int(text), "the seed")
-    except (ValueError, ConfigError) as exc:
-        raise argparse.ArgumentTypeError(f"{text!r}: a seed is a whole number in 0..{MAX_SEED}"
-                                         ) from exc
 
 
 def json_safe(obj):

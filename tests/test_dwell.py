@@ -16,7 +16,6 @@ from controllers.triggers import (
     StaticTrigger,
     make_trigger,
 )
-from scenarios.linear import load_linear_scenario
 
 
 def _drive(trigger, eps_rows, dt):
@@ -77,11 +76,6 @@ def test_dynamic_rule_eta_follows_317_through_the_dwell():
     assert gated.state[0, 0] < 0  # below zero inside the dwell, as the module docstring says
 
 
-@pytest.fixture(scope="module")
-def paper():
-    return load_linear_scenario("paper")
-
-
 def test_continuous_simulator_keeps_the_dwell_and_agrees_with_the_reference(paper):
     loop = paper.continuous_loop()
     c, dwell = 0.01, 0.05
@@ -131,6 +125,7 @@ def test_check_says_the_dwell_is_not_certified(paper):
     assert not [c for c in plain if c.name.startswith("dwell")]
 
 
+@pytest.mark.slow
 def test_robot_scenario_reads_the_dwell_and_each_robot_keeps_it(tmp_path):
     import scenarios
     from robots.run import run_robots

@@ -162,3 +162,105 @@ def test_what_a_longer_fuzz_found_is_refused_by_name(tmp_path):
         assert "not a file" in str(exc)
     else:
         raise AssertionError("a folder was read as a scenario")
+
+
+# -- documents known to be invalid: each must be refused, with the kind of error it is --------
+
+def _tables(node, prefix=()):
+    """Every table (dict) of a document, with its path: the root, [team], [[patches]][k]..."""
+    if isinstance(node, dict):
+        yield prefix, node
+        for k, v in node.items():
+            yield from _tables(v, (*prefix, k))
+    elif isinstance(node, list):
+        for k, v in enumerate(node):
+            yield from _tables(v, (*prefix, k))
+
+
+def _numbers(node, prefix=()):
+    """Every number of a document (in tables and lists), with its path."""
+    items = node.items() if isinstance(node, dict) else enumerate(node) \
+        if isinstance(node, list) else ()
+    for k, v in items:
+        if isinstance(v, float | int) and not isinstance(v, bool):
+            yield (*prefix, k)
+        else:
+            yield from _numbers(v, (*prefix, k))
+
+
+def _set(doc: dict, path: tuple, value) -> dict:
+    out = copy.deepcopy(doc)
+    node = out
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    return out
+
+
+#: keys whose value is one of a set of names, per reader
+NAMED = {"robots": [("team", "graph"), ("video", "camera"), ("network", "hold"),
+                    ("trigger", "mechanism")],
+         "linear": [("run", "method"), ("network", "hold")]}
+#: keys a table must give, per reader
+REQUIRED = {"robots": [("patches", 0, "kind"), ("patches", 0, "center")],
+            "linear": [("system", "A"), ("system", "E2"), ("graph", "pinning"),
+                       ("observer", "G1"), ("coupling", "k"), ("disturbance", "D")]}
+
+
+@st.composite
+def invalid(draw, base: dict, reader: str):
+    """``base`` with one change that no reader may accept, and the error type it must raise."""
+    from controllers.errors import BadValue, MissingKey, UnknownKey, UnknownName
+
+    kind = draw(st.sampled_from(["unknown key", "not finite", "unknown name", "missing"]))
+    if kind == "unknown key":
+        tables = [(p, t) for p, t in _tables(base)
+                  if not (p and p[0] in ("_source",)) and not (p and p[-1] == "trigger")]
+        path, table = draw(st.sampled_from(tables))
+        key = "zz_" + draw(st.text("abcdefgh_", min_size=1, max_size=6))
+        doc = copy.deepcopy(base)
+        node = doc
+        for k in path:
+            node = node[k]
+        node[key] = 1.0
+        return doc, UnknownKey
+    if kind == "not finite":
+        path = draw(st.sampled_from([p for p in _numbers(base) if p[0] != "_source"]))
+        return _set(base, path, draw(st.sampled_from([math.nan, math.inf, -math.inf]))), BadValue
+    if kind == "unknown name":
+        path = draw(st.sampled_from(NAMED[reader]))
+        doc = copy.deepcopy(base)
+        doc.setdefault(path[0], {})[path[1]] = "zz_" + draw(st.text("abc", max_size=4))
+        return doc, UnknownName
+    path = draw(st.sampled_from(REQUIRED[reader]))
+    doc = copy.deepcopy(base)
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    del node[path[-1]]
+    return doc, MissingKey
+
+
+def _refused_as(fn, doc, error):
+    try:
+        fn(doc)
+    except error:
+        return
+    except ConfigError as exc:
+        raise AssertionError(f"refused as {type(exc).__name__}, not {error.__name__}: "
+                             f"{exc}") from None
+    raise AssertionError(f"an invalid document was accepted (expected {error.__name__})")
+
+
+@seed(21)
+@FUZZ
+@given(invalid(ROBOTS, "robots"))
+def test_the_robot_reader_refuses_every_invalid_document_by_its_kind(case):
+    _refused_as(parse_robots, *case)
+
+
+@seed(21)
+@FUZZ
+@given(invalid(LINEAR, "linear"))
+def test_the_linear_reader_refuses_every_invalid_document_by_its_kind(case):
+    _refused_as(parse_linear, *case)

@@ -168,11 +168,6 @@ def test_reset_restores_initial_state():
 
 
 # -- the continuous-time simulator ---------------------------------------------------------
-@pytest.fixture(scope="module")
-def paper():
-    return load_linear_scenario("paper")
-
-
 def test_continuous_static_events_are_exact_threshold_crossings(paper):
     c = 0.01
     tr = simulate(paper.continuous_loop(), paper.trigger("static", threshold=c), 0.5, dt_out=1e-3)

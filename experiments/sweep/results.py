@@ -25,7 +25,7 @@ import math
 import os
 from pathlib import Path
 
-from controllers.errors import ConfigError
+from controllers.errors import BadOutput
 from controllers.triggers import TRIGGER_NAMES, trigger_params
 
 #: every trigger parameter, one column each (empty: the scenario's value)
@@ -120,7 +120,7 @@ class ResultsWriter:
             with open(self.path, newline="") as fh:
                 header = next(csv.reader(fh), [])
             if tuple(header) != COLUMNS:
-                raise ConfigError(
+                raise BadOutput(
                     f"{self.path} has other columns than this version writes (missing "
                     f"{sorted(set(COLUMNS) - set(header))[:3]}); use another --out folder")
             with open(self.path, "rb") as fh:

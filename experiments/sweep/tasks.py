@@ -159,6 +159,7 @@ def _run_linear(task: dict) -> dict:
     import numpy as np
 
     from controllers.events import simulate
+    from controllers.triggers import trigger_parameters
     from scenarios.linear import parse
 
     from ..metrics import rms, summarize
@@ -184,18 +185,12 @@ def _run_linear(task: dict) -> dict:
             float(rms(np.linalg.norm(traj.disturbance_error, axis=-1))),
         "min_inter_event_time": min(mins) if mins else None,
         "seconds_simulated": float(traj.t[-1]),
-        "trigger_parameters": json.dumps(_trigger_params_of(trig, sc.triggers, p)),
+        "trigger_parameters": json.dumps(trigger_parameters(trig)),
     }
     if task["options"].get("reference", True):
         x_ref = _reference_x(task, sc, loop)
         out["deviation_from_continuous"] = float(rms(np.linalg.norm(traj.x - x_ref, axis=-1)))
     return out
-
-
-def _trigger_params_of(trig, scenario_triggers: dict, p: dict) -> dict:
-    params = dict(scenario_triggers.get(p["mechanism"], {}))
-    params.update(_trigger_overrides(p))
-    return params
 
 
 def robot_scenario_data(data: dict, p: dict) -> dict:
