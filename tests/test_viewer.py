@@ -282,7 +282,7 @@ def test_the_scene_has_the_videos_look(viewer):
     assert dist > view["base_distance"] and math.isclose(cam.fov, math.radians(45))
 
 
-
+def test_one_atomic_block_per_frame_with_every_pose(viewer):
     srv, s = viewer.server, viewer.session
     blocks0 = srv.blocks
     sent = 0
