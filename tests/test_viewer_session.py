@@ -13,6 +13,7 @@ from viewer.session import ReplaySession, SimSession
 from viewer.source import LiveSource, ReplaySource, Source
 
 
+@pytest.mark.slow  # 300 control periods of 0.02 s: a 6 s rollout
 def test_session_flash_lasts_flash_seconds(live_session):
     last_fire = np.full(live_session.n, -np.inf)  # start time of the step of the last broadcast
     fired = 0
