@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -12,10 +13,14 @@ import threading
 import time
 
 import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from viewer_fakes import FakeServer, advance, free_port
 
 from viewer.page import Viewer
 from viewer.session import ChartHistory, SimSession
+from viewer.ticks import ValueAxis, nice_ticks, tick_labels
 
 
 def test_charts_get_a_rolling_window(fake_viewer):
@@ -42,6 +47,95 @@ def test_charts_get_a_rolling_window(fake_viewer):
         hist.append(0.1 * k, np.zeros(2), np.zeros(2), np.zeros(2))
     d = hist.data()
     assert d["t"][-1] - d["t"][0] <= 1.0 + 1e-9 and len(d["t"]) <= hist.capacity
+
+
+def _check_ticks(lo: float, hi: float) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The ticks of [lo, hi] and their labels, checked: round steps that cover the range,
+    labels that tell every tick apart, read back as the tick (to half a step) and carry no
+    more digits than that takes."""
+    ticks = nice_ticks(lo, hi)
+    labels = tick_labels(ticks)
+    step = ticks[1] - ticks[0]
+    assert 3 <= len(ticks) <= 8, ticks
+    assert np.allclose(np.diff(ticks), step, rtol=1e-6, atol=0)
+    assert ticks[0] <= lo + 1e-9 * abs(step) and ticks[-1] >= hi - 1e-9 * abs(step)
+    assert len(set(labels)) == len(labels), labels
+    assert np.all(np.abs(np.array([float(x) for x in labels]) - ticks) <= step / 2), labels
+    # no more digits than telling them apart takes (plus sign, point and exponent)
+    digits = math.floor(math.log10(np.max(np.abs(ticks)))) - math.floor(math.log10(step))
+    assert max(map(len, labels)) <= max(digits, 0) + 1 + 7, labels
+    return ticks, labels
+
+
+@pytest.mark.parametrize(("lo", "hi", "expected"), [
+    # the loop run's eta: uPlot's own labels read "0.001" at every tick
+    (0.0008, 0.0012, ("0.0008", "0.0009", "0.0010", "0.0011", "0.0012")),
+    (-0.0003, 0.0012, ("-0.0005", "0.0000", "0.0005", "0.0010", "0.0015")),  # a dwell
+    (-5.0, -1.0, ("-5", "-4", "-3", "-2", "-1")),
+    (0.0, 0.05, ("0.00", "0.01", "0.02", "0.03", "0.04", "0.05")),
+    (12000.0, 13000.0, ("12000", "12200", "12400", "12600", "12800", "13000")),
+    (1000.0001, 1000.0005, ("1000.0001", "1000.0002", "1000.0003", "1000.0004",
+                            "1000.0005")),
+    (2e-7, 9e-7, ("2.0e-7", "4.0e-7", "6.0e-7", "8.0e-7", "1.0e-6")),
+    (-1e-9, 3e-9, ("-1e-9", "0", "1e-9", "2e-9", "3e-9")),
+    (1e9, 5e9, ("1e9", "2e9", "3e9", "4e9", "5e9")),
+    (0.001, 0.001, ("0.00090", "0.00095", "0.00100", "0.00105", "0.00110")),  # one value
+    (0.0, 0.0, ("0.0", "0.2", "0.4", "0.6", "0.8", "1.0")),
+])
+def test_tick_labels_follow_the_range(lo, hi, expected):
+    _, labels = _check_ticks(lo, hi)
+    assert labels == expected
+
+
+@settings(max_examples=300, deadline=None)
+@given(centre=st.floats(-1e9, 1e9), exponent=st.floats(-12.0, 9.0),
+       share=st.floats(1e-4, 1.0))
+def test_tick_labels_tell_the_ticks_apart_for_any_range(centre, exponent, share):
+    half = 10.0**exponent
+    if half < 1e-6 * abs(centre):  # below double precision's resolution at that centre
+        half = 1e-6 * abs(centre)
+    _check_ticks(centre - half, centre - half + 2 * half * share)
+
+
+def test_value_axis_keeps_its_ticks_while_the_data_fit():
+    axis = ValueAxis()
+    assert axis.fit([0.0008, 0.0012]) and axis.labels[0] == "0.0008"
+    assert axis.scale()["range"] == pytest.approx((0.0008, 0.0012))
+    opts = axis.axis()
+    assert opts["splits"] == tuple(axis.ticks) and opts["values"] == axis.labels
+    assert not axis.fit([0.00082, 0.00118, np.nan])  # inside and filling it: kept
+    assert not axis.fit(np.full(4, np.nan))  # nothing finite: kept
+    assert axis.fit([0.0008, 0.0014])  # leaves the axis
+    assert axis.ticks[-1] >= 0.0014
+    assert axis.fit([0.0010, 0.00101])  # shrinks well inside it
+    assert axis.ticks[-1] - axis.ticks[0] < 0.0001
+
+
+def test_the_eta_and_error_charts_label_a_narrow_range(fake_viewer):
+    """A chart of eta between 0.0008 and 0.0012 gets ticks that read apart, a scale locked to
+    them, and new ticks only when its data leave them."""
+    charts, n = fake_viewer.charts, fake_viewer.session.n
+    t = np.linspace(0.0, 5.0, 11)
+    wave = 0.001 + 0.0002 * np.sin(t)[:, None] * np.ones(n)
+    data = {"t": t, "err": 0.5 * wave, "counts": np.zeros((11, n)), "eta": wave,
+            "version": "a"}
+    assert charts.update(data)
+    for chart in (charts.eta, charts.err):
+        labels = chart.props["axes"][1]["values"]
+        lo, hi = chart.props["scales"]["y"]["range"]
+        assert len(set(labels)) == len(labels) >= 3
+        splits = chart.props["axes"][1]["splits"]
+        assert len(splits) == len(labels) and (splits[0], splits[-1]) == (lo, hi)
+    assert charts.eta.props["axes"][1]["values"][0] == "0.0008"
+    assert charts.eta.props["scales"]["y"]["range"][0] <= wave.min()
+    assert charts.eta.props["scales"]["y"]["range"][1] >= wave.max()
+    sent = sum(p == "axes" for _, p, _ in charts.eta.updates)
+    charts.update({**data, "eta": wave * 0.99 + 0.00001, "version": "b"})
+    assert sum(p == "axes" for _, p, _ in charts.eta.updates) == sent  # still fits
+    charts.update({**data, "eta": wave - 0.002, "version": "c"})
+    assert sum(p == "axes" for _, p, _ in charts.eta.updates) == sent + 1
+    assert charts.eta.props["scales"]["y"]["range"][0] <= -0.0012
+    assert "axes" not in charts.tx.props  # the transmissions keep uPlot's own axis
 
 
 def test_behind_warning_in_the_page(fake_viewer):

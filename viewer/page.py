@@ -30,7 +30,14 @@ import numpy as np
 from .runner import SimRunner
 from .scene import PALETTE, SceneSync
 from .source import Frame, Source
+from .ticks import ValueAxis
 
+#: The charts' time axis: plain seconds, not dates.
+X_SCALE = {"time": False}
+#: Chart padding [CSS px] top, right, bottom, left: room above the plot for the label of a
+#: top tick (the value axes end on one), viser's default (0, 24, 0, 0) otherwise.
+CHART_PADDING = (8, 24, 0, 0)
+#: The speed dropdown's choices (sim s per wall s).
 SPEEDS = {"0.25x": 0.25, "0.5x": 0.5, "1x (real time)": 1.0, "2x": 2.0, "4x": 4.0,
           "max": math.inf}
 
@@ -40,12 +47,19 @@ class Charts:
     transmissions per robot, and eta_i of the dynamic trigger (hidden for the other rules,
     which have no eta).
 
+    The error and eta charts get their value axis from :class:`viewer.ticks.ValueAxis`
+    (labels with the digits their range needs; uPlot's own keep three decimals), refitted
+    when the data leave it; the transmissions (integers) keep uPlot's axis.
+
     Args:
         gui: viser's GuiApi (``server.gui``).
         n: robots N.
         data: the first samples (as :meth:`update` takes them). A chart must not start
             empty: viser's client (1.1) never draws a uPlot created without data.
     """
+
+    #: The charts whose value axis is ours (keys of the chart data).
+    FITTED = ("err", "eta")
 
     def __init__(self, gui, n: int, data: dict):
         self.n = n
@@ -54,17 +68,25 @@ class Charts:
         series = ({"label": "t [s]"},) + tuple(
             {"label": f"r{i}", "stroke": PALETTE[i % len(PALETTE)], "width": 1.5}
             for i in range(n))
-        common = {"scales": {"x": {"time": False}}, "aspect": 1.7,
-                  "legend": {"show": n <= 10}}
+        common = {"aspect": 1.7, "legend": {"show": n <= 10}, "padding": CHART_PADDING}
         first = self._columns(data)
+        self.value_axes = {key: ValueAxis() for key in self.FITTED}
+        for key, axis in self.value_axes.items():
+            axis.fit(np.asarray(data[key], float))
         self.err = gui.add_uplot(first["err"], series, title="consensus error |x_i - x0| [m]",
-                                 **common)
+                                 **self._axis_options("err"), **common)
         self.tx = gui.add_uplot(first["counts"], series, title="transmissions per robot",
-                                **common)
+                                scales={"x": X_SCALE}, **common)
         # a linear axis: with a dwell eta_i goes below zero (controllers.triggers), which a
         # log axis would drop
         self.eta = gui.add_uplot(first["eta"], series, title="eta_i of the dynamic trigger",
-                                 visible=first["has_eta"], axes=({}, {"size": 64}), **common)
+                                 visible=first["has_eta"], **self._axis_options("eta"),
+                                 **common)
+
+    def _axis_options(self, key: str) -> dict:
+        """``axes`` and ``scales`` of a chart with a fitted value axis (see FITTED)."""
+        axis = self.value_axes[key]
+        return {"axes": ({}, axis.axis()), "scales": {"x": X_SCALE, "y": axis.scale()}}
 
     def _columns(self, data: dict) -> dict:
         t = np.asarray(data["t"], float)
@@ -79,6 +101,12 @@ class Charts:
         out["has_eta"] = bool(np.any(np.isfinite(eta)))
         return out
 
+    def _refit(self, key: str, chart, values: np.ndarray) -> None:
+        """Send the chart a new value axis when ``values`` no longer fit its current one."""
+        if self.value_axes[key].fit(values):
+            options = self._axis_options(key)
+            chart.axes, chart.scales = options["axes"], options["scales"]
+
     def update(self, data: dict) -> bool:
         """Send new chart data (``t`` (K,), ``err``/``counts``/``eta`` (K, N)); False when
         nothing changed since the last call."""
@@ -86,9 +114,11 @@ class Charts:
             return False
         self._version = data.get("version")
         cols = self._columns(data)
+        self._refit("err", self.err, np.asarray(data["err"], float))
         self.err.data = cols["err"]
         self.tx.data = cols["counts"]
         if cols["has_eta"]:
+            self._refit("eta", self.eta, np.asarray(data["eta"], float))
             self.eta.data = cols["eta"]
         if self.eta.visible != cols["has_eta"]:
             self.eta.visible = cols["has_eta"]
