@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from viewer_fakes import ClockSession, FakeClock, FakeServer, advance, run_pending
 
+from controllers.errors import ConfigError
 from robots.plant import FLASH_SECONDS
 from viewer.page import Viewer
 from viewer.session import ReplaySession, SimSession
@@ -91,9 +92,24 @@ def test_trigger_dropdown_rebuilds_the_loop(fake_viewer):
     fake_viewer.runner.publish()
     fake_viewer.render_once(now=99.0)
     assert {k: len(vs) for k, vs in fake_viewer.server.nodes.items()} == nodes_before
-    fake_viewer.controls.trigger.user_sets("nonsense")
+
+
+def test_a_bad_trigger_is_refused_by_the_reader_and_changes_nothing(fake_viewer):
+    """The scenario reader, the one place that validates a trigger, refuses an unknown one
+    chosen in the page: the error names the valid rules, the run goes on unchanged."""
+    from controllers.triggers import TRIGGER_NAMES
+
+    s = fake_viewer.session
+    advance(fake_viewer, 5)
+    before = (s.t, s.generation, s.loop, s.trigger_name)
+    with pytest.raises(ConfigError) as refusal:
+        s.reset(trigger="nonsense")
+    assert all(name in str(refusal.value) for name in TRIGGER_NAMES)
+    assert (s.t, s.generation, s.loop, s.trigger_name) == before
+    fake_viewer.controls.trigger.user_sets("nonsense")  # a browser can send anything
     run_pending(fake_viewer)
     assert "nonsense" in fake_viewer.runner.error
+    assert (s.t, s.generation, s.loop, s.trigger_name) == before
 
 
 def test_reset_with_seed(fake_viewer):

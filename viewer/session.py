@@ -205,15 +205,10 @@ class SimSession:
         settings replays the same losses. Nothing changes when a value is refused.
 
         Raises:
-            ConfigError: unknown trigger or hold, a seed, loss or latency the scenario
+            ConfigError: from the scenario reader (robots.scenario.parse, the one place that
+                validates them): an unknown trigger or hold, a seed, loss or latency it
                 rejects (the message names the valid values).
         """
-        if trigger is not None:
-            from controllers.triggers import TRIGGER_NAMES
-
-            if trigger not in TRIGGER_NAMES:
-                raise ConfigError(f"unknown trigger {trigger!r}; valid: "
-                                  + ", ".join(TRIGGER_NAMES))
         network = dict(self._network)
         network.update({k: float(v) for k, v in (("loss", loss), ("latency", latency))
                         if v is not None})
