@@ -157,13 +157,21 @@ def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]
     return per, (hits / total if total else None), float(patch.mean())
 
 
+def consensus_error(x, x0) -> np.ndarray:
+    """Every robot's consensus error ``|x_i - x0|`` [m]: ``x`` (..., N, n) the robots' states
+    (controlled points) [m], ``x0`` (..., n) the leader's [m]; returns (..., N). The one
+    definition, used by the run's metrics and by both viewer sources."""
+    x0 = np.asarray(x0, float)
+    return np.linalg.norm(np.asarray(x, float) - x0[..., None, :], axis=-1)
+
+
 def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stopped,
               wall: float, trigger_name: str) -> RunResult:
     """The run's result (see the module docstring); ``arr`` the stacked log (empty when the
     run never stepped), ``wall`` the run's wall time [s]."""
     n = sc.n
     if arr:
-        e = np.linalg.norm(arr["x_true"] - arr["x0"][:, None, :], axis=-1)  # (K, N)
+        e = consensus_error(arr["x_true"], arr["x0"])  # (K, N)
         dhat_xy = arr["dhat"][:, :, :2]
         # the estimate at step k is used over [t_k, t_k+1]; d_true is that interval's average
         de = np.linalg.norm(dhat_xy - arr["d_true"], axis=-1)

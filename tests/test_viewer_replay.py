@@ -105,3 +105,19 @@ def test_replay_errors_are_clear(tmp_path):
     np.savez(tmp_path / "log.npz", t=np.zeros(3))
     with pytest.raises(ConfigError, match="lacks"):
         ReplaySession(tmp_path / "log.npz")
+
+
+def test_replay_charts_the_runs_own_consensus_error(recorded_run):
+    """The replay's error chart is the run's consensus error (robots.run.consensus_error):
+    at the last step it equals summary.json's final errors, and |x_i - x0| robot by robot."""
+    import json
+    import math
+
+    s = ReplaySession(recorded_run)
+    s.seek(s.duration)
+    err = s.chart_data()["err"][-1]
+    summary = json.loads((recorded_run / "summary.json").read_text())
+    np.testing.assert_array_equal(err, [r["final_consensus_error"] for r in summary["robots"]])
+    x, x0 = s.log["x_true"][-1], s.log["x0"][-1]
+    plain = [math.hypot(*(x[i] - x0)) for i in range(s.n)]
+    np.testing.assert_allclose(err, plain, rtol=1e-14, atol=0)

@@ -21,7 +21,7 @@ import numpy as np
 
 from controllers.errors import ConfigError, SimulationDiverged
 from robots.plant import FLASH_SECONDS, payload_qpos_address
-from robots.run import build
+from robots.run import build, consensus_error
 from robots.scenario import parse
 from robots.session import step_once
 
@@ -260,8 +260,7 @@ class SimSession:
 
     def _sample(self) -> None:
         t = self.t
-        x0 = self.loop.leader(t)
-        err = np.linalg.norm(self.plant.true_state() - x0, axis=1)
+        err = consensus_error(self.plant.true_state(), self.loop.leader(t))
         ts = np.asarray(self.loop.trigger.state)
         eta = ts[:, 0] if ts.ndim == 2 and ts.shape[1] > 0 else np.full(self.n, np.nan)
         self.history.append(t, err, self.loop.network.counts, eta)
@@ -375,8 +374,7 @@ class ReplaySession:
         for k in range(self.K):
             last = np.where(fire[k], self._t[k], last)
             self._last_fire_t[k] = last
-        x0 = np.asarray(self.log["x0"], float)
-        self._err = np.linalg.norm(self.log["x_true"] - x0[:, None, :], axis=-1)
+        self._err = consensus_error(self.log["x_true"], self.log["x0"])
         ts = self.log.get("trigger_state")
         self._eta = (ts[:, :, 0] if ts is not None and ts.ndim == 3 and ts.shape[2] > 0
                      else np.full((self.K, n), np.nan))
