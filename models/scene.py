@@ -9,7 +9,7 @@ Names in the compiled model:
     robot i: every name of robot.xml prefixed with ``robot_prefix(i)`` = ``"robot{i}_"``
     (``robot3_chassis``, ``robot3_wheel_left`` (body, joint, geom, actuator), ``robot3_deck``...);
     payload: payload.xml's names prefixed with ``PAYLOAD_PREFIX`` = ``"payload_"``: body and
-    geom ``"payload_plank"``, free joint ``"payload_root"``.
+    geom ``PAYLOAD_PLANK`` = ``"payload_plank"``, free joint ``"payload_root"``.
 
 Contact: terrain priority 0, wheels 1, casters 2 (from robot.xml), so the wheel's friction
 (rewritten every control step from the friction map, see robots.disturbances) governs the
@@ -48,6 +48,8 @@ HFIELD_BASE = 0.2
 SPAWN_GAP = 0.002
 #: Name prefix of the payload's elements.
 PAYLOAD_PREFIX = "payload_"
+#: Name of the payload's body and of its geom (payload.xml's ``plank``) in the scene.
+PAYLOAD_PLANK = PAYLOAD_PREFIX + "plank"
 #: Termination tolerance of MuJoCo's Newton constraint solver (its default is 1e-8). The
 #: carrying team is one constraint island through the payload; with 1e-5 it needs ~20 % fewer
 #: Newton iterations, so a step costs ~9 % less at N = 64 (~6 % at N = 8), while the constraint

@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from models import robot_prefix
+from models.scene import PAYLOAD_PLANK
 from robots.video import CAMERAS, TrackingCamera
 
 #: Browser light intensities standing in for MuJoCo's sun (diffuse 1) and headlight
@@ -101,6 +102,6 @@ def follow_camera(model, data, n: int, view: str = "follow", aspect: float = PAG
     az, el = math.radians(cam["azimuth"]), math.radians(cam["elevation"])
     forward = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az),
                         math.sin(el)])
-    payload = data.xpos[model.body("payload_plank").id]
+    payload = data.xpos[model.body(PAYLOAD_PLANK).id]
     look = c - np.array([payload[0], payload[1], 0.0])
     return look - dist * forward, look, math.radians(float(model.vis.global_.fovy))

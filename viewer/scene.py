@@ -25,6 +25,7 @@ import contextlib
 
 import numpy as np
 
+from models.scene import PAYLOAD_PLANK
 from robots.plant import FLASH_RGBA as _FLASH_RGBA
 from robots.run_video import patch_labels
 
@@ -242,7 +243,7 @@ class SceneSync:
 
     def _plank_half(self) -> tuple[float, float, float]:
         m = self.source.model
-        g = m.geom("payload_plank").id
+        g = m.geom(PAYLOAD_PLANK).id
         return tuple(float(s) for s in m.geom_size[g])
 
     def _build_markers(self) -> None:
