@@ -202,6 +202,19 @@ class OffscreenRenderer:
         self.close()
 
 
+#: The tracking views of ``--camera`` / ``[video] camera`` (TrackingCamera arguments).
+#: ``follow``: low three-quarter view from behind and right of the team, looking along the
+#: route (+x) at what lies ahead (wheels, decks and payload all in view); ``side``: nearly
+#: level with the team, square to the route; ``top``: plan view.
+CAMERAS = {
+    "follow": {"azimuth": 60.0, "elevation": -14.0, "base_distance": 1.6, "spread_gain": 2.0},
+    "side": {"azimuth": 90.0, "elevation": -10.0, "base_distance": 1.6, "spread_gain": 2.0},
+    "top": {"azimuth": 90.0, "elevation": -89.0, "base_distance": 3.6, "spread_gain": 2.6},
+}
+#: The view of a video that names none, and so :class:`TrackingCamera`'s defaults.
+DEFAULT_CAMERA = "follow"
+
+
 class TrackingCamera:
     """A free camera that follows the centroid of some bodies, smoothed.
 
@@ -215,15 +228,17 @@ class TrackingCamera:
         base_distance: distance for a single body [m].
         spread_gain: extra distance per metre of team spread [-].
         tau: smoothing time constant [s]; 0 = no smoothing.
+
+    The view's defaults are those of :data:`DEFAULT_CAMERA` in :data:`CAMERAS`.
     """
 
     def __init__(
         self,
         body_ids,
-        azimuth: float = 135.0,
-        elevation: float = -24.0,
-        base_distance: float = 3.2,
-        spread_gain: float = 2.2,
+        azimuth: float = CAMERAS[DEFAULT_CAMERA]["azimuth"],
+        elevation: float = CAMERAS[DEFAULT_CAMERA]["elevation"],
+        base_distance: float = CAMERAS[DEFAULT_CAMERA]["base_distance"],
+        spread_gain: float = CAMERAS[DEFAULT_CAMERA]["spread_gain"],
         tau: float = 0.5,
     ):
         self.body_ids = np.asarray(body_ids, dtype=int)
@@ -264,17 +279,6 @@ class TrackingCamera:
         camera.elevation = self.elevation
 
 
-#: The tracking views of ``--camera`` / ``[video] camera`` (TrackingCamera arguments).
-#: ``follow``: low three-quarter view from behind and right of the team, looking along the
-#: route (+x) at what lies ahead (wheels, decks and payload all in view); ``side``: nearly
-#: level with the team, square to the route; ``top``: plan view.
-CAMERAS = {
-    "follow": {"azimuth": 60.0, "elevation": -14.0, "base_distance": 1.6, "spread_gain": 2.0},
-    "side": {"azimuth": 90.0, "elevation": -10.0, "base_distance": 1.6, "spread_gain": 2.0},
-    "top": {"azimuth": 90.0, "elevation": -89.0, "base_distance": 3.6, "spread_gain": 2.6},
-}
-
-
 class VideoWriter:
     """Writes an mp4 (H.264, yuv420p) of a simulation, one :meth:`add_frame` per frame.
 
@@ -295,8 +299,9 @@ class VideoWriter:
         width, height: frame size [px].
         track_body_ids: bodies the camera follows (:class:`TrackingCamera`); None -> a
             fixed free camera framing the model.
-        camera: a view of :data:`CAMERAS` for the tracking camera (None: TrackingCamera's
-            defaults); camera_kwargs override single arguments (azimuth, elevation...).
+        camera: a view of :data:`CAMERAS` for the tracking camera (None:
+            :data:`DEFAULT_CAMERA`); camera_kwargs override single arguments (azimuth,
+            elevation...).
         extra_geoms: room for decor geoms (:class:`OffscreenRenderer`).
         preset: x264 speed preset (``ultrafast``: the encoder shares 2 cores with the
             renderer; it took ~40 % of the run's wall time at ``veryfast``, for a 3x smaller file).
@@ -329,7 +334,7 @@ class VideoWriter:
         if camera is not None and camera not in CAMERAS:
             raise ValueError(f"unknown camera {camera!r}; valid: {', '.join(CAMERAS)}")
         self.renderer = OffscreenRenderer(model, width, height, backend, extra_geoms)
-        view = {**CAMERAS.get(camera, {}), **(camera_kwargs or {})}
+        view = {**CAMERAS[DEFAULT_CAMERA if camera is None else camera], **(camera_kwargs or {})}
         self.tracker = (
             None if track_body_ids is None else TrackingCamera(track_body_ids, **view)
         )

@@ -86,6 +86,24 @@ def test_tyres_turn_red_with_slip():
     assert (np.abs(slipping[..., 1:] - still[..., 1:]) < 30).all()
 
 
+@pytest.mark.parametrize("name", ["follow", "side", "top"])
+def test_a_named_camera_is_a_tracking_camera_with_its_values(name):
+    from robots.video import CAMERAS, TrackingCamera
+
+    view = CAMERAS[name]
+    cam = TrackingCamera([1], **view)
+    assert {k: getattr(cam, k) for k in view} == view
+
+
+def test_the_tracking_cameras_defaults_are_the_follow_camera():
+    """A tracking camera given no view films what ``detc run`` films by default."""
+    from robots.video import CAMERAS, DEFAULT_CAMERA, TrackingCamera
+
+    assert DEFAULT_CAMERA == "follow"
+    cam = TrackingCamera([1])
+    assert {k: getattr(cam, k) for k in CAMERAS["follow"]} == CAMERAS["follow"]
+
+
 def test_chart_strip_draws_the_errors_and_broadcasts():
     rgba = robot_rgba(2)
     colour = (rgba[1, :3] * 255).astype(np.uint8)

@@ -21,7 +21,7 @@ import numpy as np
 
 from models import robot_prefix
 from models.scene import PAYLOAD_PLANK
-from robots.video import CAMERAS, TrackingCamera
+from robots.video import CAMERAS, DEFAULT_CAMERA, TrackingCamera
 
 #: Browser light intensities standing in for MuJoCo's sun (diffuse 1) and headlight
 #: (ambient 0.3, diffuse 0.08). three.js lights in linear colour and shows sRGB, MuJoCo
@@ -83,7 +83,7 @@ def sky_gradient(model, name: str = "sky", rows: int = 64) -> np.ndarray:
     return np.repeat(img[:, None, :], 2, axis=1)
 
 
-def follow_camera(model, data, n: int, view: str = "follow", aspect: float = PAGE_ASPECT
+def follow_camera(model, data, n: int, view: str = DEFAULT_CAMERA, aspect: float = PAGE_ASPECT
                   ) -> tuple[np.ndarray, np.ndarray, float]:
     """Where the video's tracking camera ``view`` would stand at the state in ``data``.
 
