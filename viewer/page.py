@@ -127,13 +127,36 @@ class Charts:
 
 
 class Controls:
-    """The GUI panel: status, run controls, disturbance, display (and replay) controls."""
+    """The GUI panel: status, run controls, disturbance, display (and replay) controls.
+
+    Built in the page's order: the header and status texts, the *Run* folder (pause and
+    speed; then seed, reset, trigger and hold live, or the time slider of a replay), the live
+    run's *Disturbance* and *Radio* folders, *Display*, and the docked charts panel.
+    """
 
     def __init__(self, viewer: Viewer):
         self.v = viewer
         gui = viewer.server.gui
         src = viewer.session
         live = src.mode == "live"
+        self._header(gui, src, live)
+        with gui.add_folder("Run"):
+            self._pause_and_speed(gui)
+            if live:
+                self._restart_controls(gui, src)
+            else:
+                self._time_slider(gui, src)
+        if live:
+            with gui.add_folder("Disturbance"):
+                self._disturbance_controls(gui, src)
+            with gui.add_folder("Radio"):
+                self._radio_controls(gui, src)
+        with gui.add_folder("Display"):
+            self._display_controls(gui)
+        self._charts_panel(gui, src)
+
+    def _header(self, gui, src, live: bool) -> None:
+        """Theme and layout, the title line, the status and warning texts."""
         gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False,
                             brand_color=(60, 110, 180))
         gui.main_panel.dock_right()  # the 3D view between the two docked panels
@@ -143,79 +166,92 @@ class Controls:
         self.warning = gui.add_markdown("")
         self._status_text = None
         self._warning_text = None
-        with gui.add_folder("Run"):
-            self.pause = gui.add_button("Pause", icon=None)
-            self.pause.on_click(lambda _e: self._toggle_pause())
-            speeds = dict(SPEEDS)
-            label = next((k for k, x in speeds.items() if x == viewer.runner.speed), None)
-            if label is None:  # a --speed that is not in the list
-                label = f"{viewer.runner.speed:g}x"
-                speeds = dict(sorted({**speeds, label: viewer.runner.speed}.items(),
-                                     key=lambda kv: kv[1]))
-            self._speeds = speeds
-            self.speed = gui.add_dropdown("Speed", tuple(speeds), initial_value=label)
-            self.speed.on_update(lambda _e: viewer.runner.set_speed(
-                self._speeds[self.speed.value]))
-            if live:
-                from controllers.hold import HOLD_NAMES
-                from controllers.triggers import TRIGGER_NAMES
 
-                self.seed = gui.add_number("Seed", initial_value=int(src.seed), step=1)
-                self.reset = gui.add_button("Reset")
-                self.reset.on_click(lambda _e: self._restart())
-                self.trigger = gui.add_dropdown("Trigger", TRIGGER_NAMES,
-                                                initial_value=src.trigger_name,
-                                                hint="changing it restarts the run")
-                self.trigger.on_update(lambda _e: self._restart())
-                self.hold = gui.add_dropdown(
-                    "Hold", HOLD_NAMES, initial_value=src.hold,
-                    hint="what a broadcast stands for until the next one: zoh (the paper's) "
-                         "or model (propagated with A); changing it restarts the run")
-                self.hold.on_update(lambda _e: self._restart())
-            else:
-                self.time = gui.add_slider("Time [s]", min=0.0, max=max(src.duration, 1e-3),
-                                           step=src.ctrl_dt, initial_value=0.0)
-                self.time.on_update(self._on_seek)
-        if live:
-            with gui.add_folder("Disturbance"):
-                a_max = max(100.0, 4 * src.amplitude)
-                self.amplitude = gui.add_slider("Push amplitude [N]", min=0.0, max=a_max,
-                                                step=1.0, initial_value=float(round(src.amplitude)))
-                self.amplitude.on_update(lambda _e: viewer.runner.submit(
-                    src.set_push, amplitude=float(self.amplitude.value)))
-                self.frequency = gui.add_slider("Push frequency [rad/s]", min=0.0,
-                                                max=max(6.0, 2 * src.frequency), step=0.1,
-                                                initial_value=float(round(src.frequency, 1)))
-                self.frequency.on_update(lambda _e: viewer.runner.submit(
-                    src.set_push, frequency=float(self.frequency.value)))
-                self.compensate = gui.add_checkbox("Compensation (-E1 dhat)",
-                                                   initial_value=bool(src.compensate))
-                self.compensate.on_update(lambda _e: viewer.runner.submit(
-                    src.set_compensation, bool(self.compensate.value)))
-        if live:
-            with gui.add_folder("Radio"):
-                self.loss = gui.add_slider(
-                    "Packet loss p", min=0.0, max=0.9, step=0.05,
-                    initial_value=float(round(src.loss, 2)),
-                    hint="per receiver; applied on Reset (the losses are drawn from the seed)")
-                self.latency = gui.add_slider(
-                    "Latency [s]", min=0.0, max=max(0.5, src.latency), step=0.01,
-                    initial_value=float(round(src.latency, 2)),
-                    hint="delay of every copy; applied on Reset")
-        with gui.add_folder("Display"):
-            self.follow = gui.add_checkbox("Camera follows the payload", initial_value=True,
-                                           hint="off: the view stays on the world origin")
-            self.follow.on_update(lambda _e: setattr(viewer.scene, "follow",
-                                                     bool(self.follow.value)))
-            self.arrows = gui.add_checkbox("Disturbance arrows", initial_value=True,
-                                           hint="red: true, blue: estimated")
-            self.arrows.on_update(lambda _e: setattr(viewer.scene, "show_arrows",
-                                                     bool(self.arrows.value)))
-            self.arrow_scale = gui.add_slider("Arrow scale [m per m/s]", min=0.2, max=5.0,
-                                              step=0.1,
-                                              initial_value=float(viewer.scene.arrow_scale))
-            self.arrow_scale.on_update(lambda _e: setattr(viewer.scene, "arrow_scale",
-                                                          float(self.arrow_scale.value)))
+    def _pause_and_speed(self, gui) -> None:
+        """The pause button and the speed dropdown (a ``--speed`` off the list joins it)."""
+        runner = self.v.runner
+        self.pause = gui.add_button("Pause", icon=None)
+        self.pause.on_click(lambda _e: self._toggle_pause())
+        speeds = dict(SPEEDS)
+        label = next((k for k, x in speeds.items() if x == runner.speed), None)
+        if label is None:  # a --speed that is not in the list
+            label = f"{runner.speed:g}x"
+            speeds = dict(sorted({**speeds, label: runner.speed}.items(),
+                                 key=lambda kv: kv[1]))
+        self._speeds = speeds
+        self.speed = gui.add_dropdown("Speed", tuple(speeds), initial_value=label)
+        self.speed.on_update(lambda _e: runner.set_speed(self._speeds[self.speed.value]))
+
+    def _restart_controls(self, gui, src) -> None:
+        """Seed, Reset, and the trigger and hold dropdowns (a change restarts the run)."""
+        from controllers.hold import HOLD_NAMES
+        from controllers.triggers import TRIGGER_NAMES
+
+        self.seed = gui.add_number("Seed", initial_value=int(src.seed), step=1)
+        self.reset = gui.add_button("Reset")
+        self.reset.on_click(lambda _e: self._restart())
+        self.trigger = gui.add_dropdown("Trigger", TRIGGER_NAMES,
+                                        initial_value=src.trigger_name,
+                                        hint="changing it restarts the run")
+        self.trigger.on_update(lambda _e: self._restart())
+        self.hold = gui.add_dropdown(
+            "Hold", HOLD_NAMES, initial_value=src.hold,
+            hint="what a broadcast stands for until the next one: zoh (the paper's) "
+                 "or model (propagated with A); changing it restarts the run")
+        self.hold.on_update(lambda _e: self._restart())
+
+    def _time_slider(self, gui, src) -> None:
+        """A replay's time slider [s], one step a control period."""
+        self.time = gui.add_slider("Time [s]", min=0.0, max=max(src.duration, 1e-3),
+                                   step=src.ctrl_dt, initial_value=0.0)
+        self.time.on_update(self._on_seek)
+
+    def _disturbance_controls(self, gui, src) -> None:
+        """Push amplitude [N] and frequency [rad/s] sliders, the compensation checkbox."""
+        runner = self.v.runner
+        a_max = max(100.0, 4 * src.amplitude)
+        self.amplitude = gui.add_slider("Push amplitude [N]", min=0.0, max=a_max,
+                                        step=1.0, initial_value=float(round(src.amplitude)))
+        self.amplitude.on_update(lambda _e: runner.submit(
+            src.set_push, amplitude=float(self.amplitude.value)))
+        self.frequency = gui.add_slider("Push frequency [rad/s]", min=0.0,
+                                        max=max(6.0, 2 * src.frequency), step=0.1,
+                                        initial_value=float(round(src.frequency, 1)))
+        self.frequency.on_update(lambda _e: runner.submit(
+            src.set_push, frequency=float(self.frequency.value)))
+        self.compensate = gui.add_checkbox("Compensation (-E1 dhat)",
+                                           initial_value=bool(src.compensate))
+        self.compensate.on_update(lambda _e: runner.submit(
+            src.set_compensation, bool(self.compensate.value)))
+
+    def _radio_controls(self, gui, src) -> None:
+        """Packet loss and latency [s] sliders (applied on Reset)."""
+        self.loss = gui.add_slider(
+            "Packet loss p", min=0.0, max=0.9, step=0.05,
+            initial_value=float(round(src.loss, 2)),
+            hint="per receiver; applied on Reset (the losses are drawn from the seed)")
+        self.latency = gui.add_slider(
+            "Latency [s]", min=0.0, max=max(0.5, src.latency), step=0.01,
+            initial_value=float(round(src.latency, 2)),
+            hint="delay of every copy; applied on Reset")
+
+    def _display_controls(self, gui) -> None:
+        """Camera follow, disturbance arrows and their scale [m per m/s]: the scene's own."""
+        scene = self.v.scene
+        self.follow = gui.add_checkbox("Camera follows the payload", initial_value=True,
+                                       hint="off: the view stays on the world origin")
+        self.follow.on_update(lambda _e: setattr(scene, "follow", bool(self.follow.value)))
+        self.arrows = gui.add_checkbox("Disturbance arrows", initial_value=True,
+                                       hint="red: true, blue: estimated")
+        self.arrows.on_update(lambda _e: setattr(scene, "show_arrows",
+                                                 bool(self.arrows.value)))
+        self.arrow_scale = gui.add_slider("Arrow scale [m per m/s]", min=0.2, max=5.0,
+                                          step=0.1, initial_value=float(scene.arrow_scale))
+        self.arrow_scale.on_update(lambda _e: setattr(scene, "arrow_scale",
+                                                      float(self.arrow_scale.value)))
+
+    def _charts_panel(self, gui, src) -> None:
+        """The charts, in a tab of a panel docked on the left."""
         self.panel = gui.add_panel()
         with self.panel.add_tab(f"Charts (last {src.chart_window:g} s)"):
             self.charts = Charts(gui, src.n, src.chart_data())
