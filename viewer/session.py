@@ -285,6 +285,55 @@ class SimSession:
         )
 
 
+#: The arrays a replay needs in a log (see robots.run for the log's keys).
+REPLAY_KEYS = ("t", "positions", "x0", "fire", "dhat", "d_true", "payload_xy", "x_true")
+
+
+def log_path(path: str | Path) -> Path:
+    """The ``log.npz`` of a run: ``path`` itself, or the one in the folder ``path``."""
+    path = Path(path)
+    return path / "log.npz" if path.is_dir() else path
+
+
+def read_log(path: Path) -> dict[str, np.ndarray]:
+    """Every array of the log at ``path``.
+
+    Raises:
+        ConfigError: no such file, not a readable npz, or one of :data:`REPLAY_KEYS`
+            missing.
+    """
+    if not path.exists():
+        raise ConfigError(f"no replay log {str(path)!r}")
+    try:
+        with np.load(path) as z:
+            log = {k: z[k] for k in z.files}
+    except Exception as exc:  # noqa: BLE001
+        raise ConfigError(f"{path}: not a readable log.npz: {error_text(exc)}") from None
+    missing = [k for k in REPLAY_KEYS if k not in log]
+    if missing:
+        raise ConfigError(f"{path}: the log lacks {', '.join(missing)}; write it with "
+                          "`detc run`")
+    return log
+
+
+def read_summary(path: Path) -> dict:
+    """The ``summary.json`` beside the log at ``path`` ({} when there is none)."""
+    sp = path.with_name("summary.json")
+    return json.loads(sp.read_text()) if sp.exists() else {}
+
+
+def run_scenario(summary: dict) -> dict:
+    """The scenario table a run was made from: its source file when it still loads, else
+    the preset it names (``transport`` when the summary names none)."""
+    import scenarios
+
+    src = summary.get("source") or summary.get("scenario") or "transport"
+    try:
+        return scenarios.load(src)
+    except ConfigError:
+        return scenarios.load(summary.get("scenario", "transport"))
+
+
 class ReplaySession:
     """Plays a ``log.npz`` of ``detc run`` (a viewer.source.ReplaySource; see robots.run for
     the log's keys).
@@ -302,6 +351,11 @@ class ReplaySession:
         path: the log file, or the run folder that holds ``log.npz``.
         data: scenario table to rebuild the world from; None reads ``summary.json``.
         robots, seed: overrides (None: from summary.json).
+        chart_window, chart_dt: chart window and sample period [s].
+
+    Raises:
+        ConfigError: the log is missing, unreadable, lacks an array, is empty, has another
+            team size than ``robots`` or a qpos of another model than the scenario's.
     """
 
     mode = "replay"
@@ -309,43 +363,38 @@ class ReplaySession:
     def __init__(self, path: str | Path, data: dict | None = None, robots: int | None = None,
                  seed: int | None = None, chart_window: float = CHART_WINDOW,
                  chart_dt: float = CHART_DT):
-        path = Path(path)
-        if path.is_dir():
-            path = path / "log.npz"
-        if not path.exists():
-            raise ConfigError(f"no replay log {str(path)!r}")
-        try:
-            with np.load(path) as z:
-                self.log = {k: z[k] for k in z.files}
-        except Exception as exc:  # noqa: BLE001
-            raise ConfigError(f"{path}: not a readable log.npz: {error_text(exc)}") from None
-        need = ("t", "positions", "x0", "fire", "dhat", "d_true", "payload_xy", "x_true")
-        missing = [k for k in need if k not in self.log]
-        if missing:
-            raise ConfigError(f"{path}: the log lacks {', '.join(missing)}; write it with "
-                              "`detc run`")
-        summary = {}
-        sp = path.with_name("summary.json")
-        if sp.exists():
-            summary = json.loads(sp.read_text())
-        if data is None:
-            import scenarios
-
-            src = summary.get("source") or summary.get("scenario") or "transport"
-            try:
-                data = scenarios.load(src)
-            except ConfigError:
-                data = scenarios.load(summary.get("scenario", "transport"))
+        self.path = log_path(path)
+        self.log = read_log(self.path)
+        summary = read_summary(self.path)
         n = int(self.log["positions"].shape[1])
+        if data is None:
+            data = run_scenario(summary)
         if robots is not None and robots != n:
             raise ConfigError(f"the log has {n} robots, --robots says {robots}")
-        seed = seed if seed is not None else summary.get("seed")
+        self._rebuild(data, n, seed if seed is not None else summary.get("seed"), summary)
+        self._poses()
+        self.generation = 1
+        self._index_steps()
+        self._chart_series(chart_window, chart_dt)
+        self.k = 0
+        self.stopped = None
+        self._seq = 0
+
+    # -- building ------------------------------------------------------------------------
+    def _rebuild(self, data: dict, n: int, seed: int | None, summary: dict) -> None:
+        """The run's world: its scenario for n robots, the plant at its settled start."""
         self.sc = parse(data, robots=n, seed=seed, mechanism=summary.get("trigger"))
         self.plant, _ = build(self.sc)
         self.n, self.name, self.ctrl_dt = n, f"{self.sc.name} (replay)", self.sc.ctrl_dt
         self.trigger_name = summary.get("trigger", self.sc.mechanism)
-        self._qpos = self.log.get("qpos")
         self._qpos_start = self.plant.data.qpos.copy()  # the settled state at t = 0
+        self._payload_qadr = payload_qpos_address(self.plant.model)
+        self._plank_z = float(self.plant.data.qpos[self._payload_qadr + 2])
+
+    def _poses(self) -> None:
+        """What the frames draw: the bodies at the logged qpos, or (a log without qpos)
+        markers, said in :attr:`note`."""
+        self._qpos = self.log.get("qpos")
         self.note: str | None = None
         nq = self.plant.model.nq
         if self._qpos is None:
@@ -354,37 +403,39 @@ class ReplaySession:
             self.batches: list[Batch] = []
             self.body_ids = np.zeros(0, int)
         elif self._qpos.ndim != 2 or self._qpos.shape[1] != nq:
-            raise ConfigError(f"{path}: the log's qpos has shape {self._qpos.shape}, the "
+            raise ConfigError(f"{self.path}: the log's qpos has shape {self._qpos.shape}, the "
                               f"scenario {self.sc.name!r} rebuilt for it has nq = {nq}; give "
                               "the scenario the run used")
         else:
-            self.batches = body_batches(self.plant.model, n)
+            self.batches = body_batches(self.plant.model, self.n)
             self.body_ids = np.array(sorted({b for bt in self.batches for b in bt.bodies}),
                                      int)
-        self.path = path
-        self.generation = 1
+
+    def _index_steps(self) -> None:
+        """The logged times [s] (K,), the transmissions so far and each robot's last
+        broadcast time [s] at every step (K, N)."""
         self._t = np.asarray(self.log["t"], float)
         self.K = len(self._t)
         if self.K == 0:
-            raise ConfigError(f"{path}: the log is empty")
+            raise ConfigError(f"{self.path}: the log is empty")
         fire = np.asarray(self.log["fire"], bool)
         self._counts = np.cumsum(fire, axis=0)
-        self._last_fire_t = np.full((self.K, n), -np.inf)
-        last = np.full(n, -np.inf)
+        self._last_fire_t = np.full((self.K, self.n), -np.inf)
+        last = np.full(self.n, -np.inf)
         for k in range(self.K):
             last = np.where(fire[k], self._t[k], last)
             self._last_fire_t[k] = last
+
+    def _chart_series(self, chart_window: float, chart_dt: float) -> None:
+        """The charts' series at every step (K, N): consensus error [m] and eta (NaN for a
+        rule without one); the window [s] and the stride of chart samples (every chart_dt
+        [s])."""
         self._err = consensus_error(self.log["x_true"], self.log["x0"])
         ts = self.log.get("trigger_state")
         self._eta = (ts[:, :, 0] if ts is not None and ts.ndim == 3 and ts.shape[2] > 0
-                     else np.full((self.K, n), np.nan))
+                     else np.full((self.K, self.n), np.nan))
         self._stride = max(1, int(round(chart_dt / self.ctrl_dt)))
         self.chart_window = chart_window
-        self.k = 0
-        self.stopped = None
-        self._seq = 0
-        self._payload_qadr = payload_qpos_address(self.plant.model)
-        self._plank_z = float(self.plant.data.qpos[self._payload_qadr + 2])
 
     model = property(lambda self: self.plant.model)
     data = property(lambda self: self.plant.data)
