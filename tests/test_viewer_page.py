@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from viewer_fakes import FakeServer, advance, free_port
 
+from controllers.errors import BadValue
 from viewer.page import Viewer
 from viewer.session import ChartHistory, SimSession
 from viewer.ticks import ValueAxis, nice_ticks, tick_labels
@@ -136,6 +137,11 @@ def test_the_eta_and_error_charts_label_a_narrow_range(fake_viewer):
     assert sum(p == "axes" for _, p, _ in charts.eta.updates) == sent + 1
     assert charts.eta.props["scales"]["y"]["range"][0] <= -0.0012
     assert "axes" not in charts.tx.props  # the transmissions keep uPlot's own axis
+
+
+def test_a_viewer_refuses_a_frame_rate_above_30(live_session):
+    with pytest.raises(BadValue):
+        Viewer(live_session, server=FakeServer(), fps=60.0)
 
 
 def test_behind_warning_in_the_page(fake_viewer):

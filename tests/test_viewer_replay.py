@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from viewer_fakes import FakeServer, run_pending
 
+from controllers.errors import BadShape, BadValue, MissingKey
 from viewer.page import Viewer
-from viewer.session import ReplaySession, SimSession
+from viewer.session import REPLAY_KEYS, ReplaySession, SimSession
 
 
 def test_replay_plays_a_log(recorded_run):
@@ -85,26 +86,40 @@ def test_replay_of_a_log_without_qpos_falls_back_to_markers(recorded_run, tmp_pa
     assert "no qpos" in v.controls.warning.props["content"]
 
 
-def test_replay_refuses_a_qpos_of_another_model(recorded_run, tmp_path):
-    from controllers.errors import ConfigError
-
+def _copy_run(recorded_run, folder, **changes):
+    """The recorded run's log.npz (with ``changes`` of its arrays) and summary in ``folder``."""
     with np.load(recorded_run / "log.npz") as z:
         log = {k: z[k] for k in z.files}
-    log["qpos"] = log["qpos"][:, :-1]
-    np.savez(tmp_path / "log.npz", **log)
-    (tmp_path / "summary.json").write_text((recorded_run / "summary.json").read_text())
-    with pytest.raises(ConfigError, match="nq ="):
-        ReplaySession(tmp_path / "log.npz")
+    np.savez(folder / "log.npz", **{**log, **changes})
+    (folder / "summary.json").write_text((recorded_run / "summary.json").read_text())
+    return folder / "log.npz"
 
 
-def test_replay_errors_are_clear(tmp_path):
-    from controllers.errors import ConfigError
+def test_replay_refuses_a_qpos_of_another_model(recorded_run, tmp_path):
+    with np.load(recorded_run / "log.npz") as z:
+        qpos = z["qpos"]
+    with pytest.raises(BadShape):
+        ReplaySession(_copy_run(recorded_run, tmp_path, qpos=qpos[:, :-1]))
 
-    with pytest.raises(ConfigError, match="no replay log"):
+
+def test_replay_errors_are_clear(recorded_run, tmp_path):
+    with pytest.raises(BadValue):  # no such file
         ReplaySession(tmp_path / "nope.npz")
+    (tmp_path / "junk.npz").write_text("not a zip")
+    with pytest.raises(BadValue):
+        ReplaySession(tmp_path / "junk.npz")
     np.savez(tmp_path / "log.npz", t=np.zeros(3))
-    with pytest.raises(ConfigError, match="lacks"):
+    with pytest.raises(MissingKey) as refusal:
         ReplaySession(tmp_path / "log.npz")
+    assert "positions, x0, fire" in str(refusal.value)  # it names what is missing
+    with pytest.raises(BadValue):
+        ReplaySession(recorded_run, robots=4)  # the log has 3
+    with np.load(recorded_run / "log.npz") as z:
+        empty = {k: z[k][:0] for k in REPLAY_KEYS}
+    empty_dir = tmp_path / "empty"
+    empty_dir.mkdir()
+    with pytest.raises(BadValue):
+        ReplaySession(_copy_run(recorded_run, empty_dir, **empty))
 
 
 def test_replay_charts_the_runs_own_consensus_error(recorded_run):

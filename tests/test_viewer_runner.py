@@ -8,6 +8,7 @@ import math
 import pytest
 from viewer_fakes import ClockSession, FakeClock, FakeServer, free_port, passes, wait_until
 
+from controllers.errors import BadValue
 from viewer.page import Viewer
 from viewer.runner import SimRunner
 from viewer.session import SimSession
@@ -80,6 +81,13 @@ def test_a_slow_machine_is_reported_not_hidden():
     _pace(clock, r, 1.6)
     assert r.behind and r.rtf == pytest.approx(0.5, rel=0.01)
     assert s.t == pytest.approx(0.8)  # one step per 0.02 s: no catching up in bursts
+
+
+def test_a_speed_must_be_positive():
+    r = SimRunner(ClockSession(FakeClock()), speed=1.0)
+    with pytest.raises(BadValue):
+        r.set_speed(0.0)
+    assert r.speed == 1.0
 
 
 def test_pause_and_resume_move_the_anchor():

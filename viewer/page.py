@@ -27,6 +27,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from controllers.errors import BadValue
+
 from .runner import SimRunner
 from .scene import PALETTE, SceneSync
 from .source import Frame, Source
@@ -340,7 +342,7 @@ class Viewer:
                  paused: bool = False, idle_when_unwatched: bool = True,
                  clock: Callable[[], float] = time.perf_counter):
         if not (0 < fps <= 30):
-            raise ValueError(f"fps must be in (0, 30], got {fps}")
+            raise BadValue(f"fps must be in (0, 30], got {fps}")
         if server is None:
             import viser
 

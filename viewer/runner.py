@@ -27,6 +27,8 @@ import threading
 import time
 from collections.abc import Callable
 
+from controllers.errors import BadValue
+
 from .session import error_text
 from .source import Frame, Source
 
@@ -93,7 +95,7 @@ class SimRunner:
 
     def set_speed(self, speed: float) -> None:
         if not (speed > 0):
-            raise ValueError(f"speed must be > 0, got {speed!r}")
+            raise BadValue(f"speed must be > 0, got {speed!r}")
         self.submit(self._set_speed, float(speed))
 
     def start(self) -> None:

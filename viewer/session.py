@@ -19,7 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from controllers.errors import ConfigError, SimulationDiverged
+from controllers.errors import BadShape, BadValue, ConfigError, MissingKey, SimulationDiverged
 from robots.plant import FLASH_SECONDS, payload_qpos_address
 from robots.run import build, consensus_error
 from robots.scenario import parse
@@ -299,19 +299,19 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
     """Every array of the log at ``path``.
 
     Raises:
-        ConfigError: no such file, not a readable npz, or one of :data:`REPLAY_KEYS`
-            missing.
+        BadValue: no such file, or not a readable npz.
+        MissingKey: one of :data:`REPLAY_KEYS` missing.
     """
     if not path.exists():
-        raise ConfigError(f"no replay log {str(path)!r}")
+        raise BadValue(f"no replay log {str(path)!r}")
     try:
         with np.load(path) as z:
             log = {k: z[k] for k in z.files}
     except Exception as exc:  # noqa: BLE001
-        raise ConfigError(f"{path}: not a readable log.npz: {error_text(exc)}") from None
+        raise BadValue(f"{path}: not a readable log.npz: {error_text(exc)}") from None
     missing = [k for k in REPLAY_KEYS if k not in log]
     if missing:
-        raise ConfigError(f"{path}: the log lacks {', '.join(missing)}; write it with "
+        raise MissingKey(f"{path}: the log lacks {', '.join(missing)}; write it with "
                           "`detc run`")
     return log
 
@@ -354,8 +354,11 @@ class ReplaySession:
         chart_window, chart_dt: chart window and sample period [s].
 
     Raises:
-        ConfigError: the log is missing, unreadable, lacks an array, is empty, has another
-            team size than ``robots`` or a qpos of another model than the scenario's.
+        BadValue: the log is missing, unreadable or empty, or has another team size than
+            ``robots``.
+        MissingKey: the log lacks an array of :data:`REPLAY_KEYS`.
+        BadShape: its qpos is of another model than the scenario's.
+        ConfigError: the scenario refused by its reader.
     """
 
     mode = "replay"
@@ -370,7 +373,7 @@ class ReplaySession:
         if data is None:
             data = run_scenario(summary)
         if robots is not None and robots != n:
-            raise ConfigError(f"the log has {n} robots, --robots says {robots}")
+            raise BadValue(f"the log has {n} robots, --robots says {robots}")
         self._rebuild(data, n, seed if seed is not None else summary.get("seed"), summary)
         self._poses()
         self.generation = 1
@@ -403,9 +406,9 @@ class ReplaySession:
             self.batches: list[Batch] = []
             self.body_ids = np.zeros(0, int)
         elif self._qpos.ndim != 2 or self._qpos.shape[1] != nq:
-            raise ConfigError(f"{self.path}: the log's qpos has shape {self._qpos.shape}, the "
-                              f"scenario {self.sc.name!r} rebuilt for it has nq = {nq}; give "
-                              "the scenario the run used")
+            raise BadShape(f"{self.path}: the log's qpos has shape {self._qpos.shape}, the "
+                           f"scenario {self.sc.name!r} rebuilt for it has nq = {nq}; give "
+                           "the scenario the run used")
         else:
             self.batches = body_batches(self.plant.model, self.n)
             self.body_ids = np.array(sorted({b for bt in self.batches for b in bt.bodies}),
@@ -417,7 +420,7 @@ class ReplaySession:
         self._t = np.asarray(self.log["t"], float)
         self.K = len(self._t)
         if self.K == 0:
-            raise ConfigError(f"{self.path}: the log is empty")
+            raise BadValue(f"{self.path}: the log is empty")
         fire = np.asarray(self.log["fire"], bool)
         self._counts = np.cumsum(fire, axis=0)
         self._last_fire_t = np.full((self.K, self.n), -np.inf)
