@@ -120,3 +120,33 @@ def test_page_shows_a_moving_scene_and_pauses(chromium, viewer):
     assert viewer.session.t > sim1 and not viewer.runner.paused
     page.close()
     assert time.monotonic() - t_start < 60
+
+
+#: The charts as the page's uPlot instances hold them (viser's E2E testpoints): title, the
+#: time axis' range [s] and the value axis' labels.
+CHARTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {}).map(e => ({
+  title: e.chart.root.querySelector('.u-title')?.textContent || '',
+  x: [e.chart.scales.x.min, e.chart.scales.x.max],
+  labels: (e.chart.axes[1]._values || []).map(String)}))"""
+
+
+def test_the_charts_follow_the_run_across_new_value_axes(chromium, viewer):
+    """The error and eta charts get new value axes as the run goes (the first seconds at
+    least once); each time axis still ends at the run's time, and the labels read apart."""
+    page = chromium.new_page(viewport={"width": 1280, "height": 800})
+    page.set_default_timeout(20000)
+    page.goto(viewer.url, timeout=30000)
+    page.wait_for_selector("canvas", timeout=30000)
+    deadline = time.monotonic() + 40
+    while viewer.session.t < 8.0:  # errors rise, eta falls: new value axes
+        assert time.monotonic() < deadline, "the simulation does not run"
+        time.sleep(0.2)
+    time.sleep(1.0)  # two chart refreshes
+    t = viewer.session.t
+    charts = page.evaluate(CHARTS_JS)
+    page.close()
+    assert len(charts) == 3, charts
+    for chart in charts:
+        assert t - 1.5 < chart["x"][1] <= t + 1e-6, (t, chart)
+        labels = chart["labels"]
+        assert len(labels) >= 2 and len(set(labels)) == len(labels), chart

@@ -113,14 +113,19 @@ def test_value_axis_keeps_its_ticks_while_the_data_fit():
 
 
 def test_the_eta_and_error_charts_label_a_narrow_range(fake_viewer):
-    """A chart of eta between 0.0008 and 0.0012 gets ticks that read apart, a scale locked to
-    them, and new ticks only when its data leave them."""
-    charts, n = fake_viewer.charts, fake_viewer.session.n
+    """A chart of eta between 0.0008 and 0.0012 gets ticks that read apart and a scale locked
+    to them; new ticks only when its data leave them, and then as a new chart in the old
+    one's place, never as new options of a chart already made."""
+    srv, charts, n = fake_viewer.server, fake_viewer.charts, fake_viewer.session.n
     t = np.linspace(0.0, 5.0, 11)
     wave = 0.001 + 0.0002 * np.sin(t)[:, None] * np.ones(n)
     data = {"t": t, "err": 0.5 * wave, "counts": np.zeros((11, n)), "eta": wave,
             "version": "a"}
+    first_eta, tx = charts.eta, charts.tx
     assert charts.update(data)
+    assert first_eta.removed and not charts.eta.removed
+    assert charts.eta.props["order"] == first_eta.props["order"]  # in its place
+    assert np.array_equal(charts.eta.props["data"][1], wave[:, 0])
     for chart in (charts.eta, charts.err):
         labels = chart.props["axes"][1]["values"]
         lo, hi = chart.props["scales"]["y"]["range"]
@@ -130,13 +135,16 @@ def test_the_eta_and_error_charts_label_a_narrow_range(fake_viewer):
     assert charts.eta.props["axes"][1]["values"][0] == "0.0008"
     assert charts.eta.props["scales"]["y"]["range"][0] <= wave.min()
     assert charts.eta.props["scales"]["y"]["range"][1] >= wave.max()
-    sent = sum(p == "axes" for _, p, _ in charts.eta.updates)
-    charts.update({**data, "eta": wave * 0.99 + 0.00001, "version": "b"})
-    assert sum(p == "axes" for _, p, _ in charts.eta.updates) == sent  # still fits
-    charts.update({**data, "eta": wave - 0.002, "version": "c"})
-    assert sum(p == "axes" for _, p, _ in charts.eta.updates) == sent + 1
-    assert charts.eta.props["scales"]["y"]["range"][0] <= -0.0012
-    assert "axes" not in charts.tx.props  # the transmissions keep uPlot's own axis
+    kept = charts.eta
+    charts.update({**data, "eta": wave * 0.99 + 0.00001, "version": "b"})  # still fits
+    assert charts.eta is kept and np.array_equal(kept.props["data"][1],
+                                                 wave[:, 0] * 0.99 + 0.00001)
+    charts.update({**data, "eta": wave - 0.002, "version": "c"})  # leaves it
+    assert kept.removed and charts.eta.props["scales"]["y"]["range"][0] <= -0.0012
+    assert charts.tx is tx and "axes" not in tx.props  # the transmissions: uPlot's own axis
+    made = srv.nodes["add_uplot"]
+    assert len(made) == 3 + 3  # eta twice and err once made anew
+    assert all(prop in ("data", "visible") for node in made for _, prop, _ in node.updates)
 
 
 def test_a_viewer_refuses_a_frame_rate_above_30(live_session):

@@ -87,6 +87,7 @@ class _Api:
             if method.startswith("add_"):
                 name = args[0] if args and isinstance(args[0], str) else method
                 node = FakeNode(self._server, method[4:], name, **kwargs)
+                node.props.setdefault("order", float(len(self._server.calls)))  # as viser's
                 if method == "add_uplot":
                     node.props["data"] = args[0]
                     node.props.setdefault("visible", True)

@@ -51,44 +51,72 @@ class Charts:
 
     The error and eta charts get their value axis from :class:`viewer.ticks.ValueAxis`
     (labels with the digits their range needs; uPlot's own keep three decimals), refitted
-    when the data leave it; the transmissions (integers) keep uPlot's axis.
+    when the data leave it; the transmissions (integers) keep uPlot's axis. A chart with a
+    new value axis is a new uPlot in the old one's place, not a change of the old one's
+    options: viser's client (1.1) rebuilds a uPlot whose options change from the data it had,
+    and when new data arrive in the same batch the rebuilt chart's time axis stays on the old
+    data's span (seen in chromium: the error chart stuck on its first seconds).
 
     Args:
         gui: viser's GuiApi (``server.gui``).
         n: robots N.
         data: the first samples (as :meth:`update` takes them). A chart must not start
             empty: viser's client (1.1) never draws a uPlot created without data.
+        container: the GUI container the charts are made in (a tab), entered again to
+            make a chart anew; None: the current one.
     """
 
+    #: Chart titles, by the key of their data.
+    TITLES = {"err": "consensus error |x_i - x0| [m]", "counts": "transmissions per robot",
+              # a linear axis: with a dwell eta_i goes below zero (controllers.triggers),
+              # which a log axis would drop
+              "eta": "eta_i of the dynamic trigger"}
     #: The charts whose value axis is ours (keys of the chart data).
     FITTED = ("err", "eta")
 
-    def __init__(self, gui, n: int, data: dict):
+    def __init__(self, gui, n: int, data: dict, container=None):
         self.n = n
         self.updates = 0
+        self._gui = gui
+        self._container = container
         self._version = data.get("version")
-        series = ({"label": "t [s]"},) + tuple(
+        self._series = ({"label": "t [s]"},) + tuple(
             {"label": f"r{i}", "stroke": PALETTE[i % len(PALETTE)], "width": 1.5}
             for i in range(n))
-        common = {"aspect": 1.7, "legend": {"show": n <= 10}, "padding": CHART_PADDING}
         first = self._columns(data)
         self.value_axes = {key: ValueAxis() for key in self.FITTED}
         for key, axis in self.value_axes.items():
             axis.fit(np.asarray(data[key], float))
-        self.err = gui.add_uplot(first["err"], series, title="consensus error |x_i - x0| [m]",
-                                 **self._axis_options("err"), **common)
-        self.tx = gui.add_uplot(first["counts"], series, title="transmissions per robot",
-                                scales={"x": X_SCALE}, **common)
-        # a linear axis: with a dwell eta_i goes below zero (controllers.triggers), which a
-        # log axis would drop
-        self.eta = gui.add_uplot(first["eta"], series, title="eta_i of the dynamic trigger",
-                                 visible=first["has_eta"], **self._axis_options("eta"),
-                                 **common)
+        self.err = self._add_chart("err", first["err"])
+        self.tx = self._add_chart("counts", first["counts"])
+        self.eta = self._add_chart("eta", first["eta"], visible=first["has_eta"])
 
-    def _axis_options(self, key: str) -> dict:
-        """``axes`` and ``scales`` of a chart with a fitted value axis (see FITTED)."""
-        axis = self.value_axes[key]
-        return {"axes": ({}, axis.axis()), "scales": {"x": X_SCALE, "y": axis.scale()}}
+    def _add_chart(self, key: str, columns: tuple, **props):
+        """A uPlot of the data ``key`` (columns: t (K,), then one (K,) per robot)."""
+        if key in self.value_axes:
+            axis = self.value_axes[key]
+            options = {"axes": ({}, axis.axis()), "scales": {"x": X_SCALE, "y": axis.scale()}}
+        else:
+            options = {"scales": {"x": X_SCALE}}
+        return self._gui.add_uplot(columns, self._series, title=self.TITLES[key], aspect=1.7,
+                                   legend={"show": self.n <= 10}, padding=CHART_PADDING,
+                                   **options, **props)
+
+    def _remake(self, key: str, chart, columns: tuple, **props):
+        """``chart`` made anew with its current value axis and ``columns``, in its place (its
+        order among the container's elements); the old one removed."""
+        with self._container if self._container is not None else contextlib.nullcontext():
+            new = self._add_chart(key, columns, order=chart.order, **props)
+        chart.remove()
+        return new
+
+    def _refresh(self, key: str, chart, columns: tuple, values, **props):
+        """``chart`` (of FITTED) showing ``columns``: the same one with new data, or one made
+        anew (:meth:`_remake`, with ``props``) when ``values`` (K, N) leave its value axis."""
+        if self.value_axes[key].fit(np.asarray(values, float)):
+            return self._remake(key, chart, columns, **props)
+        chart.data = columns
+        return chart
 
     def _columns(self, data: dict) -> dict:
         t = np.asarray(data["t"], float)
@@ -103,12 +131,6 @@ class Charts:
         out["has_eta"] = bool(np.any(np.isfinite(eta)))
         return out
 
-    def _refit(self, key: str, chart, values: np.ndarray) -> None:
-        """Send the chart a new value axis when ``values`` no longer fit its current one."""
-        if self.value_axes[key].fit(values):
-            options = self._axis_options(key)
-            chart.axes, chart.scales = options["axes"], options["scales"]
-
     def update(self, data: dict) -> bool:
         """Send new chart data (``t`` (K,), ``err``/``counts``/``eta`` (K, N)); False when
         nothing changed since the last call."""
@@ -116,12 +138,10 @@ class Charts:
             return False
         self._version = data.get("version")
         cols = self._columns(data)
-        self._refit("err", self.err, np.asarray(data["err"], float))
-        self.err.data = cols["err"]
+        self.err = self._refresh("err", self.err, cols["err"], data["err"])
         self.tx.data = cols["counts"]
         if cols["has_eta"]:
-            self._refit("eta", self.eta, np.asarray(data["eta"], float))
-            self.eta.data = cols["eta"]
+            self.eta = self._refresh("eta", self.eta, cols["eta"], data["eta"], visible=True)
         if self.eta.visible != cols["has_eta"]:
             self.eta.visible = cols["has_eta"]
         self.updates += 1
@@ -255,8 +275,9 @@ class Controls:
     def _charts_panel(self, gui, src) -> None:
         """The charts, in a tab of a panel docked on the left."""
         self.panel = gui.add_panel()
-        with self.panel.add_tab(f"Charts (last {src.chart_window:g} s)"):
-            self.charts = Charts(gui, src.n, src.chart_data())
+        tab = self.panel.add_tab(f"Charts (last {src.chart_window:g} s)")
+        with tab:
+            self.charts = Charts(gui, src.n, src.chart_data(), container=tab)
         self.panel.dock_left()
         self.panel.set_width(400)
 
