@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .result import consensus_error  # noqa: E402
+
 
 def _log_lines(t, values, ylabel: str, title: str, path: Path, size) -> Path:
     """One line per robot of ``values (K, N)`` on a log axis, saved to ``path``; a symmetric
@@ -113,7 +115,7 @@ def save_run_figures(arr: dict, instants: list[list[float]], out: Path, patches=
     n = arr["xhat"].shape[1]
     paths = []
 
-    e = np.linalg.norm(arr["x_true"] - arr["x0"][:, None, :], axis=-1)
+    e = consensus_error(arr["x_true"], arr["x0"])
     paths.append(_log_lines(t, e, "|x_i - x_0| [m]",
                             "Consensus error (distance of each robot from its slot on the leader)",
                             out / "consensus_error.png", (8, 4)))

@@ -10,6 +10,16 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
+
+def consensus_error(x, x0) -> np.ndarray:
+    """Every robot's consensus error ``|x_i - x0|`` [m]: ``x`` (..., N, n) the robots' states
+    (controlled points) [m], ``x0`` (..., n) the leader's [m]; returns (..., N). The one
+    definition: the run's metrics, its figure and video strip, and the viewer use it."""
+    x0 = np.asarray(x0, float)
+    return np.linalg.norm(np.asarray(x, float) - x0[..., None, :], axis=-1)
+
 
 @dataclass(frozen=True)
 class RobotMetrics:

@@ -44,7 +44,7 @@ from controllers.loop import Leader, SampledLoop, stack_records
 from controllers.observer import Observer
 from scenarios import json_safe
 
-from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics
+from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics, consensus_error
 from .scenario import TransportScenario
 from .session import TransportRow, step_once
 
@@ -155,14 +155,6 @@ def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]
         per.append(h / len(ts) if len(ts) else None)
         hits, total = hits + h, total + len(ts)
     return per, (hits / total if total else None), float(patch.mean())
-
-
-def consensus_error(x, x0) -> np.ndarray:
-    """Every robot's consensus error ``|x_i - x0|`` [m]: ``x`` (..., N, n) the robots' states
-    (controlled points) [m], ``x0`` (..., n) the leader's [m]; returns (..., N). The one
-    definition, used by the run's metrics and by both viewer sources."""
-    x0 = np.asarray(x0, float)
-    return np.linalg.norm(np.asarray(x, float) - x0[..., None, :], axis=-1)
 
 
 def summarize(sc: TransportScenario, arr: dict, loop: SampledLoop, plant, stopped,

@@ -25,6 +25,7 @@ from .charts import ChartStrip
 from .decor import Decor, DecorState, max_decor_geoms
 from .plant import FLASH_SECONDS
 from .preview import SHEET_FRAMES, contact_sheet
+from .result import consensus_error
 
 #: Share of the frame's height taken by the chart strip.
 STRIP_SHARE = 0.2
@@ -93,7 +94,7 @@ class TransportVideo:
         """After a control step: ``rec`` its :class:`robots.session.TransportRow` (with the
         true state ``x_true`` at ``rec.t``), ``t`` the time it ended at [s]. Renders the
         frames now due."""
-        self.charts.push(rec.t, np.linalg.norm(rec.x_true - rec.x0, axis=1), rec.fire)
+        self.charts.push(rec.t, consensus_error(rec.x_true, rec.x0), rec.fire)
         self.flash_until = np.where(rec.fire, rec.t + FLASH_SECONDS, self.flash_until)
         while self.next_frame <= t + 1e-9:
             lit = self.flash_until > self.next_frame

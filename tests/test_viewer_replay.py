@@ -123,7 +123,7 @@ def test_replay_errors_are_clear(recorded_run, tmp_path):
 
 
 def test_replay_charts_the_runs_own_consensus_error(recorded_run):
-    """The replay's error chart is the run's consensus error (robots.run.consensus_error):
+    """The replay's error chart is the run's consensus error (robots.result.consensus_error):
     at the last step it equals summary.json's final errors, and |x_i - x0| robot by robot."""
     import json
     import math

@@ -21,7 +21,8 @@ import numpy as np
 
 from controllers.errors import BadShape, BadValue, ConfigError, MissingKey, SimulationDiverged
 from robots.plant import FLASH_SECONDS, payload_qpos_address
-from robots.run import build, consensus_error
+from robots.result import consensus_error
+from robots.run import build
 from robots.scenario import parse
 from robots.session import step_once
 
