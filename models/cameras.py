@@ -14,5 +14,5 @@ CAMERAS = {
     "top": {"azimuth": 90.0, "elevation": -89.0, "base_distance": 3.6, "spread_gain": 2.6},
 }
 
-#: The camera used when a scenario names none.
+#: The view of a video that names none, and so robots.video.TrackingCamera's defaults.
 DEFAULT_CAMERA = "follow"

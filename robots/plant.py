@@ -39,7 +39,7 @@ from controllers.loop import Plant
 from models import build_model, make_terrain, robot_geometry, robot_prefix
 from models.paper_form import paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
-from models.scene import PAYLOAD_PREFIX
+from models.scene import PAYLOAD_PLANK, PAYLOAD_PREFIX
 
 from .disturbances import Disturbances
 from .drive import DriveParams, wheel_speeds_fast
@@ -143,8 +143,8 @@ class RobotPlant(Plant):
             if np.array_equal(self._act_flat, np.arange(a0, a0 + 2 * n)) else None)
         self._deck = ids("geom", "deck")
         self._flash_geoms = np.stack([self._deck, ids("geom", "chassis")], 1)  # (N, 2)
-        self._payload_body = m.body(PAYLOAD_PREFIX + "plank").id
-        self._payload_geom = m.geom(PAYLOAD_PREFIX + "plank").id
+        self._payload_body = m.body(PAYLOAD_PLANK).id
+        self._payload_geom = m.geom(PAYLOAD_PLANK).id
         self._payload_qadr = payload_qpos_address(m)
         self._terrain_geom = m.geom("terrain").id
 

@@ -46,7 +46,7 @@ from controllers.triggers import trigger_parameters
 from scenarios import json_safe
 from scenarios.robots import RobotScenario
 
-from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics
+from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics, consensus_error
 from .step import StepRow, step_once
 
 DELIVERED_TOLERANCE_M = 0.3
@@ -153,7 +153,7 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
     run never stepped), ``wall`` the run's wall time [s]."""
     n = sc.n
     if arr:
-        e = np.linalg.norm(arr["x_true"] - arr["x0"][:, None, :], axis=-1)  # (K, N)
+        e = consensus_error(arr["x_true"], arr["x0"])  # (K, N)
         dhat_xy = arr["dhat"][:, :, :2]
         # the estimate at step k is used over [t_k, t_k+1]; d_true is that interval's average
         de = np.linalg.norm(dhat_xy - arr["d_true"], axis=-1)

@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 
 from controllers.errors import BadValue, UnknownName
-from models.cameras import CAMERAS
+from models.cameras import CAMERAS, DEFAULT_CAMERA
 
 BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = (
@@ -205,6 +205,8 @@ class OffscreenRenderer:
         self.close()
 
 
+
+
 class TrackingCamera:
     """A free camera that follows the centroid of some bodies, smoothed.
 
@@ -218,15 +220,17 @@ class TrackingCamera:
         base_distance: distance for a single body [m].
         spread_gain: extra distance per metre of team spread [-].
         tau: smoothing time constant [s]; 0 = no smoothing.
+
+    The view's defaults are those of :data:`DEFAULT_CAMERA` in :data:`CAMERAS`.
     """
 
     def __init__(
         self,
         body_ids,
-        azimuth: float = 135.0,
-        elevation: float = -24.0,
-        base_distance: float = 3.2,
-        spread_gain: float = 2.2,
+        azimuth: float = CAMERAS[DEFAULT_CAMERA]["azimuth"],
+        elevation: float = CAMERAS[DEFAULT_CAMERA]["elevation"],
+        base_distance: float = CAMERAS[DEFAULT_CAMERA]["base_distance"],
+        spread_gain: float = CAMERAS[DEFAULT_CAMERA]["spread_gain"],
         tau: float = 0.5,
     ):
         self.body_ids = np.asarray(body_ids, dtype=int)
@@ -287,8 +291,9 @@ class VideoWriter:
         width, height: frame size [px].
         track_body_ids: bodies the camera follows (:class:`TrackingCamera`); None -> a
             fixed free camera framing the model.
-        camera: a view of :data:`CAMERAS` for the tracking camera (None: TrackingCamera's
-            defaults); camera_kwargs override single arguments (azimuth, elevation...).
+        camera: a view of :data:`CAMERAS` for the tracking camera (None:
+            :data:`DEFAULT_CAMERA`); camera_kwargs override single arguments (azimuth,
+            elevation...).
         extra_geoms: room for decor geoms (:class:`OffscreenRenderer`).
         preset: x264 speed preset (``ultrafast``: the encoder shares 2 cores with the
             renderer; it took ~40 % of the run's wall time at ``veryfast``, for a 3x smaller file).
@@ -321,7 +326,7 @@ class VideoWriter:
         if camera is not None and camera not in CAMERAS:
             raise UnknownName(f"unknown camera {camera!r}; valid: {', '.join(CAMERAS)}")
         self.renderer = OffscreenRenderer(model, width, height, backend, extra_geoms)
-        view = {**CAMERAS.get(camera, {}), **(camera_kwargs or {})}
+        view = {**CAMERAS[DEFAULT_CAMERA if camera is None else camera], **(camera_kwargs or {})}
         self.tracker = (
             None if track_body_ids is None else TrackingCamera(track_body_ids, **view)
         )

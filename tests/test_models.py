@@ -20,6 +20,7 @@ from models import (
     robot_geometry,
     to_xml,
 )
+from models.scene import PAYLOAD_PLANK
 
 PATCHES = (Patch.ice((0.0, 0.3), radius=0.8), Patch.mud((1.8, -0.5), half_size=(0.6, 1.0)))
 
@@ -159,14 +160,14 @@ def test_spawned_team_rests_on_the_ground_with_payload_on_decks():
     m = build_model(cfg)
     d = mujoco.MjData(m)
     mujoco.mj_step(m, d, nstep=300)
-    pz = d.xpos[m.body("payload_plank").id, 2]
+    pz = d.xpos[m.body(PAYLOAD_PLANK).id, 2]
     chassis_z = np.array([d.xpos[m.body(f"robot{i}_chassis").id, 2] for i in range(4)])
     assert np.all(pz > chassis_z + 0.1)  # above the robots
     touching = {
         m.geom(int(g)).name
         for g1, g2 in zip(d.contact.geom1, d.contact.geom2, strict=True)
         for g in (g1, g2)
-        if m.geom("payload_plank").id in (g1, g2)
+        if m.geom(PAYLOAD_PLANK).id in (g1, g2)
     }
     assert any(name.endswith("_deck") for name in touching)
     assert "terrain" not in touching

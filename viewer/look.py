@@ -20,7 +20,8 @@ import math
 import numpy as np
 
 from models import robot_prefix
-from models.cameras import CAMERAS
+from models.cameras import CAMERAS, DEFAULT_CAMERA
+from models.scene import PAYLOAD_PLANK
 from robots.video import TrackingCamera
 
 #: Browser light intensities standing in for MuJoCo's sun (diffuse 1) and headlight
@@ -83,7 +84,7 @@ def sky_gradient(model, name: str = "sky", rows: int = 64) -> np.ndarray:
     return np.repeat(img[:, None, :], 2, axis=1)
 
 
-def follow_camera(model, data, n: int, view: str = "follow", aspect: float = PAGE_ASPECT
+def follow_camera(model, data, n: int, view: str = DEFAULT_CAMERA, aspect: float = PAGE_ASPECT
                   ) -> tuple[np.ndarray, np.ndarray, float]:
     """Where the video's tracking camera ``view`` would stand at the state in ``data``.
 
@@ -102,6 +103,6 @@ def follow_camera(model, data, n: int, view: str = "follow", aspect: float = PAG
     az, el = math.radians(cam["azimuth"]), math.radians(cam["elevation"])
     forward = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az),
                         math.sin(el)])
-    payload = data.xpos[model.body("payload_plank").id]
+    payload = data.xpos[model.body(PAYLOAD_PLANK).id]
     look = c - np.array([payload[0], payload[1], 0.0])
     return look - dist * forward, look, math.radians(float(model.vis.global_.fovy))
