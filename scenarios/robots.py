@@ -27,7 +27,7 @@ from controllers.gains import CouplingGains
 from controllers.graph import GRAPH_KINDS, Graph
 from controllers.hold import make_hold
 from controllers.observer import ObserverGains
-from controllers.observer_design import design_observer, nominal_exosystem
+from controllers.observer_design import design_observer, nominal_exosystem, rk4_pole_limit
 from controllers.system import LinearSystem
 from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
 from models import Patch, SceneConfig, TerrainConfig
@@ -369,15 +369,24 @@ def _plant(data: dict, n: int, A: np.ndarray, seed: int) -> PlantConfig:
         raise BadValue(f"scenario {data.get('name')!r}: {exc}") from None
 
 
-def _observer(ob: dict, system: LinearSystem, n: int):
-    """(gains, D0 (4, 4), substeps) of ``[observer]``."""
+def _observer(ob: dict, system: LinearSystem, n: int, ctrl_dt: float):
+    """(gains, D0 (4, 4), substeps) of ``[observer]``; ``ctrl_dt`` [s] is the control period
+    that the observer's ``substeps`` RK4 steps divide."""
     check_keys(ob, OBSERVER, "observer")
     D0 = nominal_exosystem(number(ob, "nominal_frequency", "observer",
                                   OBSERVER.default("nominal_frequency")))
-    gains = design_observer(system, D0, OBSERVER.get(ob, "poles"), n,
+    poles = OBSERVER.get(ob, "poles")
+    gains = design_observer(system, D0, poles, n,
                             number(ob, "adaptation", "observer", OBSERVER.default("adaptation")))
     substeps = number(ob, "substeps", "observer", OBSERVER.default("substeps"), integer=True,
                       positive=True)
+    h = ctrl_dt / substeps
+    fastest = min(float(p) for p in poles)
+    if fastest < rk4_pole_limit(h):
+        raise BadValue(f"[observer] poles: the fastest, {fastest}, is beyond what the "
+                       f"observer's RK4 step of {h:g} s (ctrl_dt / substeps) can follow, "
+                       f"{rk4_pole_limit(h):.4g} 1/s: its error would grow; give slower poles "
+                       "or more [observer] substeps")
     return gains, D0, substeps
 
 
@@ -472,7 +481,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
     seed = _run_seed(run, seed)
     plant_config = _plant(data, n, A, seed)
     graph = _graph(team, n, resized=robots is not None)
-    gains, D0, substeps = _observer(data.get("observer", {}), system, n)
+    gains, D0, substeps = _observer(data.get("observer", {}), system, n, plant_config.ctrl_dt)
     coupling, comp, limit = _coupling(data.get("coupling", {}), n, compensate)
     mech, triggers = _trigger(data.get("trigger", {}), n, mechanism, plant_config.ctrl_dt)
     video = _video(data, camera, resolution)

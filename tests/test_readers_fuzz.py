@@ -138,9 +138,11 @@ def test_what_a_longer_fuzz_found_is_refused_by_name(tmp_path):
     cases = [(("observer", "poles"), [math.nan] * 6, "poles must be finite and negative"),
              (("video", "camera"), ["follow"], "is not a camera; valid: follow"),
              (("leader", "A"), [[math.inf, 0.0], [0.0, -0.2]], "finite 2 x 2 matrix"),
-             # scipy only warns when it misses the poles: the gains would be silently wrong
+             # scipy's place_poles missed this pole (and only warned); the closed-form design
+             # places it, but no RK4 step of the observer could follow it
              (("observer", "poles"), [-4.0, -5.0, -6.0, -7.0, -8.0, -1e30],
-              "cannot be placed with these sensors"),
+              "is beyond what the observer's RK4 step"),
+             (("observer", "nominal_frequency"), 0.0, "nominal_frequency = 0 cannot be placed"),
              (("trigger", "dynamic", "r2"), "", "r2 must be a finite number, got ''"),
              (("trigger", "dynamic", "r2"), math.nan, "r2 must be a finite number"),
              (("trigger", "dynamic", "xi"), [2.0, "x"], "xi must be a finite number or one per")]
