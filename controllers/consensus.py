@@ -17,6 +17,7 @@ import numpy as np
 from .errors import BadShape, BadValue
 from .gains import CouplingGains
 from .graph import Graph
+from .portable import SmallMatrix, mat_t
 from .system import LinearSystem
 
 
@@ -27,7 +28,7 @@ def disagreement(graph: Graph, held: np.ndarray, x0: np.ndarray) -> np.ndarray:
         held: (N, n1) broadcast estimates ``xhat_j(t_k^j)``.
         x0: (n1,) live leader state.
     """
-    return graph.adjacency @ held - graph.adjacency.sum(axis=1)[:, None] * held + (
+    return mat_t(graph.adjacency, held) - graph.adjacency.sum(axis=1)[:, None] * held + (
         graph.pinning[:, None] * (x0[None, :] - held)
     )
 
@@ -43,7 +44,9 @@ def disagreement_views(graph: Graph, own: np.ndarray, views: np.ndarray,
         x0: (n1,) live leader state.
     """
     adj = graph.adjacency
-    return (np.einsum("ij,ijk->ik", adj, views) - adj.sum(axis=1)[:, None] * own
+    # the sum over senders j in order (views[:, j] the copies of sender j)
+    return (np.add.reduce(adj.T[:, :, None] * np.moveaxis(views, 1, 0), axis=0)
+            - adj.sum(axis=1)[:, None] * own
             + graph.pinning[:, None] * (x0[None, :] - own))
 
 
@@ -70,7 +73,7 @@ class ConsensusLaw:
         if gains.n != graph.n:
             raise BadShape(f"{gains.n} coupling gains for {graph.n} followers")
         self.system = system
-        self._E1T = system.E1.T
+        self._E1T = SmallMatrix(system.E1.T)  # dhat -> dhat @ E1^T
         self.graph = graph
         self._terms = None  # what __call__ precomputes from the graph and the gains
         self.gains = gains
@@ -81,12 +84,15 @@ class ConsensusLaw:
 
     def cancellation(self, dhat: np.ndarray) -> np.ndarray:
         """(N, n1) the term ``E1 dhat_i`` that the law subtracts (capped if configured)."""
-        c = dhat @ self._E1T
+        c = self._E1T(dhat)
         lim = self.compensation_limit
         if lim is not None:
             # c * min(1, lim / |c|), skipped when no row is over the cap (every factor would
             # be exactly 1): the same values as the plain formula applied to every row
-            norm = np.sqrt(np.einsum("ij,ij->i", c, c))
+            sq = c[:, 0] * c[:, 0]  # |c_i|^2, summed over the columns in order
+            for k in range(1, c.shape[1]):
+                sq += c[:, k] * c[:, k]
+            norm = np.sqrt(sq, out=sq)
             if (norm > lim).any():
                 c *= np.minimum(1.0, lim / np.maximum(norm, 1e-300))[:, None]
         return c
@@ -105,12 +111,14 @@ class ConsensusLaw:
             # the graph is frozen (read-only arrays) and constant gains are read-only, so
             # these hold while the same objects are in use
             g, k = self.graph, self.gains.constant
+            lap = g.adjacency - np.diag(g.adjacency.sum(axis=1) + g.pinning)
             terms = self._terms = (
-                g, self.gains, g.adjacency - np.diag(g.adjacency.sum(axis=1) + g.pinning),
-                g.pinning[:, None], k is not None, None if k is None or np.all(k == 1.0)
-                else k[:, None])
-        _, _, lap, pin, constant, kcol = terms
-        z = lap @ held
+                g, self.gains, lap, g.pinning[:, None], k is not None,
+                None if k is None or np.all(k == 1.0) else k[:, None],
+                np.ascontiguousarray(lap.T[:, :, None]))  # (j, i, 1): lap[i, j]
+        _, _, lap, pin, constant, kcol, lap_t3 = terms
+        # = mat_t(lap, held): the sum over j of lap[:, j] held[j] in order
+        z = np.add.reduce(lap_t3 * held[:, None, :], axis=0)
         z += pin * x0
         if not constant:
             z *= self.gains(t)[:, None]

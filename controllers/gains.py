@@ -14,7 +14,12 @@ from collections.abc import Sequence
 import numpy as np
 
 from .errors import BadValue
+from .portable import exp_scalar, sin_cos_scalar
 
+#: the functions a gain expression may call, libm's (``math``): glibc picks an FMA or SSE2
+#: variant of sin, cos and exp per CPU, so their last bits may differ between machines. The
+#: linear scenarios keep them: their continuous simulator (scipy's Radau, on LAPACK) depends on
+#: the machine's kernels anyway.
 FUNCTIONS = {
     "sin": math.sin,
     "cos": math.cos,
@@ -25,6 +30,24 @@ FUNCTIONS = {
     "min": min,
     "max": max,
 }
+
+
+def _portable_exp(x: float) -> float:
+    """:func:`controllers.portable.exp_scalar`, raising OverflowError as ``math.exp`` does."""
+    y = exp_scalar(x)
+    if y == math.inf and x != math.inf:
+        raise OverflowError("math range error")
+    return y
+
+
+#: the same names with sin, cos and exp of :mod:`controllers.portable` (the same bits on every
+#: machine), for the robots' sampled loop; ``tanh`` and ``**`` stay libm's
+PORTABLE_FUNCTIONS = {
+    **FUNCTIONS,
+    "sin": lambda x: sin_cos_scalar(x)[0],
+    "cos": lambda x: sin_cos_scalar(x)[1],
+    "exp": _portable_exp,
+}
 CONSTANTS = {"pi": math.pi, "e": math.e}
 _ALLOWED = (
     ast.Expression, ast.BinOp, ast.UnaryOp, ast.Call, ast.Name, ast.Load, ast.Constant,
@@ -32,8 +55,9 @@ _ALLOWED = (
 )
 
 
-def compile_gain(text: str | float, name: str = "k"):
-    """Compile a gain expression into a function ``f(t: float) -> float``.
+def compile_gain(text: str | float, name: str = "k", functions: dict = FUNCTIONS):
+    """Compile a gain expression into a function ``f(t: float) -> float`` calling
+    ``functions`` (:data:`FUNCTIONS` or :data:`PORTABLE_FUNCTIONS`, the same names).
 
     Raises:
         ConfigError: the expression uses anything but the allowed names and operators.
@@ -79,7 +103,7 @@ def compile_gain(text: str | float, name: str = "k"):
                 "valid functions are " + ", ".join(sorted(FUNCTIONS))
             )
     code = compile(tree, f"<gain {name}>", "eval")
-    env = {"__builtins__": {}, **FUNCTIONS, **CONSTANTS}
+    env = {"__builtins__": {}, **functions, **CONSTANTS}
 
     def gain(t: float, _code=code, _env=env) -> float:
         return float(eval(_code, _env, {"t": t}))  # noqa: S307 - AST whitelisted above
@@ -95,10 +119,11 @@ class CouplingGains:
     """The N gains ``k_i(t)``, evaluated together.
 
     Identical expressions are evaluated once per call, so the paper's five gains (two
-    distinct expressions) cost two evaluations.
+    distinct expressions) cost two evaluations. ``functions`` is what the expressions may
+    call: libm's :data:`FUNCTIONS` or the kernel-independent :data:`PORTABLE_FUNCTIONS`.
     """
 
-    def __init__(self, expressions: Sequence[str | float]):
+    def __init__(self, expressions: Sequence[str | float], functions: dict = FUNCTIONS):
         self.expressions = [e if isinstance(e, str) else float(e) for e in expressions]
         if len(self.expressions) == 0:
             raise BadValue("at least one coupling gain is needed")
@@ -107,7 +132,7 @@ class CouplingGains:
         for i, e in enumerate(self.expressions):
             key = repr(e)
             if key not in uniq:
-                uniq[key] = (len(uniq), compile_gain(e, f"k[{i}]"))
+                uniq[key] = (len(uniq), compile_gain(e, f"k[{i}]", functions))
             self._index[i] = uniq[key][0]
         self._funcs = [f for _, f in sorted(uniq.values(), key=lambda p: p[0])]
         # all gains constant: the (N,) vector once

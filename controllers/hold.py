@@ -35,13 +35,14 @@ Every hold acts on (..., n1) arrays, vectorised over agents; the propagation mat
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-from scipy.linalg import expm
 
 from .errors import BadShape, UnknownName
+from .portable import SmallMatrix, exp, expm, mat_t
 
 if TYPE_CHECKING:
     from .gains import CouplingGains
@@ -51,8 +52,15 @@ if TYPE_CHECKING:
 #: and closed holds' values as ODE state, controllers.flat_loop)
 HOLD_NAMES = ("zoh", "model", "closed")
 #: Gauss-Legendre nodes and weights on [0, 1] for the integral of a time-varying gain over a
-#: step (exact for polynomials of degree 9; a 0.02 s step of sin(t)/2 to about 1e-20)
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
+#: step (exact for polynomials of degree 9; a 0.02 s step of sin(t)/2 to about 1e-20), in
+#: closed form: numpy's leggauss solves an eigenproblem through LAPACK, whose bits depend on
+#: the BLAS kernel; square roots are correctly rounded everywhere
+_GL_A = math.sqrt(5.0 - 2.0 * math.sqrt(10.0 / 7.0)) / 3.0
+_GL_B = math.sqrt(5.0 + 2.0 * math.sqrt(10.0 / 7.0)) / 3.0
+_GL_WA = (322.0 + 13.0 * math.sqrt(70.0)) / 900.0
+_GL_WB = (322.0 - 13.0 * math.sqrt(70.0)) / 900.0
+_GL_X = np.array([-_GL_B, -_GL_A, 0.0, _GL_A, _GL_B])
+_GL_W = np.array([_GL_WB, _GL_WA, 128.0 / 225.0, _GL_WA, _GL_WB])
 _GL_X, _GL_W = 0.5 * (_GL_X + 1.0), 0.5 * _GL_W
 
 
@@ -119,6 +127,7 @@ class ModelHold(Hold):
             raise BadShape(f"the {self.name} hold needs a finite square A, got shape {A.shape}")
         self.A = A
         self._cache: dict[float, np.ndarray] = {}
+        self._cache_t: dict[float, SmallMatrix] = {}
 
     def transition(self, tau: float) -> np.ndarray:
         """(n1, n1) ``expm(A tau)``, cached per ``tau`` (rounded to 1e-12 s)."""
@@ -131,13 +140,25 @@ class ModelHold(Hold):
             phi.setflags(write=False)
         return phi
 
+    def transition_t(self, tau: float) -> SmallMatrix:
+        """``expm(A tau)^T`` as the map ``values (..., n1) -> values @ expm(A tau)^T``
+        (kernel-independent products, :class:`controllers.portable.SmallMatrix`), cached per
+        ``tau`` as :meth:`transition` is."""
+        key = round(float(tau), 12)
+        phi_t = self._cache_t.get(key)
+        if phi_t is None:
+            if len(self._cache_t) > 4096:
+                self._cache_t.clear()
+            phi_t = self._cache_t[key] = SmallMatrix(self.transition(tau).T)
+        return phi_t
+
     def propagate(self, values: np.ndarray, tau: float) -> np.ndarray:
         """``values`` (..., n1) carried ``tau`` [s] on: ``values @ expm(A tau)^T``."""
-        return np.asarray(values, dtype=float) @ self.transition(tau).T
+        return self.transition_t(tau)(np.asarray(values, dtype=float))
 
     def propagate_inplace(self, values: np.ndarray, tau: float) -> None:
         """Advance ``values`` (..., n1) by ``tau`` [s] in place."""
-        values[...] = values @ self.transition(tau).T
+        values[...] = self.transition_t(tau)(values)
 
 
 class ClosedLoopHold(ModelHold):
@@ -164,6 +185,7 @@ class ClosedLoopHold(ModelHold):
         self.q = q
         # an agent that hears nobody (q = 0) has no consensus input: its pull is its own value
         self._inv_q = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)
+        self._decay_cache: dict[float, np.ndarray] = {}  # constant gains: decay per tau
 
     def pull(self, own: np.ndarray, views: np.ndarray | None, x0: np.ndarray,
              idx: np.ndarray) -> np.ndarray:
@@ -179,9 +201,9 @@ class ClosedLoopHold(ModelHold):
         g = self.graph
         adj = g.adjacency[idx]
         if views is None:
-            s = adj @ own
-        else:
-            s = np.einsum("kj,kjn->kn", adj, views[idx])
+            s = mat_t(adj, own)
+        else:  # sum over the senders j in order
+            s = np.add.reduce(adj.T[:, :, None] * np.moveaxis(views[idx], 1, 0), axis=0)
         s += g.pinning[idx, None] * np.asarray(x0, dtype=float)[None, :]
         r = s * self._inv_q[idx, None]
         alone = self.q[idx] <= 0
@@ -193,12 +215,17 @@ class ClosedLoopHold(ModelHold):
         """(N,) ``exp(-q_i int_t^{t+tau} k_i(s) ds)``: what is left of ``h_i - r_i`` after
         ``tau`` [s] from time ``t`` [s] (Gauss-Legendre for time-varying gains)."""
         k = self.gains.constant
-        if k is not None:
-            integral = k * tau
-        else:
-            integral = tau * sum(w * self.gains(t + x * tau) for x, w in zip(_GL_X, _GL_W,
-                                                                              strict=True))
-        return np.exp(-self.q * integral)
+        if k is not None:  # the same every step: cached per tau (read-only)
+            f = self._decay_cache.get(float(tau))
+            if f is None:
+                if len(self._decay_cache) > 4096:
+                    self._decay_cache.clear()
+                f = self._decay_cache[float(tau)] = exp(-self.q * (k * tau))
+                f.setflags(write=False)
+            return f
+        integral = tau * sum(w * self.gains(t + x * tau) for x, w in zip(_GL_X, _GL_W,
+                                                                          strict=True))
+        return exp(-self.q * integral)
 
     def propagate_pair(self, values: np.ndarray, pull: np.ndarray, senders, t: float,
                        tau: float) -> tuple[np.ndarray, np.ndarray]:
@@ -218,12 +245,18 @@ class ClosedLoopHold(ModelHold):
         from ``t`` to ``t + tau`` [s] in place; ``decay`` is :meth:`decay` ``(t, tau)`` when the
         caller has it already (one evaluation of the gains for several arrays)."""
         f = (self.decay(t, tau) if decay is None else decay)[:, None]
-        values[...], pull[...] = self._carried(values, pull, f, tau)
+        phi_t = self.transition_t(tau)
+        # = _carried, in place: expm(A tau) (r + f (h - r)) and expm(A tau) r
+        tmp = np.subtract(values, pull)
+        tmp *= f
+        tmp += pull
+        phi_t(tmp, out=values)
+        phi_t(pull, out=pull)
 
     def _carried(self, values, pull, f, tau):
         """The closed form: ``(expm(A tau) [r + f (h - r)], expm(A tau) r)`` (new arrays)."""
-        phi_t = self.transition(tau).T
-        return (pull + (values - pull) * f) @ phi_t, pull @ phi_t
+        phi_t = self.transition_t(tau)
+        return phi_t(pull + (values - pull) * f), phi_t(pull)
 
 
 def make_hold(name: str, A: np.ndarray | None = None, graph: Graph | None = None,

@@ -26,7 +26,6 @@ from dataclasses import dataclass, fields
 from typing import ClassVar
 
 import numpy as np
-from scipy.linalg import expm
 
 from .channel import ChannelConfig
 from .consensus import ConsensusLaw, disagreement, disagreement_views
@@ -34,7 +33,16 @@ from .errors import BadShape, BadValue, SimulationDiverged
 from .hold import Hold
 from .network import Network
 from .observer import Observer
+from .portable import SmallMatrix, expm, mat
 from .triggers import Trigger
+
+
+def _row_sq(v: np.ndarray) -> np.ndarray:
+    """(N,) ``|v_i|^2`` of (N, n) rows, summed over the columns in order (kernel-independent)."""
+    out = v[:, 0] * v[:, 0]
+    for k in range(1, v.shape[1]):
+        out += v[:, k] * v[:, k]
+    return out
 
 
 class Plant(ABC):
@@ -80,7 +88,8 @@ class Plant(ABC):
 class StepRecord:
     """What one control period of :class:`SampledLoop` saw and did, at its start ``t``.
 
-    Arrays are copies (N agents, n1 = state size, n2 = measurement size of the plant).
+    Arrays are not shared with later steps (N agents, n1 = state size, n2 = measurement
+    size of the plant).
 
     Attributes:
         t: start of the period [s].
@@ -114,6 +123,7 @@ class Leader:
         self.x0_init = np.asarray(x0_init, dtype=float).reshape(self.A.shape[0])
         self._last = (0.0, self.x0_init.copy())
         self._step = (None, None)  # (dt, expm(A dt)) of the last forward step
+        self._step_t = None  # x -> x @ expm(A dt)^T for that dt
 
     def __call__(self, t: float) -> np.ndarray:
         """(n1,) leader state at time ``t`` [s].
@@ -127,10 +137,12 @@ class Leader:
             return x_prev.copy()
         if dt > 0.0:
             if self._step[0] is None or abs(self._step[0] - dt) > 1e-12 * max(1.0, dt):
-                self._step = (dt, expm(self.A * dt))
-            x = self._step[1] @ x_prev
+                phi = expm(self.A * dt)
+                self._step = (dt, phi)
+                self._step_t = SmallMatrix(phi.T)
+            x = self._step_t(x_prev)
         else:
-            x = expm(self.A * t) @ self.x0_init
+            x = mat(self.x0_init, expm(self.A * t).T)
         self._last = (t, x)
         return x.copy()
 
@@ -182,7 +194,8 @@ class SampledLoop:
         self._zeros = np.zeros(n)
 
     def step(self) -> StepRecord:
-        """One control period; returns what happened at its start (arrays are copies)."""
+        """One control period; returns what happened at its start (arrays that later steps
+        do not change)."""
         t, dt = self.t, self.ctrl_dt
         y = self.plant.measure()
         obs, net = self.observer, self.network
@@ -192,19 +205,20 @@ class SampledLoop:
         if self.trigger.uses_disagreement:
             z = (disagreement(self.law.graph, held, x0) if net.ideal
                  else disagreement_views(self.law.graph, held, net.views, x0))
-            z_sq = np.einsum("ij,ij->i", z, z)
+            z_sq = _row_sq(z)
         else:
             z_sq = self._zeros
         state = self.trigger.state.copy()  # at t, before the check advances it to t + dt
         force = (None if self.heartbeat is None
                  else t - self.trigger.last >= self.heartbeat - 1e-9)
-        fire = self.trigger.check_inplace(t, np.einsum("ij,ij->i", eps, eps), z_sq, dt, force)
+        fire = self.trigger.check_inplace(t, _row_sq(eps), z_sq, dt, force)
         net.broadcast_inplace(t, fire, obs.xhat, x0)
         if net.ideal:
             u = self.law(t, held, x0, obs.dhat)
         else:
             u = self.law.with_views(t, held, net.views, x0, obs.dhat)
-        xhat, dhat, Dhat = obs.xhat.copy(), obs.dhat.copy(), obs.Dhat.copy()
+        # views: every observer step makes a new state array, so these keep their values
+        xhat, dhat, Dhat = obs.xhat, obs.dhat, obs.Dhat
         held_copy = held.copy()
         self.plant.apply(u)
         # an actuator that saturates realises less than u; the agent knows its own actuator,

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .portable import mat
 from .system import LinearSystem, as_matrix, per_agent
 
 
@@ -65,13 +66,14 @@ class Observer:
 
     :meth:`step_inplace` is the fast path: the estimates live in one packed state
     ``s = [xhat, dhat, vec(Dhat)]``, stored agent-last as ``(n1 + m + m^2, N)``, and the
-    right-hand side is a single product of a precomputed matrix with the features
-    ``[s, y, u, dhat (x) [s, y]]`` (:func:`packed_rhs_matrix`; the observer is affine in them
-    with y and u held), so an RK4 stage costs two numpy calls on preallocated buffers.
-    The tests check it against the same RK4 written plainly from the equations above
-    (tests/reference_impl.py); both agree to floating-point rounding. ``xhat``, ``dhat``,
-    ``Dhat`` are (writable) views of the packed state; every step makes a new one, so arrays
-    read before a step keep their values.
+    right-hand side is a precomputed linear map of the features ``[s, y, u, dhat (x) [s, y]]``
+    (:func:`packed_rhs_matrix`; the observer is affine in them with y and u held), evaluated
+    as a few short sums of products per entry in a fixed order (:func:`_product_terms`: no
+    BLAS, so the same bits on every machine), in five numpy calls per RK4 stage on
+    preallocated buffers. The tests check it against the same RK4 written plainly from the
+    equations above (tests/reference_impl.py); both agree to floating-point rounding.
+    ``xhat``, ``dhat``, ``Dhat`` are (writable) views of the packed state; every step makes a
+    new one, so arrays read before a step keep their values.
     """
 
     def __init__(
@@ -166,34 +168,34 @@ class Observer:
     def _make_buffers(self) -> dict:
         n, n1, n2, m = self.n, self._n1, self.system.n2, self._m
         S = n1 + m + m * m
-        head = S + n2 + n1
-        XT = np.zeros((head + m * (S + n2), n))  # features x agents, see packed_rhs_matrix
+        a_idx, b_idx, coef = _product_terms(self._MT, n1, n2, m, n)
+        R = coef.shape[0]
+        E = np.zeros((S + n2 + n1 + 1, n))  # [stage state, y, u, 1] x agents
+        E[-1] = 1.0
         K4 = np.empty((4, S, n))  # the RK4 stages, each times its step (h/2, h/2, h, h/6)
-        st = np.empty((S, n))
         b = {
-            "n": n, "XT": XT, "K4": K4, "K4flat": K4.reshape(4, -1),
-            "Xs": XT[:S], "XyT": XT[S : S + n2].T, "XuT": XT[S + n2 : head].T,
-            # the products dhat_j * [s, y]_c, written by one broadcast multiply
-            "Xd": XT[n1 : n1 + m, None, :], "Xsy": XT[None, : S + n2, :],
-            "Xq": XT[head:].reshape(m, S + n2, n),
-            "st": st, "st_flat": st.reshape(1, -1), "scratch": np.empty((S, n)),
-            "h": None, "MTs": None,
+            "n": n, "E": E, "Es": E[:S], "Ey": E[S : S + n2].T, "Eu": E[S + n2 : -1].T,
+            "ab": np.concatenate([a_idx.ravel(), b_idx.ravel()]), "coef": coef,
+            "G": np.empty((2 * R * S, n)), "T": np.empty((R, S, n)), "RS": R * S,
+            "stages": None, "prev": None,
+            "K4": K4, "h": None, "scratch": np.empty((S, n)),
             # RK4: s + h/6 (k1 + 2 k2 + 2 k3 + k4) from the scaled stages (h/2 k1, h/2 k2,
-            # h k3, h/6 k4)
-            "weights": np.array([[1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0]]),
+            # h k3, h/6 k4), summed in this order
+            "W4": np.broadcast_to(np.array([1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0])[:, None, None],
+                                  (4, S, n)).copy(),
+            "incr": np.empty((S, n)), "WK": np.empty((4, S, n)),
         }
-        if self._shared:
-            b["lhs"], b["outs"] = XT, list(K4)
-        else:  # one (S, K) @ (K, 1) product per agent
-            b["lhs"], b["outs"] = XT.T[:, :, None], [k.T[:, :, None] for k in K4]
+        b["GA"], b["GB"], b["Tflat"] = b["G"][: R * S], b["G"][R * S :], b["T"].reshape(R * S, n)
         return b
 
     def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> None:
         """Advance all estimates by ``dt`` [s] with ``y (N, n2)`` and ``u (N, n1)`` held.
 
-        Each RK4 stage is two numpy calls: the products ``dhat_j [s, y]_c`` and one matrix
-        product giving the stage's derivative already multiplied by its step (the matrix is
-        scaled once per step size), so the next stage's state is one addition.
+        Each RK4 stage's derivative, already multiplied by its step, is the packed map
+        :func:`packed_rhs_matrix` written as a short sum per derivative entry of
+        ``coefficient * factor * factor`` (:func:`_product_terms`), evaluated with a gather,
+        two elementwise products and a sum over the terms in a fixed order: no BLAS, so the
+        same bits on every machine.
         """
         b = self._buffers
         if b is None or b["n"] != self.n:
@@ -201,25 +203,63 @@ class Observer:
         h = dt / substeps
         if b["h"] != h:
             b["h"] = h
-            b["MTs"] = [self._MT * a for a in (0.5 * h, 0.5 * h, h, h / 6)]
-        Xs, Xd, Xsy, Xq = b["Xs"], b["Xd"], b["Xsy"], b["Xq"]
-        lhs, outs, MTs = b["lhs"], b["outs"], b["MTs"]
-        b["XyT"][...] = y
-        b["XuT"][...] = u
-        k1, k2, k3, _ = b["K4"]
+            RS, K4 = b["RS"], b["K4"]
+            # per stage: (the stage's scaled coefficients, flat; where its derivative goes)
+            b["stages"] = [((b["coef"] * a).reshape(RS, -1), K4[i])
+                           for i, a in enumerate((0.5 * h, 0.5 * h, h, h / 6))]
+            b["prev"] = (None, K4[0], K4[1], K4[2])
+        E, Es, G, T, ab = b["E"], b["Es"], b["G"], b["T"], b["ab"]
+        GA, GB, Tflat = b["GA"], b["GB"], b["Tflat"]
+        take, mul, add, reduce = E.take, np.multiply, np.add, np.add.reduce
+        b["Ey"][...] = y
+        b["Eu"][...] = u
         s = self._sT
         for j in range(substeps):
-            np.copyto(Xs, s)
-            for i, k_prev in enumerate((None, k1, k2, k3)):
-                if k_prev is not None:  # the stage's state s + a k_prev, in place
-                    np.add(s, k_prev, out=Xs)
-                np.multiply(Xd, Xsy, out=Xq)  # dhat_j * [s, y]_c
-                np.matmul(MTs[i], lhs, out=outs[i])  # a_i f(stage) = (a_i M)^T features
-            incr = np.matmul(b["weights"], b["K4flat"], out=b["st_flat"])
+            for (coef, k_out), k_prev in zip(b["stages"], b["prev"], strict=True):
+                if k_prev is None:
+                    np.copyto(Es, s)
+                else:  # the stage's state s + a k_prev, in place
+                    add(s, k_prev, out=Es)
+                take(ab, 0, G)  # both factors of every term
+                mul(coef, GA, out=Tflat)
+                mul(Tflat, GB, out=Tflat)
+                reduce(T, 0, None, k_out)  # over the terms, in order
+            mul(b["W4"], b["K4"], out=b["WK"])
+            incr = reduce(b["WK"], 0, None, b["incr"])
             # the last substep writes a fresh array: estimates read before keep their values
             out = np.empty_like(s) if j == substeps - 1 else b["scratch"]
-            s = np.add(s, incr.reshape(s.shape), out=out)
+            s = add(s, incr, out=out)
         self._adopt(s)
+
+
+def _product_terms(MT: np.ndarray, n1: int, n2: int, m: int, n: int):
+    """The packed map ``f = M^T features`` (:func:`packed_rhs_matrix`, given as ``MT``: (S, K)
+    shared or (N, S, K) per agent) as terms ``coef * E[a] * E[b]`` per derivative entry.
+
+    ``E = [s, y, u, 1]`` (rows; agents along the columns). A feature that is an entry of
+    ``s``, ``y`` or ``u`` is ``E[k] * 1``; the product feature ``dhat_j [s, y]_c`` is
+    ``E[n1 + j] * E[c]``. Every entry gets the same number R of terms (its nonzero
+    coefficients in feature order, then zeros). Returns ``a, b`` (R, S) int and
+    ``coef`` (R, S, N).
+    """
+    S = n1 + m + m * m
+    head = S + n2 + n1
+    one = S + n2 + n1
+    Ms = MT[None] if MT.ndim == 2 else MT  # (A, S, K), A = 1 or N
+    used = np.any(Ms != 0.0, axis=0)  # (S, K)
+    R = max(1, int(used.sum(axis=1).max()))
+    a = np.full((R, S), one)
+    b_ = np.full((R, S), one)
+    coef = np.zeros((R, S, n))
+    for row in range(S):
+        for r, k in enumerate(np.flatnonzero(used[row]).tolist()):
+            if k < head:
+                a[r, row], b_[r, row] = k, one
+            else:
+                j, c = divmod(k - head, S + n2)
+                a[r, row], b_[r, row] = n1 + j, c
+            coef[r, row] = Ms[:, row, k]
+    return a, b_, coef
 
 
 def packed_rhs_matrix(system: LinearSystem, gains: ObserverGains) -> np.ndarray:
@@ -247,12 +287,12 @@ def packed_rhs_matrix(system: LinearSystem, gains: ObserverGains) -> np.ndarray:
     for a in range(Gs.shape[0]):
         G1, G2, P = Gs[a, :n1], Gs[a, n1 : n1 + m], Gs[a, n1 + m :]
         M = out[a]  # rows: features; columns: derivative entries
-        M[: n1 + m, :n1] = (np.hstack([system.A, system.E1]) - G1 @ H).T
+        M[: n1 + m, :n1] = (np.hstack([system.A, system.E1]) - mat(G1, H)).T
         M[S : S + n2, :n1] = G1.T
         M[S + n2 : head, :n1] = np.eye(n1)
-        M[: n1 + m, n1 : n1 + m] = (-G2 @ H).T
+        M[: n1 + m, n1 : n1 + m] = (-mat(G2, H)).T
         M[S : S + n2, n1 : n1 + m] = G2.T
-        PH = P @ H
+        PH = mat(P, H)
         for j in range(m):
             base = head + j * (S + n2)  # the features dhat_j * [s, y]
             for i in range(m):

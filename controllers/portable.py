@@ -190,6 +190,8 @@ _TWO_OVER_PI = float.fromhex("0x1.45f306dc9c883p-1")  # 2/pi rounded: only picks
 #: ``k * _LN2[0]`` is exact for the exponents of every float (|k| < 2^11)
 _LN2 = (float.fromhex("0x1.62e42fefa38p-1"), float.fromhex("0x1.ef35793c7673p-45"))
 _ONE_OVER_LN2 = float.fromhex("0x1.71547652b82fep+0")  # 1/ln 2 rounded: only picks k
+#: ln 2 rounded to a double (2^u as exp(u LN2), without libm's pow)
+LN2 = float.fromhex("0x1.62e42fefa39efp-1")
 #: Veltkamp's splitting factor 2^27 + 1: a double is cut into two halves of 26 bits
 _SPLIT = 134217729.0
 

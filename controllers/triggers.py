@@ -57,8 +57,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import BadShape, BadValue, ConfigError, UnknownKey, UnknownName
+from .portable import exp, exp_scalar
 
 TRIGGER_NAMES = ("dynamic", "static", "relative", "periodic", "continuous")
+
+
+def _exp_neg(alpha: float, t):
+    """``exp(-alpha t)``: at one sampling instant (a float ``t``: the sampled rule) in the same
+    bits on every machine (:mod:`controllers.portable`); at the continuous simulator's arrays
+    of instants numpy's, as that simulator depends on the machine's kernels anyway (scipy's
+    Radau, on LAPACK)."""
+    if isinstance(t, float):
+        return exp_scalar(-alpha * t)
+    return np.exp(-alpha * np.asarray(t))
 
 
 def _positive(name: str, value: float) -> float:
@@ -243,7 +254,7 @@ class DynamicTrigger(Trigger):
         return -self.xi.reshape(-1, 1, 1), np.full((self.n, 1), self.r1)
 
     def rule_margin(self, t, state, eps_sq, z_sq, since):
-        return self.xi * state[..., 0] - self.r3 * np.exp(-self.alpha * t) - self.r4 * eps_sq
+        return self.xi * state[..., 0] - self.r3 * _exp_neg(self.alpha, t) - self.r4 * eps_sq
 
     def _zoh_factors(self, dt):
         """Factors of the exact update over ``dt`` that do not depend on t or the state.
@@ -252,12 +263,12 @@ class DynamicTrigger(Trigger):
         ``exp(-xi (dt - s)) exp(-alpha s)`` over [0, dt]; each (N,).
         """
         xi, a = self.xi, self.alpha
-        decay = np.exp(-xi * dt)
+        decay = exp(-xi * dt)
         diff = xi - a
         with np.errstate(divide="ignore", invalid="ignore"):
             psi0 = np.where(
                 np.abs(diff) > 1e-12,
-                (math.exp(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
+                (exp_scalar(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
                 dt * decay,
             )
         return decay, (1.0 - decay) / xi, psi0
@@ -276,7 +287,7 @@ class DynamicTrigger(Trigger):
             decay, phi, psi0 = self._zoh_factors(dt)
             c = self._dt_cache = (key, decay, phi * self.r1, psi0)
         _, decay, phi_r1, psi0 = c
-        psi = psi0 * math.exp(-self.alpha * t)
+        psi = psi0 * exp_scalar(-self.alpha * t)
         eta = decay * state[:, 0] + phi_r1 * eps_sq + self.r2 * psi
         return eta[:, None]
 

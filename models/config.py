@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.errors import BadValue
+from controllers.portable import atan2_scalar, mat, sin_cos
 
 from .terrain import TerrainConfig, _pair
 
@@ -80,7 +81,8 @@ class RobotGeometry:
     @property
     def deck_radius(self) -> float:
         """Radius of the deck's circumscribed circle [m] (the deck turns with the robot)."""
-        return math.hypot(*self.deck_half)
+        hx, hy = self.deck_half
+        return math.sqrt(hx * hx + hy * hy)  # not libm's hypot: the same bits everywhere
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,7 @@ def _geom_plan_corners(model, data, gid: int) -> np.ndarray:
     center, half = model.geom_aabb[gid, :3], model.geom_aabb[gid, 3:]
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
     local = center + signs * half
-    world = data.geom_xpos[gid] + local @ data.geom_xmat[gid].reshape(3, 3).T
+    world = data.geom_xpos[gid] + mat(local, data.geom_xmat[gid].reshape(3, 3).T)
     return world[:, :2]
 
 
@@ -174,10 +176,11 @@ def default_slots(n: int, spacing: float | None = None) -> np.ndarray:
     if n == 1:
         return np.zeros((1, 2))
     if n <= 6:
-        radius = spacing / (2 * math.sin(math.pi / n))
+        radius = spacing / (2 * float(sin_cos(math.pi / n)[0]))
         offset = math.pi / n if n % 2 == 0 else 0.0
         ang = offset + 2 * math.pi * np.arange(n) / n
-        return radius * np.stack([np.cos(ang), np.sin(ang)], 1)
+        s, c = sin_cos(ang)
+        return radius * np.stack([c, s], 1)
     cols = math.ceil(math.sqrt(n))
     rows = math.ceil(n / cols)
     out = []
@@ -316,14 +319,15 @@ class SceneConfig:
         if self.start_yaw is not None:
             return float(self.start_yaw)
         dx, dy = np.subtract(self.goal, self.start)
-        return float(math.atan2(dy, dx)) if (dx or dy) else 0.0
+        return atan2_scalar(dy, dx) if (dx or dy) else 0.0
 
     @property
     def terrain_half_size(self) -> tuple[float, float]:
         """(hx, hy) of the heightfield [m]: the configured one, or route + margin."""
         if self.terrain.half_size is not None:
             return self.terrain.half_size
-        reach = 0.5 * math.hypot(*self.payload_dims[:2]) + TERRAIN_MARGIN
+        sx, sy = self.payload_dims[:2]
+        reach = 0.5 * math.sqrt(sx * sx + sy * sy) + TERRAIN_MARGIN
         pts = np.abs(np.array([self.start, self.goal]))
         hx, hy = pts.max(axis=0) + reach
         return (max(3.0, math.ceil(2 * hx) / 2), max(3.0, math.ceil(2 * hy) / 2))
@@ -368,7 +372,8 @@ class SceneConfig:
 
     def _check_route(self):
         hx, hy = self.terrain_half_size
-        reach = 0.5 * math.hypot(*self.payload_dims[:2])
+        sx, sy = self.payload_dims[:2]
+        reach = 0.5 * math.sqrt(sx * sx + sy * sy)
         for name, (x, y) in (("start", self.start), ("goal", self.goal)):
             if abs(x) + reach > hx or abs(y) + reach > hy:
                 raise BadValue(

@@ -37,6 +37,8 @@ import math
 import mujoco
 import numpy as np
 
+from controllers.portable import mat, sin_cos
+
 from .config import PAYLOAD_XML, ROBOT_XML, SceneConfig, robot_geometry
 from .terrain import Patch, Terrain
 
@@ -80,7 +82,8 @@ def make_terrain(cfg: SceneConfig) -> Terrain:
 
 
 def _yaw_quat(yaw: float) -> list[float]:
-    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    s, c = sin_cos(yaw / 2)
+    return [float(c), 0.0, 0.0, float(s)]
 
 
 def spawn_poses(cfg: SceneConfig, terrain: Terrain) -> tuple[np.ndarray, float]:
@@ -95,7 +98,8 @@ def spawn_poses(cfg: SceneConfig, terrain: Terrain) -> tuple[np.ndarray, float]:
     """
     geo = robot_geometry()
     yaw = cfg.yaw0
-    rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+    s, c = (float(v) for v in sin_cos(yaw))
+    rot = np.array([[c, -s], [s, c]])
     xy = np.asarray(cfg.start) + cfg.slot_array
     # support points in the chassis frame: wheel contacts and the caster bogie
     supports = np.array(
@@ -106,7 +110,7 @@ def spawn_poses(cfg: SceneConfig, terrain: Terrain) -> tuple[np.ndarray, float]:
             [0.15, -0.10],
         ]
     )
-    pts = xy[:, None, :] + supports @ rot.T  # (N, 4, 2)
+    pts = xy[:, None, :] + mat(supports, rot.T)  # (N, 4, 2)
     ground = terrain.height_at(pts.reshape(-1, 2)).reshape(len(xy), -1).max(axis=1)
     z = ground + geo.ride_height + SPAWN_GAP
     pos = np.column_stack([xy, z])
@@ -124,7 +128,8 @@ def _patch_mesh(patch: Patch, terrain: Terrain) -> tuple[np.ndarray, np.ndarray]
         nt = max(24, math.ceil(2 * math.pi * patch.radius / res))
         rr = patch.radius * np.arange(1, nr + 1) / nr
         tt = 2 * np.pi * np.arange(nt) / nt
-        ring = np.stack([(rr[:, None] * np.cos(tt)).ravel(), (rr[:, None] * np.sin(tt)).ravel()], 1)
+        st, ct = sin_cos(tt)
+        ring = np.stack([(rr[:, None] * ct).ravel(), (rr[:, None] * st).ravel()], 1)
         xy = np.vstack([[0.0, 0.0], ring]) + (cx, cy)
         faces = [(0, 1 + j, 1 + (j + 1) % nt) for j in range(nt)]
         for k in range(nr - 1):

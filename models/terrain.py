@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.errors import BadValue
+from controllers.portable import LN2, exp, mat, sin_cos
 
 #: Default sliding friction coefficients of the named patch kinds.
 PATCH_FRICTION = {"mud": 0.3, "slush": 0.2, "ice": 0.08}
@@ -46,6 +47,8 @@ PATCH_RGBA = {
     "ice": (0.86, 0.92, 0.97, 1.0),
 }
 _OTHER_RGBA = (0.55, 0.5, 0.65, 1.0)
+#: up to this many points :meth:`Terrain.friction_at` loops in Python floats (fewer calls)
+SMALL_QUERY = 32
 
 
 def _pair(value, name: str) -> tuple[float, float]:
@@ -128,7 +131,7 @@ class Patch:
         """Mask of the points inside the patch. xy: (K, 2) [m] -> (K,) bool."""
         d = np.asarray(xy, dtype=float) - np.asarray(self.center)
         if self.radius is not None:
-            return np.einsum("ki,ki->k", d, d) <= self.radius**2
+            return d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= self.radius**2
         hx, hy = self.half_size
         return (np.abs(d[:, 0]) <= hx) & (np.abs(d[:, 1]) <= hy)
 
@@ -230,9 +233,11 @@ class Terrain:
     def _modes(self):
         c = self.config
         rng = np.random.default_rng([self.seed, 0x7E88A1])
-        kmag = 2 * np.pi * c.roughness * 2.0 ** rng.uniform(-1.0, 1.0, c.n_modes)
+        # 2^u as exp(u ln 2), and the wave directions, kernel-independent (controllers.portable)
+        kmag = 2 * np.pi * c.roughness * exp(rng.uniform(-1.0, 1.0, c.n_modes) * LN2)
         ang = rng.uniform(0, 2 * np.pi, c.n_modes)
-        k = kmag[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+        s, co = sin_cos(ang)
+        k = kmag[:, None] * np.stack([co, s], 1)
         phase = rng.uniform(0, 2 * np.pi, c.n_modes)
         amp = 1.0 / kmag
         return k, phase, amp * (c.amplitude / amp.sum())
@@ -240,7 +245,7 @@ class Terrain:
     def analytic_height(self, xy: np.ndarray) -> np.ndarray:
         """The smooth height function the grid samples. xy: (K, 2) [m] -> (K,) [m]."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return np.cos(xy @ self._k.T + self._phase) @ self._amp
+        return mat(sin_cos(mat(xy, self._k.T) + self._phase)[1], self._amp)
 
     def max_slope_bound(self) -> float:
         """Upper bound on |grad h| of the analytic surface [m/m]."""
@@ -300,16 +305,40 @@ class Terrain:
             (K,) friction coefficients [-].
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if len(xy) <= SMALL_QUERY:  # the same arithmetic in Python floats: faster for a few
+            return np.array(self._friction_small(xy.tolist()))
         mu = np.full(len(xy), self.config.base_friction)
         # = Patch.contains for each patch (same arithmetic), with the patch data prepared once
         for center, r2, half, friction in self._patch_tests:
             d = xy - center
             if r2 is not None:
-                inside = np.einsum("ki,ki->k", d, d) <= r2
+                inside = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= r2
             else:
-                inside = (np.abs(d) <= half).all(axis=1)
+                b = np.abs(d) <= half
+                inside = b[:, 0] & b[:, 1]
             mu[inside] = friction
         return mu
+
+    def _friction_small(self, points: list) -> list[float]:
+        """:meth:`friction_at` of a list of (x, y) in Python floats (the same operations)."""
+        tests = self.__dict__.get("_patch_tests_py")
+        if tests is None:
+            tests = self._patch_tests_py = [
+                (float(c[0]), float(c[1]), r2, None if h is None else (float(h[0]), float(h[1])),
+                 f) for c, r2, h, f in self._patch_tests]
+        base = self.config.base_friction
+        out = []
+        for x, y in points:
+            mu = base
+            for cx, cy, r2, half, friction in tests:
+                dx, dy = x - cx, y - cy
+                if r2 is not None:
+                    if dx * dx + dy * dy <= r2:
+                        mu = friction
+                elif abs(dx) <= half[0] and abs(dy) <= half[1]:
+                    mu = friction
+            out.append(mu)
+        return out
 
     def friction_at_reference(self, xy: np.ndarray) -> np.ndarray:
         """:meth:`friction_at` through :meth:`Patch.contains` (the reference)."""

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from controllers.errors import BadValue
+from controllers.portable import sin_cos
 from models.plant_config import PushConfig
 
 
@@ -35,8 +36,13 @@ def force_at(t: float, amplitude, frequency, phase, direction) -> np.ndarray:
     Returns:
         (N, 3) world-frame forces [N] (z = 0).
     """
-    mag = amplitude * np.sin(frequency * t + phase)
-    return np.stack([mag * np.cos(direction), mag * np.sin(direction), np.zeros_like(mag)], 1)
+    mag = amplitude * sin_cos(frequency * t + phase)[0]
+    s, c = sin_cos(direction)
+    return np.stack([mag * c, mag * s, np.zeros_like(mag)], 1)
+
+
+#: steps whose push magnitudes :meth:`Disturbances.write` computes at once
+PUSH_BLOCK = 250
 
 
 class Disturbances:
@@ -64,8 +70,10 @@ class Disturbances:
         # so it is made read-only) and a reusable (N, 3) force buffer with z = 0
         self.direction = self.direction.copy()  # never the caller's array
         self.direction.setflags(write=False)
-        self._dir_xy = np.stack([np.cos(self.direction), np.sin(self.direction)], 1)
+        s, c = sin_cos(self.direction)
+        self._dir_xy = np.stack([c, s], 1)
         self._force = np.zeros((self.n, 3))
+        self._mags: dict[float, np.ndarray] = {}  # push magnitudes of upcoming steps, by t
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
                  t: float = 0.0) -> None:
@@ -89,21 +97,36 @@ class Disturbances:
         if amplitude is not None:
             self.amplitude[:] = float(amplitude)
         self._push_on = True
+        self._mags.clear()
 
     def force_at(self, t: float) -> np.ndarray:
         """(N, 3) push forces at time t [N]."""
         return force_at(t, self.amplitude, self.frequency, self.phase, self.direction)
 
-    def write(self, data, t: float) -> None:
+    def write(self, data, t: float, schedule: tuple[int, int, float] | None = None) -> None:
         """Set the pushes for time t and the wheel frictions under the wheels' current spots.
 
         The wheel spot is the wheel centre's x, y from ``data.xpos`` (one physics step old
         after ``mj_step``: < 2 mm at 1 m/s, irrelevant for a friction map).
+
+        ``schedule = (step, k, dt)``, when the caller steps on a grid (``t = step * dt``, then
+        ``(step + k) * dt``, ...), lets the push magnitudes of the next :data:`PUSH_BLOCK`
+        steps be computed at once: the same bits as one at a time.
         """
         if self._push_on:
             # = force_at(t), fewer numpy calls, same bits (tests/test_robots.py)
             f = self._force
-            mag = self.amplitude * np.sin(self.frequency * t + self.phase)
+            mag = self._mags.get(t)
+            if mag is None:
+                if schedule is None:
+                    mag = self.amplitude * sin_cos(self.frequency * t + self.phase)[0]
+                else:
+                    step, k, dt = schedule
+                    times = (step + k * np.arange(PUSH_BLOCK)) * dt  # as t = step * dt
+                    mags = self.amplitude * sin_cos(self.frequency * times[:, None]
+                                                    + self.phase)[0]
+                    self._mags = dict(zip(times.tolist(), mags, strict=True))
+                    mag = self._mags[t]
             np.multiply(mag[:, None], self._dir_xy, out=f[:, :2])
             data.xfrc_applied[self.chassis_body, :3] = f
         self.write_friction(data)

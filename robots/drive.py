@@ -124,24 +124,34 @@ def _body_to_wheels(p: DriveParams) -> np.ndarray:
     return out
 
 
-def wheel_speeds_fast(v, theta, p: DriveParams, out: np.ndarray | None = None):
+def wheel_speeds_fast(v, heading, p: DriveParams, out: np.ndarray | None = None):
     """:func:`wheel_speeds` in a handful of numpy calls, also returning the unsaturated peak.
 
-    The body-frame velocity ``(s, l omega) = (v . h, v . h_perp)`` is one complex product
-    ``(vx + i vy) exp(-i theta)``, and the wheel speeds one (2, 2) matrix product; the same
-    quantities as :func:`wheel_speeds` up to rounding (tests/test_robots.py).
+    The body-frame velocity ``(s, l omega) = (v . h, v . h_perp)`` from the heading's unit
+    vector ``h = (cos theta, sin theta)``, and the wheel speeds ``s R[0] + l omega R[1]``
+    (R = :func:`_body_to_wheels`): elementwise products and sums only, so the same bits on
+    every machine (a complex product or a matrix product would not be: numpy's complex
+    loops and BLAS use FMA on some CPUs); the same quantities as :func:`wheel_speeds` up to
+    rounding (tests/test_robots.py).
 
     Args:
-        v: (N, 2) commanded velocity [m/s]; theta: (N,) headings [rad].
+        v: (N, 2) commanded velocity [m/s]; heading: (N, 2) ``(cos theta, sin theta)``.
         out: optional (N, 2) array for the wheel speeds (e.g. a view of MuJoCo's ``ctrl``).
     Returns:
         (w (N, 2) saturated wheel speeds [rad/s], peak (N,) largest unsaturated wheel speed
         magnitude [rad/s], saturated (N,) bool).
     """
-    v = np.ascontiguousarray(v, dtype=float).reshape(-1, 2)
-    body = v.view(np.complex128)[:, 0] * np.exp(-1j * np.asarray(theta, dtype=float))
-    w = np.matmul(body.view(np.float64).reshape(-1, 2), _body_to_wheels(p), out=out)
-    peak = np.abs(w).max(axis=1)
+    v = np.asarray(v, dtype=float).reshape(-1, 2)
+    h = np.asarray(heading, dtype=float).reshape(-1, 2)
+    a = v * h  # (vx c, vy s)
+    b = v[:, ::-1] * h  # (vy c, vx s)
+    fwd = np.add(a[:, 0], a[:, 1])  # v . h
+    side = np.subtract(b[:, 0], b[:, 1])  # v . h_perp = l omega
+    R = _body_to_wheels(p)
+    w = np.multiply(fwd[:, None], R[0], out=out)
+    w += side[:, None] * R[1]
+    aw = np.abs(w)
+    peak = np.maximum(aw[:, 0], aw[:, 1])
     saturated = peak > p.max_wheel_speed
     if saturated.any():
         w *= np.where(saturated, p.max_wheel_speed / np.maximum(peak, 1e-300), 1.0)[:, None]

@@ -30,12 +30,14 @@ Loop (vectorised over robots; only ``advance`` calls into MuJoCo)::
 from __future__ import annotations
 
 import copy
+import math
 
 import mujoco
 import numpy as np
 
 from controllers.errors import BadShape, BadValue
 from controllers.loop import Plant
+from controllers.portable import SmallMatrix, acos_scalar
 from models import build_model, make_terrain, robot_geometry, robot_prefix
 from models.paper_form import paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
@@ -53,6 +55,11 @@ FLASH_SECONDS = 0.15
 TIPPED_UP_Z = 0.3
 #: Denominator floor of the slip ratio [m/s].
 SLIP_EPS = 0.05
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K,) row dot products of (K, 3) arrays, summed in order (kernel-independent)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
 def payload_qpos_address(model) -> int:
@@ -93,7 +100,7 @@ class RobotPlant(Plant):
         self._ctrl_steps = steps_per(cfg.ctrl_dt, sc.sim_dt, "ctrl_dt")
         self.A = np.array(cfg.A, dtype=float)
         self.A.setflags(write=False)  # A x is cached as x @ _AT
-        self._AT = self.A.T
+        self._AT = SmallMatrix(self.A.T)  # x -> x @ A^T
         form = paper_matrices(self.A)
         self.C, self.E1, self.E2 = form.C, form.E1, form.E2
         self.slots = sc.slot_array
@@ -227,17 +234,18 @@ class RobotPlant(Plant):
         if not np.isfinite(u).all():
             bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
             raise BadValue(f"u is not finite for robots {bad.tolist()}")
-        _, p, _, th = self._measurement()
-        ax = (p - self._offset) @ self._AT  # A x_meas
+        _, p, _, heading = self._measurement()
+        ax = self._AT(p - self._offset)  # A x_meas
         self._v_cmd = ax + u
-        w, peak, self._saturated = wheel_speeds_fast(self._v_cmd, th, self.drive,
+        w, peak, self._saturated = wheel_speeds_fast(self._v_cmd, heading, self.drive,
                                                      out=self._wheel_ctrl)
         if self._wheel_ctrl is None:
             self._ctrl[self._act_flat] = w.ravel()
         # saturation scales a robot's command keeping its direction: what is realised is
         # scale * v_cmd, i.e. the input actually applied is scale * v_cmd - A x_meas
         if self._saturated.any():
-            scale = np.where(self._saturated, np.abs(w).max(axis=1) / np.maximum(peak, 1e-300),
+            scale = np.where(self._saturated, np.maximum(np.abs(w[:, 0]), np.abs(w[:, 1]))
+                             / np.maximum(peak, 1e-300),
                              1.0)
             self._u = scale[:, None] * self._v_cmd - ax
         else:
@@ -268,7 +276,7 @@ class RobotPlant(Plant):
         else:
             k = steps_per(dt, self.sim_dt)
         d = self.data
-        self.disturbances.write(d, self.time)
+        self.disturbances.write(d, self.time, (self._step, k, self.sim_dt))
         p0 = self.sensors.true_position(d)
         mujoco.mj_step(self.model, d, nstep=k)
         self._step += k
@@ -289,7 +297,7 @@ class RobotPlant(Plant):
         if self._d_true is None:
             p0, p1, u, dt = self._d_true_from
             x_mid = 0.5 * (p0 + p1) - self._offset
-            self._d_true = (p1 - p0) / dt - (x_mid @ self._AT + u)
+            self._d_true = (p1 - p0) / dt - (self._AT(x_mid) + u)
         return self._d_true.copy()
 
     # -- ground truth and diagnostics --------------------------------------------------------
@@ -330,13 +338,14 @@ class RobotPlant(Plant):
 
     def payload_goal_distance(self) -> float:
         """Planar distance of the payload centre from the goal [m]."""
-        return float(np.linalg.norm(self.payload_xy() - self.goal))
+        dx, dy = (self.payload_xy() - self.goal).tolist()
+        return math.sqrt(dx * dx + dy * dy)
 
     def payload_tilt_deg(self) -> float:
         """Angle between the payload's normal and the vertical [deg]."""
         w, x, y, z = self.data.qpos[self._payload_qadr + 3 : self._payload_qadr + 7]
-        nz = (w * w + z * z - x * x - y * y) / (w * w + x * x + y * y + z * z)
-        return float(np.degrees(np.arccos(np.clip(nz, -1.0, 1.0))))
+        nz = float((w * w + z * z - x * x - y * y) / (w * w + x * x + y * y + z * z))
+        return acos_scalar(nz) * (180.0 / math.pi)
 
     def wheel_friction(self) -> np.ndarray:
         """(N, 2) friction coefficient in force at each wheel [left, right]."""
@@ -359,9 +368,9 @@ class RobotPlant(Plant):
         rot = d.xmat[wb].reshape(-1, 3, 3)
         axis = rot[:, :, 1]  # wheel axle (body y) in world
         fwd = np.cross(axis, [0.0, 0.0, 1.0])  # heading direction, horizontal
-        fwd /= np.maximum(np.linalg.norm(fwd, axis=1, keepdims=True), 1e-12)
-        surf = np.einsum("ki,ki->k", cv[:, :3], axis) * self.drive.wheel_radius
-        ground = np.einsum("ki,ki->k", v_lin, fwd)
+        fwd /= np.maximum(np.sqrt(_dot3(fwd, fwd)), 1e-12)[:, None]
+        surf = _dot3(cv[:, :3], axis) * self.drive.wheel_radius
+        ground = _dot3(v_lin, fwd)
         den = np.maximum(np.maximum(np.abs(surf), np.abs(ground)), SLIP_EPS)
         return ((surf - ground) / den).reshape(self.n_agents, 2)
 

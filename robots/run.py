@@ -31,6 +31,7 @@ The run's result is one :class:`robots.result.RunResult`, returned (or carried b
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -188,7 +189,8 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         target, dist = "goal", float(plant.payload_goal_distance())
     else:
         point = plant.goal + loop.leader(loop.t)
-        target, dist = "leader", float(np.linalg.norm(plant.payload_xy() - point))
+        dx, dy = (plant.payload_xy() - point).tolist()
+        target, dist = "leader", math.sqrt(dx * dx + dy * dy)
     tilt = float(np.max(arr["payload_tilt_deg"])) if arr else float(plant.payload_tilt_deg())
     return RunResult(
         scenario=sc.name,

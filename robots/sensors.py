@@ -8,7 +8,9 @@ extra ``mj_forward``:
 - position p = ``qpos[adr : adr + 2]`` (world x, y of the body origin),
 - velocity p' = ``qvel[dadr : dadr + 2]`` (MuJoCo's free-joint linear velocity is the
   world-frame velocity of the body origin; tests check it against ``mj_objectVelocity``),
-- heading theta = yaw of the chassis x axis, from the free-joint quaternion.
+- heading theta = yaw of the chassis x axis, from the free-joint quaternion; the control step
+  uses it as the unit vector ``(cos theta, sin theta)``, which the quaternion gives with
+  ``+ - * / sqrt`` alone (no libm: the same bits on every machine).
 
 These are exact at the current ``data`` state, unlike ``xpos``/``cvel``/sensordata, which
 ``mj_step`` leaves one physics step behind.
@@ -21,21 +23,51 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers.portable import atan2, sin_cos
 from models.plant_config import SensorNoise
 
 
 def quat_yaw(q: np.ndarray) -> np.ndarray:
     """Yaw of the body x axis projected on the ground. q: (N, 4) (w, x, y, z) -> (N,) [rad]."""
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+    return atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+
+def _yaw_args(pq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(2 (x y + w z), 1 - 2 (y y + z z))``, the arguments of :func:`quat_yaw`'s atan2, from
+    rows ``(px, py, x, w, y, z, y, z)`` (the same operations, in place)."""
+    x, w, y, z = pq[:, 2], pq[:, 3], pq[:, 4], pq[:, 5]
+    s = x * y
+    s += w * z
+    s *= 2.0
+    c = y * y
+    c += z * z
+    c *= 2.0
+    np.subtract(1.0, c, out=c)
+    return s, c
 
 
 def _yaw(pq: np.ndarray) -> np.ndarray:
-    """:func:`quat_yaw` from rows ``(px, py, x, w, y, z, y, z)``, bit for bit: one product
-    gives ``(x y, w z, y y, z z)`` and one pairwise sum ``(x y + w z, y y + z z)``."""
+    """:func:`quat_yaw` from rows ``(px, py, x, w, y, z, y, z)``, bit for bit."""
+    return atan2(*_yaw_args(pq))
+
+
+def _heading(pq: np.ndarray) -> np.ndarray:
+    """(N, 2) ``(cos theta, sin theta)`` of the yaw, from rows ``(px, py, x, w, y, z, y, z)``:
+    :func:`_yaw_args` ``(s, c)`` over ``sqrt(c c + s s)`` (a chassis pointing straight up gets
+    (1, 0)), in a few numpy calls on (N, 2) arrays."""
     n = len(pq)
-    two = 2 * np.add.reduce((pq[:, 2:6] * pq[:, 4:8]).reshape(n, 2, 2), axis=2)
-    return np.arctan2(two[:, 0], 1 - two[:, 1])
+    sc = np.add.reduce((pq[:, 2:6] * pq[:, 4:8]).reshape(n, 2, 2), axis=2)  # (xy + wz, yy + zz)
+    sc *= 2.0
+    np.subtract(1.0, sc[:, 1], out=sc[:, 1])  # (s, c)
+    sq = sc * sc
+    r = np.add(sq[:, 1], sq[:, 0])
+    np.sqrt(r, out=r)
+    if not r.all():  # a chassis pointing straight up: heading (1, 0)
+        zero = r == 0.0
+        sc[zero] = (0.0, 1.0)
+        r[zero] = 1.0
+    return sc[:, ::-1] / r[:, None]
 
 
 class Sensors:
@@ -78,14 +110,16 @@ class Sensors:
         """Noisy measurement of every robot.
 
         Returns:
-            (p (N, 2) [m], v (N, 2) [m/s], theta (N,) [rad]).
+            (p (N, 2) [m], v (N, 2) [m/s], heading (N, 2): ``(cos theta, sin theta)``).
         """
         pq = data.qpos[self._ipq]
-        p, v, th = pq[:, :2], self.true_velocity(data), _yaw(pq)
+        p, v, h = pq[:, :2], self.true_velocity(data), _heading(pq)
         if self.noise.any:
             nz = self.noise
             g = self._rng.standard_normal((self.n, 5))
             p = p + nz.pos_std * g[:, :2]
             v = v + nz.vel_std * g[:, 2:4]
-            th = th + nz.heading_std * g[:, 4]
-        return p, v, th
+            if nz.heading_std:  # theta + n: the heading turned by n
+                sn, cn = sin_cos(nz.heading_std * g[:, 4])
+                h = np.stack([h[:, 0] * cn - h[:, 1] * sn, h[:, 1] * cn + h[:, 0] * sn], 1)
+        return p, v, h

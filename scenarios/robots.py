@@ -23,7 +23,7 @@ import numpy as np
 
 from controllers.channel import ChannelConfig
 from controllers.errors import BadShape, BadValue, ConfigError, UnknownName
-from controllers.gains import CouplingGains
+from controllers.gains import PORTABLE_FUNCTIONS, CouplingGains
 from controllers.graph import GRAPH_KINDS, Graph
 from controllers.hold import make_hold
 from controllers.observer import ObserverGains
@@ -400,7 +400,7 @@ def _coupling(co: dict, n: int, compensate: bool | None):
     comp = bool(COUPLING.get(co, "compensate")) if compensate is None else compensate
     limit = (number(co, "compensation_limit", "coupling", positive=True)
              if co.get("compensation_limit") is not None else None)
-    return CouplingGains(ks), comp, limit
+    return CouplingGains(ks, PORTABLE_FUNCTIONS), comp, limit
 
 
 def _trigger(trig: dict, n: int, mechanism: str | None, ctrl_dt: float) -> tuple[str, dict]:

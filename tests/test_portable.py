@@ -75,7 +75,7 @@ def test_the_reduction_constants_are_pi_and_ln2_split_into_exact_parts():
     l0 = _truncate(LN2, 42)
     assert P._LN2 == (float(l0), float(LN2 - l0))
     assert Fraction(float(l0)) == l0 and _significant_bits(float(l0)) <= 42  # k l0 exact
-    assert P._ONE_OVER_LN2 == float(1 / LN2)
+    assert P._ONE_OVER_LN2 == float(1 / LN2) and P.LN2 == float(LN2)
     # the atan tables: each double-double within 2^-105 relative of its value
     for k in range(P._ANCHORS + 1):
         hi, lo = P._TABLES["pi_minus"][k]

@@ -330,8 +330,8 @@ def test_fast_wheel_speeds_match_the_plain_composition(vx, vy, theta):
 
     v, th = np.array([[vx, vy], [0.3, -0.1]]), np.array([theta, 0.2])
     w_ref, sat_ref = wheel_speeds(v, th, DRIVE)
-    w, peak, sat = wheel_speeds_fast(v, th, DRIVE)
-    # a complex rotation and a 2 x 2 product instead of the unicycle steps: round-off only
+    w, peak, sat = wheel_speeds_fast(v, np.stack([np.cos(th), np.sin(th)], 1), DRIVE)
+    # the heading's unit vector and elementwise sums instead of the unicycle steps: round-off
     np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-13 * DRIVE.max_wheel_speed)
     unsat = unicycle_to_wheels(*point_velocity_to_unicycle(v, th, DRIVE.l), DRIVE)
     np.testing.assert_allclose(peak, np.abs(unsat).max(axis=1), rtol=1e-13, atol=1e-13)
@@ -355,7 +355,9 @@ def test_plant_heading_force_and_friction_paths_match_their_references():
         d = plant.data
         q = d.qpos[plant.sensors._iq]
         np.testing.assert_array_equal(plant.headings(), quat_yaw(q))
-        np.testing.assert_array_equal(plant._measurement()[3], quat_yaw(q))
+        yaw = quat_yaw(q)  # the heading the drive uses is its unit vector
+        np.testing.assert_allclose(plant._measurement()[3],
+                                   np.stack([np.cos(yaw), np.sin(yaw)], 1), rtol=0, atol=1e-15)
         # wheel commands: the reference drive composition, to round-off
         w_ref, _ = wheel_speeds(plant.v_cmd, quat_yaw(q), plant.drive)
         np.testing.assert_allclose(d.ctrl[plant._act], w_ref, rtol=0, atol=1e-12)
@@ -378,3 +380,16 @@ def test_push_phase_accepts_arrays_and_spread():
     direction = np.array([0.0, 1.0, 2.0, 3.0])
     RobotPlant(PlantConfig(push=PushConfig(amplitude=1.0, direction=direction), settle_time=0.0))
     assert direction.flags.writeable
+
+
+def test_friction_small_query_path_equals_the_vectorised_one():
+    from models.terrain import SMALL_QUERY
+
+    terr = RobotPlant(PlantConfig(scene=SceneConfig(n_robots=2, terrain=TerrainConfig(patches=(
+        Patch.ice((0.0, 0.0), radius=0.9), Patch.mud((-2.3, 0.2), half_size=(0.4, 0.6)),
+        Patch.ice((-2.0, 0.0), radius=0.5)))))).terrain
+    rng = np.random.default_rng(5)
+    xy = np.column_stack([rng.uniform(-3.5, 1.5, 3200), rng.uniform(-1.5, 1.5, 3200)])
+    big = terr.friction_at(xy)
+    small = np.concatenate([terr.friction_at(c) for c in np.split(xy, len(xy) // SMALL_QUERY)])
+    np.testing.assert_array_equal(small, big)
