@@ -4,27 +4,33 @@ A run gives the same numbers bit for bit on another x86-64 machine only if every
 that makes them gives the same bits there. ``benchmarks/kernel_prims.py`` measures, in a
 subprocess per kernel setting, which primitive operations do not:
 
-* products through BLAS (``@``, ``np.dot``, ``np.matmul``, ``np.einsum`` with a contraction,
-  ``scipy.linalg``): OpenBLAS picks its kernel per CPU (``OPENBLAS_CORETYPE``), and the
-  kernels differ in FMA use and summation order;
-* numpy's complex multiply (its AVX2 loops use FMA, the baseline loops do not);
+* products through BLAS (``@``, ``np.dot``, ``np.matmul``, ``scipy.linalg``): OpenBLAS picks
+  its kernel per CPU (``OPENBLAS_CORETYPE``), and the kernels differ in FMA use and
+  summation order;
+* numpy's complex multiply (its AVX2 loops use FMA, the baseline loops do not:
+  ``NPY_DISABLE_CPU_FEATURES=X86_V3``);
 * numpy's float64 transcendental ufuncs (``np.sin``, ``np.exp``, ``np.arctan2``, ...) and the
-  ``math`` module's (``math.sin``, ``math.exp``, ...): glibc's libm, whose FMA or SSE2
-  variant glibc picks per CPU (``GLIBC_TUNABLES=glibc.cpu.hwcaps``), and numpy's own SIMD
-  loops (``NPY_DISABLE_CPU_FEATURES``);
-* ``scipy.linalg.expm``, ``np.linalg.solve`` / ``eigvals``, ``scipy.signal.place_poles`` and
-  ``np.polynomial.legendre.leggauss`` (LAPACK on top of BLAS).
+  ``math`` module's (``math.sin``, ``math.exp``, ``math.pow``, ...): glibc's libm, whose FMA
+  or SSE2 variant glibc picks per CPU (``GLIBC_TUNABLES=glibc.cpu.hwcaps``); on AVX-512
+  machines numpy's own SVML loops (which an AVX2 machine cannot be made to run);
+* ``scipy.linalg.expm``, ``np.linalg.solve`` / ``eigvals`` and ``scipy.signal.place_poles``
+  (LAPACK on top of BLAS; ``np.polynomial.legendre.leggauss`` is an eigenproblem too).
 
 What does not: one IEEE operation per element, whatever the SIMD width: numpy's elementwise
-``+ - * /``, ``sqrt``, comparisons, ``rint``, ``ldexp``, ``where``, ``take``, a reduction over
-an outer axis (the rows added one after the other), and Python's own float arithmetic. This
-module writes the few operations a robot run needs in those alone, in a fixed order:
+``+ - * /``, ``sqrt``, comparisons, ``rint``, ``ldexp``, ``where``, ``take``, and Python's own
+float arithmetic. numpy's reductions (``np.add.reduce`` over either axis, ``np.sum``,
+``np.mean``, ``np.linalg.norm`` of a vector, ``np.einsum`` of elementwise products) gave the
+same bits under every setting measured, but their order over the inner axis is numpy's
+choice; the products here sum over an outer axis, one row after the other, or term by term
+in Python. This module writes the few operations a robot run needs in those alone, in a
+fixed order:
 
 * :func:`mat`, :func:`mat_t` and :class:`SmallMatrix`: small matrix products as sums of
   elementwise products; :func:`expm`: the matrix exponential by scaling and squaring a
   Taylor series, in Python floats;
-* :func:`sin_cos`, :func:`exp`, :func:`atan2` (arrays) and :func:`exp_scalar`,
-  :func:`atan2_scalar`, :func:`acos_scalar` (numbers, the same bits as the array versions):
+* :func:`sin_cos`, :func:`exp`, :func:`atan2` (arrays) and :func:`sin_cos_scalar`,
+  :func:`exp_scalar`, :func:`atan2_scalar`, :func:`acos_scalar` (numbers, the same bits as
+  the array versions):
   argument reduction by a constant split into parts whose products with the reduction's
   integer are exact, then Taylor polynomials (coefficients ``1/n!`` and ``1/(2j+1)``, made
   here from exact fractions) evaluated by Horner's rule, with the few rounding errors that
@@ -34,9 +40,9 @@ module writes the few operations a robot run needs in those alone, in a fixed or
   ``math`` module (glibc) at most one ulp apart (acos: two) on 10^5 points each. They need
   not equal libm's bits; they must equal their own on every machine.
 
-Accurate ranges: :func:`sin_cos` for ``|x| < 2^23 pi/2`` (about 1.3e7; beyond, the products
-of the reduction are no longer exact: the bits stay reproducible but lose accuracy),
-:func:`exp` over the whole float range, :func:`atan2` for finite or infinite arguments.
+Ranges: :func:`sin_cos` refuses a finite ``|x| >= 2^23 pi/2`` (about 1.3e7 rad; beyond, the
+products of its reduction would no longer be exact); :func:`exp` and :func:`atan2` take any
+float, with C's results for zeros, infinities and NaN.
 
 The contact physics (MuJoCo) is chaotic, so a last-bit difference anywhere becomes another
 run within seconds: every number of a robot run comes from here or from exact operations.
@@ -401,9 +407,10 @@ _ANCHORS = 16
 
 
 def _atan_fixed(p: int, q: int, bits: int) -> int:
-    """``atan(p/q) 2^bits`` rounded down, ``0 <= p <= q``, by Euler's series
+    """``atan(p/q) 2^bits`` for ``0 <= p <= q``, in integers, by Euler's series
     ``atan x = sum_n (2^n n!)^2 / (2n + 1)! x^(2n+1) / (1 + x^2)^(n+1)`` (each term at most
-    half the one before for ``x <= 1``), in integers."""
+    half the one before for ``x <= 1``); every term is truncated, so the result is low by
+    less than one unit per term (a few hundred units of 2^-bits)."""
     if p == 0:
         return 0
     # x / (1 + x^2) = p q / (p^2 + q^2), and the ratio of terms 2n/(2n+1) x^2/(1 + x^2)

@@ -36,3 +36,27 @@ def test_the_longrun_bench_samples_memory_and_rate_per_interval():
     assert all(0 < s["rss_mib"] <= rss_mib() + 1 and s["steps_per_s"] > 0 for s in samples)
     # the log's bytes grow with its rows: twice the rows, about twice the bytes
     assert 1.8 < samples[1]["log_mib"] / samples[0]["log_mib"] < 2.2
+
+
+def test_the_kernel_bench_finds_the_first_differing_step(tmp_path):
+    from benchmarks.kernels import first_difference
+
+    t = np.arange(5.0)
+    q = np.zeros((5, 3))
+    for name in ("a", "b", "c"):
+        (tmp_path / name).mkdir()
+    np.savez(tmp_path / "a" / "log.npz", t=t, qpos=q, seed=np.array(0))
+    np.savez(tmp_path / "b" / "log.npz", t=t, qpos=q.copy(), seed=np.array(0))
+    q2 = q.copy()
+    q2[3, 1] = np.nextafter(0.0, 1.0)  # one bit
+    np.savez(tmp_path / "c" / "log.npz", t=t, qpos=q2, seed=np.array(1))
+    assert first_difference(tmp_path / "a", tmp_path / "b") == (None, [])
+    assert first_difference(tmp_path / "a", tmp_path / "c") == (3, ["qpos@3", "seed"])
+
+
+def test_the_primitive_table_probes_the_portable_operations():
+    from benchmarks.kernel_prims import probe
+
+    digests = probe()
+    assert "portable.sin_cos" in digests and "matmul (4,4)@(4,2) [law: lap @ held]" in digests
+    assert all(len(v) == 16 for v in digests.values())
