@@ -162,8 +162,8 @@ class Observer:
 
     # -- dynamics ----------------------------------------------------------------------------
     def output_error(self, y: np.ndarray) -> np.ndarray:
-        """(N, n2) innovation ``y - yhat``."""
-        return y - self.xhat @ self.system.C.T - self.dhat @ self.system.E2.T
+        """(N, n2) innovation ``y - yhat`` (kernel-independent products)."""
+        return y - mat(self.xhat, self.system.C.T) - mat(self.dhat, self.system.E2.T)
 
     def _make_buffers(self) -> dict:
         n, n1, n2, m = self.n, self._n1, self.system.n2, self._m
