@@ -1,55 +1,105 @@
-"""The sufficient conditions of the paper, checked numerically.
+"""The sufficient conditions of the paper, checked numerically, in two readings.
 
-* Theorem 1 (3.8), per follower: there is ``H_i > 0`` of the form
-  ``[[H_i1, (P_i C)^T], [P_i C, P_i E2]]`` with
-  ``lmax(H_i U_i + U_i^T H_i) + 2 d lmax(H_i^T H_i) < 0``, where
-  ``U_i = [[A - G_i1 C, E1 - G_i1 E2], [-G_i2 C, -G_i2 E2]]``. Only ``H_i1`` is free: we
-  search it (Schur-complement parametrisation keeps ``H_i > 0``) and report the best value.
-* Theorem 3 (3.22)-(3.23): for some ``c1, c2 > 0``,
-  ``lmax(2A + c1 E1 E1^T) + 2 kbar |L+Gamma| (1 + c2 kbar |L+Gamma|) < 0`` and
-  ``lmax(H_i U_i + U_i^T H_i) + 2 d lmax(H_i^T H_i) + max(1/c1, 1/c2) < 0``; the dynamic
-  trigger also needs ``r1 + 1/c2 < r4``. We search ``(c1, c2)`` for the largest worst margin.
-* The constraints stated with (3.16) and the sign of ``k_i(t)`` (3.15 asks ``k_i >= 0``).
-* A trigger's dwell (minimum inter-event time, :mod:`controllers.triggers`): never certified,
-  the theorems do not cover a gated rule; the line says so rather than staying silent.
+docs/theorems.md derives each line below from the paper's proofs; in short:
+
+* **printed**: the conditions as the theorems print them.
+
+  - Theorem 1 (3.8), per follower: ``H_i > 0`` of the form
+    ``[[H_i1, (P_i C)^T], [P_i C, P_i E2]]`` with
+    ``lmax(H_i U_i + U_i^T H_i) + 2 d lmax(H_i^T H_i) < 0``, where
+    ``U_i = [[A - G_i1 C, E1 - G_i1 E2], [-G_i2 C, -G_i2 E2]]``. Only ``H_i1`` is free: we
+    search it (a Schur-complement parametrisation keeps ``H_i > 0``). The step (3.13) bounds
+    ``2 z^T H Q D Q^T z`` by ``2 d ||H||^2 |z|^2``, which holds only when ``||H_i|| >= 1``: a
+    line whose best ``H_i`` has ``||H_i|| < 1`` is not certified, whatever its sign.
+  - Theorem 3 (3.22)-(3.23): for some ``c1, c2 > 0``,
+    ``lmax(2A + c1 E1 E1^T) + 2 kbar |L+Gamma| (1 + c2 kbar |L+Gamma|) < 0`` and
+    ``lmax(H_i U_i + U_i^T H_i) + 2 d lmax(H_i^T H_i) + max(1/c1, 1/c2) < 0``, jointly with
+    ``r1 + 1/c2 < r4``.
+
+* **proof**: what the proofs' steps give.
+
+  - Theorem 1, the form the step (3.13) supports: ``lmax(H U + U^T H) + 2 d ||H|| < 0``
+    (``||Q|| = 1``). It is homogeneous of degree one in ``H``: scaling ``H`` does not change
+    its sign, and the margin reported is the scale-free decay rate
+    ``-(lmax(H U + U^T H) + 2 d ||H||) / ||H||`` [1/s].
+  - Theorem 3, the matrix of (3.27)'s first line, for every ``K = diag(k_i)`` in the box of
+    the gains' ranges over the horizon: ``I (x) (2A + c1 E1 E1^T) - 2 K(L+Gamma) (x) I +
+    2 c2 K(L+Gamma)^2 K (x) I < 0`` (as a quadratic form: its symmetric part). It splits
+    exactly into ``lmax(sym(2A) + c1 E1 E1^T) + lmax(-(KH + HK) + 2 c2 K H^2 K)`` with
+    ``H = L + Gamma``; the second term is convex in ``K``, so its maximum over the box is at a
+    vertex (:func:`coupling_lmax`). Jointly with (3.23) in the supported form and
+    ``r1 + 1/c2 < r4``. Needs ``L + Gamma`` symmetric (undirected graph).
+
+* Both: ``k_i(t) >= 0`` (3.15), the constraints stated with (3.16), ``alpha > 0`` (the bound
+  (3.28) divides by it) and a trigger's dwell (never certified: the theorems do not cover a
+  gated rule; the line says so rather than staying silent).
 
 Every check is answered *certified* or *not certified* with its margin (positive when the
-inequality holds, by how much). A failed search is reported, never forced to pass: as printed,
-(3.22) can hold only when ``A`` is strongly stable.
+inequality holds, by how much). A failed search is reported, never forced to pass.
+:func:`certificate` says whether every line of one reading holds.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize
 
+from .errors import BadValue, UnknownName
 from .gains import CouplingGains
 from .graph import Graph
 from .observer import ObserverGains
 from .system import LinearSystem
 from .triggers import DynamicTrigger, Trigger
 
+#: The two readings of the conditions (docs/theorems.md), and the one a certificate uses
+#: unless the scenario's ``[check] reading`` says otherwise.
+READINGS = ("printed", "proof")
+DEFAULT_READING = "proof"
+
+#: The most vertices of the gains' box the matrix reading enumerates (2^N for N gains that
+#: vary); a larger team is refused rather than sampled.
+MAX_VERTICES = 2**14
+
 
 @dataclass(frozen=True)
 class Check:
-    """One condition: ``certified`` when ``margin > 0``; ``detail`` says what was found."""
+    """One condition: ``certified`` when it holds (``margin > 0``, and for the printed
+    Theorem 1 lines also ``||H_i|| >= 1``); ``detail`` says what was found; ``reading`` is
+    ``"printed"``, ``"proof"`` or ``""`` (a line both readings share)."""
 
     name: str
     certified: bool
     margin: float
     detail: str = ""
+    reading: str = ""
 
     def __post_init__(self):
         object.__setattr__(self, "certified", bool(self.certified))
         object.__setattr__(self, "margin", float(self.margin))
 
+    @property
+    def label(self) -> str:
+        """The name with its reading: ``[proof] Theorem 3 (3.23)``."""
+        return f"[{self.reading}] {self.name}" if self.reading else self.name
+
     def line(self) -> str:
         tag = "certified    " if self.certified else "NOT certified"
-        return f"{tag}  margin {self.margin:+.4g}  {self.name}" + (
+        return f"{tag}  margin {self.margin:+.4g}  {self.label}" + (
             f"  ({self.detail})" if self.detail else ""
         )
+
+
+def certificate(checks: list[Check], reading: str) -> tuple[bool, list[Check]]:
+    """Whether every line of ``reading`` (and every shared line) is certified, and the lines
+    that are not."""
+    if reading not in READINGS:
+        raise UnknownName(f"reading {reading!r} is not a reading of the conditions; valid: "
+                          f"{', '.join(READINGS)}", name=reading, valid=READINGS)
+    failed = [c for c in checks if c.reading in ("", reading) and not c.certified]
+    return not failed, failed
 
 
 def _lmax_sym(M: np.ndarray) -> float:
@@ -62,20 +112,29 @@ def u_matrix(system: LinearSystem, G1: np.ndarray, G2: np.ndarray) -> np.ndarray
     return np.block([[s.A - G1 @ s.C, s.E1 - G1 @ s.E2], [-G2 @ s.C, -G2 @ s.E2]])
 
 
-def theorem1_value(system, G1, G2, P, d: float, H1: np.ndarray) -> float:
-    """``lmax(H U + U^T H) + 2 d lmax(H^T H)`` for a given ``H_i1`` (no positivity check)."""
+def h_matrix(system: LinearSystem, P: np.ndarray, H1: np.ndarray) -> np.ndarray:
+    """``H_i = [[H_i1, (P_i C)^T], [P_i C, P_i E2]]`` of Theorem 1, (n1+m, n1+m)."""
     PC, PE2 = P @ system.C, P @ system.E2
-    H = np.block([[H1, PC.T], [PC, PE2]])
-    U = u_matrix(system, G1, G2)
+    return np.block([[H1, PC.T], [PC, PE2]])
+
+
+def theorem1_value(system, G1, G2, P, d: float, H1: np.ndarray) -> float:
+    """The printed (3.8): ``lmax(H U + U^T H) + 2 d lmax(H^T H)`` for a given ``H_i1`` (no
+    positivity check)."""
+    H, U = h_matrix(system, P, H1), u_matrix(system, G1, G2)
     return _lmax_sym(H @ U + U.T @ H) + 2.0 * d * float(np.linalg.eigvalsh(H.T @ H)[-1])
 
 
-def best_theorem1(system: LinearSystem, G1, G2, P, d: float, restarts: int = 6, seed: int = 0):
-    """Search ``H_i1`` minimising the Theorem 1 expression subject to ``H_i > 0``.
+def theorem1_supported_value(system, G1, G2, P, d: float, H1: np.ndarray) -> float:
+    """The form of (3.8) that the step (3.13) supports: ``lmax(H U + U^T H) + 2 d ||H||``
+    (``||H||`` the spectral norm), homogeneous of degree one in ``H``."""
+    H, U = h_matrix(system, P, H1), u_matrix(system, G1, G2)
+    return _lmax_sym(H @ U + U.T @ H) + 2.0 * d * float(np.linalg.norm(H, 2))
 
-    Returns ``(value, H1, reason)``: ``value`` the best left-hand side found (``inf`` when no
-    ``H_i > 0`` of the required form exists), ``reason`` an empty string or why not.
-    """
+
+def _search_h1(system: LinearSystem, P, objective, restarts: int, seed: int):
+    """Minimise ``objective(H1)`` over ``H_i1`` with ``H_i > 0``: ``(value, H1, reason)``,
+    ``value = inf`` and ``reason`` saying why when no ``H_i > 0`` of the form exists."""
     n1 = system.n1
     PC, PE2 = P @ system.C, P @ system.E2
     if not np.allclose(PE2, PE2.T, atol=1e-10):
@@ -92,28 +151,95 @@ def best_theorem1(system: LinearSystem, G1, G2, P, d: float, restarts: int = 6, 
         Lm[tril] = p
         return base + Lm @ Lm.T + 1e-9 * np.eye(n1)
 
-    def f(p):
-        return theorem1_value(system, G1, G2, P, d, h1_of(p))
-
     scale = max(1.0, float(np.sqrt(np.trace(base) / n1)) if n1 else 1.0)
     best = (np.inf, None)
     for k in range(restarts):
         p0 = np.eye(n1)[tril] * scale * (0.1 * 4.0**k) + 0.01 * rng.normal(size=len(tril[0]))
-        res = optimize.minimize(f, p0, method="Nelder-Mead",
+        res = optimize.minimize(lambda p: objective(h1_of(p)), p0, method="Nelder-Mead",
                                 options={"xatol": 1e-10, "fatol": 1e-12, "maxiter": 4000})
         if res.fun < best[0]:
             best = (float(res.fun), h1_of(res.x))
     return best[0], best[1], ""
 
 
-def check_theorem1(system: LinearSystem, gains: ObserverGains, d: float) -> list[Check]:
-    """Theorem 1 for each follower, with ``d`` the bound on ``||D_i||``."""
-    out = []
-    for i in range(gains.n):
-        val, H1, why = best_theorem1(system, gains.G1[i], gains.G2[i], gains.P[i], d)
-        detail = why or f"best H_i1 = {np.array2string(H1, precision=4)}"
-        out.append(Check(f"Theorem 1 (3.8), follower {i + 1}", bool(val < 0), -val, detail))
-    return out
+def best_theorem1(system: LinearSystem, G1, G2, P, d: float, restarts: int = 6, seed: int = 0):
+    """Search ``H_i1`` minimising the printed Theorem 1 expression subject to ``H_i > 0``.
+
+    Returns ``(value, H1, reason)``: ``value`` the best left-hand side found (``inf`` when no
+    ``H_i > 0`` of the required form exists), ``reason`` an empty string or why not.
+    """
+    return _search_h1(system, P, lambda H1: theorem1_value(system, G1, G2, P, d, H1),
+                      restarts, seed)
+
+
+def best_theorem1_supported(system: LinearSystem, G1, G2, P, d: float, normalised: bool,
+                            restarts: int = 6, seed: int = 0):
+    """Search ``H_i1`` for the supported form with ``P_i`` as given (``H_i > 0``).
+
+    ``normalised``: minimise ``value / ||H||`` (scale-free: Theorem 1 on its own, whose sign
+    no scaling of ``H`` changes); else minimise ``value`` itself (what (3.23) adds
+    ``max(1/c1, 1/c2)`` to, with the scale of ``H`` fixed by ``P_i`` as in the proof's
+    ``V_i``). Returns ``(value, H1, reason)`` like :func:`best_theorem1`, ``value`` the
+    minimised quantity.
+    """
+    def objective(H1):
+        v = theorem1_supported_value(system, G1, G2, P, d, H1)
+        return v / float(np.linalg.norm(h_matrix(system, P, H1), 2)) if normalised else v
+
+    return _search_h1(system, P, objective, restarts, seed)
+
+
+def box_vertices(box: np.ndarray) -> np.ndarray:
+    """(V, N) the distinct vertices of the box ``box`` (N, 2) of ``[min, max]`` per gain
+    (a gain whose range is one value contributes one coordinate)."""
+    box = np.asarray(box, dtype=float)
+    sides = [(lo,) if lo == hi else (lo, hi) for lo, hi in box]
+    count = int(np.prod([len(s) for s in sides]))
+    if count > MAX_VERTICES:
+        raise BadValue(f"the gains' box has {count} vertices (more than {MAX_VERTICES}): "
+                       "Theorem 3's matrix reading enumerates them; use fewer time-varying "
+                       "gains")
+    return np.array(list(itertools.product(*sides)), dtype=float).reshape(count, len(sides))
+
+
+def node_matrix(hmat: np.ndarray, k: np.ndarray, c2: float) -> np.ndarray:
+    """(N, N) ``-(K H + H K) + 2 c2 K H H^T K`` for ``K = diag(k)``, ``H = L + Gamma``: the
+    coupling part of (3.27)'s first line (``H H^T = H^2`` for the undirected graph)."""
+    KH = np.asarray(k, dtype=float)[:, None] * hmat
+    return -(KH + KH.T) + 2.0 * c2 * (KH @ KH.T)
+
+
+def coupling_matrix(system: LinearSystem, hmat, k, c1: float, c2: float) -> np.ndarray:
+    """(N n1, N n1) the symmetric part of (3.27)'s first-line matrix at ``K = diag(k)``:
+    ``I (x) (sym(2A) + c1 E1 E1^T) + (-(KH + HK) + 2 c2 K H^2 K) (x) I``."""
+    n = len(hmat)
+    S = (system.A + system.A.T) + c1 * (system.E1 @ system.E1.T)
+    return np.kron(np.eye(n), S) + np.kron(node_matrix(hmat, k, c2), np.eye(system.n1))
+
+
+def coupling_lmax(hmat: np.ndarray, box: np.ndarray, c2: float) -> tuple[float, np.ndarray]:
+    """``max over K in the box of lmax(-(KH + HK) + 2 c2 K H^2 K)`` and a vertex attaining it.
+
+    Exact, not sampled: for ``c2 >= 0`` the matrix is affine in ``K`` plus ``2 c2 X X^T``
+    with ``X = K H`` linear in ``K``, which is convex in the Loewner order; ``lmax`` is
+    convex and monotone, so the value is a convex function of ``k`` and its maximum over
+    the box (the convex hull of its vertices) is attained at a vertex (docs/theorems.md).
+    """
+    if c2 < 0:
+        raise BadValue(f"c2 must be >= 0 for the vertex check, got {c2}")
+    best, arg = -np.inf, None
+    for v in box_vertices(box):
+        val = float(np.linalg.eigvalsh(node_matrix(hmat, v, c2))[-1])
+        if val > best:
+            best, arg = val, v
+    return best, arg
+
+
+def matrix_reading_value(system: LinearSystem, hmat, box, c1: float, c2: float) -> float:
+    """``max over K in the box of lmax`` of (3.27)'s first-line matrix: the
+    Kronecker terms commute, so it is ``lmax(sym(2A) + c1 E1 E1^T) +`` :func:`coupling_lmax`."""
+    S = (system.A + system.A.T) + c1 * (system.E1 @ system.E1.T)
+    return float(np.linalg.eigvalsh(S)[-1]) + coupling_lmax(hmat, box, c2)[0]
 
 
 def leader_note(A: np.ndarray, tol: float = 1e-9) -> str | None:
@@ -148,6 +274,140 @@ def leader_note(A: np.ndarray, tol: float = 1e-9) -> str | None:
             f"the leader's A is not Hurwitz (eigenvalues {shown}), so the leader is {kind}")
 
 
+def _theorem1_checks(system: LinearSystem, gains: ObserverGains, d: float):
+    """Theorem 1 per follower in both readings: the printed and the supported lines, and the
+    worst value each reading's (3.23) adds ``max(1/c1, 1/c2)`` to, with whether every printed
+    ``H_i`` has ``||H_i|| >= 1`` (where the printed step holds)."""
+    printed, proof, f_printed, f_proof, unit = [], [], [], [], True
+    for i in range(gains.n):
+        G1, G2, P = gains.G1[i], gains.G2[i], gains.P[i]
+        val, H1, why = best_theorem1(system, G1, G2, P, d)
+        name = f"Theorem 1 (3.8), follower {i + 1}"
+        if why:
+            printed.append(Check(name, False, -val, why, "printed"))
+            proof.append(Check(f"{name}, supported form", False, -val, why, "proof"))
+            f_printed.append(val)
+            f_proof.append(val)
+            continue
+        norm = float(np.linalg.norm(h_matrix(system, P, H1), 2))
+        unit = unit and norm >= 1.0
+        detail = f"best H_i1 = {np.array2string(H1, precision=4)}, ||H_i|| = {norm:.4g}"
+        if val < 0 and norm < 1.0:
+            detail += ("; holds as printed, but with ||H_i|| < 1 the step (3.13) does not give "
+                       "it (2 d ||H||^2 < 2 d ||H||): not a certificate")
+        printed.append(Check(name, val < 0 and norm >= 1.0, -val, detail, "printed"))
+        f_printed.append(val)
+        rate, H1s, _ = best_theorem1_supported(system, G1, G2, P, d, normalised=True)
+        proof.append(Check(
+            f"{name}, supported form", rate < 0, -rate,
+            f"lmax(HU + U^T H) + 2 d ||H|| < 0; margin: the decay rate -(...)/||H|| [1/s], "
+            f"free of H's scale; at H_i1 = {np.array2string(H1s, precision=4)}", "proof"))
+        f_proof.append(best_theorem1_supported(system, G1, G2, P, d, normalised=False)[0])
+    return printed, proof, max(f_printed), max(f_proof), unit
+
+
+def _best_c(margins) -> tuple[float, float, float]:
+    """``(joint, c1, c2)``: the largest ``min(margins(log c1, log c2))`` found by a grid over
+    ``c = e^-12 .. e^12`` and a Nelder-Mead refinement (fixed settings: reproducible)."""
+    grid = np.linspace(-12, 12, 41)
+    best = max(((min(margins((a, b))), (a, b)) for a in grid for b in grid),
+               key=lambda p: p[0])
+    res = optimize.minimize(lambda p: -min(margins(p)), np.array(best[1]),
+                            method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 1e-12})
+    logc = res.x if -res.fun > best[0] else np.array(best[1])
+    c1, c2 = np.exp(logc)
+    return float(min(margins(logc))), float(c1), float(c2)
+
+
+def _trigger_line(trigger, c2: float | None, reading: str) -> list[Check]:
+    if not isinstance(trigger, DynamicTrigger) or c2 is None:
+        return []
+    m = trigger.r4 - trigger.r1 - 1.0 / c2
+    return [Check("constraint under (3.16): r1 + 1/c2 < r4", m > 0, m,
+                  f"at this reading's c2 = {c2:.4g}", reading)]
+
+
+def _printed_theorem3(system, hmat, kbar, f_printed, unit, trigger) -> list[Check]:
+    """(3.22), (3.23) as printed, each alone and jointly."""
+    hnorm = float(np.linalg.norm(hmat, 2))
+    E1E1 = system.E1 @ system.E1.T
+    dyn = isinstance(trigger, DynamicTrigger)
+
+    def margins(logc):
+        c1, c2 = np.exp(logc)
+        m1 = -(_lmax_sym(2 * system.A + c1 * E1E1) + 2 * kbar * hnorm * (1 + c2 * kbar * hnorm))
+        ms = [m1, -(f_printed + max(1 / c1, 1 / c2))]
+        if dyn:
+            ms.append(trigger.r4 - trigger.r1 - 1 / c2)
+        return ms
+
+    why_not = "" if unit or not np.isfinite(f_printed) else (
+        "; some best H_i has ||H_i|| < 1, where the printed step (3.13) does not hold: not a "
+        "certificate")
+    out = []
+    # each inequality on its own, at its own best (c1, c2): (3.22) is best as c1, c2 -> 0,
+    # (3.23) as c1, c2 -> infinity
+    alone22 = -(_lmax_sym(2 * system.A) + 2 * kbar * hnorm)
+    out.append(Check("Theorem 3 (3.22)", alone22 > 0, alone22,
+                     f"on its own, sup over c1, c2 > 0 (c1, c2 -> 0); kbar = {kbar:.4g}, "
+                     f"|L+Gamma| = {hnorm:.4g}", "printed"))
+    out.append(Check("Theorem 3 (3.23)", -f_printed > 0 and unit, -f_printed,
+                     "on its own, sup over c1, c2 > 0 (c1, c2 -> infinity): minus the worst "
+                     "printed Theorem 1 value" + why_not, "printed"))
+    both = "(3.22), (3.23)" + (" and r1 + 1/c2 < r4" if dyn else "")
+    if not np.isfinite(f_printed):
+        out.append(Check("Theorem 3, jointly", False, -np.inf,
+                         f"{both} at one (c1, c2): impossible, Theorem 1 has no H_i > 0",
+                         "printed"))
+        return out
+    joint, c1, c2 = _best_c(margins)
+    out.append(Check("Theorem 3, jointly", joint > 0 and unit, joint,
+                     f"{both} at the best single (c1, c2) = ({c1:.4g}, {c2:.4g})" + why_not,
+                     "printed"))
+    return out + _trigger_line(trigger, c2, "printed")
+
+
+def _proof_theorem3(system, hmat, box, f_proof, trigger) -> list[Check]:
+    """(3.27)'s first-line matrix over the gains' box, (3.23) in the supported form, each
+    alone and jointly."""
+    dyn = isinstance(trigger, DynamicTrigger)
+    name = "Theorem 3 (3.27) matrix, every K in the gains' box"
+    if not np.allclose(hmat, hmat.T, atol=1e-12):
+        return [Check(name, False, -np.inf, "L + Gamma is not symmetric: the reading needs an "
+                      "undirected graph", "proof")]
+    S0 = system.A + system.A.T
+    E1E1 = system.E1 @ system.E1.T
+    nv = len(box_vertices(box))
+
+    def margins(logc):
+        c1, c2 = np.exp(logc)
+        m1 = -(float(np.linalg.eigvalsh(S0 + c1 * E1E1)[-1]) + coupling_lmax(hmat, box, c2)[0])
+        ms = [m1, -(f_proof + max(1 / c1, 1 / c2))]
+        if dyn:
+            ms.append(trigger.r4 - trigger.r1 - 1 / c2)
+        return ms
+
+    span = ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in box)
+    alone, vertex = coupling_lmax(hmat, box, 0.0)
+    alone = -(float(np.linalg.eigvalsh(S0)[-1]) + alone)
+    out = [Check(name, alone > 0, alone,
+                 f"on its own, sup over c1, c2 > 0 (c1, c2 -> 0); k_i in {span}: "
+                 f"{nv} vertices, worst at k = {np.array2string(vertex, precision=4)}", "proof"),
+           Check("Theorem 3 (3.23), supported form", -f_proof > 0, -f_proof,
+                 "on its own, sup over c1, c2 > 0 (c1, c2 -> infinity): minus the worst "
+                 "supported Theorem 1 value, H's scale fixed by P_i", "proof")]
+    both = "(3.27) matrix, (3.23)" + (" and r1 + 1/c2 < r4" if dyn else "")
+    if not np.isfinite(f_proof):
+        out.append(Check("Theorem 3, jointly", False, -np.inf,
+                         f"{both} at one (c1, c2): impossible, Theorem 1 has no H_i > 0",
+                         "proof"))
+        return out
+    joint, c1, c2 = _best_c(margins)
+    out.append(Check("Theorem 3, jointly", joint > 0, joint,
+                     f"{both} at the best single (c1, c2) = ({c1:.4g}, {c2:.4g})", "proof"))
+    return out + _trigger_line(trigger, c2, "proof")
+
+
 def check_all(
     system: LinearSystem,
     graph: Graph,
@@ -157,63 +417,33 @@ def check_all(
     t_end: float,
     trigger: Trigger | None = None,
 ) -> list[Check]:
-    """Every condition of the paper for a scenario; see the module docstring.
+    """Every condition of the paper for a scenario, in both readings (module docstring).
 
     Args:
         d: bound on ``||D_i||`` (Assumption 1), e.g. ``max_i ||D_i||_2`` of the true D.
-        t_end: horizon over which ``kbar = max |k_i(t)|`` and ``min k_i(t)`` are taken [s].
+        t_end: horizon over which ``kbar = max |k_i(t)|``, ``min k_i(t)`` and the box of
+            the gains are taken [s].
         trigger: the dynamic trigger whose constraints are checked (others have none); any
             trigger with a dwell adds the uncertified dwell line.
     """
-    checks: list[Check] = []
     kmin = coupling.min_value(t_end)
-    checks.append(Check("k_i(t) >= 0 on [0, T] (3.15)", kmin >= 0, kmin,
-                        f"min k_i(t) = {kmin:.4g}"))
-    t1 = check_theorem1(system, gains, d)
-    checks.extend(t1)
-    F = max(-c.margin for c in t1)
-    kbar = coupling.bound(t_end)
-    hnorm = float(np.linalg.norm(graph.h_matrix, 2))
-    E1E1 = system.E1 @ system.E1.T
-
-    def margins(logc):
-        c1, c2 = np.exp(logc)
-        m1 = -(_lmax_sym(2 * system.A + c1 * E1E1) + 2 * kbar * hnorm * (1 + c2 * kbar * hnorm))
-        m2 = -(F + max(1 / c1, 1 / c2))
-        ms = [m1, m2]
-        if isinstance(trigger, DynamicTrigger):
-            ms.append(trigger.r4 - trigger.r1 - 1 / c2)
-        return ms
-
-    # each inequality on its own, at its own best (c1, c2): (3.22) is best as c1, c2 -> 0,
-    # (3.23) as c1, c2 -> infinity
-    alone22 = -(_lmax_sym(2 * system.A) + 2 * kbar * hnorm)
-    checks.append(Check("Theorem 3 (3.22)", alone22 > 0, alone22,
-                        f"on its own, sup over c1, c2 > 0 (c1, c2 -> 0); kbar = {kbar:.4g}, "
-                        f"|L+Gamma| = {hnorm:.4g}"))
-    checks.append(Check("Theorem 3 (3.23)", -F > 0, -F,
-                        "on its own, sup over c1, c2 > 0 (c1, c2 -> infinity): minus the worst "
-                        "Theorem 1 value"))
-    both = "(3.22), (3.23)" + (" and r1 + 1/c2 < r4" if isinstance(trigger, DynamicTrigger)
-                               else "")
-    c2 = None
-    if not np.isfinite(F):
-        checks.append(Check("Theorem 3, jointly", False, -np.inf,
-                            f"{both} at one (c1, c2): impossible, Theorem 1 has no H_i > 0"))
-    else:
-        grid = np.linspace(-12, 12, 41)
-        best = max(((min(margins((a, b))), (a, b)) for a in grid for b in grid),
-                   key=lambda p: p[0])
-        res = optimize.minimize(lambda p: -min(margins(p)), np.array(best[1]),
-                                method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 1e-12})
-        logc = res.x if -res.fun > best[0] else np.array(best[1])
-        c1, c2 = np.exp(logc)
-        joint = min(margins(logc))
-        checks.append(Check("Theorem 3, jointly", joint > 0, joint,
-                            f"{both} at the best single (c1, c2) = ({c1:.4g}, {c2:.4g})"))
+    checks = [Check("k_i(t) >= 0 on [0, T] (3.15)", kmin >= 0, kmin,
+                    f"min k_i(t) = {kmin:.4g}")]
+    printed1, proof1, f_printed, f_proof, unit = _theorem1_checks(system, gains, d)
+    hmat = graph.h_matrix
+    checks += printed1
+    checks += _printed_theorem3(system, hmat, coupling.bound(t_end), f_printed, unit, trigger)
+    checks += proof1
+    checks += _proof_theorem3(system, hmat, coupling.ranges(t_end), f_proof, trigger)
     if isinstance(trigger, DynamicTrigger):
-        for text, holds, margin in trigger.constraints(c2=c2):
+        for text, holds, margin in trigger.constraints():
             checks.append(Check(f"constraint under (3.16): {text}", bool(holds), float(margin)))
+        a, forcing = trigger.alpha, trigger.r2 - trigger.r3
+        checks.append(Check(
+            "alpha > 0: the bound (3.28) is finite", a > 0 or forcing <= 0,
+            a if forcing > 0 else np.inf,
+            f"(3.27) leaves (r2 - r3) e^(-alpha t) = {forcing:.4g} e^(-{a:g} t), and (3.28) "
+            "integrates it to (r2 - r3) / alpha"))
     if trigger is not None and trigger.dwell > 0:
         # the theorems use |eps_i| kept below the rule's threshold at all times; a dwell lets
         # it exceed the threshold for up to `dwell` seconds, so no verdict above covers it

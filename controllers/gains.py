@@ -147,6 +147,15 @@ class CouplingGains:
         """Smallest value of any gain on ``[0, t_end]`` (negative means (3.15)'s k_i >= 0 fails)."""
         return float(self._sample(t_end, samples).min())
 
+    def ranges(self, t_end: float, samples: int = 20001) -> np.ndarray:
+        """(N, 2) each gain's ``[min, max]`` over ``[0, t_end]`` on the grid of :meth:`bound`:
+        the box of ``K(t) = diag(k_i(t))`` that Theorem 3's matrix reading checks."""
+        vals = self._sample(t_end, samples)
+        if not np.all(np.isfinite(vals)):
+            self.bound(t_end, samples)  # raises, naming the gain
+        per_gain = np.stack([vals.min(axis=1), vals.max(axis=1)], axis=1)
+        return per_gain[self._index]
+
     def _sample(self, t_end: float, samples: int) -> np.ndarray:
         """(n_distinct, samples) values on a uniform grid of ``[0, t_end]``.
 

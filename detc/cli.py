@@ -39,7 +39,8 @@ def _cmd_paper(args) -> int:
 
 def _cmd_check(args) -> int:
     import scenarios
-    from controllers.conditions import leader_note
+    from controllers.conditions import certificate, leader_note
+    from scenarios.check import check_reading
 
     data = scenarios.load(args.scenario)
     if data.get("plant", "linear") == "linear":
@@ -48,12 +49,21 @@ def _cmd_check(args) -> int:
     else:
         from scenarios.robots import condition_report, parse
     sc = parse(data)
+    chosen = check_reading(data)
     checks = condition_report(sc)
-    print(f"conditions of the paper for scenario {data.get('name')!r}:")
+    print(f"conditions of the paper for scenario {data.get('name')!r} "
+          "(two readings; docs/theorems.md derives them):")
     for c in checks:
         print("  " + c.line())
-    n_bad = sum(not c.certified for c in checks)
-    print(f"{len(checks) - n_bad} certified, {n_bad} not certified")
+    for reading in ("printed", "proof"):
+        ok, failed = certificate(checks, reading)
+        n = sum(c.reading in ("", reading) for c in checks)
+        print(f"{reading} reading: {n - len(failed)} of {n} lines certified: "
+              + ("certified" if ok else "NOT certified"))
+    ok, failed = certificate(checks, chosen)
+    how = "[check] reading" if "reading" in data.get("check", {}) else "the default"
+    print(f"certificate: the {chosen} reading ({how}): "
+          + ("certified" if ok else "NOT certified, by " + "; ".join(c.label for c in failed)))
     note = leader_note(sc.system.A)
     if note:
         print(f"note: {note}")

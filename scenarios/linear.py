@@ -16,10 +16,11 @@ from controllers.system import LinearSystem, per_agent
 from controllers.triggers import Trigger, make_trigger
 
 from . import check_keys, check_seed, load, network_table, number, trigger_tables
+from .check import CHECK, check_reading
 from .keys import REQUIRED, Key, Section
 
 TOP_KEYS = ("name", "description", "plant", "system", "graph", "observer", "disturbance",
-            "coupling", "initial", "trigger", "run", "network", "_source")
+            "coupling", "initial", "trigger", "run", "network", "check", "_source")
 
 SYSTEM = Section("system", "The agents' model (3.1)-(3.2), the same for every follower.", (
     Key("A", REQUIRED, "1/s", "n1 x n1"),
@@ -67,7 +68,7 @@ RUN = Section("run", "Integration.", (
 ))
 
 #: Every table of a linear scenario (besides [trigger.NAME] and [network]).
-SECTIONS = (SYSTEM, GRAPH, OBSERVER, DISTURBANCE, COUPLING, INITIAL, RUN)
+SECTIONS = (SYSTEM, GRAPH, OBSERVER, DISTURBANCE, COUPLING, INITIAL, RUN, CHECK)
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,7 @@ def _parse(data: dict) -> LinearScenario:
     check_keys(data, TOP_KEYS, "scenario")
     if data.get("plant", "linear") != "linear":
         raise BadValue(f"scenario {data.get('name')!r} is not a linear-plant scenario")
+    check_reading(data)
     sysd = data.get("system", {})
     check_keys(sysd, SYSTEM, "system")
     system = LinearSystem.from_values(sysd["A"], sysd["C"], sysd["E1"], sysd["E2"])

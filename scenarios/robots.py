@@ -42,11 +42,12 @@ from models.plant_config import (
 )
 
 from . import check_keys, check_seed, load, network_table, number, trigger_tables
+from .check import CHECK, check_reading
 from .keys import Key, Section, field_default
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
             "push", "drive", "sensors", "observer", "coupling", "trigger", "network", "run",
-            "video", "_source")
+            "video", "check", "_source")
 
 #: The largest team a scenario may ask for (the scene is built per robot; 64 runs in real time).
 MAX_ROBOTS = 1024
@@ -145,7 +146,7 @@ TRIGGER = Section("trigger", "Which rule runs; one [trigger.NAME] table per rule
 
 #: Every table of a robot scenario, in the order of the file.
 SECTIONS = (TEAM, LEADER, SCENE, TERRAIN, PATCH, PUSH, DRIVE, SENSORS, OBSERVER, COUPLING,
-            TRIGGER, RUN, VIDEO)
+            TRIGGER, RUN, VIDEO, CHECK)
 
 
 @dataclass(frozen=True)
@@ -465,6 +466,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
     if data.get("plant") != "robots":
         raise BadValue(f"scenario {data.get('name')!r} is not a robot scenario "
                        "(plant = \"robots\")")
+    check_reading(data)
     team, run = data.get("team", {}), data.get("run", {})
     n = _team_size(team, robots)
     offset, A, omega = _leader(data.get("leader", {}))

@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from controllers.conditions import Check, best_theorem1, check_all, theorem1_value, u_matrix
+from controllers.conditions import (
+    Check,
+    best_theorem1,
+    certificate,
+    check_all,
+    theorem1_value,
+    u_matrix,
+)
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
 from controllers.observer import ObserverGains
@@ -84,24 +91,37 @@ def test_check_all_on_paper_reports_honestly():
     assert d == pytest.approx(0.912)
     checks = check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end,
                        sc.trigger("dynamic"))
-    by_name = {c.name: c for c in checks}
-    k = by_name["k_i(t) >= 0 on [0, T] (3.15)"]
+    by_name = {(c.reading, c.name): c for c in checks}
+    assert len(by_name) == len(checks)  # one line per reading and name
+    k = by_name["", "k_i(t) >= 0 on [0, T] (3.15)"]
     assert not k.certified
     assert k.margin == pytest.approx(-0.5, abs=1e-7)  # min of sin(t)/2 on [0, 10]
     for c in checks:
         assert isinstance(c, Check) and math.isfinite(c.margin), c.line()
-        assert c.certified == (c.margin > 0), c.line()
+        assert c.reading in ("", "printed", "proof")
+        assert c.certified <= (c.margin > 0), c.line()  # never certified with a failing margin
         assert c.line().startswith("certified" if c.certified else "NOT certified")
-    t1 = [c for c in checks if c.name.startswith("Theorem 1")]
+    t1 = [c for c in checks if c.name.startswith("Theorem 1") and c.reading == "printed"]
     assert len(t1) == 5
-    # measured: Theorem 1 holds for follower 2 only (margin +3.5); follower 1 worst (-231)
+    # measured: the printed (3.8) holds for follower 2 only (margin +3.5, at ||H|| = 2.7 >= 1,
+    # so the printed step holds there); follower 1 worst (-231)
     assert [c.certified for c in t1] == [False, True, False, False, False]
-    assert not by_name["Theorem 3 (3.23)"].certified
+    assert not by_name["printed", "Theorem 3 (3.23)"].certified
     # (3.22) on its own holds for A = -12 (paper-notes): -(-24 + 2 * 0.5 * 4.127) = 19.87
-    assert by_name["Theorem 3 (3.22)"].certified
-    assert by_name["Theorem 3 (3.22)"].margin == pytest.approx(19.87, abs=0.01)
-    assert not by_name["Theorem 3, jointly"].certified
+    assert by_name["printed", "Theorem 3 (3.22)"].certified
+    assert by_name["printed", "Theorem 3 (3.22)"].margin == pytest.approx(19.87, abs=0.01)
+    assert not by_name["printed", "Theorem 3, jointly"].certified
+    # the supported form (2 d ||H||) holds for every follower: measured decay rates 2.6-5.6
+    t1s = [c for c in checks if c.name.startswith("Theorem 1") and c.reading == "proof"]
+    assert len(t1s) == 5 and all(c.certified and c.margin > 2.5 for c in t1s)
+    # so the proof reading's Theorem 3 holds jointly (measured +1.77, capped by r1 + 1/c2 <
+    # r4); the certificate still fails on k_i(t) >= 0, shared by both readings
+    joint = by_name["proof", "Theorem 3, jointly"]
+    assert joint.certified and joint.margin == pytest.approx(1.765, abs=0.01)
+    assert by_name["proof", "Theorem 3 (3.27) matrix, every K in the gains' box"].certified
     assert all(c.certified for c in checks if c.name.startswith("constraint under (3.16)"))
+    assert certificate(checks, "proof")[1] == [k]
+    assert not certificate(checks, "printed")[0]
 
 
 def _invented():
@@ -117,21 +137,29 @@ def test_theorem3_certified_on_a_well_conditioned_scenario():
     system, graph, gains, coupling = _invented()
     checks = check_all(system, graph, gains, coupling, 0.1, 10.0, DynamicTrigger(n=3))
     assert all(c.certified for c in checks), "\n".join(c.line() for c in checks)
-    by_name = {c.name: c for c in checks}
+    by_name = {(c.reading, c.name): c for c in checks}
     # measured: Theorem 1 value -6.97 per follower; the joint (c1, c2) margin is capped
     # by r4 - r1 - 1/c2 < 2 of the dynamic rule (measured 1.99)
-    assert all(by_name[f"Theorem 1 (3.8), follower {i}"].margin > 6.0 for i in (1, 2, 3))
-    joint = by_name["Theorem 3, jointly"].margin
-    assert 1.5 < joint <= 2.0  # the search maximises the smallest of the three
-    assert joint <= by_name["constraint under (3.16): r1 + 1/c2 < r4"].margin + 1e-9
-    assert by_name["k_i(t) >= 0 on [0, T] (3.15)"].margin == pytest.approx(0.025, abs=1e-7)
+    assert all(by_name["printed", f"Theorem 1 (3.8), follower {i}"].margin > 6.0
+               for i in (1, 2, 3))
+    for reading in ("printed", "proof"):
+        joint = by_name[reading, "Theorem 3, jointly"].margin
+        assert 1.5 < joint <= 2.0  # the search maximises the smallest of the three
+        assert joint <= by_name[reading, "constraint under (3.16): r1 + 1/c2 < r4"].margin + 1e-9
+        assert certificate(checks, reading) == (True, [])
+    assert by_name["", "k_i(t) >= 0 on [0, T] (3.15)"].margin == pytest.approx(0.025, abs=1e-7)
 
 
 def test_theorem3_fails_when_the_coupling_is_too_strong():
     system, graph, gains, _ = _invented()
     # kbar = 10: 2 kbar |L + Gamma| = 74.6 > -2 A = 40, so (3.22) cannot hold for any c1, c2
     checks = check_all(system, graph, gains, CouplingGains([10.0] * 3), 0.1, 10.0)
-    by_name = {c.name: c for c in checks}
-    assert not by_name["Theorem 3 (3.22)"].certified
-    assert by_name["Theorem 3 (3.22)"].margin < 0
-    assert all(by_name[f"Theorem 1 (3.8), follower {i}"].certified for i in (1, 2, 3))
+    by_name = {(c.reading, c.name): c for c in checks}
+    assert not by_name["printed", "Theorem 3 (3.22)"].certified
+    assert by_name["printed", "Theorem 3 (3.22)"].margin < 0
+    assert all(by_name["printed", f"Theorem 1 (3.8), follower {i}"].certified for i in (1, 2, 3))
+    # the matrix of (3.27) keeps the coupling's sign: K(L + Gamma) > 0 helps, and only
+    # c2 K (L + Gamma)^2 K hurts, which c2 -> 0 removes; (3.23) then needs 1/c2 small: the
+    # joint margin is what decides
+    mat = by_name["proof", "Theorem 3 (3.27) matrix, every K in the gains' box"]
+    assert mat.certified and mat.margin > by_name["printed", "Theorem 3 (3.22)"].margin
