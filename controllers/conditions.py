@@ -274,10 +274,23 @@ def leader_note(A: np.ndarray, tol: float = 1e-9) -> str | None:
             f"the leader's A is not Hurwitz (eigenvalues {shown}), so the leader is {kind}")
 
 
-def _theorem1_checks(system: LinearSystem, gains: ObserverGains, d: float):
+def _committed(system: LinearSystem, G1, G2, P, d: float, H1: np.ndarray):
+    """The supported Theorem 1 at a committed ``H_i1``: ``(rate value, value, reason)``."""
+    H = h_matrix(system, P, H1)
+    if not np.allclose(H, H.T, atol=1e-10):
+        return np.inf, np.inf, "the committed H_i is not symmetric (P_i E2 is not)"
+    low = float(np.linalg.eigvalsh(0.5 * (H + H.T))[0])
+    if low <= 0:
+        return np.inf, np.inf, f"the committed H_i has eigenvalue {low:.4g} <= 0"
+    v = theorem1_supported_value(system, G1, G2, P, d, H1)
+    return v / float(np.linalg.norm(H, 2)), v, ""
+
+
+def _theorem1_checks(system: LinearSystem, gains: ObserverGains, d: float, h1=None):
     """Theorem 1 per follower in both readings: the printed and the supported lines, and the
     worst value each reading's (3.23) adds ``max(1/c1, 1/c2)`` to, with whether every printed
-    ``H_i`` has ``||H_i|| >= 1`` (where the printed step holds)."""
+    ``H_i`` has ``||H_i|| >= 1`` (where the printed step holds). ``h1`` (N, n1, n1): the
+    committed ``H_i1`` the proof reading checks instead of searching."""
     printed, proof, f_printed, f_proof, unit = [], [], [], [], True
     for i in range(gains.n):
         G1, G2, P = gains.G1[i], gains.G2[i], gains.P[i]
@@ -285,24 +298,30 @@ def _theorem1_checks(system: LinearSystem, gains: ObserverGains, d: float):
         name = f"Theorem 1 (3.8), follower {i + 1}"
         if why:
             printed.append(Check(name, False, -val, why, "printed"))
-            proof.append(Check(f"{name}, supported form", False, -val, why, "proof"))
             f_printed.append(val)
-            f_proof.append(val)
-            continue
-        norm = float(np.linalg.norm(h_matrix(system, P, H1), 2))
-        unit = unit and norm >= 1.0
-        detail = f"best H_i1 = {np.array2string(H1, precision=4)}, ||H_i|| = {norm:.4g}"
-        if val < 0 and norm < 1.0:
-            detail += ("; holds as printed, but with ||H_i|| < 1 the step (3.13) does not give "
-                       "it (2 d ||H||^2 < 2 d ||H||): not a certificate")
-        printed.append(Check(name, val < 0 and norm >= 1.0, -val, detail, "printed"))
-        f_printed.append(val)
-        rate, H1s, _ = best_theorem1_supported(system, G1, G2, P, d, normalised=True)
+        else:
+            norm = float(np.linalg.norm(h_matrix(system, P, H1), 2))
+            unit = unit and norm >= 1.0
+            detail = f"best H_i1 = {np.array2string(H1, precision=4)}, ||H_i|| = {norm:.4g}"
+            if val < 0 and norm < 1.0:
+                detail += ("; holds as printed, but with ||H_i|| < 1 the step (3.13) does not "
+                           "give it (2 d ||H||^2 < 2 d ||H||): not a certificate")
+            printed.append(Check(name, val < 0 and norm >= 1.0, -val, detail, "printed"))
+            f_printed.append(val)
+        if h1 is not None:
+            rate, v, why = _committed(system, G1, G2, P, d, np.asarray(h1[i], dtype=float))
+            where = f"at the committed H_i1 = {np.array2string(np.asarray(h1[i]), precision=4)}"
+        elif why:
+            rate = v = np.inf
+        else:
+            rate, H1s, _ = best_theorem1_supported(system, G1, G2, P, d, normalised=True)
+            v = best_theorem1_supported(system, G1, G2, P, d, normalised=False)[0]
+            where = f"at H_i1 = {np.array2string(H1s, precision=4)} (searched)"
         proof.append(Check(
             f"{name}, supported form", rate < 0, -rate,
-            f"lmax(HU + U^T H) + 2 d ||H|| < 0; margin: the decay rate -(...)/||H|| [1/s], "
-            f"free of H's scale; at H_i1 = {np.array2string(H1s, precision=4)}", "proof"))
-        f_proof.append(best_theorem1_supported(system, G1, G2, P, d, normalised=False)[0])
+            why or ("lmax(HU + U^T H) + 2 d ||H|| < 0; margin: the decay rate -(...)/||H|| "
+                    f"[1/s], free of H's scale; {where}"), "proof"))
+        f_proof.append(v)
     return printed, proof, max(f_printed), max(f_proof), unit
 
 
@@ -416,6 +435,7 @@ def check_all(
     d: float,
     t_end: float,
     trigger: Trigger | None = None,
+    h1: np.ndarray | None = None,
 ) -> list[Check]:
     """Every condition of the paper for a scenario, in both readings (module docstring).
 
@@ -425,11 +445,13 @@ def check_all(
             the gains are taken [s].
         trigger: the dynamic trigger whose constraints are checked (others have none); any
             trigger with a dwell adds the uncertified dwell line.
+        h1: (N, n1, n1) committed ``H_i1`` (``[check] H1``, what ``detc design`` prints):
+            the proof reading evaluates these instead of searching.
     """
     kmin = coupling.min_value(t_end)
     checks = [Check("k_i(t) >= 0 on [0, T] (3.15)", kmin >= 0, kmin,
                     f"min k_i(t) = {kmin:.4g}")]
-    printed1, proof1, f_printed, f_proof, unit = _theorem1_checks(system, gains, d)
+    printed1, proof1, f_printed, f_proof, unit = _theorem1_checks(system, gains, d, h1)
     hmat = graph.h_matrix
     checks += printed1
     checks += _printed_theorem3(system, hmat, coupling.bound(t_end), f_printed, unit, trigger)

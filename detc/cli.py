@@ -40,7 +40,7 @@ def _cmd_paper(args) -> int:
 def _cmd_check(args) -> int:
     import scenarios
     from controllers.conditions import certificate, leader_note
-    from scenarios.check import check_reading
+    from scenarios.check import check_h1, check_reading
 
     data = scenarios.load(args.scenario)
     if data.get("plant", "linear") == "linear":
@@ -50,7 +50,7 @@ def _cmd_check(args) -> int:
         from scenarios.robots import condition_report, parse
     sc = parse(data)
     chosen = check_reading(data)
-    checks = condition_report(sc)
+    checks = condition_report(sc, h1=check_h1(data, sc.graph.n, sc.system.n1))
     print(f"conditions of the paper for scenario {data.get('name')!r} "
           "(two readings; docs/theorems.md derives them):")
     for c in checks:
@@ -172,11 +172,13 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default="out/claims", help="output folder (default out/claims)")
     q.set_defaults(func=_cmd_claims)
 
+    from .design_command import add_design_command
     from .robot_commands import add_commands
     from .sweep_commands import add_commands as add_sweep_commands
 
     add_commands(sub)
     add_sweep_commands(sub)
+    add_design_command(sub)
     return p
 
 

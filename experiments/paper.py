@@ -71,11 +71,12 @@ def _executor(workers: int | None):
     return make_executor(n if n > 1 else 0, None, n)
 
 
-def condition_report(sc: LinearScenario):
-    """The paper's conditions for a scenario (see :mod:`controllers.conditions`)."""
+def condition_report(sc: LinearScenario, h1=None):
+    """The paper's conditions for a scenario (see :mod:`controllers.conditions`); ``h1``: the
+    committed ``H_i1`` of ``[check] H1``, if any."""
     d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
     return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end,
-                     sc.trigger("dynamic"))
+                     sc.trigger("dynamic"), h1=h1)
 
 
 def _curve(mechanism: str, key: str | None, value, tr: Trajectory, reference, hold: str) -> dict:
@@ -315,8 +316,8 @@ def _write_summary(out: Path, summary: dict) -> None:
 
 
 def _conditions(checks) -> list[dict]:
-    return [{"name": c.name, "certified": c.certified, "margin": c.margin, "detail": c.detail}
-            for c in checks]
+    return [{"name": c.name, "reading": c.reading, "certified": c.certified, "margin": c.margin,
+             "detail": c.detail} for c in checks]
 
 
 def save_trajectories(runs: dict[str, Trajectory], out: Path) -> None:

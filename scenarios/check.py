@@ -3,8 +3,11 @@ uses (``detc check``; docs/theorems.md derives both)."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from controllers.conditions import DEFAULT_READING, READINGS
-from controllers.errors import UnknownName
+from controllers.errors import BadValue, UnknownName
+from controllers.system import per_agent
 
 from . import check_keys
 from .keys import Key, Section
@@ -14,6 +17,9 @@ CHECK = Section("check", "What `detc check` certifies.", (
         " | ".join(READINGS) + ": the conditions as printed, or as the proofs' steps give them "
         "(Theorem 1 with 2 d ||H||, Theorem 3 with the matrix of (3.27)'s first line); "
         "docs/theorems.md"),
+    Key("H1", None, "", "H_i1 of Theorem 1's H_i, n1 x n1, one for all or one per follower "
+        "(what `detc design` prints): the proof reading then checks this H_i rather than "
+        "searching one; absent: searched"),
 ))
 
 
@@ -26,3 +32,15 @@ def check_reading(data: dict) -> str:
         raise UnknownName(f"[check] reading = {reading!r} is not a reading; valid: "
                           f"{', '.join(READINGS)}", name=reading, valid=READINGS)
     return reading
+
+
+def check_h1(data: dict, n: int, n1: int) -> np.ndarray | None:
+    """The scenario's ``[check] H1`` as (n, n1, n1), symmetric and finite; None when absent."""
+    table = data.get("check", {})
+    check_keys(table, CHECK, "check")
+    if "H1" not in table:
+        return None
+    H1 = per_agent("[check] H1", table["H1"], n, (n1, n1))
+    if not np.all(np.isfinite(H1)) or not np.allclose(H1, np.swapaxes(H1, 1, 2), atol=1e-12):
+        raise BadValue("[check] H1 must be finite and symmetric (H_i1 of a symmetric H_i)")
+    return H1

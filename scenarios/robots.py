@@ -530,8 +530,9 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def condition_report(sc: RobotScenario):
-    """The paper's conditions for a parsed robot scenario (``detc check transport``)."""
+def condition_report(sc: RobotScenario, h1=None):
+    """The paper's conditions for a parsed robot scenario (``detc check transport``); ``h1``:
+    the committed ``H_i1`` of ``[check] H1``, if any."""
     from controllers.conditions import check_all
 
     # Assumption 1 needs a bound d on ||D_i||. The robots' lumped disturbance is not an
@@ -539,5 +540,5 @@ def condition_report(sc: RobotScenario):
     # verdicts are about that model, not a guarantee for the physics.
     d = float(np.linalg.norm(sc.Dhat0[0], 2))
     return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.seconds,
-                     sc.trigger("dynamic") if "dynamic" in sc.triggers else None)
+                     sc.trigger("dynamic") if "dynamic" in sc.triggers else None, h1=h1)
 
