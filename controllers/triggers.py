@@ -43,7 +43,9 @@ Rules (paper-notes item 6 for the static ones, which the paper leaves undefined)
     recovered (rate ``xi_i``). On the robots that is what a robot stuck on the slush does
     (``transport`` seed 0: robot 2 from 8.9 to 11.9 s; eta is at or below zero 15 % of the
     robot-time of that 20 s run). In the continuous simulator a dwell ends 1e-9 s early (the
-    sampled loop's tolerance, see :meth:`Trigger.margin`).
+    sampled loop's tolerance, see :meth:`Trigger.margin`). The sampled rule counts the
+    broadcasts the dwell delayed (:attr:`Trigger.dwell_delayed`, in ``summary.json``), a
+    count that changes no decision.
 
 Every agent broadcasts at ``t = 0`` (``t_1^i = 0``); that broadcast is recorded as an instant
 but is *not* counted as a transmission (paper-notes item 7).
@@ -143,9 +145,13 @@ class Trigger:
         ``state (K, N, n_state)``, ``eps_sq, z_sq (K, N)`` give (K, N)."""
         g = self.rule_margin(t, state, eps_sq, z_sq, since)
         if self.dwell:
-            # the tolerance makes a dwell that is a multiple of the sampling step end on it
-            g = np.maximum(g, self.dwell - since - 1e-9 * max(1.0, self.dwell))
+            g = np.maximum(g, self._gate(since))
         return g
+
+    def _gate(self, since):
+        """The dwell's term of :meth:`margin`, ``dwell - since``: positive while the gate is
+        shut. The tolerance makes a dwell that is a multiple of the sampling step end on it."""
+        return self.dwell - since - 1e-9 * max(1.0, self.dwell)
 
     def rule_margin(self, t, state, eps_sq, z_sq, since) -> np.ndarray:
         """The rule's margin without the dwell; shapes as :meth:`margin`."""
@@ -160,6 +166,13 @@ class Trigger:
         """Forget all events and restore the initial state."""
         self.state = self.initial_state()
         self.last = np.zeros(self.n)
+        #: (N,) broadcasts the sampled rule decided after t = 0 (heartbeats included)
+        self.fired = np.zeros(self.n, dtype=np.int64)
+        #: (N,) of those, the ones the dwell delayed: the rule's own margin had reached zero
+        #: at a sampling instant inside the dwell, and the agent broadcast at the dwell's
+        #: end (the first instant the gate was open). A count only: it changes no decision.
+        self.dwell_delayed = np.zeros(self.n, dtype=np.int64)
+        self._asked = np.zeros(self.n, dtype=bool)  # the rule asked while the gate was shut
 
     def check_inplace(
         self, t: float, eps_sq: np.ndarray, z_sq: np.ndarray, dt: float,
@@ -182,11 +195,24 @@ class Trigger:
         if self.continuous:
             fire = np.full(self.n, t > 0)
         else:
-            fire = self.margin(t, self.state, eps_sq, z_sq, t - self.last) <= 0.0
+            since = t - self.last
+            g = self.rule_margin(t, self.state, eps_sq, z_sq, since)
+            if self.dwell:  # the same margin as margin(), its two terms kept for the count
+                gate = self._gate(since)
+                fire = np.maximum(g, gate) <= 0.0
+                shut = gate > 0
+                if t > 0:
+                    self.dwell_delayed += fire & self._asked & ~shut
+                self._asked = shut & (self._asked | (g <= 0.0))
+            else:
+                fire = g <= 0.0
             if force is not None:
                 fire |= force
             if t <= 0:
                 fire[:] = False
+        if self.dwell:
+            self._asked &= ~fire  # a broadcast (a heartbeat too) starts a new dwell
+        self.fired += fire
         if fire.any():
             self.last = np.where(fire, t, self.last)
             eps_sq = np.where(fire, 0.0, eps_sq)

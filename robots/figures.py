@@ -1,4 +1,14 @@
-"""PNG figures of a transport run from its log arrays."""
+"""PNG figures of a transport run from its log arrays; each title asks the question it answers.
+
+* ``consensus_error.png``: how far is each robot from its slot on the leader?
+* ``disturbance.png``: does each observer's estimate follow the disturbance its robot feels?
+* ``eta.png``: does each robot's dynamic variable eta_i stay positive?
+* ``triggers.png``: when does each robot broadcast, against the ground and the gust?
+* ``inter_event.png``: how long does each robot stay silent between broadcasts? The empirical
+  CDF of its inter-event times on a log time axis, with the dwell, the control period and the
+  proven lower bound (none on the robots) marked, each robot's minimum, 5th percentile and
+  median, and the share of its broadcasts that the dwell delayed.
+"""
 
 from __future__ import annotations
 
@@ -24,12 +34,12 @@ def _log_lines(t, values, ylabel: str, title: str, path: Path, size) -> Path:
     if finite.size and finite.min() <= 0:
         ax.set_yscale("symlog", linthresh=max(1e-2 * float(np.abs(finite).max()), 1e-300))
         ax.axhline(0.0, color="0.4", lw=0.8)
-        title += " (symmetric log axis: some values <= 0)"
+        title += "\n(symmetric log axis, linear near 0: some values <= 0)"
     else:
         ax.set_yscale("log")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8, ncol=4)
     fig.tight_layout()
@@ -90,7 +100,8 @@ def draw_triggers(ax, t, instants, patches=(), base_friction: float = 1.0,
     ax.set_ylabel("robot")
     ax.set_xlabel("t [s]")
     ax.set_xlim(0, t[-1] * 1.06)
-    ax.set_title("Broadcasts (count at right) against the ground and the gust")
+    ax.set_title("When does each robot broadcast, against the ground and the gust?\n"
+                 "(a tick per broadcast, count at right)", fontsize=10)
 
 
 def triggers_figure(t, instants, path: Path, **context) -> Path:
@@ -104,12 +115,122 @@ def triggers_figure(t, instants, path: Path, **context) -> Path:
     return path
 
 
+#: the percentile of the inter-event times stated beside the minimum and the median
+LOW_PERCENTILE = 5
+
+
+def inter_event_stats(instants) -> list[dict | None]:
+    """Per robot, its inter-event times (the gaps between consecutive broadcasts, the one at
+    t = 0 included) as ``{"gaps": sorted array [s], "n", "min", "low", "median"}`` (``low``:
+    the :data:`LOW_PERCENTILE` th percentile), or None when it never broadcast after t = 0."""
+    out = []
+    for ev in instants:
+        gaps = np.sort(np.diff(np.asarray(ev, float)))
+        out.append(None if gaps.size == 0 else {
+            "gaps": gaps, "n": int(gaps.size), "min": float(gaps[0]),
+            "low": float(np.percentile(gaps, LOW_PERCENTILE)),
+            "median": float(np.median(gaps))})
+    return out
+
+
+def _seconds(v: float) -> str:
+    return f"{v:.3g} s"
+
+
+def inter_event_figure(instants, path: Path, dwell: float = 0.0, ctrl_dt: float | None = None,
+                       dwell_delayed=None, dwell_delayed_share=None,
+                       team_delayed_share: float | None = None,
+                       lower_bound: float | None = None) -> Path:
+    """inter_event.png: per robot the empirical CDF of its inter-event times on a log axis.
+
+    Args:
+        instants: per robot its broadcast instants [s] (t = 0 first).
+        path: where to write the PNG.
+        dwell: the rule's dwell [s] (0: none; marked when set).
+        ctrl_dt: the control period [s], the shortest gap the sampled loop can make (marked).
+        dwell_delayed, dwell_delayed_share: per robot, the broadcasts the dwell delayed and
+            their share of its broadcasts (``summary.json``); None leaves them out.
+        team_delayed_share: the team's share of broadcasts the dwell delayed.
+        lower_bound: a proven lower bound on the inter-event time [s] (Theorem 4's, where one
+            is computed), drawn when given; None says "no proven bound" in the legend.
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    stats = inter_event_stats(instants)
+    fig, ax = plt.subplots(figsize=(8, 4.2 + 0.22 * len(instants)))
+    every = np.concatenate([s["gaps"] for s in stats if s is not None] or [np.zeros(0)])
+    for i, s in enumerate(stats):
+        label = f"robot {i}: "
+        if s is None:
+            label += "no broadcast after t = 0"
+            ax.plot([], [], color=f"C{i % 10}", lw=1.6, label=label)
+            continue
+        label += (f"{s['n']} gaps, min {_seconds(s['min'])}, p{LOW_PERCENTILE} "
+                  f"{_seconds(s['low'])}, median {_seconds(s['median'])}")
+        if dwell_delayed is not None:
+            share = None if dwell_delayed_share is None else dwell_delayed_share[i]
+            label += f"; dwell delayed {int(dwell_delayed[i])}" + (
+                "" if share is None else f" ({share:.0%})")
+        x = np.concatenate([[s["gaps"][0]], s["gaps"]])
+        y = np.concatenate([[0.0], np.arange(1, s["n"] + 1) / s["n"]])
+        ax.step(x, y, where="post", color=f"C{i % 10}", lw=1.6, label=label)
+    if dwell:
+        ax.axvline(dwell, color="0.15", lw=1.4, ls="--", label=f"dwell {_seconds(dwell)}")
+    if lower_bound is not None:
+        ax.axvline(lower_bound, color="red", lw=1.4,
+                   label=f"proven lower bound {_seconds(lower_bound)}")
+    # the axis spans the gaps, the dwell and the bound; the control period (the shortest gap
+    # the sampled loop can make) is drawn when it lies within a decade of them, else named
+    marks = [v for v in (dwell, lower_bound) if v]
+    lo = min([*every, *marks]) if every.size or marks else (ctrl_dt or 1e-2)
+    hi = max([*every, *marks]) if every.size or marks else 10 * lo
+    if ctrl_dt and ctrl_dt >= lo / 10:
+        lo = min(lo, ctrl_dt)
+        ax.axvline(ctrl_dt, color="0.45", lw=1.0, ls=":",
+                   label=f"control period {_seconds(ctrl_dt)} (the shortest possible gap)")
+    handles, labels = ax.get_legend_handles_labels()
+    if ctrl_dt and ctrl_dt < lo:
+        handles.append(Line2D([], [], alpha=0.0))
+        labels.append(f"control period {_seconds(ctrl_dt)} (the shortest possible gap; left "
+                      "of the axis)")
+    if lower_bound is None:
+        handles.append(Line2D([], [], alpha=0.0))
+        labels.append("no proven lower bound on the robots' inter-event times")
+    ax.set_xscale("log")
+    ax.set_xlim(lo / 1.6, hi * 1.6)
+    ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("time between two broadcasts of one robot [s] (log axis)")
+    ax.set_ylabel("share of its gaps <= t")
+    ax.grid(alpha=0.3, which="both")
+    title = "How long does each robot stay silent between broadcasts?"
+    sub = "empirical CDF of each robot's inter-event times, the gap from t = 0 included"
+    if dwell_delayed is not None and dwell:
+        sub += f"\nthe dwell delayed {int(np.sum(dwell_delayed))} of the team's broadcasts"
+        if team_delayed_share is not None:
+            sub += f", {team_delayed_share:.0%}"
+    ax.set_title(f"{title}\n{sub}", fontsize=10)
+    ax.legend(handles, labels, fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.16),
+              ncol=1, frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def save_run_figures(arr: dict, instants: list[list[float]], out: Path, patches=(),
-                     base_friction: float = 1.0, gust_peaks=None) -> list[Path]:
-    """consensus_error.png, disturbance.png, eta.png, triggers.png; returns the paths.
+                     base_friction: float = 1.0, gust_peaks=None, *, dwell: float = 0.0,
+                     ctrl_dt: float | None = None, dwell_delayed=None,
+                     dwell_delayed_share=None, team_delayed_share=None) -> list[Path]:
+    """consensus_error.png, disturbance.png, eta.png, triggers.png, inter_event.png; returns
+    the paths.
 
     ``patches``, ``base_friction`` and ``gust_peaks`` are for triggers.png (see
-    :func:`triggers_figure`)."""
+    :func:`triggers_figure`); ``dwell``, ``ctrl_dt`` and the dwell's delays for
+    inter_event.png (see :func:`inter_event_figure`)."""
     out = Path(out)
     t = arr["t"]
     n = arr["xhat"].shape[1]
@@ -117,7 +238,7 @@ def save_run_figures(arr: dict, instants: list[list[float]], out: Path, patches=
 
     e = consensus_error(arr["x_true"], arr["x0"])
     paths.append(_log_lines(t, e, "|x_i - x_0| [m]",
-                            "Consensus error (distance of each robot from its slot on the leader)",
+                            "How far is each robot from its slot on the leader?",
                             out / "consensus_error.png", (8, 4)))
 
     rows = min(n, 4)
@@ -133,8 +254,9 @@ def save_run_figures(arr: dict, instants: list[list[float]], out: Path, patches=
                 ax.legend(fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    fig.suptitle("Disturbance felt, p' - (A x + u), and its estimate"
-                 + (f" (first {rows} of {n} robots)" if rows < n else ""))
+    fig.suptitle("Does each observer's estimate dhat follow the disturbance its robot feels, "
+                 "p' - (A x + u)?" + (f" (first {rows} of {n} robots)" if rows < n else ""),
+                 fontsize=10)
     fig.tight_layout()
     paths.append(out / "disturbance.png")
     fig.savefig(paths[-1], dpi=100)
@@ -142,11 +264,17 @@ def save_run_figures(arr: dict, instants: list[list[float]], out: Path, patches=
 
     st = arr["trigger_state"]
     if st.size:
-        paths.append(_log_lines(t, st[:, :, 0], "eta_i", "Dynamic trigger variables eta_i(t)",
-                                out / "eta.png", (8, 3.5)))
+        question = "Does each robot's dynamic variable eta_i(t) stay positive?"
+        if dwell:
+            question += f" (a {dwell:g} s dwell lets it fall below zero)"
+        paths.append(_log_lines(t, st[:, :, 0], "eta_i", question, out / "eta.png", (8, 3.5)))
 
     paths.append(triggers_figure(t, instants, out / "triggers.png", patches=patches,
                                  base_friction=base_friction,
                                  wheel_friction=arr.get("wheel_friction"),
                                  gust_peaks=gust_peaks))
+    paths.append(inter_event_figure(instants, out / "inter_event.png", dwell=dwell,
+                                    ctrl_dt=ctrl_dt, dwell_delayed=dwell_delayed,
+                                    dwell_delayed_share=dwell_delayed_share,
+                                    team_delayed_share=team_delayed_share))
     return paths

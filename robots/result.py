@@ -36,6 +36,8 @@ class RobotMetrics:
     copies_heard: int                       # broadcasts of its neighbours delivered to it
     share_on_patch: float | None            # of its broadcasts, the share sent on a patch
     copies_heard_from: dict[str, int]       # per neighbour (its index): copies delivered
+    dwell_delayed: int = 0                  # broadcasts the dwell delayed (Trigger.dwell_delayed)
+    dwell_delayed_share: float | None = None  # of the rule's broadcasts; None: it sent none
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,8 @@ class TeamMetrics:
     copies_delivered: int                   # of those, delivered (lost ones are not)
     share_on_patch: float | None            # share of the broadcasts sent on a patch
     time_on_patch: float | None             # share of robot-time spent on a patch
+    dwell_delayed: int = 0                  # broadcasts the dwell delayed, all robots
+    dwell_delayed_share: float | None = None  # of the rule's broadcasts; None: none sent
 
 
 @dataclass(frozen=True)

@@ -6,17 +6,19 @@ steps it for ``seconds``. It writes, to the output folder:
 
 * ``summary.json``: per robot ``transmissions``, ``min_inter_event_time``,
   ``rms_consensus_error``, ``rms_disturbance_estimation_error`` (against the ground truth the
-  plant measures, ``p' - (A x + u)``); ``payload``: ``delivered``, ``max_tilt_deg``,
-  ``final_distance_to_goal_m``, ``target``; the scenario, the seed, and ``stopped`` when the
-  run ended early. The payload's target is the goal, except for a leader that circles the goal
-  (``[leader] omega``, the ``loop`` scenario), whose team never comes to rest: there it is the
-  leader's point ``goal + x0(T)`` at the end (``target = "leader"``), so the final distance says
-  how far the payload lags or strays from where the team should carry it on the circle, and
-  ``delivered`` means: not stopped (payload still on the decks, no robot tipped) and within
-  :data:`DELIVERED_TOLERANCE_M` of that point;
+  plant measures, ``p' - (A x + u)``), ``dwell_delayed`` and ``dwell_delayed_share`` (the
+  broadcasts the dwell delayed, and their share of the rule's broadcasts, per robot and for the
+  team: :attr:`controllers.triggers.Trigger.dwell_delayed`); ``payload``: ``delivered``,
+  ``max_tilt_deg``, ``final_distance_to_goal_m``, ``target``; the scenario, the seed, and
+  ``stopped`` when the run ended early. The payload's target is the goal, except for a leader
+  that circles the goal (``[leader] omega``, the ``loop`` scenario), whose team never comes to
+  rest: there it is the leader's point ``goal + x0(T)`` at the end (``target = "leader"``), so
+  the final distance says how far the payload lags or strays from where the team should carry it
+  on the circle, and ``delivered`` means: not stopped (payload still on the decks, no robot
+  tipped) and within :data:`DELIVERED_TOLERANCE_M` of that point;
 * ``log.npz``: the time series, with ``qpos``/``qvel`` (the full MuJoCo state at the end of
   each control period); ``consensus_error.png``, ``disturbance.png``, ``eta.png``,
-  ``triggers.png``;
+  ``triggers.png``, ``inter_event.png``;
 * ``video.mp4`` and ``preview.png`` unless ``video=False`` (see robots.run_video).
 
 A run that diverges (non-finite state, a robot on its back, the payload on the ground) stops
@@ -169,6 +171,7 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
     received = net.received  # (N, N) [receiver, sender]
     sent_copies = int(((net.graph.adjacency > 0).sum(axis=0) * net.counts).sum())
     share_i, share_team, time_on = _patch_shares(sc, arr, net)
+    delayed, decided = loop.trigger.dwell_delayed, loop.trigger.fired
     robots = tuple(RobotMetrics(
         robot=i,
         transmissions=int(net.counts[i]),
@@ -183,6 +186,8 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         share_on_patch=share_i[i],
         copies_heard_from={str(j): int(received[i, j])
                            for j in np.flatnonzero(net.graph.adjacency[i] > 0)},
+        dwell_delayed=int(delayed[i]),
+        dwell_delayed_share=float(delayed[i] / decided[i]) if decided[i] else None,
     ) for i in range(n))
     if sc.leader_omega is None:
         target, dist = "goal", float(plant.payload_goal_distance())
@@ -224,6 +229,8 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
             copies_delivered=int(received.sum()),
             share_on_patch=share_team,
             time_on_patch=time_on,
+            dwell_delayed=int(delayed.sum()),
+            dwell_delayed_share=float(delayed.sum() / decided.sum()) if decided.sum() else None,
         ),
         wall_time_s=wall,
         real_time_factor=float(duration / wall) if wall > 0 else None,
@@ -272,8 +279,8 @@ class RobotRun:
         return out
 
     def save_figures(self, out: Path | str) -> list[Path]:
-        """The run's figures (consensus error, disturbance, eta, triggers) as PNGs in ``out``
-        (none for a run that never stepped)."""
+        """The run's figures (consensus error, disturbance, eta, triggers, inter-event times)
+        as PNGs in ``out`` (none for a run that never stepped)."""
         from .disturbances import push_peaks
         from .figures import save_run_figures
 
@@ -285,8 +292,14 @@ class RobotRun:
         out.mkdir(parents=True, exist_ok=True)
         sc = self.scenario
         terrain = sc.plant_config.scene.terrain
+        res = self.result
         return save_run_figures(arr, self.instants, out, terrain.patches, terrain.base_friction,
-                                push_peaks(sc.plant_config.push, sc.n, float(arr["t"][-1])))
+                                push_peaks(sc.plant_config.push, sc.n, float(arr["t"][-1])),
+                                dwell=float(res.trigger_parameters.get("dwell", 0.0)),
+                                ctrl_dt=res.ctrl_dt,
+                                dwell_delayed=[r.dwell_delayed for r in res.robots],
+                                dwell_delayed_share=[r.dwell_delayed_share for r in res.robots],
+                                team_delayed_share=res.team.dwell_delayed_share)
 
 
 def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=None,

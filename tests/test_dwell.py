@@ -46,6 +46,39 @@ def test_a_rule_that_asked_in_the_dwell_fires_at_its_end_and_a_quiet_one_does_no
     assert not fires[:, 2].any()
 
 
+def test_the_broadcasts_the_dwell_delayed_are_counted_and_nothing_else_changes():
+    """Trigger.dwell_delayed: the rule asked inside the dwell and was served at its end."""
+    dt, dwell, c = 0.01, 0.2, 0.04
+    eps = np.zeros((60, 4))
+    eps[:, 0] = np.where(np.arange(60) >= 3, 2 * c, 0.0)  # asks from 0.03 on: fires at 0.2, 0.4
+    eps[:, 1] = np.where(np.arange(60) == 30, 2 * c, 0.0)  # asks once at 0.30, after the dwell
+    eps[5, 2] = 2 * c  # asks once at 0.05, inside the dwell, then is quiet: no broadcast
+    eps[[5, 30], 3] = 2 * c  # asks inside the dwell (0.05) and later on its own (0.30)
+    gated = StaticTrigger(n=4, threshold=c, dwell=dwell)
+    fires = _drive(gated, eps, dt)
+    assert np.flatnonzero(fires[:, 0]).tolist() == [20, 40]
+    assert np.flatnonzero(fires[:, 3]).tolist() == [30]
+    assert gated.fired.tolist() == [2, 1, 0, 1]
+    assert gated.dwell_delayed.tolist() == [2, 0, 0, 0]  # robot 3 was not served at the end
+    free = StaticTrigger(n=4, threshold=c)
+    _drive(free, eps, dt)
+    assert free.dwell_delayed.tolist() == [0, 0, 0, 0] and free.fired.sum() > gated.fired.sum()
+    gated.reset()
+    assert gated.dwell_delayed.tolist() == [0] * 4 and gated.fired.tolist() == [0] * 4
+
+
+def test_a_heartbeat_inside_the_dwell_is_not_a_delayed_broadcast():
+    dt, dwell, c = 0.01, 0.2, 0.04
+    trig = StaticTrigger(n=1, threshold=c, dwell=dwell)
+    for k in range(25):
+        force = np.array([k == 10])  # a heartbeat at 0.10, while the rule asks from 0.05 on
+        trig.check_inplace(k * dt, np.array([2 * c if k >= 5 else 0.0]), np.zeros(1), dt, force)
+    assert trig.fired.tolist() == [1] and trig.dwell_delayed.tolist() == [0]
+    for k in range(25, 31):  # the heartbeat's dwell ends at 0.30; the rule asked through it
+        trig.check_inplace(k * dt, np.array([2 * c]), np.zeros(1), dt)
+    assert trig.fired.tolist() == [2] and trig.dwell_delayed.tolist() == [1]
+
+
 def test_gated_margin_is_continuous_and_the_rule_margin_is_untouched():
     trig = RelativeTrigger(n=1, sigma=0.5, offset=1e-3, dwell=0.3)
     eps, z = np.array([0.5]), np.array([0.1])

@@ -73,8 +73,48 @@ def test_run_writes_summary_log_and_figures(tmp_path):
     assert data["scenario"] == "transport" and data["seed"] == sc.seed
     log = np.load(tmp_path / "log.npz")
     assert log["t"].shape == (50,) and log["xhat"].shape == (50, 4, 2)
-    for name in ("consensus_error.png", "disturbance.png", "eta.png", "triggers.png"):
+    for name in ("consensus_error.png", "disturbance.png", "eta.png", "triggers.png",
+                 "inter_event.png"):
         assert (tmp_path / name).stat().st_size > 1000
+    assert {"dwell_delayed", "dwell_delayed_share"} <= set(data["robots"][0]) & set(data["team"])
+
+
+def _margin_only_check(self, t, eps_sq, z_sq, dt, force=None):
+    """Trigger.check_inplace as it was before the dwell's count: the margin alone decides."""
+    fire = self.margin(t, self.state, eps_sq, z_sq, t - self.last) <= 0.0
+    if force is not None:
+        fire |= force
+    if t <= 0:
+        fire[:] = False
+    if fire.any():
+        self.last = np.where(fire, t, self.last)
+        eps_sq = np.where(fire, 0.0, eps_sq)
+    self.state = self.step_state(t, dt, self.state, eps_sq)
+    return fire
+
+
+def test_counting_the_dwells_delays_changes_no_logged_number(monkeypatch):
+    """The default run (0.5 s dwell) logs the same arrays, bit for bit, with the count as with
+    the margin alone; each delayed broadcast ends a gap of exactly one dwell."""
+    from controllers.triggers import Trigger
+    from robots.run import simulate_robots
+
+    sc = load_robot_scenario("transport", seconds=3.0)
+    counted = simulate_robots(sc)
+    with monkeypatch.context() as m:
+        m.setattr(Trigger, "check_inplace", _margin_only_check)
+        plain = simulate_robots(sc)
+    assert sorted(counted.log) == sorted(plain.log)
+    for key, value in counted.log.items():
+        assert value.shape == plain.log[key].shape and value.tobytes() == plain.log[key].tobytes()
+    dwell = counted.result.trigger_parameters["dwell"]
+    delayed = [r.dwell_delayed for r in counted.result.robots]
+    assert sum(delayed) > 0  # the run's start: eta below zero, served at the dwell's ends
+    for i, ev in enumerate(counted.instants):
+        at_dwell = int(np.sum(np.abs(np.diff(ev) - dwell) < 1e-6))
+        assert delayed[i] <= at_dwell
+        r = counted.result.robots[i]
+        assert r.dwell_delayed_share == pytest.approx(delayed[i] / r.transmissions)
 
 
 def test_diverging_run_stops_with_a_message_and_keeps_its_logs(tmp_path):
