@@ -3,13 +3,14 @@
 From the rows of ``results.csv`` (robot plant, see :mod:`experiments.sweep`) with the network
 columns ``hold``, ``loss``, ``delay`` [s], ``fail_robot``, ``fail_time``:
 
-* :func:`network_figure`: three rows of panels, the share of seeds whose payload was
-  delivered, the RMS consensus error [m] and the messages (team transmissions per robot per
-  second), against loss (at delay 0, left) and against delay (at loss 0, right); one line per
-  mechanism variant and hold (solid: closed hold, dash-dot: model, dashed: zero-order;
-  :data:`HOLD_STYLE`), the mean over seeds
-  with a band from the minimum to the maximum; a red cross marks a point at which some seed
-  did not deliver. Rows with a radio failure are left out.
+* :func:`network_figure`, *which rule and hold stay accurate when packets are lost or
+  late?*: the RMS consensus error [m] (top) and the messages it costs (transmissions per robot
+  per second, bottom) against loss (at delay 0, left) and against delay (at loss 0, right).
+  One line per (mechanism variant, hold), the mean over seeds per point. The default, the
+  scenario's rule with its hold, in blue and its best rival (:func:`network_rival`) in
+  vermilion, each with bars from the minimum to the maximum over seeds; the other lines
+  muted, in the line style of their hold (:data:`HOLD_STYLE`). A red cross marks a point at
+  which some seed did not deliver the payload. Rows with a radio failure are left out.
 * :func:`first_failures`: per line, the first loss and the first delay at which some seed
   fails to deliver (None: none did up to the largest value swept).
 * :func:`network_section`: both, and the radio-failure runs against the perfect network, as
@@ -29,16 +30,29 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .sweep_figures import TX, colours, stats, usable, variant_order  # noqa: E402
+from .figure_style import (  # noqa: E402
+    FAILURE_COLOUR,
+    HOLD_STYLE,
+    MUTED_COLOUR,
+    plain_ticks,
+    role_style,
+    seeds_text,
+    title,
+)
+from .sweep_figures import (  # noqa: E402
+    TX,
+    default_variant,
+    scenario_rule,
+    stats,
+    usable,
+    variant_order,
+)
 
-METRICS = (("delivered", "payload delivered (share of seeds)"),
-           ("rms_consensus_error", "RMS consensus error [m]"),
+METRICS = (("rms_consensus_error", "RMS consensus error [m]"),
            (TX, "transmissions per robot per second"))
 AXES = (("loss", "packet loss [%]", 100.0), ("delay", "delay [ms]", 1000.0))
-
-
-#: line style of each hold in the figure (a hold not listed is dotted)
-HOLD_STYLE = {"closed": "-", "model": "-.", "zoh": "--"}
+__all__ = ["HOLD_STYLE", "first_failures", "has_network_axes", "network_figure",
+           "network_rival", "network_section"]
 
 
 def _robot_rows(rows: list[dict]) -> list[dict]:
@@ -78,56 +92,137 @@ def has_network_axes(rows: list[dict]) -> bool:
                for r in _robot_rows(rows))
 
 
+def default_line(rows: list[dict]) -> tuple[str, str] | None:
+    """(variant, hold) of the scenario's own rule with its own hold, when the rows have it;
+    else the first line (:func:`_lines`)."""
+    lines = _lines(rows)
+    if not lines:
+        return None
+    variant, _is_default = default_variant(rows)
+    rule = scenario_rule(rows[0]["scenario"]) if rows[0].get("scenario") else None
+    hold = rule[2] if rule is not None else None
+    if (variant, hold) in lines:
+        return variant, hold
+    same = [line for line in lines if line[0] == variant]
+    return same[0] if same else lines[0]
+
+
+def network_rival(rows: list[dict], default: tuple[str, str] | None) -> tuple[str, str] | None:
+    """The default line's best rival under the imperfect network: of the other lines, the one
+    with the fewest runs that did not deliver at loss > 0 or delay > 0 (no radio failure),
+    then the smallest mean of log RMS error over those points."""
+    scores = {}
+    for key in _lines(rows):
+        if key == default:
+            continue
+        sub = [r for axis, _, _ in AXES for r in _sweep_of(rows, axis)
+               if line_key(r) == key and (r.get(axis) or 0) > 0]
+        if not sub:
+            continue
+        errors = [r["rms_consensus_error"] for r in sub
+                  if isinstance(r.get("rms_consensus_error"), float | int)
+                  and r["rms_consensus_error"] > 0]
+        scores[key] = (sum(not _delivered(r) for r in sub),
+                       float(np.mean(np.log(errors))) if errors else np.inf)
+    return min(scores, key=lambda k: (scores[k], k)) if scores else None
+
+
+def _line_points(lr: list[dict], axis: str, metric: str, scale: float):
+    """(x, mean, min, max) per swept value of one line, and the x of the points at which
+    some seed did not deliver."""
+    pts, fails = [], []
+    for x in sorted({r[axis] for r in lr}):
+        at = [r for r in lr if r[axis] == x]
+        s = stats(r.get(metric) for r in at)
+        if s is None:
+            continue
+        pts.append((x * scale, s["mean"], s["min"], s["max"]))
+        if not all(_delivered(r) for r in at):
+            fails.append((x * scale, s["mean"]))
+    return np.array(pts).reshape(-1, 4), np.array(fails).reshape(-1, 2)
+
+
+def _label(key: tuple[str, str]) -> str:
+    return f"{key[0]}, {key[1]} hold"
+
+
 def network_figure(rows: list[dict], path: Path) -> Path | None:
     """The figure of the module docstring at ``path`` (PNG), or None without robot rows."""
+    from matplotlib.lines import Line2D
+
     rows = _robot_rows(rows)
     if not rows:
         return None
-    palette = colours(rows)  # a hue per mechanism, as in the sweep's figures
-    fig, axes = plt.subplots(len(METRICS), len(AXES), figsize=(11, 10.5), squeeze=False)
+    default = default_line(rows)
+    rival = network_rival(rows, default)
+    fig, axes = plt.subplots(len(METRICS), len(AXES), figsize=(11, 8.6), squeeze=False,
+                             gridspec_kw={"height_ratios": [1.6, 1.0]})
     for c, (axis, xlabel, scale) in enumerate(AXES):
         sub = _sweep_of(rows, axis)
-        for variant, hold in _lines(sub):
-            lr = [r for r in sub if line_key(r) == (variant, hold)]
-            xs = sorted({r[axis] for r in lr})
-            colour = palette[variant]
-            style = HOLD_STYLE.get(hold, ":")
+        xs_all = sorted({r[axis] * scale for r in sub})
+        span = (xs_all[-1] - xs_all[0]) if len(xs_all) > 1 else 1.0
+        lines = sorted(_lines(sub), key=lambda k: (k == default, k == rival))  # strong on top
+        for key in lines:
+            role = "default" if key == default else "rival" if key == rival else "other"
+            lr = [r for r in sub if line_key(r) == key]
+            mech = lr[0]["mechanism"] if lr else None
+            st = role_style(role, mech, key[1])
             for k, (metric, ylabel) in enumerate(METRICS):
                 ax = axes[k, c]
-                pts, fails = [], []
-                for x in xs:
-                    at = [r for r in lr if r[axis] == x]
-                    values = ([float(_delivered(r)) for r in at] if metric == "delivered"
-                              else [r.get(metric) for r in at])
-                    s = stats(values)
-                    if s is None:
-                        continue
-                    pts.append((x * scale, s["mean"], s["min"], s["max"]))
-                    if not all(_delivered(r) for r in at):
-                        fails.append((x * scale, s["mean"]))
-                if not pts:
+                p, f = _line_points(lr, axis, metric, scale)
+                if not len(p):
                     continue
-                p = np.array(pts)
-                ax.plot(p[:, 0], p[:, 1], style, marker="o", ms=3.5, lw=1.5, color=colour,
-                        label=f"{variant}, {hold} hold")
-                ax.fill_between(p[:, 0], p[:, 2], p[:, 3], color=colour, alpha=0.12, lw=0)
-                if fails and metric != "delivered":
-                    f = np.array(fails)
-                    ax.plot(f[:, 0], f[:, 1], "x", color="red", ms=8, mew=2)
+                shift = {"default": -0.012, "rival": 0.012}.get(role, 0.0) * span
+                ax.plot(p[:, 0] + shift, p[:, 1], **st)
+                if role != "other":
+                    ax.errorbar(p[:, 0] + shift, p[:, 1],
+                                yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], fmt="none",
+                                ecolor=st["color"], elinewidth=1.2, capsize=3,
+                                zorder=st["zorder"])
+                    if k == 0:
+                        ax.annotate(_label(key), (p[-1, 0] + shift, p[-1, 1]),
+                                    xytext=(-4, 8 if role == "default" else -14),
+                                    textcoords="offset points", ha="right", fontsize=8,
+                                    color=st["color"], zorder=7,
+                                    bbox={"boxstyle": "round,pad=0.15", "fc": "white",
+                                          "ec": "none", "alpha": 0.8})
+                if len(f) and k == 0:
+                    ax.plot(f[:, 0] + shift, f[:, 1], "x", color=FAILURE_COLOUR,
+                            ms=9 if role != "other" else 6, mew=2, zorder=8)
                 ax.set_xlabel(xlabel)
                 ax.set_ylabel(ylabel)
-                ax.grid(alpha=0.3)
-    for ax in axes[1]:
+                ax.grid(alpha=0.3, which="both")
+    for ax in axes[0]:
         ax.set_yscale("log")
-    axes[0, 0].set_ylim(-0.05, 1.05)
-    axes[0, 1].set_ylim(-0.05, 1.05)
-    handles, labels = axes[1, 0].get_legend_handles_labels()
-    handles.append(plt.Line2D([], [], ls="", marker="x", color="red", ms=8, mew=2))
-    labels.append("some seed not delivered")
-    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
-    fig.suptitle("transport under packet loss (delay 0) and delay (loss 0): mean over seeds, "
-                 "band min-max", fontsize=10.5)
-    fig.tight_layout(rect=(0, 0.07, 1, 0.98))
+    for ax in axes.flat:
+        plain_ticks(ax, "y")
+    axes[0, 0].set_title("packet loss (no delay)", fontsize=10)
+    axes[0, 1].set_title("delay (no loss)", fontsize=10)
+    handles, labels = [], []
+    for role, key, tag in (("default", default, "default: the scenario's rule and hold"),
+                           ("rival", rival, "best rival")):
+        if key is None:
+            continue
+        st = role_style(role, key[0].split("(")[0], key[1])
+        handles.append(Line2D([], [], **{k: v for k, v in st.items() if k != "zorder"}))
+        labels.append(f"{_label(key)} ({tag})")
+    n_other = len(_lines(rows)) - len(handles)
+    for hold, ls in HOLD_STYLE.items():
+        if any(k[1] == hold and k not in (default, rival) for k in _lines(rows)):
+            handles.append(Line2D([], [], color=MUTED_COLOUR, lw=0.9, ls=ls))
+            labels.append(f"another line, {hold} hold")
+    handles.append(Line2D([], [], ls="", marker="x", color=FAILURE_COLOUR, ms=8, mew=2))
+    labels.append("some seed did not deliver the payload")
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8.5, frameon=False)
+    top = title(fig, "Which rule and hold stay accurate when packets are lost or late?",
+                f"the transport's RMS consensus error (top) and the messages it costs "
+                f"(bottom); {seeds_text(rows)}, bars min-max over seeds; blue: the "
+                f"scenario's rule and hold; vermilion: its best rival (of the other lines, "
+                f"the fewest runs not delivered, then the smallest error under loss or "
+                f"delay); grey: the other {n_other} lines (mechanism x hold)")
+    n_legend_rows = (len(labels) + 2) // 3
+    fig.tight_layout(rect=(0, (0.15 + 0.22 * n_legend_rows) / fig.get_size_inches()[1], 1,
+                           top))
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)

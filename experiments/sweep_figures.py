@@ -1,17 +1,23 @@
 """Figures of a sweep (PNG), from the rows of ``results.csv`` (see :mod:`experiments.sweep`).
 
-Per study:
+Each figure asks one question in its title and answers it with two strong marks and the rest
+muted (:mod:`experiments.figure_style`): the *default*, the scenario's own rule
+(:func:`default_variant`), in blue, and its *best rival* (:func:`rival_variant`), in vermilion;
+every other variant in grey, with its mechanism's marker. Under the question: what the marks
+are and the seeds behind each point. Per study:
 
-* ``STUDY_transmissions.png``: transmissions per agent per second against the disturbance
-  amplitude, one line per trigger variant: the mean over seeds, and a band from the minimum to
-  the maximum over seeds; one panel per (frequency, friction) of the grid.
-* ``STUDY_error.png``: the same layout for the RMS consensus error (and, for the paper plant,
-  the deviation from continuous communication; for the robots, the RMS disturbance-estimation
-  error) against the amplitude.
-* ``STUDY_pareto.png``: transmissions against the error they cost, one panel per amplitude,
-  each point a variant (mean over seeds and the other grid values); the line of each mechanism
-  joins its Pareto-optimal points (no other variant of the mechanism has fewer messages at an
-  error as small).
+* ``STUDY_pareto.png``, *which rule sends the fewest messages for the error it leaves?*:
+  transmissions against the error, one panel per amplitude, each point a variant (the mean
+  over seeds and the other grid values), the Pareto front (variants no other beats on both)
+  dashed.
+* ``STUDY_transmissions.png``, *how do the messages grow with the disturbance?*:
+  transmissions per agent per second against the disturbance amplitude, the mean over seeds
+  per point, a band from the minimum to the maximum over seeds for the default and the rival;
+  one panel per (frequency, friction) of the grid (only for a study that swept more than
+  one amplitude, as the next).
+* ``STUDY_error.png``, *how does the error grow with the disturbance?*: the same layout for
+  the RMS consensus error (and, for the paper plant, the deviation from continuous
+  communication; for the robots, the RMS disturbance-estimation error).
 
 Rows with status ``failed`` are left out; ``stopped`` rows count with the metrics they have.
 Continuous communication has no transmission count: it is drawn in the error figure only.
@@ -28,9 +34,24 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .figure_style import (  # noqa: E402
+    DEFAULT_COLOUR,
+    FAMILIES,
+    FAMILY_MARKERS,
+    MUTED_COLOUR,
+    RIVAL_COLOUR,
+    plain_ticks,
+    role_style,
+    seeds_text,
+    title,
+)
+
 TX = "transmissions_per_agent_per_second"
-FAMILY_CMAPS = {"dynamic": "Blues", "static": "Oranges", "periodic": "Greens",
-                "relative": "Purples", "continuous": "Greys"}
+#: the relative slack on the default's error within which a rival counts as matching it
+RIVAL_TOLERANCE = 0.05
+#: the rule a scenario runs when its ``[trigger]`` names none (the readers' default:
+#: ``scenarios.robots.TRIGGER``; the paper plant's rule is the dynamic one too)
+DEFAULT_MECHANISM = "dynamic"
 LABELS = {
     TX: "transmissions per agent per second",
     "rms_consensus_error": "RMS consensus error",
@@ -67,7 +88,7 @@ def usable(rows: list[dict]) -> list[dict]:
 
 def variant_order(rows: list[dict]) -> list[str]:
     """Variants in a stable order: by mechanism family, then by their parameters."""
-    fam = list(FAMILY_CMAPS)
+    fam = list(FAMILIES)
 
     def key(r):
         m = r["mechanism"]
@@ -81,19 +102,165 @@ def variant_order(rows: list[dict]) -> list[str]:
     return list(seen)
 
 
-def colours(rows: list[dict]) -> dict:
-    """A colour per variant: a hue per mechanism, darker for later parameter values."""
-    by_family = defaultdict(list)
-    mech = {r["variant"]: r["mechanism"] for r in rows}
-    for v in variant_order(rows):
-        by_family[mech[v]].append(v)
-    out = {}
-    for fam, vs in by_family.items():
-        cmap = plt.get_cmap(FAMILY_CMAPS.get(fam, "Greys"))
-        shades = np.linspace(0.85, 0.5, len(vs)) if len(vs) > 1 else [0.75]
-        for v, s in zip(vs, shades, strict=True):
-            out[v] = cmap(s)
-    return out
+def scenario_rule(name: str) -> tuple[str, dict, str] | None:
+    """The rule a scenario runs: (mechanism, its ``[trigger.NAME]`` table, hold), from the
+    scenario file (a built-in name or a path); None when it cannot be read."""
+    import scenarios
+    from controllers.errors import ConfigError
+
+    try:
+        raw = scenarios.load(name)
+    except (ConfigError, OSError):
+        return None
+    trig = raw.get("trigger", {})
+    mech = trig.get("mechanism", DEFAULT_MECHANISM)
+    table = trig.get(mech, {})
+    hold = raw.get("network", {}).get("hold", scenarios.DEFAULT_HOLD)
+    return mech, (table if isinstance(table, dict) else {}), hold
+
+
+def _same(a, b) -> bool:
+    """Whether a parameter set by a sweep equals the scenario's (a per-agent list whose
+    entries are all that value counts as equal)."""
+    try:
+        return bool(np.all(np.isclose(np.asarray(a, float), np.asarray(b, float),
+                                      rtol=1e-12, atol=0.0)))
+    except (TypeError, ValueError):
+        return a == b
+
+
+def default_variant(rows: list[dict]) -> tuple[str | None, bool]:
+    """The variant of these rows (one study) that is the scenario's own rule, and whether it
+    is: the scenario's mechanism, with every parameter the sweep set equal to the scenario's
+    value (its ``[trigger.NAME]`` table, else the rule's own default). Without one (the
+    scenario cannot be read, or the sweep ran none of its rule's variants) the first variant
+    of :func:`variant_order` stands in, and the flag is False; (None, False) without rows."""
+    from dataclasses import MISSING, fields
+
+    from controllers.triggers import TRIGGER_CLASSES, trigger_params
+
+    order = variant_order(rows)
+    if not order:
+        return None, False
+    rule = scenario_rule(rows[0]["scenario"]) if rows[0].get("scenario") else None
+    if rule is not None and rule[0] in TRIGGER_CLASSES:
+        mech, table, _hold = rule
+        own = {f.name: f.default for f in fields(TRIGGER_CLASSES[mech])
+               if f.default is not MISSING}
+        own.update(table)
+        for v in order:
+            r = next(r for r in rows if r["variant"] == v)
+            if r["mechanism"] != mech:
+                continue
+            set_here = {k: r.get(k) for k in trigger_params(mech) if r.get(k) is not None}
+            if all(k in own and _same(val, own[k]) for k, val in set_here.items()):
+                return v, True
+    return order[0], False
+
+
+def rival_variant(ops: dict, default: str | None,
+                  tolerance: float = RIVAL_TOLERANCE) -> str | None:
+    """The default's best rival over the amplitudes of ``ops`` (see
+    :func:`operating_points`): at each amplitude, the other variant with the fewest messages
+    among those whose error is at most the default's (1 + ``tolerance``), or, where none
+    matches it, the one closest to it in error; the rival is the variant picked at the most
+    amplitudes (ties: the smaller mean ratio of its messages to the default's). Continuous
+    communication is no rival (it counts no messages). None without another variant."""
+    picks: dict = defaultdict(int)
+    ratio: dict = defaultdict(list)
+    for pts in ops.values():
+        if default not in pts:
+            continue
+        tx0, e0 = pts[default][0], pts[default][1]
+        others = {v: p for v, p in pts.items() if v != default and p[2] != "continuous"}
+        if not others:
+            continue
+        ok = {v: p for v, p in others.items() if p[1] <= e0 * (1 + tolerance) + 1e-15}
+        if ok:
+            pick = min(ok, key=lambda v: (ok[v][0], ok[v][1], v))
+        else:
+            pick = min(others, key=lambda v: (others[v][1], others[v][0], v))
+        picks[pick] += 1
+        ratio[pick].append(others[pick][0] / tx0 if tx0 > 0 else np.inf)
+    if not picks:
+        return None
+    return min(picks, key=lambda v: (-picks[v], float(np.mean(ratio[v])), v))
+
+
+def roles(rows: list[dict], plant: str) -> dict:
+    """``{"default", "is_default", "rival", "of": {variant: role}}`` for the rows of one
+    study: role ``"default"``, ``"rival"`` or ``"other"`` (the rival at matched error, see
+    :func:`rival_variant`, on the study's error metric)."""
+    default, is_default = default_variant(usable(rows))
+    rival = rival_variant(operating_points(rows, error_metric(plant, rows)), default)
+    of = {v: ("default" if v == default else "rival" if v == rival else "other")
+          for v in variant_order(rows)}
+    return {"default": default, "is_default": is_default, "rival": rival, "of": of}
+
+
+#: the grid axes besides amplitude and seed, and how a figure names them
+POOLED_AXES = (("frequency", "frequency", "rad/s", 1.0), ("friction", "patch friction", "", 1.0),
+               ("loss", "loss", "%", 100.0), ("delay", "delay", "ms", 1000.0),
+               ("fail_robot", "failed radio of robot", "", 1.0))
+
+
+def over_text(rows: list[dict], panels: tuple[str, ...] = ()) -> str:
+    """What each point is a mean over: the seeds, and every other grid axis that varies in
+    ``rows`` and is not drawn as its own panel (``panels``), e.g. ``"mean over seeds 0-1 (2)
+    and loss 0, 20, 60 % per point"``."""
+    text = seeds_text(rows)
+    pooled = []
+    for key, name, unit, scale in POOLED_AXES:
+        if key in panels:
+            continue
+        vals = sorted({r.get(key) for r in rows}, key=lambda v: (v is None, v or 0))
+        if len(vals) > 1:
+            shown = ", ".join("none" if v is None else f"{v * scale:g}" for v in vals)
+            pooled.append(f"{name} {shown}{' ' + unit if unit else ''}")
+    if pooled:
+        text = text.replace(" per point", " and " + "; ".join(pooled) + " per point")
+    return text
+
+
+def _mechanism_of(rows: list[dict]) -> dict:
+    return {r["variant"]: r["mechanism"] for r in rows}
+
+
+def roles_text(ro: dict, what: str = "variant") -> str:
+    """The detail line's words for the two strong marks."""
+    name = "the scenario's rule" if ro["is_default"] else "the reference (first variant)"
+    text = f"blue: {name}, {ro['default']}"
+    if ro["rival"] is not None:
+        text += (f"; vermilion: its best rival, {ro['rival']} (fewest messages at the "
+                 f"default's error + {RIVAL_TOLERANCE:.0%}, at most amplitudes)")
+    return text + f"; grey: every other {what}"
+
+
+def legend_handles(ro: dict, mech: dict) -> tuple[list, list]:
+    """Legend entries: the default, the rival, and one muted entry per other family."""
+    from matplotlib.lines import Line2D
+
+    handles, labels = [], []
+    for role, colour in (("default", DEFAULT_COLOUR), ("rival", RIVAL_COLOUR)):
+        v = ro[role]
+        if v is None:
+            continue
+        st = role_style(role, mech.get(v))
+        handles.append(Line2D([], [], color=colour, lw=st["lw"], marker=st["marker"],
+                              ms=st["ms"]))
+        tag = ("default: the scenario's rule" if ro["is_default"] else "reference") \
+            if role == "default" else "best rival"
+        labels.append(f"{v} ({tag})")
+    counts: dict = defaultdict(int)
+    for v, role in ro["of"].items():
+        if role == "other":
+            counts[mech.get(v, "?")] += 1
+    for fam in sorted(counts, key=lambda f: (FAMILIES.index(f) if f in FAMILIES else 9, f)):
+        handles.append(Line2D([], [], color=MUTED_COLOUR, lw=0.9,
+                              marker=FAMILY_MARKERS.get(fam, "o"), ms=4))
+        labels.append(f"other {fam} variants ({counts[fam]})" if counts[fam] > 1
+                      else f"other {fam} variant")
+    return handles, labels
 
 
 def stats(values) -> dict | None:
@@ -146,109 +313,118 @@ def _amplitude_label(plant: str) -> str:
     return "scale of d_i(0)" if plant == "linear" else "push amplitude [N]"
 
 
-def _by_amplitude(ax, rows, metric, cols, plant) -> bool:
+def _by_amplitude(ax, rows, metric, ro, plant) -> bool:
+    """One line per variant of ``metric`` against the amplitude, the mean over seeds per
+    point; the default and the rival strong, with a min-max band, the rest muted."""
     drawn = False
     values = []
-    for v in variant_order(rows):
+    mech = _mechanism_of(rows)
+    order = sorted(variant_order(rows), key=lambda v: {"other": 0, "rival": 1,
+                                                       "default": 2}[ro["of"].get(v, "other")])
+    for v in order:
         vr = [r for r in rows if r["variant"] == v]
         amps = sorted({r["amplitude"] for r in vr if r.get("amplitude") is not None})
         pts = [(a, stats(r.get(metric) for r in vr if r["amplitude"] == a)) for a in amps]
         pts = [(a, s) for a, s in pts if s is not None]
         if not pts:
             continue
+        role = ro["of"].get(v, "other")
         a = np.array([p[0] for p in pts])
         mean = np.array([p[1]["mean"] for p in pts])
-        lo = np.array([p[1]["min"] for p in pts])
-        hi = np.array([p[1]["max"] for p in pts])
-        ax.plot(a, mean, "o-", color=cols[v], lw=1.6, ms=4, label=v)
-        ax.fill_between(a, lo, hi, color=cols[v], alpha=0.15, lw=0)
-        values.extend([*lo, *hi])
+        ax.plot(a, mean, **role_style(role, mech.get(v)))
+        values.extend(mean)
+        if role != "other":
+            lo = np.array([p[1]["min"] for p in pts])
+            hi = np.array([p[1]["max"] for p in pts])
+            ax.fill_between(a, lo, hi, color=role_style(role)["color"], alpha=0.15, lw=0,
+                            zorder=1)
+            values.extend([*lo, *hi])
         drawn = True
     ax.set_xlabel(_amplitude_label(plant))
     ax.set_ylabel(LABELS.get(metric, metric))
     ax.grid(alpha=0.3)
     _scale(ax, values, "y")
+    plain_ticks(ax, "y")
     return drawn
 
 
-def _panels(n_rows: int, n_cols: int, w=5.2, h=3.8):
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(w * n_cols, h * n_rows), squeeze=False)
+def _panels(n_rows: int, n_cols: int, w=5.2, h=3.8, extra_h=1.6):
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(max(w * n_cols, 8.0),
+                                                      h * n_rows + extra_h), squeeze=False)
     return fig, axes
 
 
-def _legend(fig, axes) -> None:
-    handles, labels = [], []
-    for ax in axes.flat:
-        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
-            if lab not in labels:
-                handles.append(h)
-                labels.append(lab)
-    if handles:
-        ncol = min(len(labels), 5) if axes.shape[1] > 1 else 2
-        fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
-
-
-def _title(fig, text: str, n_cols: int) -> None:
-    """A figure title, wrapped to the figure's width."""
-    import textwrap
-
-    fig.suptitle("\n".join(textwrap.wrap(text, 55 * n_cols)), fontsize=10.5)
-
-
-def _save(fig, path: Path, axes) -> Path:
-    _legend(fig, axes)
-    n_legend = len({lab for ax in axes.flat for lab in ax.get_legend_handles_labels()[1]})
-    n_cols = axes.shape[1]
-    per_row = min(n_legend, 5) if n_cols > 1 else 2
-    rows = (n_legend + per_row - 1) // max(per_row, 1)
+def _save(fig, path: Path, axes, ro: dict, rows: list[dict], top: float) -> Path:
+    """The legend (default, rival, muted families) under the panels, and the file."""
+    handles, labels = legend_handles(ro, _mechanism_of(rows))
+    ncol = min(len(labels), 3)
+    n_legend_rows = (len(labels) + ncol - 1) // max(ncol, 1)
     height = fig.get_size_inches()[1]
-    fig.tight_layout(rect=(0, (0.3 + 0.22 * rows) / height, 1, 1))
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8.5,
+                   frameon=False)
+    fig.tight_layout(rect=(0, (0.15 + 0.22 * n_legend_rows) / height, 1, top))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def transmissions_figure(rows: list[dict], study: str, plant: str, path: Path) -> Path | None:
-    """Transmissions against amplitude, mean and min-max band over seeds, per variant."""
+def _study_title(fig, study: str, question: str, detail: str) -> float:
+    return title(fig, f"{study}: {question}", detail)
+
+
+def transmissions_figure(rows: list[dict], study: str, plant: str, path: Path,
+                         ro: dict | None = None) -> Path | None:
+    """Transmissions against amplitude per variant: the mean over seeds, the default and the
+    rival strong with a min-max band; ``ro``: the study's :func:`roles` (computed if None)."""
     rows = [r for r in usable(rows) if r.get(TX) is not None]
     if not rows:
         return None
+    ro = ro or roles(rows, plant)
     conds = _conditions(rows)
-    cols = colours(rows)
     fig, axes = _panels(1, len(conds))
     for ax, (freq, fric) in zip(axes[0], conds, strict=True):
         sub = [r for r in rows if (r.get("frequency"), r.get("friction")) == (freq, fric)]
-        _by_amplitude(ax, sub, TX, cols, plant)
-        ax.set_title(_condition_title(freq, fric) or study, fontsize=10)
-    _title(fig, f"{study}: transmissions against disturbance amplitude (mean over seeds, "
-           "band: min-max)", len(conds))
-    return _save(fig, path, axes)
+        _by_amplitude(ax, sub, TX, ro, plant)
+        ax.set_title(_condition_title(freq, fric), fontsize=10)
+    top = _study_title(fig, study, "how do the messages grow with the disturbance?",
+                       f"{LABELS[TX]} against the {_amplitude_label(plant)}; "
+                       f"{over_text(rows, ('frequency', 'friction'))}, band min-max; "
+                       f"{roles_text(ro)}")
+    return _save(fig, path, axes, ro, rows, top)
 
 
-def error_figure(rows: list[dict], study: str, plant: str, path: Path) -> Path | None:
-    """Consensus error (and a second error) against amplitude, per variant."""
+def error_figure(rows: list[dict], study: str, plant: str, path: Path,
+                 ro: dict | None = None) -> Path | None:
+    """The study's error (:func:`error_metric`) and a second one against amplitude per
+    variant (as :func:`transmissions_figure`)."""
     rows = usable(rows)
     second = ("deviation_from_continuous" if plant == "linear"
               else "rms_disturbance_estimation_error")
     metrics = ["rms_consensus_error"]
     if any(r.get(second) is not None for r in rows):
         metrics.append(second)
+    if error_metric(plant, rows) == second:  # the study's error first (the paper plant's)
+        metrics.reverse()
     rows = [r for r in rows if r.get("rms_consensus_error") is not None]
     if not rows:
         return None
+    ro = ro or roles(rows, plant)
     conds = _conditions(rows)
-    cols = colours(rows)
     fig, axes = _panels(len(metrics), len(conds))
     for i, metric in enumerate(metrics):
         for ax, (freq, fric) in zip(axes[i], conds, strict=True):
             sub = [r for r in rows if (r.get("frequency"), r.get("friction")) == (freq, fric)]
             if metric == "deviation_from_continuous":  # continuous is 0 by definition
                 sub = [r for r in sub if r["mechanism"] != "continuous"]
-            _by_amplitude(ax, sub, metric, cols, plant)
-            ax.set_title(_condition_title(freq, fric) or study, fontsize=10)
-    _title(fig, f"{study}: error against disturbance amplitude (mean over seeds, band: "
-           "min-max)", len(conds))
-    return _save(fig, path, axes)
+            _by_amplitude(ax, sub, metric, ro, plant)
+            ax.set_title(_condition_title(freq, fric), fontsize=10)
+    names = " and ".join(LABELS.get(m, m) for m in metrics)
+    top = _study_title(fig, study, "how does the error grow with the disturbance?",
+                       f"{names} against the {_amplitude_label(plant)}; "
+                       f"{over_text(rows, ('frequency', 'friction'))}, band min-max; "
+                       f"{roles_text(ro)}")
+    return _save(fig, path, axes, ro, rows, top)
 
 
 def operating_points(rows: list[dict], metric: str) -> dict:
@@ -279,57 +455,83 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
     return sorted(idx, key=lambda i: (points[i][1], points[i][0]))
 
 
-def pareto_figure(rows: list[dict], study: str, plant: str, path: Path) -> Path | None:
-    """Transmissions against error per amplitude, with each mechanism's Pareto front."""
+def _amplitude_title(amp, plant: str) -> str:
+    if amp is None:
+        return "the scenario's amplitude"
+    return f"push amplitude {amp:g} N" if plant == "robots" else f"d_i(0) scaled by {amp:g}"
+
+
+def pareto_figure(rows: list[dict], study: str, plant: str, path: Path,
+                  ro: dict | None = None) -> Path | None:
+    """Transmissions against error per amplitude, each point a variant, the default and the
+    rival strong and named, the Pareto front of all variants dashed."""
     metric = error_metric(plant, rows)
     ops = operating_points(rows, metric)
     if not ops:
         return None
-    cols = colours(usable(rows))
+    ro = ro or roles(rows, plant)
     amps = sorted(ops, key=lambda a: -1 if a is None else a)
     n_cols = min(3, len(amps))
     n_rows = (len(amps) + n_cols - 1) // n_cols
     fig, axes = _panels(n_rows, n_cols, w=5.0, h=4.0)
+    rank = {"other": 0, "rival": 1, "default": 2}
     for ax, amp in zip(axes.flat, amps, strict=False):
         pts = ops[amp]
         xs, ys = [], []
-        for v, (tx, err, _mech, _n) in pts.items():
-            ax.plot(err, tx, "o", color=cols.get(v, "k"), ms=7, mec="k", mew=0.5, label=v)
+        for v in sorted(pts, key=lambda v: rank[ro["of"].get(v, "other")]):
+            tx, err, m, _n = pts[v]
+            role = ro["of"].get(v, "other")
+            st = role_style(role, m)
+            ax.plot(err, tx, ls="none", marker=st["marker"], ms=st["ms"] + 2,
+                    color=st["color"], mec="k" if role != "other" else "none", mew=0.6,
+                    alpha=st.get("alpha", 1.0), zorder=st["zorder"])
+            if role != "other":
+                ax.annotate(v, (err, tx), xytext=(7, 6 if role == "default" else -12),
+                            textcoords="offset points", fontsize=8, color=st["color"],
+                            zorder=3, bbox={"boxstyle": "round,pad=0.15", "fc": "white",
+                                            "ec": "none", "alpha": 0.8})
             xs.append(err)
             ys.append(tx)
-        for mech in sorted({p[2] for p in pts.values()}):
-            vs = [v for v, p in pts.items() if p[2] == mech]
-            pp = [(pts[v][0], pts[v][1]) for v in vs]
-            front = pareto_front(pp)
-            if len(front) > 1:
-                ax.plot([pp[i][1] for i in front], [pp[i][0] for i in front], "-",
-                        color=cols.get(vs[front[-1]], "k"), lw=1.5, alpha=0.8)
-        ax.set_xlabel(LABELS.get(metric, metric) + " (mean over seeds)")
+        names = [v for v in pts if pts[v][2] != "continuous"]
+        front = pareto_front([(pts[v][0], pts[v][1]) for v in names])
+        if len(front) > 1:
+            ax.plot([pts[names[i]][1] for i in front], [pts[names[i]][0] for i in front],
+                    ls="--", color="0.35", lw=0.9, zorder=1)
+        ax.set_xlabel(LABELS.get(metric, metric))
         ax.set_ylabel(LABELS[TX])
-        ax.set_title(f"amplitude {amp:g} ({_amplitude_label(plant)})" if amp is not None
-                     else "amplitude: scenario's", fontsize=10)
+        ax.set_title(_amplitude_title(amp, plant), fontsize=10)
         ax.grid(alpha=0.3)
         _scale(ax, xs, "x")
         _scale(ax, ys, "y")
+        ax.margins(x=0.22, y=0.1)  # room for the names at the right
+        plain_ticks(ax, "x")
+        plain_ticks(ax, "y")
     for ax in list(axes.flat)[len(amps):]:
         ax.set_visible(False)
-    _title(fig, f"{study}: messages against the error they cost (mean over seeds); lines "
-           "join each mechanism's Pareto-optimal variants; down-left is better", n_cols)
-    return _save(fig, path, axes)
+    over = over_text(usable(rows))
+    top = _study_title(fig, study, "which rule sends the fewest messages for the error it "
+                       "leaves?", f"each point a variant, {over}; one panel per amplitude; "
+                       f"down-left is better; dashed: the Pareto front (no variant has both "
+                       f"fewer messages and less error); {roles_text(ro)}")
+    return _save(fig, path, axes, ro, rows, top)
 
 
 def save_sweep_figures(rows: list[dict], out: Path) -> dict[str, list[Path]]:
-    """All figures of every study in ``rows``; returns ``{study: [paths]}``."""
+    """All figures of every study in ``rows``; returns ``{study: [paths]}``, the Pareto
+    figure (the study's answer) first; the two figures against the amplitude only for a
+    study that swept more than one."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     done = {}
     for study in sorted({r["study"] for r in rows}):
         sr = [r for r in rows if r["study"] == study]
         plant = sr[0]["plant"]
-        paths = [
-            transmissions_figure(sr, study, plant, out / f"{study}_transmissions.png"),
-            error_figure(sr, study, plant, out / f"{study}_error.png"),
-            pareto_figure(sr, study, plant, out / f"{study}_pareto.png"),
-        ]
+        ro = roles(sr, plant)  # the same default and rival in the study's three figures
+        paths = [pareto_figure(sr, study, plant, out / f"{study}_pareto.png", ro)]
+        if len({r.get("amplitude") for r in usable(sr)}) > 1:  # else no growth to show
+            paths += [
+                transmissions_figure(sr, study, plant, out / f"{study}_transmissions.png", ro),
+                error_figure(sr, study, plant, out / f"{study}_error.png", ro),
+            ]
         done[study] = [p for p in paths if p is not None]
     return done
