@@ -177,7 +177,8 @@ def network_figure(rows: list[dict], path: Path) -> Path | None:
                 if role != "other":
                     ax.errorbar(p[:, 0] + shift, p[:, 1],
                                 yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]], fmt="none",
-                                ecolor=st["color"], elinewidth=1.2, capsize=3,
+                                color=st["color"], ecolor=st["color"], elinewidth=1.2,
+                                capsize=3,
                                 zorder=st["zorder"])
                     if k == 0:
                         ax.annotate(_label(key), (p[-1, 0] + shift, p[-1, 1]),

@@ -1,4 +1,8 @@
-"""Figures 2-8 of the paper (and a trade-off figure) from paper-plant trajectories."""
+"""Figures 2-8 of the paper (and a trade-off figure) from paper-plant trajectories.
+
+Each title keeps the paper's figure number and asks the question the figure answers
+(:mod:`experiments.figure_style`); fig. 9 draws the dynamic rule in the default's strong
+colour, the static rule (the paper's comparison, fig. 8) in the rival's, the clocks muted."""
 
 from __future__ import annotations
 
@@ -12,6 +16,8 @@ import numpy as np  # noqa: E402
 from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
 
 from controllers.continuous_loop import Trajectory  # noqa: E402
+
+from .figure_style import DEFAULT_COLOUR, MUTED_COLOUR, RIVAL_COLOUR, plain_ticks  # noqa: E402
 
 MAX_POINTS = 2500  # per line: enough for the figures' width, and 4x faster to draw
 
@@ -38,15 +44,16 @@ def _agents(ax, t, values, ylabel, title, log=False):
         ax.set_yscale("log")
     ax.set_xlabel("t (nondimensional time)")
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
 
 
 def _two_panel(t, values, ylabel, title):
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
-    _agents(a, t, values, ylabel, title)
-    _agents(b, t, values, f"|{ylabel}|", "magnitude (log scale)", log=True)
+    _agents(a, t, values, ylabel, "linear scale")
+    _agents(b, t, values, f"|{ylabel}|", "magnitude, log scale", log=True)
+    fig.suptitle(title, fontsize=11.5, fontweight="bold")
     fig.tight_layout()
     return fig
 
@@ -75,43 +82,50 @@ def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true
     t = dyn.t
     figs = {}
     figs["fig2_state_estimation_error"] = _two_panel(
-        t, dyn.state_error, "x_i - xhat_i", "Fig. 2: observation errors of node states")
+        t, dyn.state_error, "x_i - xhat_i",
+        "Fig. 2: do the observers' state errors x_i - xhat_i vanish?")
     figs["fig3_disturbance_estimation_error"] = _two_panel(
-        t, dyn.disturbance_error, "d_i - dhat_i", "Fig. 3: observation errors of disturbance")
+        t, dyn.disturbance_error, "d_i - dhat_i",
+        "Fig. 3: do the disturbance-estimate errors d_i - dhat_i vanish?")
     fig, ax = plt.subplots(figsize=(7, 4))
-    _agents(ax, t, dyn.Dhat, "Dhat_i(t)", "Fig. 4: adaptive estimate Dhat_i(t) (dashed: true D_i)")
+    _agents(ax, t, dyn.Dhat, "Dhat_i(t)",
+            "Fig. 4: does each adaptive estimate Dhat_i(t) reach the true D_i (dashed)?")
     for i in range(D_true.shape[0]):
         for v in np.ravel(D_true[i]):
             ax.axhline(v, color=f"C{i}", ls="--", lw=0.8, alpha=0.7)
     fig.tight_layout()
     figs["fig4_Dhat"] = fig
     figs["fig5_consensus_error"] = _two_panel(
-        t, dyn.consensus_error, "x_i - x_0", "Fig. 5: consensus errors")
+        t, dyn.consensus_error, "x_i - x_0",
+        "Fig. 5: do the followers reach consensus with the leader, x_i - x_0 -> 0?")
     fig, ax = plt.subplots(figsize=(7, 4))
-    _agents(ax, t, dyn.trigger_state, "eta_i(t)", "Fig. 6: dynamic variables eta_i(t)", log=True)
+    _agents(ax, t, dyn.trigger_state, "eta_i(t)",
+            "Fig. 6: do the dynamic variables eta_i(t) stay positive?", log=True)
     fig.tight_layout()
     figs["fig6_eta"] = fig
     fig, ax = plt.subplots(figsize=(8, 3.2))
-    _raster(ax, dyn, f"Fig. 7: trigger instants, dynamic rule (3.16); total "
-                     f"{int(dyn.counts.sum())} after t = 0 (counts at right)")
+    _raster(ax, dyn, f"Fig. 7: when does each follower broadcast under the dynamic rule "
+                     f"(3.16)?\n{int(dyn.counts.sum())} broadcasts after t = 0 (counts at "
+                     "right)")
     fig.tight_layout()
     figs["fig7_triggers_dynamic"] = fig
     if statics:
         fig, axes = plt.subplots(len(statics), 1, figsize=(8, 3.0 * len(statics)),
                                  squeeze=False)
         for ax, (tr, label) in zip(axes[:, 0], statics, strict=True):
-            _raster(ax, tr, f"Fig. 8: trigger instants, static rule {label}; total "
-                            f"{int(tr.counts.sum())}")
+            _raster(ax, tr, f"Fig. 8: when does each follower broadcast under the static "
+                            f"rule {label}?\n{int(tr.counts.sum())} broadcasts after t = 0")
         fig.tight_layout()
         figs["fig8_triggers_static"] = fig
     if curve:
-        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        fig, ax = plt.subplots(figsize=(7, 5.6))
         present = {p.get("hold", "zoh") for p in curve}
         for hold, line, fill in HOLD_LINES:
             if hold not in present:
                 continue
             tag = "zero-order hold" if hold == "zoh" else f"{hold} hold"
-            for mech, marker, colour in (("static", "o", "C0"), ("periodic", "s", "C1")):
+            for mech, marker, colour in (("static", "s", RIVAL_COLOUR),
+                                         ("periodic", "^", MUTED_COLOUR)):
                 pts = sorted((p for p in curve if p["mechanism"] == mech
                               and p.get("hold", "zoh") == hold), key=lambda p: p["x"])
                 if pts:  # no message at all still shows, at 0.5 on the log axis
@@ -120,15 +134,22 @@ def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true
                             color=colour, ms=4, label=f"{mech} over its parameter, {tag}")
             for p in curve:
                 if p["mechanism"] == "dynamic" and p.get("hold", "zoh") == hold:
-                    ax.plot(p["deviation"], max(p["transmissions"], 0.5), "*", ms=14,
-                            color="r", markerfacecolor=fill, label=f"dynamic (3.16), {tag}")
+                    ax.plot(p["deviation"], max(p["transmissions"], 0.5), "*", ms=15,
+                            color=DEFAULT_COLOUR,
+                            markerfacecolor=DEFAULT_COLOUR if fill != "none" else "none",
+                            label=f"dynamic (3.16), {tag}", zorder=5)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("RMS deviation from continuous communication")
         ax.set_ylabel("transmissions (all followers, after t = 0; none at 0.5)")
-        ax.set_title("Messages against the error they cost")
+        ax.set_title("Fig. 9: which rule sends the fewest messages for the deviation it "
+                     "costs?\neach point one run of the paper's example; down-left is better",
+                     fontsize=10)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8)
+        plain_ticks(ax, "x")
+        plain_ticks(ax, "y")
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+                  frameon=False)
         fig.tight_layout()
         figs["fig9_tradeoff"] = fig
     return figs

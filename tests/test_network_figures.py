@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
-from experiments.network_figures import first_failures, network_figure, network_section
+import matplotlib.pyplot as plt
+from matplotlib.colors import to_hex
+
+from experiments.figure_style import DEFAULT_COLOUR, FAILURE_COLOUR, RIVAL_COLOUR
+from experiments.network_figures import (
+    default_line,
+    first_failures,
+    network_figure,
+    network_rival,
+    network_section,
+)
 
 
 def _row(variant, hold, loss=0.0, delay=0.0, seed=0, delivered=True, rms=0.03, fail=None):
-    return {"plant": "robots", "status": "ok", "variant": variant, "mechanism":
-            variant.split("(")[0], "hold": hold, "loss": loss, "delay": delay, "seed": seed,
+    return {"plant": "robots", "scenario": "transport", "status": "ok", "variant": variant,
+            "mechanism": variant.split("(")[0], "hold": hold, "loss": loss, "delay": delay,
+            "seed": seed,
             "payload_delivered": delivered, "rms_consensus_error": rms,
             "transmissions_total": 100, "transmissions_per_agent_per_second": 1.25,
             "fail_robot": fail, "fail_time": None if fail is None else 8.0}
@@ -50,3 +61,34 @@ def test_network_figure_and_section(tmp_path):
     assert "against radio failure" in text and "| 0/2 |" in text
     assert network_section([r for r in _rows() if not r["loss"] and not r["delay"]
                             and r["fail_robot"] is None], None) == []
+
+
+def test_network_figure_draws_the_default_and_its_rival_strong(tmp_path, monkeypatch):
+    rows = _rows() + [_row("periodic(period=0.26)", "model", loss=loss, seed=seed, rms=0.08)
+                      for seed in (0, 1) for loss in (0.0, 0.2, 0.6)]
+    # transport's rule is the dynamic one (no parameter set) with its closed hold; the rows
+    # have it with the model hold only, which stands in
+    assert default_line(rows) == ("dynamic", "model")
+    # the rival delivers in every run (the 0.1 s clock does not at 60 % loss), at more error
+    assert network_rival(rows, ("dynamic", "model")) == ("periodic(period=0.26)", "model")
+    figs = []
+    real = plt.close
+    monkeypatch.setattr(plt, "close", lambda fig=None: figs.append(fig))
+    network_figure(rows, tmp_path / "network.png")
+    (fig,) = figs
+    try:
+        text = "\n".join([t.get_text() for t in fig.texts]
+                         + [t.get_text() for lg in fig.legends for t in lg.get_texts()])
+        assert "Which rule and hold stay accurate when packets are lost or late?" in text
+        assert "mean over seeds 0-1 (2) per point, bars min-max over seeds" in text
+        assert "dynamic, model hold (default: the scenario's rule and hold)" in text
+        assert "periodic(period=0.26), model hold (best rival)" in text
+        error_vs_loss = fig.axes[0]
+        colours = [to_hex(line.get_color()) for line in error_vs_loss.get_lines()
+                   if line.get_marker() != "_"]  # not the caps of the min-max bars
+        assert colours.count(to_hex(DEFAULT_COLOUR)) == 1
+        assert colours.count(to_hex(RIVAL_COLOUR)) == 1
+        assert colours.count(to_hex(FAILURE_COLOUR)) == 1  # the 0.1 s clock's 60 % loss
+        assert len(colours) == 4  # and that clock's line, muted
+    finally:
+        real(fig)
