@@ -6,7 +6,7 @@ For follower i::
           - E1 dhat_i(t)
 
 ``k_i(t)`` multiplies both the neighbour sum and the pinning term, as (3.18) and the Zeno
-proof (3.29) show (paper-notes item 2). Agent i uses its neighbours' *broadcast* estimates,
+proof (3.29) show (docs/paper.md, reading 2). Agent i uses its neighbours' *broadcast* estimates,
 its own last broadcast, its own live disturbance estimate and, when pinned, the live leader.
 """
 

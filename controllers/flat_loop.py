@@ -308,4 +308,4 @@ class FlatLoop:
         what, agent = self.layout.owner(int(np.flatnonzero(~np.isfinite(y))[0]))
         raise recorder.diverged(
             self, f"the state became non-finite at t = {t:.6g} s ({what}); the example is "
-            "stiff (paper-notes item 5): use a smaller step or an implicit method", t, agent)
+            "stiff (docs/paper.md, reading 5): use a smaller step or an implicit method", t, agent)

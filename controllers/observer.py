@@ -8,7 +8,7 @@ For every follower i::
     Dhat_i' = P_i (y_i - yhat_i) dhat_i^T
 
 The last line is the update law of the exosystem estimate; the paper prints it without the
-dot, but its proof (3.12) differentiates ``tr(Dtilde^T Dtilde)`` with it (paper-notes item 1).
+dot, but its proof (3.12) differentiates ``tr(Dtilde^T Dtilde)`` with it (docs/paper.md, reading 1).
 Shapes: ``xhat (N, n1)``, ``dhat (N, m)``, ``Dhat (N, m, m)``, ``y (N, n2)``, ``u (N, n1)``.
 """
 

@@ -3,7 +3,7 @@
 ``run_paper`` simulates the dynamic rule (3.16) and its baselines from one seeded initial
 state and writes ``summary.json``, ``fig2..fig9`` PNGs and ``figures.pdf`` to the output folder.
 
-Fair comparison (paper-notes item 6). The final consensus error of this example is at
+Fair comparison (docs/paper.md, readings 6 and 8). The final consensus error of this example is at
 round-off for every mechanism (A = -12 is strongly stable, so every follower converges by
 itself), so matching it would say nothing. Each baseline is therefore matched on the error
 that communication actually costs: the RMS deviation of the followers' trajectories from

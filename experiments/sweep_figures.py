@@ -41,7 +41,8 @@ LABELS = {
 
 def error_metric(plant: str, rows: list[dict]) -> str:
     """The error of the trade-off: the paper plant's deviation from continuous communication
-    (its consensus error is the same for every mechanism, see README), else RMS consensus."""
+    (its consensus error is the same for every mechanism: docs/paper.md, reading 8), else the
+    RMS consensus error."""
     if plant == "linear" and any(r.get("deviation_from_continuous") is not None for r in rows):
         return "deviation_from_continuous"
     return "rms_consensus_error"

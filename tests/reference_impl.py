@@ -43,7 +43,7 @@ def observer_rhs(system: LinearSystem, gains: ObserverGains, xhat: np.ndarray,
                  dhat: np.ndarray, Dhat: np.ndarray, y: np.ndarray,
                  u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Time derivatives ``(xhat', dhat', Dhat')`` of the observers, (3.4)-(3.5) as printed
-    (with the dot on the ``Dhat`` law, paper-notes item 1).
+    (with the dot on the ``Dhat`` law, docs/paper.md, reading 1).
 
     Args:
         xhat: (N, n1), dhat: (N, m), Dhat: (N, m, m) the estimates.

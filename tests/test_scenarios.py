@@ -57,7 +57,7 @@ def test_paper_scenario_holds_section4_values():
     dyn = sc.trigger("dynamic")
     np.testing.assert_array_equal(dyn.xi, [2.0] * 5)
     assert (dyn.r1, dyn.r2, dyn.r3, dyn.r4) == (-1.0, 0.6, -0.5, 1.0)
-    # the readings the project takes where the paper is silent (paper-notes item 3)
+    # the readings the project takes where the paper is silent (docs/paper.md, reading 3)
     assert dyn.alpha == 3.0 and np.all(dyn.eta0 == 0.1)
     assert sc.initial == {"low": -2.0, "high": 2.0, "xhat": 0.0, "dhat": 0.0, "Dhat": 0.0}
     assert sc.compensate is True
