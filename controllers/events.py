@@ -10,7 +10,7 @@ between events),
 and a new solver starts from the event (the right-hand side jumps there), through scipy's
 public constructor only. The default solver is ``Radau`` (implicit, L-stable): the paper
 example is stiff because the adaptive law's gain grows with ``|dhat|^2`` while the
-disturbances grow like ``exp(0.8 t)`` (paper-notes item 5). The plain reference is
+disturbances grow like ``exp(0.8 t)`` (docs/paper.md, reading 5). The plain reference is
 :func:`controllers.reference.simulate_reference`.
 
 A run stops with :class:`~controllers.errors.SimulationDiverged`, naming the time and the
@@ -49,7 +49,7 @@ def simulate(
 
     Args:
         loop: the plant, observers, graph and gains.
-        trigger: the rule (its own ``instants`` are not used; events go in the result).
+        trigger: the rule; the events it fires go into the returned trajectory.
         t_end: final time, a multiple of ``dt_out`` [s].
         dt_out: output sampling step [s].
         method: one of ``SOLVERS``.

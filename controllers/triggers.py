@@ -5,13 +5,15 @@ i broadcasts at the first instant its margin reaches zero. The continuous-time s
 the linear plant locates that instant by root finding on ``g_i``; the sampled loop (robots)
 checks it at every control instant. Quantities, per agent i:
 
-* ``eps_i = xhat_i(t) - xhat_i(t_k)``: the estimate minus the last broadcast one, passed as
-  ``eps_sq = |eps_i|^2`` with shape (N,);
-* ``z_i = sum_j a_ij (xhat_j(t_k^j) - xhat_i(t_k^i)) + gamma_i (x0 - xhat_i(t_k^i))``: the
-  local disagreement the law (3.15) acts on, passed as ``z_sq`` (N,);
+* ``eps_i = xhat_i - h_i``: the estimate minus ``h_i``, what agent i's neighbours hold of it
+  (:mod:`controllers.hold`), under any hold; for the paper's zero-order hold ``h_i`` is the last
+  broadcast ``xhat_i(t_k^i)``, so ``eps_i`` is the error since agent i last broadcast
+  (docs/paper.md, reading 11). Passed as ``eps_sq = |eps_i|^2`` with shape (N,);
+* ``z_i = sum_j a_ij (h_j - h_i) + gamma_i (x0 - h_i)``: the local disagreement the law (3.15)
+  acts on, passed as ``z_sq`` (N,);
 * ``since`` (N,): time since agent i last broadcast [s].
 
-Rules (paper-notes item 6 for the static ones, which the paper leaves undefined):
+Rules (docs/paper.md, reading 6, for the static ones, which the paper leaves undefined):
 
 ``dynamic`` (3.16)-(3.17)
     ``g_i = xi_i eta_i - r3 exp(-alpha t) - r4 eps_sq``, with
@@ -40,13 +42,12 @@ Rules (paper-notes item 6 for the static ones, which the paper leaves undefined)
     the dynamic rule's ``eta_i`` follows (3.17) unchanged, so it may go below zero. Once
     ``xi_i eta_i < r3`` the rule's margin is negative even at ``eps_i = 0``: the agent then
     broadcasts at every dwell's end, a clock of period ``dwell``, until ``eta_i`` has
-    recovered (rate ``xi_i``). On the robots that is what a robot stuck on the slush does
-    (``transport`` seed 0: robot 2 from 8.9 to 11.9 s; eta is at or below zero 15 % of the
-    robot-time of that 20 s run). In the continuous simulator a dwell ends 1e-9 s early (the
-    sampled loop's tolerance, see :meth:`Trigger.margin`).
+    recovered (rate ``xi_i``). On the robots that is what a robot stuck on the slush does for
+    a few seconds (docs/transport.md, "The dwell"). In the continuous simulator a dwell ends
+    1e-9 s early (the sampled loop's tolerance, see :meth:`Trigger.margin`).
 
 Every agent broadcasts at ``t = 0`` (``t_1^i = 0``); that broadcast is recorded as an instant
-but is *not* counted as a transmission (paper-notes item 7).
+but is *not* counted as a transmission (docs/paper.md, reading 7).
 """
 
 from __future__ import annotations
@@ -169,7 +170,7 @@ class Trigger:
 
         Args:
             t: current time [s].
-            eps_sq: (N,) ``|xhat_i(t) - xhat_i(t_k)|^2``.
+            eps_sq: (N,) ``|xhat_i(t) - h_i(t)|^2``, ``h_i`` what the neighbours hold of i.
             z_sq: (N,) squared local disagreement.
             dt: time to the next sampling instant [s].
             force: (N,) bool, agents that broadcast now whatever the rule says (a heartbeat);
