@@ -8,8 +8,8 @@ Garcia, Cao and Casbeer, "Decentralized event-triggered consensus with general l
 dynamics", Automatica 2014): ``"model"``. What is then left for a broadcast to tell is what
 the model did not predict (slip, bumps, gusts), not the team's common motion.
 
-Under either hold an agent knows exactly what its neighbours hold of it (they use only what it
-sent and the shared ``A``), so its trigger's error ``eps_i = xhat_i - h_i`` and its own term
+Under every hold an agent knows exactly what its neighbours hold of it (they use only what it
+sent and what every agent knows), so its trigger's error ``eps_i = xhat_i - h_i`` and its own term
 in (3.15) use the same ``h_i``.
 
 A third hold, ``"closed"``, also predicts what the sender's own law will do. With the gains

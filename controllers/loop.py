@@ -80,13 +80,14 @@ class Plant(ABC):
 class StepRecord:
     """What one control period of :class:`SampledLoop` saw and did, at its start ``t``.
 
-    Arrays are copies (N agents, n1 = state size, n2 = measurement size of the plant).
+    Arrays are copies (N agents, n1 = state size, n2 = measurement size, m = disturbance
+    size of the plant).
 
     Attributes:
         t: start of the period [s].
         y: (N, n2) the measurements.
-        xhat, dhat: (N, n1) the observers' state and disturbance estimates before the period;
-            Dhat: their adaptive estimates (as ``Observer.Dhat``).
+        xhat, dhat: (N, n1) and (N, m) the observers' state and disturbance estimates before
+            the period; Dhat: (N, m, m) their adaptive exosystem estimates (``Observer.Dhat``).
         held: (N, n1) the broadcast estimates after this step's broadcasts.
         u: (N, n1) the law's input; x0: (n1,) the leader's state.
         fire: (N,) bool, who broadcast; trigger_state: the trigger's state before the check.

@@ -1,11 +1,11 @@
 """``detc claims``: measure what the robot demo claims, across terrain seeds, fairly.
 
 Every claim is checked per seed on one robot scenario (``transport``, ``station``, ``loop`` or
-a file). The event rules run with the hold ``hold`` (default: the scenario's: closed for
-``transport`` and ``station``, model for ``loop``) and the scenario's trigger settings (the
-dwell included); the clocks run with both holds, so that a rule is compared both with what a
-user would otherwise run and with a clock that has the same information and differs only in
-timing.
+a file). The event rules run with the hold ``hold`` (default: the scenario's ``[network]``
+hold: closed for ``transport``, ``station`` and ``loop``, zoh for ``transport_out_of_step``) and
+the scenario's trigger settings (the dwell included: 0.5 s on the first three); the clocks
+run with both holds, so that a rule is compared both with what a user would otherwise run and
+with a clock that has the same information and differs only in timing.
 Runs of one seed:
 
 - ``dynamic``: the dynamic rule (3.16)-(3.17), compensated, with ``hold``;

@@ -1,6 +1,7 @@
 """The model hold in the paper plant's continuous simulator (its right-hand side and Jacobian
-are checked in test_hybrid): the reset at a broadcast, exact propagation between events, Radau
-against the RK4 reference, no message from a team in consensus, and where the hold is set."""
+are checked in test_continuous_loop): the reset at a broadcast, exact propagation between
+events, Radau against the RK4 reference, no message from a team in consensus, and where the
+hold is set."""
 
 from __future__ import annotations
 
@@ -59,7 +60,7 @@ def test_model_hold_radau_agrees_with_rk4_reference_and_propagates_exactly(paper
     # measured: [21, 0, 0, 11, 0] for both (the zero-order hold sends [20, 0, 0, 9, 0])
     assert fast.counts.tolist() == ref.counts.tolist() == [21, 0, 0, 11, 0]
     # measured: event times 1.0e-10 apart, states (held included) 4.1e-10: Radau's rtol 1e-9
-    # against RK4 h = 1e-4; the bounds leave a factor ~250, as in test_hybrid
+    # against RK4 h = 1e-4; the bounds leave a factor ~250, as in test_continuous_loop
     for ea, eb in zip(fast.events, ref.events, strict=True):
         np.testing.assert_allclose(ea, eb, rtol=0, atol=1e-7)
     for name in ("x", "xhat", "dhat", "Dhat", "held", "u"):

@@ -2,7 +2,7 @@
 
 The video (robots.video) renders what models.scene put in the model: the soil texture of the
 ``ground`` material, a low ``sun`` light and a dim headlight, the patches' materials, and the
-``follow`` camera of :data:`robots.video.CAMERAS`. The functions here read the same values
+``follow`` camera of :data:`models.cameras.CAMERAS`. The functions here read the same values
 from the model, so the browser shows the same scene without a second copy of any colour.
 
 Ground colour

@@ -218,8 +218,9 @@ class Controls:
         self.trigger.on_update(lambda _e: self._restart())
         self.hold = gui.add_dropdown(
             "Hold", HOLD_NAMES, initial_value=src.hold,
-            hint="what a broadcast stands for until the next one: zoh (the paper's) "
-                 "or model (propagated with A); changing it restarts the run")
+            hint="what a broadcast stands for until the next one: zoh (the paper's), "
+                 "model (propagated with A) or closed (also the sender's return to the point "
+                 "its law pulls it to: transport's default); changing it restarts the run")
         self.hold.on_update(lambda _e: self._restart())
 
     def _time_slider(self, gui, src) -> None:
