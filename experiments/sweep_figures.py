@@ -49,7 +49,7 @@ def error_metric(plant: str, rows: list[dict]) -> str:
 
 
 def split_holds(rows: list[dict]) -> list[dict]:
-    """Rows of a study that ran both holds, as one study per hold (``transport-model``), so
+    """Rows of a study that ran several holds, as one study per hold (``transport-model``), so
     that each figure and table compares mechanisms with the same information; rows of a
     study with one hold are returned as they are. A split row keeps the sweep file's study
     name in ``sweep_study``. The cross-hold comparison is `detc claims`'s (and the network
