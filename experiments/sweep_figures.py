@@ -62,14 +62,15 @@ LABELS = {
 
 def error_metric(plant: str, rows: list[dict]) -> str:
     """The error of the trade-off: the paper plant's deviation from continuous communication
-    (its consensus error is the same for every mechanism, see README), else RMS consensus."""
+    (its consensus error is the same for every mechanism: docs/paper.md, reading 8), else the
+    RMS consensus error."""
     if plant == "linear" and any(r.get("deviation_from_continuous") is not None for r in rows):
         return "deviation_from_continuous"
     return "rms_consensus_error"
 
 
 def split_holds(rows: list[dict]) -> list[dict]:
-    """Rows of a study that ran both holds, as one study per hold (``transport-model``), so
+    """Rows of a study that ran several holds, as one study per hold (``transport-model``), so
     that each figure and table compares mechanisms with the same information; rows of a
     study with one hold are returned as they are. A split row keeps the sweep file's study
     name in ``sweep_study``. The cross-hold comparison is `detc claims`'s (and the network
