@@ -107,7 +107,8 @@ def test_check_all_on_paper_reports_honestly():
     # so the printed step holds there); follower 1 worst (-231)
     assert [c.certified for c in t1] == [False, True, False, False, False]
     assert not by_name["printed", "Theorem 3 (3.23)"].certified
-    # (3.22) on its own holds for A = -12 (docs/paper.md, the conditions): -(-24 + 2 * 0.5 * 4.127) = 19.87
+    # (3.22) on its own holds for A = -12 (docs/paper.md, the conditions):
+    # -(-24 + 2 * 0.5 * 4.127) = 19.87
     assert by_name["printed", "Theorem 3 (3.22)"].certified
     assert by_name["printed", "Theorem 3 (3.22)"].margin == pytest.approx(19.87, abs=0.01)
     assert not by_name["printed", "Theorem 3, jointly"].certified
