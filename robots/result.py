@@ -4,13 +4,22 @@
 :meth:`RunResult.summary`, and the flat scalar metrics that the sweep's rows and the claims'
 rows take their columns from are :meth:`RunResult.row`. Units: seconds [s], metres [m],
 consensus errors ``|x_i - x_0|`` [m], disturbance-estimate errors [m/s], tilt [deg].
+
+summary.json also carries ``digest`` (:func:`log_digest` of the logged arrays, so that two
+users can see at a glance whether they ran the same thing, bit for bit) and ``versions``
+(:func:`run_versions`).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import hashlib
+import platform
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+#: what :func:`log_digest` returns is ``DIGEST_PREFIX`` + 64 hex digits
+DIGEST_PREFIX = "sha256:"
 
 
 def consensus_error(x, x0) -> np.ndarray:
@@ -19,6 +28,34 @@ def consensus_error(x, x0) -> np.ndarray:
     definition: the run's metrics, its figure and video strip, and the viewer use it."""
     x0 = np.asarray(x0, float)
     return np.linalg.norm(np.asarray(x, float) - x0[..., None, :], axis=-1)
+
+
+def log_digest(arrays: dict) -> str:
+    """A SHA-256 of a run's logged arrays (log.npz's content), in a fixed order and byte layout.
+
+    The arrays are taken sorted by name; each contributes its name, its dtype in little-endian
+    form (``<f8``, ``|b1``, ...), its shape, and its bytes in C order, little-endian. So two
+    logs have the same digest exactly when they hold the same names with the same dtypes,
+    shapes and values bit for bit, whatever the machine's byte order or the arrays' memory
+    layout. Cost: one pass over the data (about 2 ms for a 20 s run of four robots).
+    """
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.asarray(arrays[name])
+        a = np.ascontiguousarray(a.astype(a.dtype.newbyteorder("<"), copy=False))
+        head = f"{name}\0{a.dtype.str}\0{','.join(map(str, a.shape))}\0{a.nbytes}\0"
+        h.update(head.encode())
+        h.update(a.tobytes())
+    return DIGEST_PREFIX + h.hexdigest()
+
+
+def run_versions() -> dict[str, str]:
+    """The versions that make a run's numbers: python, numpy, scipy, mujoco."""
+    import mujoco
+    import scipy
+
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "mujoco": mujoco.__version__}
 
 
 @dataclass(frozen=True)
@@ -93,6 +130,8 @@ class RunResult:
     team: TeamMetrics
     wall_time_s: float
     real_time_factor: float | None
+    digest: str | None = None               # log_digest of log.npz's arrays
+    versions: dict = field(default_factory=dict)  # run_versions()
 
     def summary(self) -> dict:
         """The content of ``summary.json`` (pass it through :func:`scenarios.json_safe`)."""

@@ -7,13 +7,16 @@ steps it for ``seconds``. It writes, to the output folder:
 * ``summary.json``: per robot ``transmissions``, ``min_inter_event_time``,
   ``rms_consensus_error``, ``rms_disturbance_estimation_error`` (against the ground truth the
   plant measures, ``p' - (A x + u)``); ``payload``: ``delivered``, ``max_tilt_deg``,
-  ``final_distance_to_goal_m``, ``target``; the scenario, the seed, and ``stopped`` when the
-  run ended early. The payload's target is the goal, except for a leader that circles the goal
-  (``[leader] omega``, the ``loop`` scenario), whose team never comes to rest: there it is the
-  leader's point ``goal + x0(T)`` at the end (``target = "leader"``), so the final distance says
-  how far the payload lags or strays from where the team should carry it on the circle, and
-  ``delivered`` means: not stopped (payload still on the decks, no robot tipped) and within
-  :data:`DELIVERED_TOLERANCE_M` of that point;
+  ``final_distance_to_goal_m``, ``target``; the scenario, the seed, ``stopped`` when the
+  run ended early, ``digest`` (a SHA-256 of log.npz's arrays,
+  :func:`robots.result.log_digest`: equal digests, the same run bit for bit) and
+  ``versions`` (python, numpy, scipy, mujoco). The payload's target is the goal, except for
+  a leader that circles the goal (``[leader] omega``, the ``loop`` scenario), whose team
+  never comes to rest: there it is the leader's point ``goal + x0(T)`` at the end
+  (``target = "leader"``), so the final distance says how far the payload lags or strays
+  from where the team should carry it on the circle, and ``delivered`` means: not stopped
+  (payload still on the decks, no robot tipped) and within :data:`DELIVERED_TOLERANCE_M` of
+  that point;
 * ``log.npz``: the time series, with ``qpos``/``qvel`` (the full MuJoCo state at the end of
   each control period); ``consensus_error.png``, ``disturbance.png``, ``eta.png``,
   ``triggers.png``;
@@ -46,7 +49,15 @@ from controllers.triggers import trigger_parameters
 from scenarios import json_safe
 from scenarios.robots import RobotScenario
 
-from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics, consensus_error
+from .result import (
+    PayloadOutcome,
+    RobotMetrics,
+    RunResult,
+    TeamMetrics,
+    consensus_error,
+    log_digest,
+    run_versions,
+)
 from .step import StepRow, step_once
 
 DELIVERED_TOLERANCE_M = 0.3
@@ -148,9 +159,10 @@ def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]
 
 
 def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
-              wall: float, trigger_name: str) -> RunResult:
+              wall: float, trigger_name: str, digest: str | None = None) -> RunResult:
     """The run's result (see the module docstring); ``arr`` the stacked log (empty when the
-    run never stepped), ``wall`` the run's wall time [s]."""
+    run never stepped), ``wall`` the run's wall time [s], ``digest`` the
+    :func:`~robots.result.log_digest` of the whole log."""
     n = sc.n
     if arr:
         e = consensus_error(arr["x_true"], arr["x0"])  # (K, N)
@@ -227,6 +239,8 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         ),
         wall_time_s=wall,
         real_time_factor=float(duration / wall) if wall > 0 else None,
+        digest=digest,
+        versions=run_versions(),
     )
 
 
@@ -346,7 +360,7 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     ev_i = np.concatenate([np.full(len(e), i) for i, e in enumerate(loop.network.instants)])
     log = {**arr, "event_times": ev_t, "event_robot": ev_i, "slots": plant.slots,
            "goal": plant.goal}
-    result = summarize(sc, arr, loop, plant, stopped, wall, trigger)
+    result = summarize(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log))
     return RobotRun(sc, result, log, instants, interrupt)
 
 

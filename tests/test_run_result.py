@@ -94,3 +94,43 @@ def test_a_rules_record_is_every_parameter_it_runs_with_in_one_order():
         "threshold": 0.01, "dwell": 0.0}
     assert trigger_parameters(make_trigger("periodic", 2, period=0.2)) == {"period": 0.2}
     assert trigger_parameters(make_trigger("continuous", 2)) == {}
+
+
+def test_the_digest_is_that_of_the_written_log_stable_per_seed_and_follows_the_trajectory(
+        tmp_path):
+    from robots.result import log_digest, run_versions
+
+    def run(seed, out):
+        sc = load_robot_scenario("transport", robots=3, seconds=0.4, seed=seed)
+        run_robots(sc, out, video=False, progress=False, figures=False)
+        return json.loads((out / "summary.json").read_text())
+
+    first, again = run(0, tmp_path / "a"), run(0, tmp_path / "b")
+    other = run(1, tmp_path / "c")
+    assert first["digest"].startswith("sha256:") and len(first["digest"]) == 7 + 64
+    assert first["digest"] == again["digest"]  # the same seed, the same run bit for bit
+    assert other["digest"] != first["digest"]  # another terrain, another trajectory
+    with np.load(tmp_path / "a" / "log.npz") as z:  # the digest is that of log.npz's arrays
+        assert log_digest(dict(z)) == first["digest"]
+    assert first["versions"] == run_versions()
+    assert set(first["versions"]) == {"python", "numpy", "scipy", "mujoco"}
+
+
+def test_the_digest_sees_every_value_dtype_shape_and_name_and_not_the_memory_layout():
+    from robots.result import log_digest
+
+    rng = np.random.default_rng(0)
+    log = {"t": np.arange(6.0), "x": rng.normal(size=(6, 2)), "fire": np.zeros((6, 2), bool)}
+    d = log_digest(log)
+    assert log_digest(dict(reversed(list(log.items())))) == d  # sorted by name
+    # the same values in another layout or byte order: the same digest
+    assert log_digest({**log, "x": np.asfortranarray(log["x"])}) == d
+    assert log_digest({**log, "x": log["x"].astype(">f8")}) == d
+    bumped = log["x"].copy()
+    bumped[3, 1] = np.nextafter(bumped[3, 1], np.inf)  # one last bit
+    changed = [{**log, "x": bumped}, {**log, "x": log["x"].reshape(2, 6)},
+               {**log, "t": log["t"].astype(np.float32)}, {"time": log["t"], "x": log["x"],
+                                                           "fire": log["fire"]},
+               {**log, "extra": np.zeros(0)}]
+    digests = {log_digest(c) for c in changed}
+    assert d not in digests and len(digests) == len(changed)
