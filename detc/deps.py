@@ -18,6 +18,7 @@ DISTRIBUTIONS = {
     "imageio_ffmpeg": "imageio-ffmpeg",
     "matplotlib": "matplotlib",
     "tqdm": "tqdm",
+    "threadpoolctl": "threadpoolctl",
     "dask": "dask[distributed]",
     "distributed": "dask[distributed]",
     "PIL": "pillow",

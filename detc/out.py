@@ -1,9 +1,9 @@
 """Where a command writes: refused before any work runs when it cannot be made or written.
 
-Every command that writes (``paper``, ``run``, ``model``, ``sweep``, ``report``, ``claims``)
-checks its output first, so that ``--out /etc/passwd/x`` ends with one line (``error: --out
-/etc/passwd/x: /etc/passwd is a file, not a folder``, exit status 2) instead of a
-traceback after minutes of simulation. The check makes nothing: the folder is made by the
+Every command that writes (``paper``, ``run``, ``model``, ``sweep``, ``report``, ``claims``,
+``results``) checks its output first, so that ``--out /etc/passwd/x`` ends with one line
+(``error: --out /etc/passwd/x: /etc/passwd is a file, not a folder``, exit status 2) instead
+of a traceback after minutes of simulation. The check makes nothing: the folder is made by the
 job, and a refused command leaves no empty folder behind.
 
 Like every module of :mod:`detc`, this one imports only the standard library at the top.

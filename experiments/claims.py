@@ -285,12 +285,15 @@ def _check_periods(name: str, periods, ctrl_dt: float) -> list[float]:
 def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_PERIODS,
                zoh_periods=DEFAULT_ZOH_PERIODS, hold: str | None = None,
                seconds: float | None = None, tolerance: float = 1.1, workers: int = 2,
-               out: Path | str = "out/claims", log=print) -> list[dict]:
+               out: Path | str = "out/claims", log=print,
+               scheduler: str | None = None) -> list[dict]:
     """Run the claims grid of one scenario; writes OUT/claims.csv and OUT/claims.md.
 
     ``hold`` (None: the scenario's ``[network] hold``) is the event rules' hold; ``periods``
     are the clocks with that hold, ``zoh_periods`` the zero-order ones
-    (0.1 s is added when missing: the 10 Hz clock of claim (a)). Returns the verdicts of
+    (0.1 s is added when missing: the 10 Hz clock of claim (a)). ``scheduler``
+    (``tcp://HOST:PORT``) runs them on that Dask cluster instead of ``workers`` local
+    processes (a task carries its scenario's content). Returns the verdicts of
     :func:`summarize`.
     """
     from controllers.hold import HOLD_NAMES
@@ -343,7 +346,8 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     with fh:
         w = csv.DictWriter(fh, fieldnames=FIELDS)
         w.writeheader()
-        executor = make_executor(workers if workers and workers > 1 else 0, None, len(tasks))
+        local = workers if workers and workers > 1 else 0
+        executor = make_executor(None if scheduler else local, scheduler, len(tasks))
         try:
             with supervised(executor):
                 for _, row, error in executor.run(_run, tasks):

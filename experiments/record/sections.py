@@ -1,0 +1,389 @@
+"""The sections of ``detc results``: one page each, the job that makes it, and what it costs.
+
+A :class:`Section` is a page (``NAME.md``) and its folder (``NAME/``: the job's outputs that
+the page shows: figures, summary.json, results.csv, claims.md, ...). Its :class:`Job` runs the
+project's own job (``run_robots``, ``run_paper``, ``run_claims``, ``run_sweep`` and
+``write_report``, the benchmarks) into that folder and returns the page's body, whose numbers
+are read back from the job's own outputs, never typed here.
+
+``--quick`` runs each section's ``quick`` job and leaves out the sections that have none
+(:data:`QUICK_NOTE` says what it omits and what the full set costs). The costs are on the
+2-core development machine: *measured* where the section ran there whole, *estimated* (from
+runs of the same kind that were measured: per-run wall times times the number of runs, over
+2 processes) where it did not.
+
+Like :mod:`experiments.record.stamp`, this module imports only the standard library and the
+project's error types at the top: ``detc results --help`` lists the sections without loading
+numpy; each job imports what it needs when it runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class Context:
+    """Where a section's runs go: ``workers`` local processes (None: the job's default; 0:
+    inline) or the Dask cluster at ``scheduler``; ``log`` for progress lines."""
+
+    workers: int | None = None
+    scheduler: str | None = None
+    log: Callable[[str], None] = print
+
+    def pool(self, default: int | None = None) -> str:
+        """Where a pooled job's runs execute, in words (for the stamp)."""
+        if self.scheduler:
+            return f"on the Dask cluster at {self.scheduler}"
+        n = self.workers if self.workers is not None else default or os.cpu_count() or 1
+        return "in this process" if n <= 1 else f"on {n} local processes"
+
+
+@dataclass(frozen=True)
+class Job:
+    """A section's job: ``command`` says what it runs (the equivalent ``detc`` command; part
+    of the page's key), ``make(folder, context)`` runs it into ``folder`` and returns the
+    page's body (Markdown) and where its runs ran (for the stamp)."""
+
+    command: str
+    make: Callable[[Path, Context], tuple[str, str]]
+
+
+@dataclass(frozen=True)
+class Section:
+    """One results page: ``name`` (the page is ``NAME.md``, its files in ``NAME/``),
+    ``title``, ``holds`` (one line for the index), the ``full`` job and the ``quick`` one
+    (None: left out by ``--quick``), ``cost`` (of the full job on 2 cores, and how that is
+    known), ``bench`` (a benchmark: runs locally, alone, after every other section; its key
+    holds the CPU), ``resumes`` (its job resumes in its folder: an interrupted call's finished
+    runs are kept for the next call with the same key)."""
+
+    name: str
+    title: str
+    holds: str
+    full: Job
+    quick: Job | None
+    cost: str
+    bench: bool = False
+    resumes: bool = False
+
+    def job(self, quick: bool) -> Job | None:
+        return self.quick if quick else self.full
+
+
+def _quiet(*_args, **_kwargs) -> None:
+    """The jobs' own progress lines are not shown (``detc results`` prints one per section)."""
+
+
+# --- Markdown helpers -----------------------------------------------------------------------
+
+def _fmt(v, digits: int = 3, unit: str = "") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}{unit}"
+    return f"{v}{unit}"
+
+
+def _rebase(text: str, folder: str) -> str:
+    """Relative links and images of a page written inside ``folder`` (``![a](b.png)``),
+    made relative to the folder's parent (``![a](folder/b.png)``)."""
+    def fix(m):
+        target = m.group(2)
+        if re.match(r"^([a-z]+:|/|#)", target):
+            return m.group(0)
+        return f"{m.group(1)}({folder}/{target})"
+
+    return re.sub(r"(!?\[[^\]]*\])\(([^)\s]+)\)", fix, text)
+
+
+def _demote(text: str) -> str:
+    """Every Markdown heading one level down (``#`` to ``##``), outside code blocks."""
+    out, code = [], False
+    for line in text.splitlines():
+        if line.startswith("```"):
+            code = not code
+        out.append("#" + line if not code and re.match(r"^#+ ", line) else line)
+    return "\n".join(out)
+
+
+def _figures(folder: Path, names) -> list[str]:
+    return [f"![{Path(n).stem}]({folder.name}/{n})" for n in names if (folder / n).exists()]
+
+
+def _keep_only(folder: Path, keep: set[str]) -> None:
+    """Delete what a job wrote into ``folder`` that the page does not use."""
+    for p in folder.iterdir():
+        if p.name not in keep and not p.name.startswith("."):
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+
+# --- default-run ------------------------------------------------------------------------------
+
+def default_run(folder: Path, ctx: Context, scenario: str = "transport",
+                seconds: float | None = None, robots: int | None = None,
+                figures: bool = True) -> tuple[str, str]:
+    """The default ``detc run`` (no video): its numbers from summary.json, its digest, its
+    figures. ``seconds`` and ``robots`` (None: the scenario's) make the tests' tiny run."""
+    from robots.run import RunStopped, run_robots
+    from scenarios.robots import load_robot_scenario
+
+    overrides = {k: v for k, v in (("seconds", seconds), ("robots", robots)) if v is not None}
+    sc = load_robot_scenario(scenario, **overrides)
+    try:
+        run_robots(sc, folder, video=False, progress=False, figures=figures)
+    except RunStopped:
+        pass  # the page says it stopped (summary.json's "stopped")
+    (folder / "log.npz").unlink(missing_ok=True)  # 1.7 MB a run; the digest identifies it
+    s = json.loads((folder / "summary.json").read_text())
+    team, pay = s["team"], s["payload"]
+    mins = [r["min_inter_event_time"] for r in s["robots"]
+            if r["min_inter_event_time"] is not None]
+    lines = [
+        f"`{s['scenario']}`, seed {s['seed']}, {s['robots_n']} robots, "
+        f"{s['seconds_simulated']:g} s of {s['seconds_requested']:g} s simulated, trigger "
+        f"`{s['trigger']}` with the {s['hold']} hold, compensation "
+        f"{'on' if s['compensation'] else 'off'}"
+        + (f"; **stopped**: {s['stopped']}" if s["stopped"] else "") + ". Every number below "
+        f"is read from [`summary.json`]({folder.name}/summary.json).", "",
+        "| messages | per robot per second | RMS consensus error | RMS disturbance-estimate "
+        "error | shortest inter-event time | payload | final distance | max tilt |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"| {team['transmissions_total']} | {_fmt(team['transmissions_per_robot_per_second'])} | "
+        f"{_fmt(team['rms_consensus_error'], 4, ' m')} | "
+        f"{_fmt(team['rms_disturbance_estimation_error'], 4, ' m/s')} | "
+        f"{_fmt(min(mins) if mins else None, 3, ' s')} | "
+        f"{'delivered' if pay['delivered'] else 'not delivered'} | "
+        f"{_fmt(pay['final_distance_to_goal_m'], 3, ' m')} from the {pay['target']} | "
+        f"{_fmt(pay['max_tilt_deg'], 3, ' deg')} |", "",
+        "Per robot:", "",
+        "| robot | messages | shortest inter-event time | RMS consensus error | final "
+        "error |", "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['robot']} | {r['transmissions']} | "
+              f"{_fmt(r['min_inter_event_time'], 3, ' s')} | "
+              f"{_fmt(r['rms_consensus_error'], 4, ' m')} | "
+              f"{_fmt(r['final_consensus_error'], 3, ' m')} |" for r in s["robots"]]
+    lines += ["", "## Trajectory digest", "",
+              f"`{s['digest']}`", "",
+              "A SHA-256 of every array of the run's `log.npz`, sorted by name (name, dtype, "
+              "shape and bytes of each; `robots.result.log_digest`). The same command on "
+              "another machine writes its digest into `summary.json` (`digest`): equal "
+              "digests mean the same trajectory bit for bit; another digest with the same "
+              "versions points at the machine's kernels (compare the stamp above).", "",
+              "```", f"detc run {s['scenario']} --no-video --out out/compare  "
+              "# then: grep digest out/compare/summary.json", "```", ""]
+    pngs = sorted(p.name for p in folder.glob("*.png"))
+    if pngs:
+        lines += ["## Figures", ""] + [f + "\n" for f in _figures(folder, pngs)]
+    return "\n".join(lines), "in this process"
+
+
+# --- paper ------------------------------------------------------------------------------------
+
+def paper(folder: Path, ctx: Context) -> tuple[str, str]:
+    """``detc paper``: its table, the matched comparison, the conditions, figures 5 and 9."""
+    from experiments.paper import run_paper, table
+
+    workers = None if ctx.workers is None else max(1, ctx.workers)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the conditions are on the page
+        s = run_paper(folder, "paper", workers=workers, log=_quiet)
+    shown = [f for f in s.get("figures", []) if re.match(r"fig[59]\D", f)]
+    _keep_only(folder, {"summary.json", *shown})
+    mech = s["mechanisms"]
+    dyn = mech["dynamic"]["total_transmissions"]
+    lines = [f"Scenario `{s['scenario']}`, seed {s['seed']}, T = {s['t_end']:g}, the "
+             f"{s['hold']} hold; {s['transmissions_counted']}. Numbers from "
+             f"[`summary.json`]({folder.name}/summary.json).", "",
+             "```text", table(s), "```", "",
+             "## The matched comparison", "",
+             f"Matched on: {s['matched_on']}. The static threshold and the clock's period are "
+             "chosen so that their deviation is within 3 % of the dynamic rule's (the one with "
+             "the fewest messages where several are).", "",
+             "| mechanism | parameter | messages | messages / dynamic's | deviation from "
+             "continuous | shortest inter-event time |", "| --- | --- | --- | --- | --- | --- |"]
+    for name in ("dynamic", "static", "periodic", "static_fixed"):
+        m = mech.get(name)
+        if m is None:
+            continue
+        param = ("threshold " + _fmt(m["threshold"]) if "threshold" in m else
+                 "period " + _fmt(m["period"], 3, " s") if "period" in m else "-")
+        n = m["total_transmissions"]
+        mins = [a["min_inter_event_time"] for a in m["per_agent"]
+                if a["min_inter_event_time"] is not None]
+        ratio = "-" if n is None or not dyn else f"{n / dyn:.2f}"
+        lines.append(f"| {name} | {param} | {_fmt(n)} | {ratio} | "
+                     f"{_fmt(m['deviation_from_continuous'])} | "
+                     f"{_fmt(min(mins) if mins else None, 3, ' s')} |")
+    cond = s["conditions"]
+    failed = [c["name"] for c in cond if not c["certified"]]
+    lines += ["", "## The paper's conditions", "",
+              f"{len(cond) - len(failed)} of {len(cond)} certified"
+              + (": not " + "; ".join(f"`{n}`" for n in failed) if failed else "") + ".", "",
+              "## Figures 5 and 9", "", *[f + "\n" for f in _figures(folder, shown)],
+              "`detc paper` also draws figures 2-4 and 6-8 and keeps the trajectories; this "
+              "page keeps only the two it shows."]
+    local = Context(workers=ctx.workers)  # the paper's dozen runs stay local
+    return "\n".join(lines), local.pool(default=min(2, os.cpu_count() or 1))
+
+
+# --- claims -----------------------------------------------------------------------------------
+
+def claims(folder: Path, ctx: Context, scenario: str, seeds=(0, 1, 2, 3),
+           seconds: float | None = None) -> tuple[str, str]:
+    """``detc claims SCENARIO``: its own claims.md, with claims.csv beside it."""
+    from experiments.claims import run_claims
+
+    if ctx.scheduler:
+        workers = None
+    else:
+        workers = (os.cpu_count() or 1) if ctx.workers is None else ctx.workers
+    run_claims(scenario, seeds=list(seeds), seconds=seconds, workers=workers,
+               scheduler=ctx.scheduler, out=folder, log=_quiet)
+    text = (folder / "claims.md").read_text().strip()
+    lines = [f"What the robot demo claims on `{scenario}`, seed by seed: the tables are the "
+             f"job's own [`claims.md`]({folder.name}/claims.md), every run is in "
+             f"[`claims.csv`]({folder.name}/claims.csv); how the runs are chosen and judged: "
+             "the docstring of `experiments/claims.py`.", "", _demote(text)]
+    return "\n".join(lines), ctx.pool()
+
+
+# --- sweeps -----------------------------------------------------------------------------------
+
+def sweep(folder: Path, ctx: Context, name: str) -> tuple[str, str]:
+    """``detc sweep NAME --report``: the report's page, its figures beside it. The sweep
+    resumes in ``folder`` (its results.csv); its reference cache goes once it is complete."""
+    from experiments.report import write_report
+    from experiments.sweep import run_sweep
+
+    res = run_sweep(name, folder, workers=ctx.workers, scheduler=ctx.scheduler, progress=False,
+                    log=_quiet)
+    report = write_report(folder)
+    if sum(res.ran.values()) + res.skipped == res.total:
+        shutil.rmtree(folder / "cache", ignore_errors=True)
+    lines = [f"`detc sweep {name}`: {res.line()} (runs done by an earlier, interrupted call "
+             "with the same key are kept). Below, the sweep's own report "
+             f"([`report.md`]({folder.name}/report.md)), every run in "
+             f"[`results.csv`]({folder.name}/results.csv).", "",
+             _demote(_rebase(report.read_text(), folder.name))]
+    return "\n".join(lines), ctx.pool()
+
+
+# --- benchmarks -------------------------------------------------------------------------------
+
+def _bench_page(folder: Path, doc: str, lines: list[str], figures: dict) -> str:
+    (folder / "bench.json").write_text(json.dumps(figures, indent=2, default=str) + "\n")
+    return "\n".join([doc.strip(), "", "What it printed (figures, not assertions: ratios "
+                      "within one run, because the machine is shared):", "", "```text",
+                      *lines, "```", "",
+                      f"The same figures as JSON: [`bench.json`]({folder.name}/bench.json)."])
+
+
+def bench_transport(folder: Path, ctx: Context, seconds: float | None = None) -> tuple[str, str]:
+    """``detc bench transport``, in this process."""
+    import benchmarks.transport as bt
+
+    lines: list[str] = []
+    figures = bt.bench_transport(log=lines.append,
+                                 **({} if seconds is None else {"seconds": seconds}))
+    return _bench_page(folder, bt.__doc__, lines, figures), "in this process, alone"
+
+
+def bench_paper(folder: Path, ctx: Context, seconds: float = 10.0,
+                whole_job: bool = True) -> tuple[str, str]:
+    """``detc bench paper``: the integrators (and, ``whole_job``, the whole paper job)."""
+    import benchmarks.paper as bp
+
+    lines: list[str] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        figures = {"integrators": bp.bench_paper(t_end=seconds, log=lines.append)}
+        if whole_job:
+            figures["paper_job_s"] = bp.bench_paper_job(log=lines.append)
+    return _bench_page(folder, bp.__doc__, lines, figures), "in this process, alone"
+
+
+# --- the table --------------------------------------------------------------------------------
+
+QUICK_SEEDS = (0,)
+FULL_SEEDS = (0, 1, 2, 3)
+
+
+def _claims_job(scenario: str, seeds) -> Job:
+    return Job(f"detc claims {scenario} --seeds {' '.join(map(str, seeds))}",
+               partial(claims, scenario=scenario, seeds=seeds))
+
+
+def _claims_section(scenario: str, quick: bool, cost: str) -> Section:
+    return Section(
+        f"claims-{scenario}", f"Claims: {scenario}",
+        f"`detc claims {scenario}`: compensation on/off and the event rules against clocks of "
+        "both holds, per seed",
+        _claims_job(scenario, FULL_SEEDS),
+        _claims_job(scenario, QUICK_SEEDS) if quick else None, cost)
+
+
+DEFAULT_RUN = Job("detc run transport --no-video", default_run)
+PAPER = Job("detc paper", paper)
+
+SECTIONS: tuple[Section, ...] = (
+    Section("default-run", "The default run",
+            "the 20 s default `detc run` (transport, seed 0): messages, RMS error, delivered, "
+            "the trajectory digest, its figures",
+            DEFAULT_RUN, DEFAULT_RUN, "measured: 7 s"),
+    Section("paper", "The paper's example",
+            "`detc paper`: the table, the matched comparison, the conditions, figures 5 and 9",
+            PAPER, PAPER, "measured: 60 s"),
+    _claims_section("transport", True, "measured: 4 x 54 s = 3.6 min (1 seed measured "
+                    "whole: 54 s; 19 runs of 20 s a seed)"),
+    _claims_section("station", False, "estimated: 3.6 min (the same 19 runs of 20 s a seed "
+                    "as transport)"),
+    _claims_section("loop", False, "estimated: 16 min (19 runs of 90 s a seed: 4.5 x "
+                    "transport's)"),
+    Section("sweep", "The sweep",
+            "`detc sweep` (the quick one under `--quick`, else the full one) and its report",
+            Job("detc sweep full --report", partial(sweep, name="full")),
+            Job("detc sweep quick --report", partial(sweep, name="quick")),
+            "estimated: 2.3 h (1152 robot runs of 12 s at 13 s each and 275 paper runs of 5 s at "
+            "3 s each, over 2 processes; the quick one, 65 runs, measured: 71 s)",
+            resumes=True),
+    Section("network", "The network study",
+            "the loss and delay study (`detc sweep network`): messages and error against loss, "
+            "delay and a failed radio, per hold",
+            Job("detc sweep network --report", partial(sweep, name="network")), None,
+            "estimated: 1.5 h (528 robot runs of 20 s at 20 s each, over 2 processes)",
+            resumes=True),
+    Section("bench-transport", "Benchmark: transport",
+            "`detc bench transport`: the closed loop against bare physics for 4-64 robots, "
+            "rendering, video, memory",
+            Job("detc bench transport", bench_transport), None, "measured: 4 min",
+            bench=True),
+    Section("bench-paper", "Benchmark: the paper's integrator",
+            "`detc bench paper`: the event-locating integrator against plain RK4 (short "
+            "under `--quick`: T = 2, without timing the whole paper job)",
+            Job("detc bench paper", bench_paper),
+            Job("detc bench paper --seconds 2 (integrators only)",
+                partial(bench_paper, seconds=2.0, whole_job=False)),
+            "measured: 2.5 min (the quick one: 16 s)", bench=True),
+)
+
+SECTION_NAMES = tuple(s.name for s in SECTIONS)
+
+#: what ``--quick`` is, for the index and ``detc results --help``
+QUICK_NOTE = (
+    "`--quick` (under 5 minutes on 2 cores) runs the default run, the paper's example, the "
+    "transport claims on seed 0 only, the quick sweep and a short paper benchmark; it omits "
+    "the station and loop claims, the network study and the transport benchmark, and runs the "
+    "quick sweep in place of the full one. The full set costs about 4.5 hours on 2 cores "
+    "(estimated from the parts measured, see the table), most of it the full sweep and the "
+    "network study: give them `--scheduler tcp://HOST:PORT` to run on a Dask cluster.")
