@@ -17,7 +17,7 @@ from detc.cli import main
 from experiments.record import SECTION_NAMES, SECTIONS, Job, Section, run_results, select
 from experiments.record import stamp as st
 from experiments.record.pages import read_meta
-from experiments.record.sections import _demote, _rebase, default_run
+from experiments.record.sections import Cost, _demote, _rebase, default_run
 
 
 def _fake(calls: list, folder, ctx, fail: bool = False, expect: str | None = None):
@@ -34,7 +34,7 @@ def _fake(calls: list, folder, ctx, fail: bool = False, expect: str | None = Non
 def _section(name="one", calls=None, resumes=False, quick=True, **kw) -> Section:
     job = Job(f"fake job {name}", partial(_fake, calls if calls is not None else [], **kw))
     return Section(name, f"Page {name}", f"what {name} holds", job, job if quick else None,
-                   "measured: no time", resumes=resumes)
+                   Cost(0, "measured"), resumes=resumes)
 
 
 def _run(out, sections, **kw):
@@ -51,7 +51,7 @@ def test_a_tiny_default_run_writes_a_stamped_page_with_its_digest_and_figures(tm
         return default_run(folder, ctx, seconds=0.2, robots=2)
 
     tiny = Section("default-run", "The default run", "a 0.2 s run", Job("tiny run", counted),
-                   None, "measured: 3 s")
+                   None, Cost(3, "measured"))
     out = tmp_path / "results"
     (done,) = _run(out, [tiny])
     assert done.status == "made" and len(calls) == 1
@@ -98,7 +98,8 @@ def test_a_current_page_is_kept_and_a_changed_key_makes_it_again(tmp_path, monke
     monkeypatch.setattr(st, "code_hash", lambda root=st.ROOT: "another tree")
     assert _run(out, [sec])[0].status == "made" and len(calls) == 3
     # another job (its command): made again
-    other = Section("one", "Page one", "x", Job("another command", sec.full.make), None, "")
+    other = Section("one", "Page one", "x", Job("another command", sec.full.make), None,
+                    Cost(0, "measured"))
     assert _run(out, [other])[0].status == "made" and len(calls) == 4
     # a page whose folder is gone is not current
     import shutil
@@ -110,7 +111,7 @@ def test_a_current_page_is_kept_and_a_changed_key_makes_it_again(tmp_path, monke
 def test_quick_keeps_a_current_page_of_the_full_job(tmp_path):
     calls = []
     full, quick = (Job(c, partial(_fake, calls)) for c in ("full job", "quick job"))
-    sec = Section("s", "S", "s", full, quick, "")
+    sec = Section("s", "S", "s", full, quick, Cost(0, "measured"))
     out = tmp_path / "r"
     _run(out, [sec])
     assert _run(out, [sec], quick=True)[0].status == "kept" and len(calls) == 1
@@ -198,7 +199,8 @@ def test_the_table_runs_the_benchmarks_last_and_quick_is_a_subset():
     quick = [s.name for s in select(None, True)]
     assert "network" not in quick and "bench-transport" not in quick
     assert quick[-1] == "bench-paper" and quick[0] == "default-run"
-    assert all(s.cost.startswith(("measured", "estimated")) for s in SECTIONS)
+    assert all(s.cost.how.startswith(("measured", "estimated")) for s in SECTIONS)
+    assert sum(s.quick_cost_s or 0 for s in SECTIONS) < 300  # --quick: under 5 minutes
 
 
 def test_the_code_hash_follows_the_code_and_not_the_docs(tmp_path):

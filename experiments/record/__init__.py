@@ -8,7 +8,7 @@ written atomically, its meta line, the index) and :mod:`~experiments.record.run`
 """
 
 from .run import Outcome, run_results, select
-from .sections import QUICK_NOTE, SECTION_NAMES, SECTIONS, Context, Job, Section
+from .sections import QUICK_NOTE, SECTION_NAMES, SECTIONS, Context, Cost, Job, Section
 
-__all__ = ["QUICK_NOTE", "SECTIONS", "SECTION_NAMES", "Context", "Job", "Outcome", "Section",
-           "run_results", "select"]
+__all__ = ["QUICK_NOTE", "SECTIONS", "SECTION_NAMES", "Context", "Cost", "Job", "Outcome",
+           "Section", "run_results", "select"]

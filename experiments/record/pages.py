@@ -13,7 +13,7 @@ import os
 import re
 from pathlib import Path
 
-from .sections import QUICK_NOTE, Section
+from .sections import Section, quick_note
 from .stamp import Stamp
 
 _META = re.compile(r"^<!-- detc results (\{.*\}) -->$")
@@ -82,12 +82,12 @@ def index_text(out: Path, sections, current: dict, quick_keys: dict, stamp_line:
                      f"`{st.job}` | {st.wall_s:.0f} s |")
     lines += ["", f"The pages present took {sum(made) / 60:.1f} min in all (measured: the sum "
               "of their stamps).", "",
-              "## `--quick`, and what the full set costs", "", QUICK_NOTE, "",
+              "## `--quick`, and what the full set costs", "", quick_note(sections), "",
               "| page | under `--quick` | full job | its cost on 2 cores |",
               "| --- | --- | --- | --- |"]
     for sec in sections:
         q = ("omitted" if sec.quick is None else "the same" if sec.quick is sec.full
              else f"`{sec.quick.command}`")
-        lines.append(f"| {sec.name} | {q} | `{sec.full.command}` | {sec.cost} |")
+        lines.append(f"| {sec.name} | {q} | `{sec.full.command}` | {sec.cost.text()} |")
     lines += ["", stamp_line, ""]
     return "\n".join(lines)

@@ -58,22 +58,50 @@ class Job:
 
 
 @dataclass(frozen=True)
+class Cost:
+    """What a section's jobs cost on the 2-core development machine [s]: ``full_s``, and
+    ``quick_s`` for its quick job (None: the same job, or none); ``how`` says whether that
+    was measured or how it was estimated from what was."""
+
+    full_s: float
+    how: str
+    quick_s: float | None = None
+
+    def text(self) -> str:
+        quick = "" if self.quick_s is None else f"; the quick one {_duration(self.quick_s)}"
+        return f"{_duration(self.full_s)} ({self.how}){quick}"
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 100:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+@dataclass(frozen=True)
 class Section:
     """One results page: ``name`` (the page is ``NAME.md``, its files in ``NAME/``),
     ``title``, ``holds`` (one line for the index), the ``full`` job and the ``quick`` one
-    (None: left out by ``--quick``), ``cost`` (of the full job on 2 cores, and how that is
-    known), ``bench`` (a benchmark: runs locally, alone, after every other section; its key
-    holds the CPU), ``resumes`` (its job resumes in its folder: an interrupted call's finished
-    runs are kept for the next call with the same key)."""
+    (None: left out by ``--quick``), ``cost`` (:class:`Cost`), ``bench`` (a benchmark: runs
+    locally, alone, after every other section; its key holds the CPU), ``resumes`` (its job
+    resumes in its folder: an interrupted call's finished runs are kept for the next call
+    with the same key)."""
 
     name: str
     title: str
     holds: str
     full: Job
     quick: Job | None
-    cost: str
+    cost: Cost
     bench: bool = False
     resumes: bool = False
+
+    @property
+    def quick_cost_s(self) -> float | None:
+        """The cost of its quick job [s] (None: ``--quick`` leaves it out)."""
+        if self.quick is None:
+            return None
+        return self.cost.full_s if self.cost.quick_s is None else self.cost.quick_s
 
     def job(self, quick: bool) -> Job | None:
         return self.quick if quick else self.full
@@ -192,7 +220,7 @@ def default_run(folder: Path, ctx: Context, scenario: str = "transport",
 
 def paper(folder: Path, ctx: Context) -> tuple[str, str]:
     """``detc paper``: its table, the matched comparison, the conditions, figures 5 and 9."""
-    from experiments.paper import run_paper, table
+    from experiments.paper import MATCH_RTOL, run_paper, table
 
     workers = None if ctx.workers is None else max(1, ctx.workers)
     with warnings.catch_warnings():
@@ -208,8 +236,9 @@ def paper(folder: Path, ctx: Context) -> tuple[str, str]:
              "```text", table(s), "```", "",
              "## The matched comparison", "",
              f"Matched on: {s['matched_on']}. The static threshold and the clock's period are "
-             "chosen so that their deviation is within 3 % of the dynamic rule's (the one with "
-             "the fewest messages where several are).", "",
+             f"chosen so that their deviation is within {MATCH_RTOL:.0%} of the dynamic rule's "
+             "(the one with the fewest messages where several are; `experiments/paper.py`).",
+             "",
              "| mechanism | parameter | messages | messages / dynamic's | deviation from "
              "continuous | shortest inter-event time |", "| --- | --- | --- | --- | --- | --- |"]
     for name in ("dynamic", "static", "periodic", "static_fixed"):
@@ -269,8 +298,7 @@ def sweep(folder: Path, ctx: Context, name: str) -> tuple[str, str]:
     res = run_sweep(name, folder, workers=ctx.workers, scheduler=ctx.scheduler, progress=False,
                     log=_quiet)
     report = write_report(folder)
-    if sum(res.ran.values()) + res.skipped == res.total:
-        shutil.rmtree(folder / "cache", ignore_errors=True)
+    shutil.rmtree(folder / "cache", ignore_errors=True)  # every run is in results.csv now
     lines = [f"`detc sweep {name}`: {res.line()} (runs done by an earlier, interrupted call "
              "with the same key are kept). Below, the sweep's own report "
              f"([`report.md`]({folder.name}/report.md)), every run in "
@@ -296,7 +324,7 @@ def bench_transport(folder: Path, ctx: Context, seconds: float | None = None) ->
     lines: list[str] = []
     figures = bt.bench_transport(log=lines.append,
                                  **({} if seconds is None else {"seconds": seconds}))
-    return _bench_page(folder, bt.__doc__, lines, figures), "in this process, alone"
+    return _bench_page(folder, bt.__doc__, lines, figures), "locally, alone"
 
 
 def bench_paper(folder: Path, ctx: Context, seconds: float = 10.0,
@@ -310,10 +338,15 @@ def bench_paper(folder: Path, ctx: Context, seconds: float = 10.0,
         figures = {"integrators": bp.bench_paper(t_end=seconds, log=lines.append)}
         if whole_job:
             figures["paper_job_s"] = bp.bench_paper_job(log=lines.append)
-    return _bench_page(folder, bp.__doc__, lines, figures), "in this process, alone"
+    return _bench_page(folder, bp.__doc__, lines, figures), "locally, alone"
 
 
 # --- the table --------------------------------------------------------------------------------
+#
+# Costs: measured on the 2-core development machine, shared with other jobs (its load varied
+# between 2 and 5, which makes a run up to 2.5 times slower): a section's own job whole where
+# it says "measured", else its runs of one seed (claims) or a part of its grid (sweeps) times
+# what the rest adds.
 
 QUICK_SEEDS = (0,)
 FULL_SEEDS = (0, 1, 2, 3)
@@ -324,13 +357,17 @@ def _claims_job(scenario: str, seeds) -> Job:
                partial(claims, scenario=scenario, seeds=seeds))
 
 
-def _claims_section(scenario: str, quick: bool, cost: str) -> Section:
+def _claims_section(scenario: str, quick: bool, seed_s: float, runs: str) -> Section:
+    n = len(FULL_SEEDS)
+    how = (f"estimated: {n} x the {seed_s:.0f} s measured for seed 0 alone, 19 runs of "
+           f"{runs}")
     return Section(
         f"claims-{scenario}", f"Claims: {scenario}",
         f"`detc claims {scenario}`: compensation on/off and the event rules against clocks of "
         "both holds, per seed",
         _claims_job(scenario, FULL_SEEDS),
-        _claims_job(scenario, QUICK_SEEDS) if quick else None, cost)
+        _claims_job(scenario, QUICK_SEEDS) if quick else None,
+        Cost(n * seed_s, how, seed_s if quick else None))
 
 
 DEFAULT_RUN = Job("detc run transport --no-video", default_run)
@@ -340,33 +377,31 @@ SECTIONS: tuple[Section, ...] = (
     Section("default-run", "The default run",
             "the 20 s default `detc run` (transport, seed 0): messages, RMS error, delivered, "
             "the trajectory digest, its figures",
-            DEFAULT_RUN, DEFAULT_RUN, "measured: 7 s"),
+            DEFAULT_RUN, DEFAULT_RUN, Cost(10, "measured")),
     Section("paper", "The paper's example",
             "`detc paper`: the table, the matched comparison, the conditions, figures 5 and 9",
-            PAPER, PAPER, "measured: 60 s"),
-    _claims_section("transport", True, "measured: 4 x 54 s = 3.6 min (1 seed measured "
-                    "whole: 54 s; 19 runs of 20 s a seed)"),
-    _claims_section("station", False, "estimated: 3.6 min (the same 19 runs of 20 s a seed "
-                    "as transport)"),
-    _claims_section("loop", False, "estimated: 16 min (19 runs of 90 s a seed: 4.5 x "
-                    "transport's)"),
+            PAPER, PAPER, Cost(60, "measured")),
+    _claims_section("transport", True, 54, "20 s"),
+    _claims_section("station", False, 47, "20 s"),
+    _claims_section("loop", False, 154, "90 s"),
     Section("sweep", "The sweep",
             "`detc sweep` (the quick one under `--quick`, else the full one) and its report",
             Job("detc sweep full --report", partial(sweep, name="full")),
             Job("detc sweep quick --report", partial(sweep, name="quick")),
-            "estimated: 2.3 h (1152 robot runs of 12 s at 13 s each and 275 paper runs of 5 s at "
-            "3 s each, over 2 processes; the quick one, 65 runs, measured: 71 s)",
+            Cost(1520, "estimated: 1152 robot runs of 12 s at 2.0 s and 275 paper runs of T = 5 "
+                 "at 2.6 s, measured on 16 and 11 of them, over 2 processes; the quick sweep "
+                 "measured", quick_s=71),
             resumes=True),
     Section("network", "The network study",
             "the loss and delay study (`detc sweep network`): messages and error against loss, "
             "delay and a failed radio, per hold",
             Job("detc sweep network --report", partial(sweep, name="network")), None,
-            "estimated: 1.5 h (528 robot runs of 20 s at 20 s each, over 2 processes)",
+            Cost(1660, "estimated: 4 x the 415 s measured for its 132 runs of seed 0"),
             resumes=True),
     Section("bench-transport", "Benchmark: transport",
             "`detc bench transport`: the closed loop against bare physics for 4-64 robots, "
             "rendering, video, memory",
-            Job("detc bench transport", bench_transport), None, "measured: 4 min",
+            Job("detc bench transport", bench_transport), None, Cost(108, "measured"),
             bench=True),
     Section("bench-paper", "Benchmark: the paper's integrator",
             "`detc bench paper`: the event-locating integrator against plain RK4 (short "
@@ -374,16 +409,28 @@ SECTIONS: tuple[Section, ...] = (
             Job("detc bench paper", bench_paper),
             Job("detc bench paper --seconds 2 (integrators only)",
                 partial(bench_paper, seconds=2.0, whole_job=False)),
-            "measured: 2.5 min (the quick one: 16 s)", bench=True),
+            Cost(167, "measured", quick_s=16), bench=True),
 )
 
 SECTION_NAMES = tuple(s.name for s in SECTIONS)
 
+
+def quick_note(sections=SECTIONS) -> str:
+    """What ``--quick`` runs and omits, and what it and the full set cost (the sums of the
+    sections' costs)."""
+    full = sum(s.cost.full_s for s in sections)
+    quick = sum(s.quick_cost_s for s in sections if s.quick_cost_s is not None)
+    omitted = [s.name for s in sections if s.quick is None]
+    smaller = [f"`{s.quick.command}`" for s in sections
+               if s.quick is not None and s.quick is not s.full]
+    return (f"`--quick` runs a subset in about {_duration(quick)} on 2 cores (its parts' costs "
+            f"added up): it leaves out {', '.join(omitted) or 'nothing'}, and runs "
+            f"{', '.join(smaller) or 'nothing'} in place of their full jobs. The full set costs "
+            f"about {_duration(full)} on 2 cores (each section's cost, measured or estimated "
+            "from measured parts, is listed in index.md), most of it the full sweep and the "
+            "network study; `--scheduler tcp://HOST:PORT` runs their runs and the claims' on a "
+            "Dask cluster.")
+
+
 #: what ``--quick`` is, for the index and ``detc results --help``
-QUICK_NOTE = (
-    "`--quick` (under 5 minutes on 2 cores) runs the default run, the paper's example, the "
-    "transport claims on seed 0 only, the quick sweep and a short paper benchmark; it omits "
-    "the station and loop claims, the network study and the transport benchmark, and runs the "
-    "quick sweep in place of the full one. The full set costs about 4.5 hours on 2 cores "
-    "(estimated from the parts measured, see the table), most of it the full sweep and the "
-    "network study: give them `--scheduler tcp://HOST:PORT` to run on a Dask cluster.")
+QUICK_NOTE = quick_note()
