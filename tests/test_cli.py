@@ -200,6 +200,7 @@ WRITERS = {
     "report": ["report", "{}"],
     "claims": ["claims", "--seeds", "0", "--out", "{}"],
     "claims of two": ["claims", "transport", "station", "--out", "{}"],
+    "results": ["results", "--only", "paper", "--out", "{}"],
 }
 
 

@@ -174,6 +174,22 @@ def test_unknown_sections_and_unwritable_folders_are_refused_before_anything_run
     assert calls == [] and not (tmp_path / "r").exists()
 
 
+def test_pages_and_folders_it_did_not_make_are_never_replaced(tmp_path):
+    calls, out = [], tmp_path / "docs"
+    out.mkdir()
+    (out / "one.md").write_text("# A page of prose someone wrote\n")
+    with pytest.raises(BadOutput, match="one.md was not made by detc results"):
+        _run(out, [_section(calls=calls)])
+    (out / "one.md").unlink()
+    (out / "one").mkdir()
+    (out / "one" / "notes.txt").write_text("mine")
+    (out / "index.md").write_text("# my index\n")
+    with pytest.raises(BadOutput, match="were not made"):
+        _run(out, [_section(calls=calls)])
+    assert calls == [] and (out / "one" / "notes.txt").exists()
+    assert (out / "index.md").read_text() == "# my index\n"
+
+
 def test_the_command_refuses_bad_input_by_name_with_exit_2(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(["results", "--only", "nope", "--out", str(out)]) == 2

@@ -18,6 +18,7 @@ from .stamp import Stamp
 
 _META = re.compile(r"^<!-- detc results (\{.*\}) -->$")
 INDEX = "index.md"
+INDEX_MARK = "<!-- detc results index -->"
 
 
 def temp_path(path: Path) -> Path:
@@ -58,7 +59,7 @@ def index_text(out: Path, sections, current: dict, quick_keys: dict, stamp_line:
     what ``--quick`` omits and the full set costs. ``current`` and ``quick_keys`` map a
     section's name to the key of its full and quick job now (a page with neither is out of
     date)."""
-    lines = ["<!-- detc results index -->", "# Results", "",
+    lines = [INDEX_MARK, "# Results", "",
              "Every page here is made by `detc results` from runs; its numbers are read from "
              "the jobs' own outputs (summary.json, results.csv, claims.md). Each opens with a "
              "stamp: the commit of the code that made it, the date, the exact command, the "

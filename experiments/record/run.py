@@ -17,7 +17,8 @@ runs are going then, and never on the workers):
 SIGTERM keeps the pages finished so far (and a sweep's finished runs) and is raised again.
 Every input is checked before anything runs: an unknown section (:class:`UnknownName`), a
 section that ``--quick`` leaves out, ``--workers`` with ``--scheduler`` (:class:`BadValue`),
-an output folder that cannot be made or written (:class:`BadOutput`).
+an output folder that cannot be made or written, or that holds a page, a section's folder or
+an index that ``detc results`` did not make (:class:`BadOutput`: it replaces only its own).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from pathlib import Path
 from controllers.errors import BadOutput, BadValue, UnknownName
 
 from . import stamp as st
-from .pages import INDEX, index_text, page_text, read_meta, temp_path, write_atomic
+from .pages import INDEX, INDEX_MARK, index_text, page_text, read_meta, temp_path, write_atomic
 from .sections import SECTIONS, Context, Section
 
 KEY_FILE = ".job-key.json"
@@ -84,6 +85,23 @@ def check_output(out: Path) -> Path:
     return out
 
 
+def _not_ours(out: Path, sections: Sequence[Section]) -> list[Path]:
+    """What ``detc results`` would replace in ``out`` and did not make: a page without its
+    meta line, a folder without its key file, an index without its mark."""
+    found = []
+    for sec in sections:
+        page, folder = out / f"{sec.name}.md", out / sec.name
+        if page.exists() and read_meta(page) is None:
+            found.append(page)
+        if folder.is_file() or (folder.is_dir() and any(folder.iterdir())
+                                and not (folder / KEY_FILE).is_file()):
+            found.append(folder)
+    index = out / INDEX
+    if index.exists() and not index.read_text(errors="replace").startswith(INDEX_MARK):
+        found.append(index)
+    return found
+
+
 def _read_json(path: Path):
     try:
         return json.loads(path.read_text())
@@ -115,6 +133,11 @@ def run_results(out: Path | str = "docs/results", quick: bool = False,
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 0):
         raise BadValue(f"--workers must be a whole number >= 0, got {workers!r}")
+    foreign = _not_ours(Path(out), chosen)
+    if foreign:
+        raise BadOutput(f"--out {out}: {', '.join(map(str, foreign))} "
+                        f"{'was' if len(foreign) == 1 else 'were'} not made by detc results; "
+                        "it replaces only its own pages: choose another folder")
     out = check_output(Path(out))
     for stale in out.glob(".*.md.tmp"):  # left by a process that was killed outright
         stale.unlink(missing_ok=True)

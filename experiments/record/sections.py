@@ -309,10 +309,11 @@ def sweep(folder: Path, ctx: Context, name: str) -> tuple[str, str]:
 
 # --- benchmarks -------------------------------------------------------------------------------
 
-def _bench_page(folder: Path, doc: str, lines: list[str], figures: dict) -> str:
+def _bench_page(folder: Path, doc: str, lines: list[str], figures: dict, ran: str) -> str:
     (folder / "bench.json").write_text(json.dumps(figures, indent=2, default=str) + "\n")
-    return "\n".join([doc.strip(), "", "What it printed (figures, not assertions: ratios "
-                      "within one run, because the machine is shared):", "", "```text",
+    return "\n".join([doc.strip(), "", f"Run here: {ran}. What it printed (figures, not "
+                      "assertions: ratios within one run, because the machine is shared):", "",
+                      "```text",
                       *lines, "```", "",
                       f"The same figures as JSON: [`bench.json`]({folder.name}/bench.json)."])
 
@@ -324,7 +325,8 @@ def bench_transport(folder: Path, ctx: Context, seconds: float | None = None) ->
     lines: list[str] = []
     figures = bt.bench_transport(log=lines.append,
                                  **({} if seconds is None else {"seconds": seconds}))
-    return _bench_page(folder, bt.__doc__, lines, figures), "locally, alone"
+    ran = "the benchmark's own horizon" if seconds is None else f"{seconds:g} s per size"
+    return _bench_page(folder, bt.__doc__, lines, figures, ran), "locally, alone"
 
 
 def bench_paper(folder: Path, ctx: Context, seconds: float = 10.0,
@@ -338,7 +340,9 @@ def bench_paper(folder: Path, ctx: Context, seconds: float = 10.0,
         figures = {"integrators": bp.bench_paper(t_end=seconds, log=lines.append)}
         if whole_job:
             figures["paper_job_s"] = bp.bench_paper_job(log=lines.append)
-    return _bench_page(folder, bp.__doc__, lines, figures), "locally, alone"
+    ran = f"T = {seconds:g}" + (", then the whole `detc paper` job" if whole_job else
+                                 ", the integrators only (not the whole paper job)")
+    return _bench_page(folder, bp.__doc__, lines, figures, ran), "locally, alone"
 
 
 # --- the table --------------------------------------------------------------------------------
