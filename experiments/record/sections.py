@@ -299,8 +299,8 @@ def sweep(folder: Path, ctx: Context, name: str) -> tuple[str, str]:
                     log=_quiet)
     report = write_report(folder)
     shutil.rmtree(folder / "cache", ignore_errors=True)  # every run is in results.csv now
-    lines = [f"`detc sweep {name}`: {res.line()} (runs done by an earlier, interrupted call "
-             "with the same key are kept). Below, the sweep's own report "
+    lines = [f"`detc sweep {name}`: {res.line()} (the runs an interrupted call with the same "
+             "key had finished are not run again). Below, the sweep's own report "
              f"([`report.md`]({folder.name}/report.md)), every run in "
              f"[`results.csv`]({folder.name}/results.csv).", "",
              _demote(_rebase(report.read_text(), folder.name))]
