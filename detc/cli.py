@@ -162,13 +162,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default="out/claims", help="output folder (default out/claims)")
     q.set_defaults(func=_cmd_claims)
 
-    from .results_command import add_command as add_results_command
     from .robot_commands import add_commands
     from .sweep_commands import add_commands as add_sweep_commands
 
     add_commands(sub)
     add_sweep_commands(sub)
-    add_results_command(sub)
     return p
 
 

@@ -1,4 +1,6 @@
-"""Sweep subcommands of ``detc``: ``sweep`` and ``report`` (see :mod:`experiments.sweep`)."""
+"""Sweep subcommands of ``detc``: ``sweep`` and ``report`` (see :mod:`experiments.sweep`),
+and ``results``, which makes the results pages from the sweeps and the other jobs
+(:mod:`detc.results_command`)."""
 
 from __future__ import annotations
 
@@ -42,8 +44,10 @@ def _cmd_report(args) -> int:
 
 
 def add_commands(sub) -> None:
-    """Add ``sweep`` and ``report`` to the ``detc`` subparsers ``sub``."""
+    """Add ``sweep``, ``report`` and ``results`` to the ``detc`` subparsers ``sub``."""
     from experiments.sweep import builtin_sweeps
+
+    from .results_command import add_command as add_results_command
 
     q = sub.add_parser("sweep", help="a grid of runs (disturbance, friction, trigger, seed) "
                        "into DIR/results.csv")
@@ -62,3 +66,5 @@ def add_commands(sub) -> None:
     q = sub.add_parser("report", help="figures and a Markdown page from a sweep's results")
     q.add_argument("dir", help="the sweep's output folder (with results.csv)")
     q.set_defaults(func=_cmd_report)
+
+    add_results_command(sub)

@@ -7,16 +7,13 @@ steps it for ``seconds``. It writes, to the output folder:
 * ``summary.json``: per robot ``transmissions``, ``min_inter_event_time``,
   ``rms_consensus_error``, ``rms_disturbance_estimation_error`` (against the ground truth the
   plant measures, ``p' - (A x + u)``); ``payload``: ``delivered``, ``max_tilt_deg``,
-  ``final_distance_to_goal_m``, ``target``; the scenario, the seed, ``stopped`` when the
-  run ended early, ``digest`` (a SHA-256 of log.npz's arrays,
-  :func:`robots.result.log_digest`: equal digests, the same run bit for bit) and
-  ``versions`` (python, numpy, scipy, mujoco). The payload's target is the goal, except for
-  a leader that circles the goal (``[leader] omega``, the ``loop`` scenario), whose team
-  never comes to rest: there it is the leader's point ``goal + x0(T)`` at the end
-  (``target = "leader"``), so the final distance says how far the payload lags or strays
-  from where the team should carry it on the circle, and ``delivered`` means: not stopped
-  (payload still on the decks, no robot tipped) and within :data:`DELIVERED_TOLERANCE_M` of
-  that point;
+  ``final_distance_to_goal_m``, ``target``; the scenario, the seed, and ``stopped`` when the
+  run ended early. The payload's target is the goal, except for a leader that circles the goal
+  (``[leader] omega``, the ``loop`` scenario), whose team never comes to rest: there it is the
+  leader's point ``goal + x0(T)`` at the end (``target = "leader"``), so the final distance says
+  how far the payload lags or strays from where the team should carry it on the circle, and
+  ``delivered`` means: not stopped (payload still on the decks, no robot tipped) and within
+  :data:`DELIVERED_TOLERANCE_M` of that point;
 * ``log.npz``: the time series, with ``qpos``/``qvel`` (the full MuJoCo state at the end of
   each control period); ``consensus_error.png``, ``disturbance.png``, ``eta.png``,
   ``triggers.png``;
@@ -28,7 +25,9 @@ written, and :class:`RunStopped` is raised after writing them. Ctrl-C and SIGTER
 :mod:`controllers.interrupt`) stop it the same way (``stopped``: ``interrupted by SIGTERM at
 t = 5.02 s``), the video closed so that it plays, and the interruption is raised again.
 The run's result is one :class:`robots.result.RunResult`, returned (or carried by
-:class:`RunStopped`); summary.json is derived from it.
+:class:`RunStopped`); summary.json is derived from it. summary.json also records ``digest``
+(a SHA-256 of log.npz's arrays, :func:`robots.result.log_digest`: equal digests, the same run
+bit for bit) and ``versions`` (python, numpy, scipy, mujoco).
 """
 
 from __future__ import annotations
