@@ -101,11 +101,13 @@ def test_a_current_page_is_kept_and_a_changed_key_makes_it_again(tmp_path, monke
     other = Section("one", "Page one", "x", Job("another command", sec.full.make), None,
                     Cost(0, "measured"))
     assert _run(out, [other])[0].status == "made" and len(calls) == 4
-    # a page whose folder is gone is not current
+    # a page whose folder is gone, or lost its key, is not current (and is its own)
     import shutil
 
     shutil.rmtree(out / "one")
     assert _run(out, [other])[0].status == "made" and len(calls) == 5
+    (out / "one" / ".job-key.json").unlink()
+    assert _run(out, [other])[0].status == "made" and len(calls) == 6
 
 
 def test_quick_keeps_a_current_page_of_the_full_job(tmp_path):

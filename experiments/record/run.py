@@ -87,13 +87,15 @@ def check_output(out: Path) -> Path:
 
 def _not_ours(out: Path, sections: Sequence[Section]) -> list[Path]:
     """What ``detc results`` would replace in ``out`` and did not make: a page without its
-    meta line, a folder without its key file, an index without its mark."""
+    meta line, a non-empty folder with neither its key file nor such a page beside it, an
+    index without its mark."""
     found = []
     for sec in sections:
         page, folder = out / f"{sec.name}.md", out / sec.name
-        if page.exists() and read_meta(page) is None:
+        ours = page.exists() and read_meta(page) is not None
+        if page.exists() and not ours:
             found.append(page)
-        if folder.is_file() or (folder.is_dir() and any(folder.iterdir())
+        if folder.is_file() or (folder.is_dir() and any(folder.iterdir()) and not ours
                                 and not (folder / KEY_FILE).is_file()):
             found.append(folder)
     index = out / INDEX
