@@ -27,7 +27,9 @@ written, and :class:`RunStopped` is raised after writing them. Ctrl-C and SIGTER
 :mod:`controllers.interrupt`) stop it the same way (``stopped``: ``interrupted by SIGTERM at
 t = 5.02 s``), the video closed so that it plays, and the interruption is raised again.
 The run's result is one :class:`robots.result.RunResult`, returned (or carried by
-:class:`RunStopped`); summary.json is derived from it.
+:class:`RunStopped`); summary.json is derived from it. summary.json also records ``digest``
+(a SHA-256 of log.npz's arrays, :func:`robots.result.log_digest`: equal digests, the same run
+bit for bit) and ``versions`` (python, numpy, scipy, mujoco).
 """
 
 from __future__ import annotations
@@ -48,7 +50,15 @@ from controllers.triggers import trigger_parameters
 from scenarios import json_safe
 from scenarios.robots import RobotScenario
 
-from .result import PayloadOutcome, RobotMetrics, RunResult, TeamMetrics, consensus_error
+from .result import (
+    PayloadOutcome,
+    RobotMetrics,
+    RunResult,
+    TeamMetrics,
+    consensus_error,
+    log_digest,
+    run_versions,
+)
 from .step import StepRow, step_once
 
 DELIVERED_TOLERANCE_M = 0.3
@@ -150,9 +160,10 @@ def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]
 
 
 def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
-              wall: float, trigger_name: str) -> RunResult:
+              wall: float, trigger_name: str, digest: str | None = None) -> RunResult:
     """The run's result (see the module docstring); ``arr`` the stacked log (empty when the
-    run never stepped), ``wall`` the run's wall time [s]."""
+    run never stepped), ``wall`` the run's wall time [s], ``digest`` the
+    :func:`~robots.result.log_digest` of the whole log."""
     n = sc.n
     if arr:
         e = consensus_error(arr["x_true"], arr["x0"])  # (K, N)
@@ -234,6 +245,8 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         ),
         wall_time_s=wall,
         real_time_factor=float(duration / wall) if wall > 0 else None,
+        digest=digest,
+        versions=run_versions(),
     )
 
 
@@ -359,7 +372,7 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     ev_i = np.concatenate([np.full(len(e), i) for i, e in enumerate(loop.network.instants)])
     log = {**arr, "event_times": ev_t, "event_robot": ev_i, "slots": plant.slots,
            "goal": plant.goal}
-    result = summarize(sc, arr, loop, plant, stopped, wall, trigger)
+    result = summarize(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log))
     return RobotRun(sc, result, log, instants, interrupt)
 
 
