@@ -3,7 +3,7 @@
 ``run_paper`` simulates the dynamic rule (3.16) and its baselines from one seeded initial
 state and writes ``summary.json``, ``fig2..fig9`` PNGs and ``figures.pdf`` to the output folder.
 
-Fair comparison (paper-notes item 6). The final consensus error of this example is at
+Fair comparison (docs/paper.md, readings 6 and 8). The final consensus error of this example is at
 round-off for every mechanism (A = -12 is strongly stable, so every follower converges by
 itself), so matching it would say nothing. Each baseline is therefore matched on the error
 that communication actually costs: the RMS deviation of the followers' trajectories from
@@ -71,11 +71,12 @@ def _executor(workers: int | None):
     return make_executor(n if n > 1 else 0, None, n)
 
 
-def condition_report(sc: LinearScenario):
-    """The paper's conditions for a scenario (see :mod:`controllers.conditions`)."""
+def condition_report(sc: LinearScenario, h1=None):
+    """The paper's conditions for a scenario (see :mod:`controllers.conditions`); ``h1``: the
+    committed ``H_i1`` of ``[check] H1``, if any."""
     d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
     return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end,
-                     sc.trigger("dynamic"))
+                     sc.trigger("dynamic"), h1=h1)
 
 
 def _curve(mechanism: str, key: str | None, value, tr: Trajectory, reference, hold: str) -> dict:
@@ -315,8 +316,8 @@ def _write_summary(out: Path, summary: dict) -> None:
 
 
 def _conditions(checks) -> list[dict]:
-    return [{"name": c.name, "certified": c.certified, "margin": c.margin, "detail": c.detail}
-            for c in checks]
+    return [{"name": c.name, "reading": c.reading, "certified": c.certified, "margin": c.margin,
+             "detail": c.detail} for c in checks]
 
 
 def save_trajectories(runs: dict[str, Trajectory], out: Path) -> None:

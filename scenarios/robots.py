@@ -42,11 +42,12 @@ from models.plant_config import (
 )
 
 from . import check_keys, check_seed, load, network_table, number, trigger_tables
+from .check import CHECK, check_reading
 from .keys import Key, Section, field_default
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
             "push", "drive", "sensors", "observer", "coupling", "trigger", "network", "run",
-            "video", "_source")
+            "video", "check", "_source")
 
 #: The largest team a scenario may ask for (the scene is built per robot; 64 runs in real time).
 MAX_ROBOTS = 1024
@@ -145,7 +146,7 @@ TRIGGER = Section("trigger", "Which rule runs; one [trigger.NAME] table per rule
 
 #: Every table of a robot scenario, in the order of the file.
 SECTIONS = (TEAM, LEADER, SCENE, TERRAIN, PATCH, PUSH, DRIVE, SENSORS, OBSERVER, COUPLING,
-            TRIGGER, RUN, VIDEO)
+            TRIGGER, RUN, VIDEO, CHECK)
 
 
 @dataclass(frozen=True)
@@ -474,6 +475,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
     if data.get("plant") != "robots":
         raise BadValue(f"scenario {data.get('name')!r} is not a robot scenario "
                        "(plant = \"robots\")")
+    check_reading(data)
     team, run = data.get("team", {}), data.get("run", {})
     n = _team_size(team, robots)
     offset, A, omega = _leader(data.get("leader", {}))
@@ -537,8 +539,9 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def condition_report(sc: RobotScenario):
-    """The paper's conditions for a parsed robot scenario (``detc check transport``)."""
+def condition_report(sc: RobotScenario, h1=None):
+    """The paper's conditions for a parsed robot scenario (``detc check transport``); ``h1``:
+    the committed ``H_i1`` of ``[check] H1``, if any."""
     from controllers.conditions import check_all
 
     # Assumption 1 needs a bound d on ||D_i||. The robots' lumped disturbance is not an
@@ -546,5 +549,5 @@ def condition_report(sc: RobotScenario):
     # verdicts are about that model, not a guarantee for the physics.
     d = float(np.linalg.norm(sc.Dhat0[0], 2))
     return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.seconds,
-                     sc.trigger("dynamic") if "dynamic" in sc.triggers else None)
+                     sc.trigger("dynamic") if "dynamic" in sc.triggers else None, h1=h1)
 
