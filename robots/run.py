@@ -35,6 +35,7 @@ bit for bit) and ``versions`` (python, numpy, scipy, mujoco).
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -204,7 +205,8 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         target, dist = "goal", float(plant.payload_goal_distance())
     else:
         point = plant.goal + loop.leader(loop.t)
-        target, dist = "leader", float(np.linalg.norm(plant.payload_xy() - point))
+        dx, dy = (plant.payload_xy() - point).tolist()
+        target, dist = "leader", math.sqrt(dx * dx + dy * dy)
     tilt = float(np.max(arr["payload_tilt_deg"])) if arr else float(plant.payload_tilt_deg())
     return RunResult(
         scenario=sc.name,
