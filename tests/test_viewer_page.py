@@ -59,7 +59,10 @@ def _check_ticks(lo: float, hi: float) -> tuple[np.ndarray, tuple[str, ...]]:
     step = ticks[1] - ticks[0]
     assert 3 <= len(ticks) <= 8, ticks
     assert np.allclose(np.diff(ticks), step, rtol=1e-6, atol=0)
-    assert ticks[0] <= lo + 1e-9 * abs(step) and ticks[-1] >= hi - 1e-9 * abs(step)
+    # covered up to the rounding of k * step itself (a few ulps of the value: 512.8 is drawn
+    # as 10256000 * 5e-5 = 512.8000000000001)
+    tol = 1e-9 * abs(step) + 4 * np.spacing(max(abs(lo), abs(hi)))
+    assert ticks[0] <= lo + tol and ticks[-1] >= hi - tol
     assert len(set(labels)) == len(labels), labels
     assert np.all(np.abs(np.array([float(x) for x in labels]) - ticks) <= step / 2), labels
     # no more digits than telling them apart takes (plus sign, point and exponent)

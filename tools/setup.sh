@@ -3,6 +3,8 @@
 #   bash tools/setup.sh          # the package and its runtime system libraries
 #   bash tools/setup.sh --test   # also the test tools: pytest, hypothesis, ruff, playwright,
 #                                # and Debian's chromium for the one real-browser test
+#   bash tools/setup.sh --latest # the newest versions instead of constraints.txt's (the
+#                                # versions the published pages in docs/results were made with)
 #
 # Where the Python packages go (PEP 668: a system Python is "externally managed" and
 # refuses a plain `pip install`):
@@ -15,10 +17,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 want_test=0
+pins=(-c constraints.txt)
 for a in "$@"; do
   case "$a" in
     --test) want_test=1 ;;
-    *) echo "setup.sh: unknown option '$a' (valid: --test)" >&2; exit 2 ;;
+    --latest) pins=() ;;
+    *) echo "setup.sh: unknown option '$a' (valid: --test, --latest)" >&2; exit 2 ;;
   esac
 done
 
@@ -76,8 +80,8 @@ fi
 venv_py="$env_dir/bin/python"
 "$venv_py" -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null 2>&1 || true
 if [ $want_test = 1 ]; then
-  "$venv_py" -m pip install -q --disable-pip-version-check -e ".[test]"
+  "$venv_py" -m pip install -q --disable-pip-version-check "${pins[@]}" -e ".[test]"
 else
-  "$venv_py" -m pip install -q --disable-pip-version-check -e .
+  "$venv_py" -m pip install -q --disable-pip-version-check "${pins[@]}" -e .
 fi
 echo "setup.sh: installed into $(cd "$env_dir" && pwd -P); run .venv/bin/detc --help"
