@@ -89,7 +89,7 @@ class StepRecord:
     """What one control period of :class:`SampledLoop` saw and did, at its start ``t``.
 
     Arrays are not shared with later steps (N agents, n1 = state size, n2 = measurement
-    size, m = disturbance size of the plant).
+    size of the plant).
 
     Attributes:
         t: start of the period [s].
