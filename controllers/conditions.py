@@ -338,6 +338,20 @@ def _best_c(margins) -> tuple[float, float, float]:
     return float(min(margins(logc))), float(c1), float(c2)
 
 
+def _joint(margins, f_worst: float, both: str, trigger, reading: str, ok: bool = True,
+           why_not: str = "") -> list[Check]:
+    """The "Theorem 3, jointly" line of a reading (its conditions at one best (c1, c2)) and the
+    trigger's r1 + 1/c2 < r4 line at that c2; impossible when Theorem 1 has no H_i > 0
+    (``f_worst`` not finite). ``ok`` and ``why_not``: a reading's extra validity condition."""
+    if not np.isfinite(f_worst):
+        return [Check("Theorem 3, jointly", False, -np.inf,
+                      f"{both} at one (c1, c2): impossible, Theorem 1 has no H_i > 0", reading)]
+    joint, c1, c2 = _best_c(margins)
+    return [Check("Theorem 3, jointly", joint > 0 and ok, joint,
+                  f"{both} at the best single (c1, c2) = ({c1:.4g}, {c2:.4g})" + why_not,
+                  reading), *_trigger_line(trigger, c2, reading)]
+
+
 def _trigger_line(trigger, c2: float | None, reading: str) -> list[Check]:
     if not isinstance(trigger, DynamicTrigger) or c2 is None:
         return []
@@ -374,16 +388,7 @@ def _printed_theorem3(system, hmat, kbar, f_printed, unit, trigger) -> list[Chec
                      "on its own, sup over c1, c2 > 0 (c1, c2 -> infinity): minus the worst "
                      "printed Theorem 1 value" + why_not, "printed"))
     both = "(3.22), (3.23)" + (" and r1 + 1/c2 < r4" if dyn else "")
-    if not np.isfinite(f_printed):
-        out.append(Check("Theorem 3, jointly", False, -np.inf,
-                         f"{both} at one (c1, c2): impossible, Theorem 1 has no H_i > 0",
-                         "printed"))
-        return out
-    joint, c1, c2 = _best_c(margins)
-    out.append(Check("Theorem 3, jointly", joint > 0 and unit, joint,
-                     f"{both} at the best single (c1, c2) = ({c1:.4g}, {c2:.4g})" + why_not,
-                     "printed"))
-    return out + _trigger_line(trigger, c2, "printed")
+    return out + _joint(margins, f_printed, both, trigger, "printed", unit, why_not)
 
 
 def _proof_theorem3(system, hmat, box, f_proof, trigger) -> list[Check]:
@@ -416,15 +421,7 @@ def _proof_theorem3(system, hmat, box, f_proof, trigger) -> list[Check]:
                  "on its own, sup over c1, c2 > 0 (c1, c2 -> infinity): minus the worst "
                  "supported Theorem 1 value, H's scale fixed by P_i", "proof")]
     both = "(3.27) matrix, (3.23)" + (" and r1 + 1/c2 < r4" if dyn else "")
-    if not np.isfinite(f_proof):
-        out.append(Check("Theorem 3, jointly", False, -np.inf,
-                         f"{both} at one (c1, c2): impossible, Theorem 1 has no H_i > 0",
-                         "proof"))
-        return out
-    joint, c1, c2 = _best_c(margins)
-    out.append(Check("Theorem 3, jointly", joint > 0, joint,
-                     f"{both} at the best single (c1, c2) = ({c1:.4g}, {c2:.4g})", "proof"))
-    return out + _trigger_line(trigger, c2, "proof")
+    return out + _joint(margins, f_proof, both, trigger, "proof")
 
 
 def check_all(
