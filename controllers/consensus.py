@@ -50,6 +50,23 @@ def disagreement_views(graph: Graph, own: np.ndarray, views: np.ndarray,
             + graph.pinning[:, None] * (x0[None, :] - own))
 
 
+def disagreement_weighted(weights: np.ndarray, pins: np.ndarray, own: np.ndarray,
+                          views: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """(N, n1) local disagreement on the graph in force at an instant (a radio that switches
+    links, :mod:`controllers.switching`): ``z_i = sum_j w_ij (views[i, j] - own_i) +
+    p_i (x0 - own_i)``.
+
+    Args:
+        weights: (N, N) the weights in force ``[receiver, sender]`` (may be directed, zero
+            rows); pins: (N,) the leader's gains in force.
+        own: (N, n1) each agent's own held value; views: (N, N, n1) what i holds of j.
+        x0: (n1,) live leader state.
+    """
+    return (np.add.reduce(weights.T[:, :, None] * np.moveaxis(views, 1, 0), axis=0)
+            - weights.sum(axis=1)[:, None] * own
+            + pins[:, None] * (x0[None, :] - own))
+
+
 class ConsensusLaw:
     """Vectorised (3.15).
 
@@ -127,6 +144,15 @@ class ConsensusLaw:
         if self.compensate:
             z -= self.cancellation(dhat)
         return z
+
+    def with_weights(self, t: float, own: np.ndarray, views: np.ndarray, x0: np.ndarray,
+                     dhat: np.ndarray, weights: np.ndarray, pins: np.ndarray) -> np.ndarray:
+        """(N, n1) inputs on the graph in force (:func:`disagreement_weighted`): each agent
+        sums over the neighbours it hears now, with ``weights`` (N, N) and ``pins`` (N,)."""
+        u = self.gains(t)[:, None] * disagreement_weighted(weights, pins, own, views, x0)
+        if self.compensate:
+            u -= self.cancellation(dhat)
+        return u
 
     def with_views(self, t: float, own: np.ndarray, views: np.ndarray, x0: np.ndarray,
                    dhat: np.ndarray) -> np.ndarray:

@@ -227,6 +227,36 @@ class ClosedLoopHold(ModelHold):
                                                                           strict=True))
         return exp(-self.q * integral)
 
+    def gain_integral(self, t: float, tau: float) -> np.ndarray:
+        """(N,) ``int_t^{t+tau} k_i(s) ds`` per agent (Gauss-Legendre for time-varying gains),
+        for a caller that scales it by a degree of its own (a graph that changes:
+        :mod:`controllers.switching`)."""
+        k = self.gains.constant
+        if k is not None:
+            return k * tau
+        return tau * sum(w * self.gains(t + x * tau) for x, w in zip(_GL_X, _GL_W,
+                                                                      strict=True))
+
+    def pull_weighted(self, own: np.ndarray, views: np.ndarray, x0: np.ndarray,
+                      idx: np.ndarray, weights: np.ndarray, pins: np.ndarray) -> np.ndarray:
+        """(len(idx), n1) pull points ``r_i`` of agents ``idx`` on the graph in force:
+        ``(sum_j w_ij views[i, j] + p_i x0) / q_i`` with ``q_i = sum_j w_ij + p_i``, the
+        agent's own value where ``q_i = 0`` (nobody pulls it).
+
+        Args:
+            own: (N, n1) each agent's held value of itself; views: (N, N, n1) its copies.
+            weights: (N, N) the weights in force ``[receiver, sender]``; pins: (N,) gains.
+        """
+        w = weights[idx]
+        s = np.add.reduce(w.T[:, :, None] * np.moveaxis(views[idx], 1, 0), axis=0)
+        s += pins[idx, None] * np.asarray(x0, dtype=float)[None, :]
+        q = w.sum(axis=1) + pins[idx]
+        r = s / np.where(q > 0, q, 1.0)[:, None]
+        alone = q <= 0
+        if alone.any():
+            r[alone] = own[idx][alone]
+        return r
+
     def propagate_pair(self, values: np.ndarray, pull: np.ndarray, senders, t: float,
                        tau: float) -> tuple[np.ndarray, np.ndarray]:
         """``(values, pull)`` of ``senders`` carried from ``t`` to ``t + tau`` (new arrays).

@@ -28,12 +28,13 @@ from typing import ClassVar
 import numpy as np
 
 from .channel import ChannelConfig
-from .consensus import ConsensusLaw, disagreement, disagreement_views
+from .consensus import ConsensusLaw, disagreement, disagreement_views, disagreement_weighted
 from .errors import BadShape, BadValue, SimulationDiverged
 from .hold import Hold
 from .network import Network
 from .observer import Observer
 from .portable import SmallMatrix, expm, mat
+from .switching import SwitchingNetwork
 from .triggers import Trigger
 
 
@@ -166,11 +167,18 @@ class SampledLoop:
             With an ideal channel and the zero-order hold the loop is exactly the paper's,
             bit for bit as before either existed. Its ``heartbeat`` [s], when set, makes a
             follower silent that long broadcast at the next control instant.
+        links: the radio that decides the links every step, or None (the configured graph
+            always in force, the paper's). A callable returning the step's
+            :class:`controllers.radio.Links`, with the :class:`controllers.radio.Radio` as its
+            ``radio`` attribute (the robots': :class:`robots.radio_link.RadioLinks`). With
+            it the loop runs on a :class:`controllers.switching.SwitchingNetwork`: each robot
+            sums over the neighbours in force for it now.
     """
 
     def __init__(self, plant: Plant, observer: Observer, trigger: Trigger, law: ConsensusLaw,
                  leader: Leader, ctrl_dt: float, observer_substeps: int = 1,
-                 hold: Hold | None = None, channel: ChannelConfig | None = None):
+                 hold: Hold | None = None, channel: ChannelConfig | None = None,
+                 links=None):
         if not (np.isfinite(ctrl_dt) and ctrl_dt > 0):
             raise BadValue(f"ctrl_dt must be > 0, got {ctrl_dt}")
         if ctrl_dt > trigger.max_dt():
@@ -186,8 +194,15 @@ class SampledLoop:
         self.leader, self.ctrl_dt = leader, float(ctrl_dt)
         self.observer_substeps = int(observer_substeps)
         _check_hold_predicts(hold, law)
-        self.network = Network(law.graph, observer.xhat, hold=hold, channel=channel,
-                               x0=leader(0.0))
+        self.links = links
+        self._first_links = None
+        if links is None:
+            self.network = Network(law.graph, observer.xhat, hold=hold, channel=channel,
+                                   x0=leader(0.0))
+        else:
+            self._first_links = links()
+            self.network = SwitchingNetwork(law.graph, observer.xhat, hold, channel,
+                                            leader(0.0), links.radio, self._first_links)
         self.heartbeat = self.network.channel_config.heartbeat
         self.t = 0.0
         self.k = 0
@@ -196,6 +211,8 @@ class SampledLoop:
     def step(self) -> StepRecord:
         """One control period; returns what happened at its start (arrays that later steps
         do not change)."""
+        if self.links is not None:
+            return self._step_links()
         t, dt = self.t, self.ctrl_dt
         y = self.plant.measure()
         obs, net = self.observer, self.network
@@ -227,6 +244,44 @@ class SampledLoop:
         u_obs = self.plant.applied_input() if self.plant.saturates else u
         record = StepRecord(t=t, y=y, xhat=xhat, dhat=dhat, Dhat=Dhat, held=held_copy, u=u,
                             x0=x0, fire=fire, trigger_state=state, u_applied=u_obs)
+        return self._finish(record, y, u_obs)
+
+    def _step_links(self) -> StepRecord:
+        """:meth:`step` on the links the radio decides now (a SwitchingNetwork)."""
+        t, dt = self.t, self.ctrl_dt
+        links = self._first_links if self._first_links is not None else self.links()
+        self._first_links = None
+        net = self.network
+        rule_force = net.set_links(t, links)
+        y = self.plant.measure()
+        obs = self.observer
+        x0 = self.leader(t)
+        held = net.held
+        eps = obs.xhat - held
+        if self.trigger.uses_disagreement:
+            z_sq = _row_sq(disagreement_weighted(net.weights, net.pins, held, net.views, x0))
+        else:
+            z_sq = self._zeros
+        state = self.trigger.state.copy()
+        force = rule_force
+        if self.heartbeat is not None:
+            force = force | (t - self.trigger.last >= self.heartbeat - 1e-9)
+        fire = self.trigger.check_inplace(t, _row_sq(eps), z_sq, dt, force)
+        net.count_forced(fire)
+        net.broadcast_inplace(t, fire, obs.xhat, x0)
+        u = self.law.with_weights(t, held, net.views, x0, obs.dhat, net.weights, net.pins)
+        xhat, dhat, Dhat = obs.xhat, obs.dhat, obs.Dhat
+        held_copy = held.copy()
+        self.plant.apply(u)
+        u_obs = self.plant.applied_input() if self.plant.saturates else u
+        record = StepRecord(t=t, y=y, xhat=xhat, dhat=dhat, Dhat=Dhat, held=held_copy, u=u,
+                            x0=x0, fire=fire, trigger_state=state, u_applied=u_obs)
+        return self._finish(record, y, u_obs)
+
+    def _finish(self, record: StepRecord, y: np.ndarray, u_obs: np.ndarray) -> StepRecord:
+        """The period's end: the observers, the plant and the holds move on."""
+        t, dt = self.t, self.ctrl_dt
+        obs, net = self.observer, self.network
         obs.step_inplace(y, u_obs, dt, self.observer_substeps)
         self.plant.advance(dt)
         net.advance_inplace(dt)  # the holds move on; delayed copies that have arrived land

@@ -269,3 +269,33 @@ def flat_loop_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
         out[sl["h"][0]] += (kq[:, None] * (r - held)).ravel()
         out[sl["r"][0]] = (r @ s.A.T).ravel()
     return out
+
+
+# -- a graph that changes (controllers.switching, controllers.topology) --------------------
+def weighted_agent_input(law: ConsensusLaw, i: int, t: float, own: np.ndarray,
+                         views: np.ndarray, x0: np.ndarray, dhat_i: np.ndarray,
+                         weights: np.ndarray, pins: np.ndarray) -> np.ndarray:
+    """(n1,) agent i's input on the graph in force: a loop over the senders it hears now
+    (``weights[i, j] > 0``), each read from i's own copy ``views[i, j]``."""
+    acc = np.zeros(own.shape[1])
+    for j in range(weights.shape[0]):
+        if weights[i, j] != 0.0:
+            acc += weights[i, j] * (views[i, j] - own[i])
+    acc += pins[i] * (x0 - own[i])
+    u = law.gains(t)[i] * acc
+    if law.compensate:
+        u = u - law.system.E1 @ dhat_i
+    return u
+
+
+def reachable_plain(hears: np.ndarray, pinned: np.ndarray) -> np.ndarray:
+    """(N,) bool: who the leader reaches, by a per-node search (i hears j: j -> i)."""
+    n = len(pinned)
+    reached = [bool(p) for p in pinned]
+    changed = True
+    while changed:
+        changed = False
+        for i in range(n):
+            if not reached[i] and any(hears[i, j] and reached[j] for j in range(n)):
+                reached[i] = changed = True
+    return np.array(reached)
