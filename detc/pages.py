@@ -70,11 +70,14 @@ def scenarios_page() -> str:
            "Top-level keys: " + ", ".join(f"`{k}`" for k in robots.TOP_KEYS if k != "_source")
            + ".", ""]
     for sec in robots.SECTIONS:
-        out += _section(sec, f"[[{sec.name}]]" if sec.name == "patches" else f"[{sec.name}]")
+        out += _section(sec, f"[[{sec.name}]]" if sec.name in ("patches", "obstacles")
+                        else f"[{sec.name}]")
     trig = scenarios.trigger_sections()
     for sec in trig:
         out += _section(sec, f"[{sec.name}]")
     out += _section(scenarios.network_section(), "[network]")
+    out += _section(robots.RADIO, "[network] (the robots' radio)")
+    out += _section(robots.PATH_LOSS, "[network.path_loss]")
     out += ["## Linear scenarios (`plant = \"linear\"`)", "",
             "Top-level keys: " + ", ".join(f"`{k}`" for k in linear.TOP_KEYS if k != "_source")
             + ". The `[trigger.NAME]` tables are the robots'; `[network]` takes only `hold` "

@@ -35,12 +35,14 @@ def network_overrides(args) -> dict:
     """The ``[network]`` keys given by :func:`add_network_options` (``--delay`` is
     ``latency``); options not given are left out."""
     return {k: getattr(args, a) for k, a in (("loss", "loss"), ("latency", "delay"),
-                                             ("jitter", "jitter"), ("burst", "burst"))
+                                             ("jitter", "jitter"), ("burst", "burst"),
+                                             ("range", "range"))
             if getattr(args, a, None) is not None}
 
 
 def add_network_options(q) -> None:
-    """``--hold``, ``--loss``, ``--burst``, ``--delay``, ``--jitter`` (override [network])."""
+    """``--hold``, ``--loss``, ``--burst``, ``--delay``, ``--jitter``, ``--range`` (override
+    [network])."""
     from controllers.hold import HOLD_NAMES
 
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
@@ -54,6 +56,9 @@ def add_network_options(q) -> None:
     q.add_argument("--delay", type=float, default=None, help="fixed delay of every copy [s]")
     q.add_argument("--jitter", type=float, default=None,
                    help="bound of an extra uniform random delay [s]")
+    q.add_argument("--range", type=float, default=None, metavar="R",
+                   help="every robot's radio range [m] (robot scenarios; a link drops beyond "
+                        "R + [network] hysteresis); default: the scenario's [network] range")
 
 
 def _cmd_run(args) -> int:

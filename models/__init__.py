@@ -20,11 +20,12 @@ from .config import (
     robot_geometry,
 )
 from .scene import build_model, build_spec, make_terrain, robot_prefix, spawn_poses, to_xml
-from .terrain import Patch, Terrain, TerrainConfig
+from .terrain import Obstacle, Patch, Terrain, TerrainConfig
 
 __all__ = [
     "PAYLOAD_XML",
     "ROBOT_XML",
+    "Obstacle",
     "Patch",
     "PayloadGeometry",
     "RobotGeometry",

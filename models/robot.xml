@@ -10,7 +10,8 @@
   lift and a free turntable, and carries the payload on a high-friction mat (geom "deck",
   which the video flashes together with the chassis).
 
-  Heights above flat ground: axle and chassis origin 0.08 m, deck top 0.202 m unloaded.
+  Heights above flat ground: axle and chassis origin 0.08 m, deck top 0.202 m unloaded,
+  radio antenna (site "antenna", on a visual mast) 0.45 m.
   Mass 8.0 kg: chassis 6.4, deck 1.0, wheels 2 x 0.25, bogie with casters 0.1.
   Joints: free (chassis), 2 wheel hinges, bogie roll, deck lift (slide) and deck yaw.
   Wheel servos: velocity actuators, |speed| <= 15 rad/s (1.2 m/s at the rim),
@@ -39,6 +40,13 @@
     <body name="chassis" pos="0 0 0.08">
       <freejoint name="root"/>
       <site name="p" size="0.012" rgba="1 0.2 0.2 1" group="4"/>
+      <!-- Radio antenna on a short mast at the chassis' rear edge, through and 0.2 m above
+           the payload (its top 0.45 m above flat ground): the site "antenna" is where the
+           radio's line-of-sight rays start and end (robots.radio_link). Visual only. -->
+      <geom name="mast" type="cylinder" size="0.008 0.16" pos="-0.185 0 0.21" contype="0"
+            conaffinity="0" group="1" mass="0" rgba="0.7 0.7 0.72 1"/>
+      <site name="antenna" pos="-0.185 0 0.37" size="0.02" rgba="0.95 0.2 0.15 1"
+            group="1"/>
       <geom name="chassis" type="box" size="0.2 0.15 0.05" mass="6.4" contype="2"
             conaffinity="3" rgba="0.16 0.18 0.22 1"/>
       <geom name="stripe" type="box" size="0.201 0.06 0.0505" contype="0" conaffinity="0"

@@ -5,7 +5,8 @@ overlays are inline meshes, so :func:`to_xml` gives one self-contained MJCF stri
 ``mujoco.MjModel.from_xml_string`` loads with nothing else.
 
 Names in the compiled model:
-    terrain geom ``"terrain"``; patch overlays ``"patch{k}"`` (visual only);
+    terrain geom ``"terrain"``; obstacles ``"obstacle{k}"`` (both in geom group
+    ``RADIO_BLOCK_GROUP``, what blocks radio); patch overlays ``"patch{k}"`` (visual only);
     robot i: every name of robot.xml prefixed with ``robot_prefix(i)`` = ``"robot{i}_"``
     (``robot3_chassis``, ``robot3_wheel_left`` (body, joint, geom, actuator), ``robot3_deck``...);
     payload: payload.xml's names prefixed with ``PAYLOAD_PREFIX`` = ``"payload_"``: body and
@@ -48,6 +49,10 @@ PATCH_LIFT = 0.006
 HFIELD_BASE = 0.2
 #: Gap left between a spawned body and what it rests on [m]; it drops into contact.
 SPAWN_GAP = 0.002
+#: The geom group of what blocks radio: the terrain and the obstacles, and nothing else (the
+#: robots' geoms are in groups 0, 1 and 3, the payload's in 0, the patch overlays in 0), so a
+#: ray cast with only this group enabled sees the ground and the rocks (robots.radio_link).
+RADIO_BLOCK_GROUP = 2
 #: Name prefix of the payload's elements.
 PAYLOAD_PREFIX = "payload_"
 #: Name of the payload's body and of its geom (payload.xml's ``plank``) in the scene.
@@ -241,7 +246,27 @@ def build_spec(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjSpe
         priority=0,
         contype=1,  # "ground" bit, see robot.xml
         conaffinity=0,
+        group=RADIO_BLOCK_GROUP,
     )
+    for k, ob in enumerate(cfg.terrain.obstacles):
+        ox, oy = ob.center
+        hx, hy = ob.half_size
+        corners = np.array([[ox + sx * hx, oy + sy * hy] for sx in (-1, 1) for sy in (-1, 1)]
+                           + [[ox, oy]])
+        ground = terrain.height_at(corners)
+        bottom = float(ground.min()) - 0.05  # sunk into the ground wherever it slopes
+        top = float(ground[-1]) + ob.height
+        world.add_geom(
+            name=f"obstacle{k}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[hx, hy, (top - bottom) / 2],
+            pos=[ox, oy, (top + bottom) / 2],
+            rgba=list(ob.rgba),
+            friction=[cfg.terrain.base_friction, 0.01, 0.001],
+            contype=1,  # the ground's bit: the robots collide with it
+            conaffinity=0,
+            group=RADIO_BLOCK_GROUP,
+        )
     world.add_light(
         name="sun",
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,

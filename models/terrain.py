@@ -143,6 +143,39 @@ class Patch:
 
 
 @dataclass(frozen=True)
+class Obstacle:
+    """A rock or wall standing on the ground: an upright box, static, that robots collide
+    with and that blocks radio links (models.scene puts it in the radio's geom group).
+
+    Attributes:
+        center: (x, y) centre of its footprint [m].
+        half_size: (hx, hy) half extents of its footprint [m], > 0 (axis-aligned).
+        height: how far its top stands above the ground at its centre [m], > 0.
+        rgba: render colour.
+    """
+
+    center: tuple[float, float]
+    half_size: tuple[float, float]
+    height: float
+    rgba: tuple[float, float, float, float] = (0.48, 0.46, 0.43, 1.0)
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", _pair(self.center, "obstacle center"))
+        hs = _pair(self.half_size, "obstacle half_size")
+        if min(hs) <= 0:
+            raise BadValue(f"obstacle half_size must be > 0 m, got {hs}")
+        object.__setattr__(self, "half_size", hs)
+        h = self.height
+        if isinstance(h, bool) or not isinstance(h, int | float) or not math.isfinite(h) \
+                or h <= 0:
+            raise BadValue(f"obstacle height must be finite and > 0 m, got {h!r}")
+        object.__setattr__(self, "height", float(h))
+        if len(self.rgba) != 4:
+            raise BadValue(f"obstacle rgba must have 4 entries, got {self.rgba}")
+        object.__setattr__(self, "rgba", tuple(float(v) for v in self.rgba))
+
+
+@dataclass(frozen=True)
 class TerrainConfig:
     """Parameters of the ground.
 
@@ -157,6 +190,7 @@ class TerrainConfig:
         n_modes: number of plane waves summed, >= 1.
         base_friction: sliding friction of the ground outside patches [-], >= 0.
         patches: low-friction regions, see :class:`Patch`.
+        obstacles: rocks and walls on the ground, see :class:`Obstacle`.
     """
 
     half_size: tuple[float, float] | None = None
@@ -166,6 +200,7 @@ class TerrainConfig:
     n_modes: int = 16
     base_friction: float = 1.0
     patches: tuple[Patch, ...] = field(default_factory=tuple)
+    obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
 
     def __post_init__(self):
         if self.half_size is not None:
@@ -189,6 +224,11 @@ class TerrainConfig:
             if not isinstance(p, Patch):
                 raise BadValue(f"TerrainConfig.patches must hold Patch objects, got {p!r}")
         object.__setattr__(self, "patches", patches)
+        obstacles = tuple(self.obstacles)
+        for o in obstacles:
+            if not isinstance(o, Obstacle):
+                raise BadValue(f"TerrainConfig.obstacles must hold Obstacle objects, got {o!r}")
+        object.__setattr__(self, "obstacles", obstacles)
 
 
 class Terrain:

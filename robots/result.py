@@ -136,6 +136,8 @@ class RunResult:
     real_time_factor: float | None
     digest: str | None = None               # log_digest of log.npz's arrays
     versions: dict = field(default_factory=dict)  # run_versions()
+    radio: dict | None = None               # the links over the run (robots.radio_link);
+    #                                         None: no radio, every configured link up
 
     def summary(self) -> dict:
         """The content of ``summary.json`` (pass it through :func:`scenarios.json_safe`)."""

@@ -84,9 +84,14 @@ def build(sc: RobotScenario, trigger: str | None = None):
     # the leader starts where the payload is (plus an optional offset, to watch convergence)
     leader = Leader(sc.system.A, sc.leader_start)
     law = ConsensusLaw(sc.system, sc.graph, sc.coupling, sc.compensate, sc.compensation_limit)
+    links = None
+    if sc.radio.active:
+        from .radio_link import RadioLinks
+
+        links = RadioLinks(plant, sc.radio, sc.graph.adjacency, sc.graph.pinning)
     loop = SampledLoop(plant, obs, sc.trigger(trigger), law, leader, sc.ctrl_dt,
                        observer_substeps=sc.observer_substeps, hold=sc.make_hold(),
-                       channel=sc.channel)
+                       channel=sc.channel, links=links)
     return plant, loop
 
 
@@ -161,10 +166,12 @@ def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]
 
 
 def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
-              wall: float, trigger_name: str, digest: str | None = None) -> RunResult:
+              wall: float, trigger_name: str, digest: str | None = None,
+              log: dict | None = None) -> RunResult:
     """The run's result (see the module docstring); ``arr`` the stacked log (empty when the
     run never stepped), ``wall`` the run's wall time [s], ``digest`` the
-    :func:`~robots.result.log_digest` of the whole log."""
+    :func:`~robots.result.log_digest` of the whole log, ``log`` the whole log (the radio's
+    arrays are read from it)."""
     n = sc.n
     if arr:
         e = consensus_error(arr["x_true"], arr["x0"])  # (K, N)
@@ -249,7 +256,14 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         real_time_factor=float(duration / wall) if wall > 0 else None,
         digest=digest,
         versions=run_versions(),
+        radio=None if loop.links is None else _radio_summary(loop, log, sc.ctrl_dt),
     )
+
+
+def _radio_summary(loop, log: dict | None, ctrl_dt: float) -> dict:
+    from .radio_link import radio_summary
+
+    return radio_summary(loop.links, loop.network, log or {}, ctrl_dt)
 
 
 @dataclass
@@ -374,7 +388,10 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     ev_i = np.concatenate([np.full(len(e), i) for i, e in enumerate(loop.network.instants)])
     log = {**arr, "event_times": ev_t, "event_robot": ev_i, "slots": plant.slots,
            "goal": plant.goal}
-    result = summarize(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log))
+    if loop.links is not None:  # the radio's links per step (robots.radio_link)
+        log.update(loop.links.log(len(arr["t"]) if arr else 0))
+    result = summarize(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log),
+                       log=log)
     return RobotRun(sc, result, log, instants, interrupt)
 
 

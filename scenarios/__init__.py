@@ -265,14 +265,16 @@ NETWORK_KEYS = ("hold", "loss", "burst", "latency", "jitter", "fail_robot", "fai
                 "heartbeat")
 
 
-def network_table(table, n: int, default_seed: int, hold: str | None = None, **overrides):
+def network_table(table, n: int, default_seed: int, hold: str | None = None, extra=(),
+                  **overrides):
     """Read a ``[network]`` table: the hold and the radio (see :mod:`controllers.channel`).
 
     Keys: ``hold`` ("zoh", "model" or "closed"), ``loss`` [0, 1), ``burst`` (mean lost run, >= 1
     packets), ``latency`` and ``jitter`` [s], ``fail_robot`` and ``fail_time`` [s], ``seed``
     (default: the run's seed), ``heartbeat`` (longest silence of a follower [s]). ``hold``
     and the keyword ``overrides`` (command line, e.g. ``loss=0.2``; None leaves the table's
-    value) take precedence.
+    value) take precedence. ``extra``: further keys the table may hold, read by the caller
+    (the robots' radio, :data:`scenarios.robots.RADIO`); they are not the channel's.
 
     Returns:
         (hold name, :class:`controllers.channel.ChannelConfig`).
@@ -284,7 +286,7 @@ def network_table(table, n: int, default_seed: int, hold: str | None = None, **o
         table = {}
     if not isinstance(table, dict):
         raise BadValue(f"[network] must be a table, got {table!r}")
-    check_keys(table, NETWORK_KEYS, "network")
+    check_keys(table, (*NETWORK_KEYS, *extra), "network")
     name = hold if hold is not None else table.get("hold", DEFAULT_HOLD)
     if not isinstance(name, str) or name not in HOLD_NAMES:
         raise UnknownName(f"[network] hold {name!r} is unknown here; valid holds: "

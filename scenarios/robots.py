@@ -28,9 +28,10 @@ from controllers.graph import GRAPH_KINDS, Graph
 from controllers.hold import make_hold
 from controllers.observer import ObserverGains
 from controllers.observer_design import design_observer, nominal_exosystem, rk4_pole_limit
+from controllers.radio import LINK_UP_RULES, PathLoss, RadioConfig
 from controllers.system import LinearSystem
 from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
-from models import Patch, SceneConfig, TerrainConfig
+from models import Obstacle, Patch, SceneConfig, TerrainConfig
 from models.cameras import CAMERAS, DEFAULT_CAMERA
 from models.paper_form import paper_matrices
 from models.plant_config import (
@@ -46,8 +47,8 @@ from .check import CHECK, check_reading
 from .keys import Key, Section, field_default
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
-            "push", "drive", "sensors", "observer", "coupling", "trigger", "network", "run",
-            "video", "check", "_source")
+            "obstacles", "push", "drive", "sensors", "observer", "coupling", "trigger",
+            "network", "run", "video", "check", "_source")
 
 #: The largest team a scenario may ask for (the scene is built per robot; 64 runs in real time).
 MAX_ROBOTS = 1024
@@ -99,6 +100,12 @@ PATCH = _from(Patch, "patches", {
     "friction": ("-", "sliding friction, >= 0; absent: the kind's default"),
     "rgba": ("", "render colour; absent: the kind's"),
 })
+OBSTACLE = _from(Obstacle, "obstacles", {
+    "center": ("m", "[x, y] of its footprint's centre"),
+    "half_size": ("m", "[hx, hy] of its footprint, > 0"),
+    "height": ("m", "> 0: its top above the ground at its centre"),
+    "rgba": ("", "render colour"),
+})
 PUSH = _from(PushConfig, "push", {
     "amplitude": ("N", "a_i, >= 0, one for all or one per robot (0: no push)"),
     "frequency": ("rad/s", "w_i, >= 0"),
@@ -144,8 +151,43 @@ VIDEO = Section("video", "The video's view.", (
 TRIGGER = Section("trigger", "Which rule runs; one [trigger.NAME] table per rule's parameters.",
                   (Key("mechanism", "dynamic", "", " | ".join(TRIGGER_NAMES)),))
 
+RADIO = Section("network", "The robots' radio: which links are up (robot scenarios only; "
+                "docs/holds-and-radio.md). Absent: every configured link always up.", (
+    Key("range", field_default(RadioConfig, "range"), "m",
+        "each sender's range, finite and > 0: one number for all or a list of one per robot "
+        "(a robot hears j while j is within j's range); absent: unlimited"),
+    Key("hysteresis", field_default(RadioConfig, "hysteresis"), "m",
+        ">= 0: an up link drops only beyond range + hysteresis"),
+    Key("line_of_sight", field_default(RadioConfig, "line_of_sight"), "",
+        "true: the terrain, hills and obstacles between two antennas block the link"),
+    Key("base", None, "m", "[x, y, z] of the leader's base station; absent: the pins are "
+        "always up"),
+    Key("base_range", None, "m", "the base station's range, > 0 (with base)"),
+    Key("link_up", field_default(RadioConfig, "link_up"), "",
+        " | ".join(LINK_UP_RULES) + ": a newly heard neighbour counts from its first "
+        "broadcast after link-up, or the link-up makes it broadcast at once"),
+    Key("link_timeout", field_default(RadioConfig, "link_timeout"), "s",
+        ">= 0: how long a dropped neighbour stays in the sum on its last copy"),
+    Key("renormalise", field_default(RadioConfig, "renormalise"), "",
+        "true: scale the weights heard so that sum_j a_ij stays as configured"),
+    Key("announce", field_default(RadioConfig, "announce"), "",
+        "true: under the closed hold, a robot whose neighbourhood in force changed "
+        "broadcasts at once"),
+    Key("path_loss", None, "", "a [network.path_loss] table: packet errors by distance; "
+        "absent: none"),
+))
+PATH_LOSS = _from(PathLoss, "network.path_loss", {
+    "exponent": ("-", "path-loss exponent n, > 0"),
+    "reference_loss": ("dB", "PL(d0) at d0 = 1 m"),
+    "tx_power": ("dBm", "P_t"),
+    "sensitivity": ("dBm", "received power at which half the packets are lost"),
+    "waterfall": ("dB", "> 0: logistic width of the loss curve"),
+    "shadowing": ("dB", ">= 0: sigma of the log-normal shadowing"),
+    "decorrelation": ("m", "> 0: Gudmundson's decorrelation distance"),
+})
+
 #: Every table of a robot scenario, in the order of the file.
-SECTIONS = (TEAM, LEADER, SCENE, TERRAIN, PATCH, PUSH, DRIVE, SENSORS, OBSERVER, COUPLING,
+SECTIONS = (TEAM, LEADER, SCENE, TERRAIN, PATCH, OBSTACLE, PUSH, DRIVE, SENSORS, OBSERVER, COUPLING,
             TRIGGER, RUN, VIDEO, CHECK)
 
 
@@ -173,6 +215,7 @@ class RobotScenario:
     raw: dict
     hold: str = "zoh"
     channel: ChannelConfig = ChannelConfig()
+    radio: RadioConfig = RadioConfig()
     leader_omega: float | None = None  # [rad/s] when the leader circles the goal (A = w J)
     #: the keyword overrides :func:`parse` was given (None ones left out), so that the same
     #: scenario can be read again with one of them changed (``detc.run(sc, seed=1)``)
@@ -341,7 +384,14 @@ def _scene(data: dict, n: int, seed: int) -> SceneConfig:
     for k, p in enumerate(patches):
         check_keys(p, PATCH, f"patches[{k}]")
         pts.append(Patch(**_tuples(p)))
-    terrain = TerrainConfig(patches=tuple(pts), **_tuples(terr))
+    obstacles = data.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise BadValue("[[obstacles]] must be an array of tables")
+    obs = []
+    for k, o in enumerate(obstacles):
+        check_keys(o, OBSTACLE, f"obstacles[{k}]")
+        obs.append(Obstacle(**_tuples(o)))
+    terrain = TerrainConfig(patches=tuple(pts), obstacles=tuple(obs), **_tuples(terr))
     slots = data.get("team", {}).get("slots", TEAM.default("slots"))
     return SceneConfig(
         n_robots=n, terrain=terrain,
@@ -491,16 +541,39 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
     secs = _seconds(run, seconds, plant_config.ctrl_dt)
     if omega is not None:
         check_circle(plant_config.scene, offset)
+    net_over = dict(network or {})
+    radio_over = {k: net_over.pop(k) for k in list(net_over) if k in RADIO.names}
     hold_name, channel = network_table(data.get("network"), n, seed, hold=hold,
-                                       **(network or {}))
+                                       extra=RADIO.names, **net_over)
+    radio = _radio(data.get("network") or {}, n, seed, radio_over)
     return RobotScenario(
         name=str(data.get("name", "robots")), plant_config=plant_config, system=system,
         graph=graph, observer=gains, Dhat0=np.broadcast_to(D0, (n, 4, 4)).copy(),
         observer_substeps=substeps, leader_offset=offset, coupling=coupling, compensate=comp,
         compensation_limit=limit, mechanism=mech, triggers=triggers, seconds=secs,
         ctrl_dt=plant_config.ctrl_dt, seed=seed, video=video, raw=data, hold=hold_name,
-        channel=channel, leader_omega=omega,
+        channel=channel, radio=radio, leader_omega=omega,
         overrides={k: v for k, v in overrides.items() if v is not None})
+
+
+def _radio(table: dict, n: int, seed: int, overrides: dict) -> RadioConfig:
+    """The radio of ``[network]`` (its :data:`RADIO` keys), ``overrides`` (``--range``) on top;
+    the shadowing and packet-loss draws seeded from ``[network] seed``, else the run's."""
+    kw = {k: table[k] for k in RADIO.names if k in table}
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    pl = kw.pop("path_loss", None)
+    if pl is not None:
+        check_keys(pl, PATH_LOSS, "network.path_loss")
+        kw["path_loss"] = PathLoss(**pl)
+    if "base" in kw:
+        kw["base"] = tuple(_floats(kw["base"], "[network] base", "a point [x, y, z] in m")
+                           .reshape(-1).tolist())
+    if isinstance(kw.get("range"), list):
+        kw["range"] = tuple(kw["range"])
+    seed_key = table.get("seed", seed)
+    cfg = RadioConfig(seed=seed_key, **kw)
+    cfg.ranges(n)  # a list of ranges for another team size: refused here
+    return cfg
 
 
 def load_robot_scenario(name_or_path="transport", **overrides) -> RobotScenario:
