@@ -271,6 +271,7 @@ class Links:
         distance: (N, N) antenna distances [m].
         hit: (N, N, 3) where the ray of a blocked link hit [m] (NaN where none was cast or hit).
         pin_in_range, pin_clear: (N,) bool, the leader's link by range and by line of sight.
+        points: (N, 3) the antennas [m].
     """
 
     topology: Topology
@@ -283,6 +284,7 @@ class Links:
     hit: np.ndarray
     pin_in_range: np.ndarray
     pin_clear: np.ndarray
+    points: np.ndarray | None = None
 
 
 class Radio:
@@ -401,7 +403,7 @@ class Radio:
         if hit is None:
             hit = np.full((self.n, self.n, 3), np.nan)
         return Links(topo, self.allowed, in_range, clear, per, pin_per, dist, hit, pin_range,
-                     pin_clear)
+                     pin_clear, pts)
 
     def draw_losses(self, per: np.ndarray) -> np.ndarray:
         """(K,) bool: which of K copies with packet error rates ``per`` (K,) are lost (one

@@ -70,7 +70,7 @@ def scenarios_page() -> str:
            "Top-level keys: " + ", ".join(f"`{k}`" for k in robots.TOP_KEYS if k != "_source")
            + ".", ""]
     for sec in robots.SECTIONS:
-        out += _section(sec, f"[[{sec.name}]]" if sec.name in ("patches", "obstacles")
+        out += _section(sec, f"[[{sec.name}]]" if sec.name in ("patches", "obstacles", "payloads")
                         else f"[{sec.name}]")
     trig = scenarios.trigger_sections()
     for sec in trig:

@@ -31,6 +31,10 @@ def _overrides(args) -> dict:
     return out
 
 
+#: How the run's summary line names a payload's target (robots.result.PayloadOutcome).
+_TARGET_WORDS = {"goal": "goal", "every payload": "goal (the farthest of the payloads)"}
+
+
 def network_overrides(args) -> dict:
     """The ``[network]`` keys given by :func:`add_network_options` (``--delay`` is
     ``latency``); options not given are left out."""
@@ -81,7 +85,7 @@ def _cmd_run(args) -> int:
           f"error {team.rms_disturbance_estimation_error:.3f} m/s")
     print(f"  payload {'delivered' if pay.delivered else 'NOT delivered'}: "
           f"{pay.final_distance_to_goal_m:.3f} m from the "
-          f"{'goal' if pay.target == 'goal' else 'leader point'}, max tilt "
+          f"{_TARGET_WORDS.get(pay.target, 'leader point')}, max tilt "
           f"{pay.max_tilt_deg:.1f} deg")
     print(f"wrote {args.out}/summary.json, log.npz, figures"
           + ("" if args.no_video else ", video.mp4"))

@@ -210,6 +210,53 @@ def max_default_team() -> int:
     return n
 
 
+@dataclass(frozen=True)
+class PayloadSpec:
+    """One of several payloads (``SceneConfig.payloads``): a plank carried by some robots.
+
+    Attributes:
+        robots: the indices of the robots under it (each robot carries one payload).
+        offset: (x, y) its centre from the team's formation centre [m] (the payload is
+            delivered when its centre is within the tolerance of ``goal + offset``).
+        size: full sizes (sx, sy, sz) [m]; None: payload.xml's plank grown to cover its
+            robots' slots.
+        mass: [kg]; None: payload.xml's areal density times its area.
+    """
+
+    robots: tuple[int, ...]
+    offset: tuple[float, float] = (0.0, 0.0)
+    size: tuple[float, float, float] | None = None
+    mass: float | None = None
+
+    def __post_init__(self):
+        rob = tuple(self.robots)
+        if not rob or not all(isinstance(i, int | np.integer) and not isinstance(i, bool)
+                              and i >= 0 for i in rob):
+            raise BadValue(f"a payload's robots must be a non-empty list of robot indices, "
+                           f"got {self.robots!r}")
+        object.__setattr__(self, "robots", tuple(int(i) for i in rob))
+        object.__setattr__(self, "offset", _pair(self.offset, "payload offset"))
+        if self.size is not None:
+            ps = np.asarray(self.size, dtype=float).reshape(-1)
+            if ps.shape != (3,) or not np.all(np.isfinite(ps)) or np.any(ps <= 0):
+                raise BadValue(f"payload size must be three sizes (sx, sy, sz) > 0 m, got "
+                               f"{self.size!r}")
+            object.__setattr__(self, "size", tuple(ps.tolist()))
+        if self.mass is not None:
+            _finite("payload mass", self.mass, lambda v: v > 0, "> 0 kg")
+
+
+@dataclass(frozen=True)
+class Plank:
+    """A payload as the scene builds it: ``offset`` (2,) [m] from the formation centre,
+    full ``dims`` (sx, sy, sz) [m], ``kg``, and the ``robots`` under it."""
+
+    offset: tuple[float, float]
+    dims: tuple[float, float, float]
+    kg: float
+    robots: tuple[int, ...]
+
+
 def _finite(name, value, ok, valid: str) -> float:
     try:
         v = float(value)
@@ -238,6 +285,9 @@ class SceneConfig:
             cover the slots.
         payload_mass: [kg], > 0; None -> payload.xml's areal density times the area.
         render_width, render_height: offscreen buffer size [px] (>= 64).
+        payloads: several payloads (:class:`PayloadSpec`, each over some robots, every robot
+            under exactly one), or None: one payload over the whole team, sized and weighed
+            by ``payload_size`` and ``payload_mass`` (which then must be None).
     """
 
     n_robots: int = 4
@@ -252,6 +302,7 @@ class SceneConfig:
     payload_mass: float | None = None
     render_width: int = 640
     render_height: int = 480
+    payloads: tuple[PayloadSpec, ...] | None = None
 
     def __post_init__(self):
         if not (isinstance(self.n_robots, (int, np.integer)) and self.n_robots >= 1):
@@ -285,9 +336,49 @@ class SceneConfig:
             object.__setattr__(self, "payload_size", tuple(ps.tolist()))
         if self.payload_mass is not None:
             _finite("payload_mass", self.payload_mass, lambda v: v > 0, "> 0 kg")
+        if self.payloads is not None:
+            self._check_payloads()
         self._check_payload_side()
         self._check_slots()
         self._check_route()
+
+    def _check_payloads(self):
+        pays = tuple(self.payloads)
+        if not pays or not all(isinstance(p, PayloadSpec) for p in pays):
+            raise BadValue("payloads must be a non-empty list of PayloadSpec")
+        if self.payload_size is not None or self.payload_mass is not None:
+            raise BadValue("give each payload its size and mass in payloads, not payload_size "
+                           "or payload_mass")
+        owner = {}
+        for k, p in enumerate(pays):
+            for i in p.robots:
+                if i >= self.n_robots:
+                    raise BadValue(f"payload {k} names robot {i}, outside the team "
+                                   f"0..{self.n_robots - 1}")
+                if i in owner:
+                    raise BadValue(f"robot {i} is under payloads {owner[i]} and {k}: each "
+                                   "robot carries one")
+                owner[i] = k
+        missing = sorted(set(range(self.n_robots)) - set(owner))
+        if missing:
+            raise BadValue(f"robots {missing} are under no payload: every robot carries one")
+        object.__setattr__(self, "payloads", pays)
+
+    def planks(self) -> tuple[Plank, ...]:
+        """The payloads the scene builds, in order (one over the whole team by default)."""
+        if self.payloads is None:
+            return (Plank((0.0, 0.0), self.payload_dims, self.payload_kg,
+                          tuple(range(self.n_robots))),)
+        pg = payload_geometry()
+        slots = self.slot_array
+        out = []
+        for p in self.payloads:
+            local = slots[list(p.robots)] - np.asarray(p.offset)
+            dims = p.size if p.size is not None else auto_payload_dims(local)
+            kg = (float(p.mass) if p.mass is not None
+                  else round(pg.mass * (dims[0] * dims[1]) / (pg.size[0] * pg.size[1]), 3))
+            out.append(Plank(p.offset, dims, kg, p.robots))
+        return tuple(out)
 
     # -- resolved values -------------------------------------------------------------------
     @property
@@ -299,14 +390,18 @@ class SceneConfig:
 
     @property
     def payload_dims(self) -> tuple[float, float, float]:
-        """Full payload sizes (sx, sy, sz) [m]."""
+        """Full payload sizes (sx, sy, sz) [m] (of the first payload when there are several)."""
+        if self.payloads is not None:
+            return self.planks()[0].dims
         if self.payload_size is not None:
             return self.payload_size
         return auto_payload_dims(self.slot_array)
 
     @property
     def payload_kg(self) -> float:
-        """Payload mass [kg]."""
+        """Payload mass [kg] (of the first payload when there are several)."""
+        if self.payloads is not None:
+            return self.planks()[0].kg
         if self.payload_mass is not None:
             return float(self.payload_mass)
         pg = payload_geometry()
@@ -326,14 +421,24 @@ class SceneConfig:
         """(hx, hy) of the heightfield [m]: the configured one, or route + margin."""
         if self.terrain.half_size is not None:
             return self.terrain.half_size
-        sx, sy = self.payload_dims[:2]
-        reach = 0.5 * math.sqrt(sx * sx + sy * sy) + TERRAIN_MARGIN
-        pts = np.abs(np.array([self.start, self.goal]))
-        hx, hy = pts.max(axis=0) + reach
+        hx = hy = 0.0
+        for pl in self.planks():
+            sx, sy = pl.dims[:2]
+            reach = 0.5 * math.sqrt(sx * sx + sy * sy) + TERRAIN_MARGIN
+            pts = np.abs(np.array([self.start, self.goal]) + np.asarray(pl.offset))
+            px, py = pts.max(axis=0) + reach
+            hx, hy = max(hx, float(px)), max(hy, float(py))
         return (max(3.0, math.ceil(2 * hx) / 2), max(3.0, math.ceil(2 * hy) / 2))
 
     # -- validation ------------------------------------------------------------------------
     def _check_payload_side(self):
+        if self.payloads is not None:
+            for k, pl in enumerate(self.planks()):
+                if max(pl.dims[:2]) > MAX_PAYLOAD_SIDE + 1e-9:
+                    raise BadValue(f"payload {k} is {pl.dims[0]:.2f} x {pl.dims[1]:.2f} m, "
+                                   f"larger than the largest payload the scene builds "
+                                   f"({MAX_PAYLOAD_SIDE:g} m a side)")
+            return
         sx, sy, _ = self.payload_dims
         if max(sx, sy) <= MAX_PAYLOAD_SIDE + 1e-9:
             return
@@ -359,25 +464,32 @@ class SceneConfig:
                     f"apart, robots need >= {min_sep:.3f} m (2 x footprint radius "
                     f"{geo.footprint_radius:.3f} m)"
                 )
-        sx, sy, _ = self.payload_dims
-        lim = np.array([sx / 2, sy / 2]) - geo.deck_radius
-        bad = np.flatnonzero(np.any(np.abs(c) > lim + 1e-9, axis=1))
-        if len(bad):
-            k = bad[0]
-            raise BadValue(
-                f"slot {k} at ({c[k, 0]:.3f}, {c[k, 1]:.3f}) m does not fit under the "
-                f"{sx:.2f} x {sy:.2f} m payload: each deck (radius {geo.deck_radius:.3f} m) "
-                f"must lie under it, so |x| <= {lim[0]:.3f} and |y| <= {lim[1]:.3f} m"
-            )
+        for pl in self.planks():
+            sx, sy, _ = pl.dims
+            lim = np.array([sx / 2, sy / 2]) - geo.deck_radius
+            idx = np.array(pl.robots)
+            local = c[idx] - np.asarray(pl.offset)
+            bad = idx[np.any(np.abs(local) > lim + 1e-9, axis=1)]
+            if len(bad):
+                k = bad[0]
+                raise BadValue(
+                    f"slot {k} at ({c[k, 0]:.3f}, {c[k, 1]:.3f}) m does not fit under the "
+                    f"{sx:.2f} x {sy:.2f} m payload: each deck (radius {geo.deck_radius:.3f} "
+                    f"m) must lie under it, so |x| <= {lim[0]:.3f} and |y| <= {lim[1]:.3f} m "
+                    "from the payload's centre"
+                )
 
     def _check_route(self):
         hx, hy = self.terrain_half_size
-        sx, sy = self.payload_dims[:2]
-        reach = 0.5 * math.sqrt(sx * sx + sy * sy)
-        for name, (x, y) in (("start", self.start), ("goal", self.goal)):
-            if abs(x) + reach > hx or abs(y) + reach > hy:
-                raise BadValue(
-                    f"{name} ({x:.2f}, {y:.2f}) m puts the payload (half diagonal "
-                    f"{reach:.2f} m) off the terrain [-{hx:.2f}, {hx:.2f}] x "
-                    f"[-{hy:.2f}, {hy:.2f}] m"
-                )
+        for pl in self.planks():
+            sx, sy = pl.dims[:2]
+            reach = 0.5 * math.sqrt(sx * sx + sy * sy)
+            ox, oy = pl.offset
+            for name, (x, y) in (("start", self.start), ("goal", self.goal)):
+                x, y = x + ox, y + oy
+                if abs(x) + reach > hx or abs(y) + reach > hy:
+                    raise BadValue(
+                        f"{name} ({x:.2f}, {y:.2f}) m puts the payload (half diagonal "
+                        f"{reach:.2f} m) off the terrain [-{hx:.2f}, {hx:.2f}] x "
+                        f"[-{hy:.2f}, {hy:.2f}] m"
+                    )

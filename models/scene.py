@@ -10,7 +10,8 @@ Names in the compiled model:
     robot i: every name of robot.xml prefixed with ``robot_prefix(i)`` = ``"robot{i}_"``
     (``robot3_chassis``, ``robot3_wheel_left`` (body, joint, geom, actuator), ``robot3_deck``...);
     payload: payload.xml's names prefixed with ``PAYLOAD_PREFIX`` = ``"payload_"``: body and
-    geom ``PAYLOAD_PLANK`` = ``"payload_plank"``, free joint ``"payload_root"``.
+    geom ``PAYLOAD_PLANK`` = ``"payload_plank"``, free joint ``"payload_root"``; with several
+    payloads (``SceneConfig.payloads``) payload k >= 1 is prefixed ``"payload{k}_"``.
 
 Contact: terrain priority 0, wheels 1, casters 2 (from robot.xml), so the wheel's friction
 (rewritten every control step from the friction map, see robots.disturbances) governs the
@@ -89,6 +90,20 @@ def make_terrain(cfg: SceneConfig) -> Terrain:
 def _yaw_quat(yaw: float) -> list[float]:
     s, c = sin_cos(yaw / 2)
     return [float(c), 0.0, 0.0, float(s)]
+
+
+def payload_prefix(k: int) -> str:
+    """Name prefix of payload k's elements: ``"payload_"`` for the first (the one payload of
+    most scenes), ``"payload{k}_"`` for the others."""
+    return PAYLOAD_PREFIX if k == 0 else f"payload{k}_"
+
+
+def spawn_payload_z(cfg: SceneConfig, pos: np.ndarray) -> list[float]:
+    """Each payload's centre height at t = 0 [m]: level, SPAWN_GAP above the highest deck
+    under it; ``pos`` (N, 3) the robots' chassis origins (:func:`spawn_poses`)."""
+    geo = robot_geometry()
+    return [float((pos[list(pl.robots), 2] + geo.deck_top).max() + pl.dims[2] / 2 + SPAWN_GAP)
+            for pl in cfg.planks()]
 
 
 def spawn_poses(cfg: SceneConfig, terrain: Terrain) -> tuple[np.ndarray, float]:
@@ -305,14 +320,17 @@ def build_spec(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjSpe
     # payload first: its dofs then come before every robot's, which keeps the constraint
     # Hessian sparse (robots couple to each other only through the payload, and MuJoCo's
     # sparse factorisation eliminates dofs from the last to the first).
-    child = mujoco.MjSpec.from_string(_xml_text(str(PAYLOAD_XML)))
-    child.option.timestep = cfg.sim_dt
-    sx, sy, sz = cfg.payload_dims
-    plank = child.geom("plank")
-    plank.size = [sx / 2, sy / 2, sz / 2]
-    plank.mass = cfg.payload_kg
-    frame = world.add_frame(pos=[cfg.start[0], cfg.start[1], payload_z])
-    frame.attach_body(child.body("plank"), PAYLOAD_PREFIX, "")
+    zs = [payload_z] if cfg.payloads is None else spawn_payload_z(cfg, pos)
+    for k, (pl, z) in enumerate(zip(cfg.planks(), zs, strict=True)):
+        child = mujoco.MjSpec.from_string(_xml_text(str(PAYLOAD_XML)))
+        child.option.timestep = cfg.sim_dt
+        sx, sy, sz = pl.dims
+        plank = child.geom("plank")
+        plank.size = [sx / 2, sy / 2, sz / 2]
+        plank.mass = pl.kg
+        frame = world.add_frame(pos=[cfg.start[0] + pl.offset[0], cfg.start[1] + pl.offset[1],
+                                     z])
+        frame.attach_body(child.body("plank"), payload_prefix(k), "")
 
     # robots
     quat = _yaw_quat(cfg.yaw0)

@@ -14,7 +14,11 @@ What a frame shows (per robot i, in its colour from :data:`ROBOT_RGBA` where it 
       (a disc in the robot's colour on the ground: the robot should sit on it);
     * a broadcast: a yellow ring under the robot and a line to each neighbour that hears it
       (the graph's adjacency), for as long as the caller flags it;
-    * the ground patches' labels (kind and friction) at their centres.
+    * the ground patches' labels (kind and friction) at their centres;
+    * on a radio (:mod:`robots.radio_link`): a line between the antennas of every two robots
+      that hear each other now (green; cyan where only one hears the other), a grey line for
+      a link that dropped in the last :data:`DROPPED_SECONDS`, and a red ball where the ray of
+      a blocked link hit the ground or a rock.
 
 The arrows are drawn above the payload (at ``arrow_z``), so no plank hides them.
 """
@@ -45,6 +49,12 @@ LINK_RGBA = np.array([1.0, 0.9, 0.1, 1.0])
 LEADER_RGBA = np.array([0.95, 0.75, 0.1, 0.9])
 TYRE_RGBA = np.array([0.08, 0.08, 0.08, 1.0])
 SLIP_RGBA = np.array([1.0, 0.1, 0.05, 1.0])
+RADIO_LINK_RGBA = np.array([0.2, 0.9, 0.35, 1.0])
+RADIO_ONE_WAY_RGBA = np.array([0.2, 0.85, 0.95, 1.0])
+RADIO_DROPPED_RGBA = np.array([0.55, 0.55, 0.55, 0.8])
+RADIO_HIT_RGBA = np.array([0.95, 0.1, 0.1, 1.0])
+#: How long a dropped link is drawn greyed [s].
+DROPPED_SECONDS = 0.6
 #: Arrow length per unit of gust force [m/N] (10 N: 0.4 m).
 GUST_M_PER_N = 0.04
 #: Arrow length per unit of disturbance velocity [m per m/s] (0.1 m/s: 0.3 m).
@@ -66,8 +76,9 @@ def robot_rgba(n: int) -> np.ndarray:
 
 
 def max_decor_geoms(n: int) -> int:
-    """Scene geoms :meth:`Decor.draw` may add for a team of n robots (links: n (n - 1))."""
-    return GEOMS_FIXED + GEOMS_PER_ROBOT * n + n * (n - 1)
+    """Scene geoms :meth:`Decor.draw` may add for a team of n robots (links: n (n - 1); the
+    radio's lines and hits: n (n - 1) more)."""
+    return GEOMS_FIXED + GEOMS_PER_ROBOT * n + 2 * n * (n - 1)
 
 
 def slip_rgba(slip: np.ndarray) -> np.ndarray:
@@ -89,6 +100,10 @@ class DecorState:
         leader: (2,) the virtual leader's point x0 + g.
         slots: (N, 2) the formation slots x0 + g + c_i.
         broadcast: (N,) bool, robots shown as broadcasting.
+        antennas: (N, 3) the radio's antennas, or None (no radio: nothing drawn of it).
+        hears: (N, N) bool, the links up now ``[receiver, sender]``.
+        dropped: (N, N) bool, links that dropped recently (drawn grey).
+        hits: (K, 3) where the rays of blocked links hit.
     """
 
     points: np.ndarray
@@ -99,6 +114,10 @@ class DecorState:
     leader: np.ndarray
     slots: np.ndarray
     broadcast: np.ndarray
+    antennas: np.ndarray | None = None
+    hears: np.ndarray | None = None
+    dropped: np.ndarray | None = None
+    hits: np.ndarray | None = None
 
 
 class Decor:
@@ -198,5 +217,25 @@ class Decor:
             if s.broadcast[i]:
                 self._disc(scene, s.points[i, :2], g_pts[i] + 0.015, 0.38, BROADCAST_RGBA)
                 for j in self._hearers[i]:
+                    if s.hears is not None and not s.hears[j, i]:
+                        continue  # on a radio: only to those who hear it now
                     self._connector(scene, mujoco.mjtGeom.mjGEOM_LINE, 4, top[i], top[j],
                                     LINK_RGBA)
+        if s.antennas is not None:
+            self.draw_radio(scene, s)
+
+    def draw_radio(self, scene, s: DecorState) -> None:
+        """The radio's links between the antennas, dropped links greyed, and ray hits."""
+        a, h = s.antennas, s.hears
+        line = mujoco.mjtGeom.mjGEOM_LINE
+        for i in range(self.n):
+            for j in range(i + 1, self.n):
+                if h[i, j] or h[j, i]:
+                    rgba = RADIO_LINK_RGBA if h[i, j] and h[j, i] else RADIO_ONE_WAY_RGBA
+                    self._connector(scene, line, 3, a[i], a[j], rgba)
+                elif s.dropped is not None and (s.dropped[i, j] or s.dropped[j, i]):
+                    self._connector(scene, line, 2, a[i], a[j], RADIO_DROPPED_RGBA)
+        if s.hits is not None:
+            for p in s.hits:
+                self._new(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [0.05, 0, 0], p,
+                          RADIO_HIT_RGBA)

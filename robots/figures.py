@@ -3,7 +3,8 @@
 * ``consensus_error.png``: how far is each robot from its slot on the leader?
 * ``disturbance.png``: does each observer's estimate follow the disturbance its robot feels?
 * ``eta.png``: does each robot's dynamic variable eta_i stay positive?
-* ``triggers.png``: when does each robot broadcast, against the ground and the gust?
+* ``triggers.png``: when does each robot broadcast, against the ground and the gust? (on a
+  radio, with a strip: how many links are up, and when the leader did not reach everyone)
 * ``inter_event.png``: how long does each robot stay silent between broadcasts? The empirical
   CDF of its inter-event times on a log time axis, with the dwell, the control period and the
   proven lower bound (none on the robots) marked, each robot's minimum, 5th percentile and
@@ -104,11 +105,39 @@ def draw_triggers(ax, t, instants, patches=(), base_friction: float = 1.0,
                  "(a tick per broadcast, count at right)", fontsize=10)
 
 
-def triggers_figure(t, instants, path: Path, **context) -> Path:
+def draw_links(ax, t, hears, rooted) -> None:
+    """The radio's strip under triggers.png: the number of directed links up (``hears``
+    (K, N, N) bool) against time ``t`` (K,) [s], shaded red where the leader did not reach
+    every robot (``rooted`` (K,) bool False: no spanning tree rooted at the leader)."""
+    n_links = np.asarray(hears).sum(axis=(1, 2))
+    ax.step(t, n_links, where="post", color="C0", lw=1.2)
+    ax.set_ylabel("links up")
+    ax.set_ylim(0, max(1, int(n_links.max())) * 1.15)
+    for a, b in _runs(~np.asarray(rooted, dtype=bool)):
+        end = t[b] if b < len(t) else t[-1]
+        ax.axvspan(t[a], end, color="C3", alpha=0.25, lw=0)
+    unrooted = float((~np.asarray(rooted)).mean())
+    switches = int(np.count_nonzero(hears[1:] != hears[:-1]))
+    ax.set_title(f"How many links are up? (red: no spanning tree from the leader, "
+                 f"{100 * unrooted:.0f} % of the run; {switches} switches)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("t [s]")
+
+
+def triggers_figure(t, instants, path: Path, links=None, **context) -> Path:
     """triggers.png: :func:`draw_triggers` (``context``: its keyword arguments) saved to
-    ``path``."""
-    fig, ax = plt.subplots(figsize=(8, 0.5 * len(instants) + 1.8))
-    draw_triggers(ax, t, instants, **context)
+    ``path``; with ``links`` = (hears (K, N, N), rooted (K,)) of a run on a radio, the strip of
+    :func:`draw_links` under it."""
+    if links is None:
+        fig, ax = plt.subplots(figsize=(8, 0.5 * len(instants) + 1.8))
+        draw_triggers(ax, t, instants, **context)
+    else:
+        h = 0.5 * len(instants) + 1.8
+        fig, (ax, lax) = plt.subplots(2, 1, figsize=(8, h + 1.6), sharex=True,
+                                      gridspec_kw={"height_ratios": [h, 1.6]})
+        draw_triggers(ax, t, instants, **context)
+        ax.set_xlabel("")
+        draw_links(lax, t, *links)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -272,7 +301,9 @@ def save_run_figures(arr: dict, instants: list[list[float]], out: Path, patches=
     paths.append(triggers_figure(t, instants, out / "triggers.png", patches=patches,
                                  base_friction=base_friction,
                                  wheel_friction=arr.get("wheel_friction"),
-                                 gust_peaks=gust_peaks))
+                                 gust_peaks=gust_peaks,
+                                 links=(arr["radio_hears"], arr["radio_rooted"])
+                                 if "radio_hears" in arr else None))
     paths.append(inter_event_figure(instants, out / "inter_event.png", dwell=dwell,
                                     ctrl_dt=ctrl_dt, dwell_delayed=dwell_delayed,
                                     dwell_delayed_share=dwell_delayed_share,

@@ -41,7 +41,7 @@ from controllers.portable import SmallMatrix, acos_scalar
 from models import build_model, make_terrain, robot_geometry, robot_prefix
 from models.paper_form import paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
-from models.scene import PAYLOAD_PLANK, PAYLOAD_PREFIX
+from models.scene import PAYLOAD_PLANK, PAYLOAD_PREFIX, payload_prefix
 
 from .disturbances import Disturbances
 from .drive import DriveParams, wheel_speeds_fast
@@ -153,6 +153,14 @@ class RobotPlant(Plant):
         self._payload_body = m.body(PAYLOAD_PLANK).id
         self._payload_geom = m.geom(PAYLOAD_PLANK).id
         self._payload_qadr = payload_qpos_address(m)
+        # every payload (one for most scenes; SceneConfig.payloads): qpos addresses, geoms
+        planks = self.config.scene.planks()
+        self.n_payloads = len(planks)
+        self._payload_qadrs = [int(m.jnt_qposadr[m.joint(payload_prefix(k) + "root").id])
+                               for k in range(len(planks))]
+        self._payload_geoms = np.array([m.geom(payload_prefix(k) + "plank").id
+                                        for k in range(len(planks))])
+        self._payload_targets = [self.goal + np.asarray(pl.offset) for pl in planks]
         self._terrain_geom = m.geom("terrain").id
 
     def _apply_drive_overrides(self, dc: DriveConfig) -> None:
@@ -347,6 +355,28 @@ class RobotPlant(Plant):
         nz = float((w * w + z * z - x * x - y * y) / (w * w + x * x + y * y + z * z))
         return acos_scalar(nz) * (180.0 / math.pi)
 
+    def payloads_xy(self) -> np.ndarray:
+        """(P,) x (2,): every payload's centre x, y [m] (P = 1 but for several payloads)."""
+        q = self.data.qpos
+        return np.array([q[a : a + 2] for a in self._payload_qadrs])
+
+    def payloads_goal_distance(self) -> np.ndarray:
+        """(P,) each payload's planar distance from its target, ``goal + offset`` [m]."""
+        out = []
+        for xy, target in zip(self.payloads_xy(), self._payload_targets, strict=True):
+            dx, dy = (xy - target).tolist()
+            out.append(math.sqrt(dx * dx + dy * dy))
+        return np.array(out)
+
+    def payloads_tilt_deg(self) -> np.ndarray:
+        """(P,) each payload's tilt from the vertical [deg]."""
+        out = []
+        for a in self._payload_qadrs:
+            w, x, y, z = self.data.qpos[a + 3 : a + 7]
+            nz = float((w * w + z * z - x * x - y * y) / (w * w + x * x + y * y + z * z))
+            out.append(acos_scalar(nz) * (180.0 / math.pi))
+        return np.array(out)
+
     def wheel_friction(self) -> np.ndarray:
         """(N, 2) friction coefficient in force at each wheel [left, right]."""
         return self.disturbances.wheel_friction()
@@ -390,19 +420,26 @@ class RobotPlant(Plant):
         nc = d.ncon
         if nc:
             g1, g2 = d.contact.geom1[:nc], d.contact.geom2[:nc]
-            pg, tg = self._payload_geom, self._terrain_geom
-            if np.any(((g1 == pg) & (g2 == tg)) | ((g1 == tg) & (g2 == pg))):
-                return f"payload touches the ground at t={self.time:.3f} s"
-        pxy = d.qpos[self._payload_qadr : self._payload_qadr + 3]
-        ground = self.terrain.height_at_point(float(pxy[0]), float(pxy[1]))
+            tg = self._terrain_geom
+            for k, pg in enumerate(self._payload_geoms.tolist()):
+                if np.any(((g1 == pg) & (g2 == tg)) | ((g1 == tg) & (g2 == pg))):
+                    return f"{self._which(k)}payload touches the ground at t={self.time:.3f} s"
         geo = robot_geometry()
-        if pxy[2] - ground < geo.ride_height:
-            return (
-                f"payload fell off the decks at t={self.time:.3f} s (centre "
-                f"{pxy[2] - ground:.3f} m above ground, below the wheel axles at "
-                f"{geo.ride_height:.3f} m; decks at ~{geo.ride_height + geo.deck_top:.2f} m)"
-            )
+        for k, a in enumerate(self._payload_qadrs):
+            pxy = d.qpos[a : a + 3]
+            ground = self.terrain.height_at_point(float(pxy[0]), float(pxy[1]))
+            if pxy[2] - ground < geo.ride_height:
+                return (
+                    f"{self._which(k)}payload fell off the decks at t={self.time:.3f} s "
+                    f"(centre {pxy[2] - ground:.3f} m above ground, below the wheel axles at "
+                    f"{geo.ride_height:.3f} m; decks at ~{geo.ride_height + geo.deck_top:.2f} "
+                    "m)"
+                )
         return None
+
+    def _which(self, k: int) -> str:
+        """"" with one payload, else "payload k: " to say which one."""
+        return "" if self.n_payloads == 1 else f"payload {k}: "
 
     def set_flash(self, mask: np.ndarray) -> None:
         """Light up the robots in mask (N,) bool (e.g. those that broadcast this step):

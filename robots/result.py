@@ -130,7 +130,7 @@ class RunResult:
     sim_dt: float
     stopped: str | None
     robots: tuple[RobotMetrics, ...]
-    payload: PayloadOutcome
+    payload: PayloadOutcome                 # several payloads: all delivered, the worst
     team: TeamMetrics
     wall_time_s: float
     real_time_factor: float | None
@@ -138,6 +138,7 @@ class RunResult:
     versions: dict = field(default_factory=dict)  # run_versions()
     radio: dict | None = None               # the links over the run (robots.radio_link);
     #                                         None: no radio, every configured link up
+    payloads: list | None = None            # PayloadOutcome per payload, when several
 
     def summary(self) -> dict:
         """The content of ``summary.json`` (pass it through :func:`scenarios.json_safe`)."""

@@ -215,6 +215,18 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         dx, dy = (plant.payload_xy() - point).tolist()
         target, dist = "leader", math.sqrt(dx * dx + dy * dy)
     tilt = float(np.max(arr["payload_tilt_deg"])) if arr else float(plant.payload_tilt_deg())
+    payloads = None
+    if plant.n_payloads > 1:
+        dists = plant.payloads_goal_distance()
+        tilts = (np.max(log["payloads_tilt_deg"], axis=0) if log and "payloads_tilt_deg" in log
+                 else plant.payloads_tilt_deg())
+        payloads = [PayloadOutcome(
+            delivered=bool(stopped is None and d <= DELIVERED_TOLERANCE_M),
+            max_tilt_deg=float(tl), final_distance_to_goal_m=float(d),
+            delivery_tolerance_m=DELIVERED_TOLERANCE_M, target="goal + offset")
+            for d, tl in zip(dists.tolist(), tilts.tolist(), strict=True)]
+        # the team's payload outcome: every payload delivered, the worst tilt and distance
+        dist, tilt = float(dists.max()), float(np.max(tilts))
     return RunResult(
         scenario=sc.name,
         source=sc.raw.get("_source"),
@@ -236,8 +248,9 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
             max_tilt_deg=tilt,
             final_distance_to_goal_m=dist,
             delivery_tolerance_m=DELIVERED_TOLERANCE_M,
-            target=target,
+            target=target if payloads is None else "every payload",
         ),
+        payloads=payloads,
         team=TeamMetrics(
             transmissions_total=int(loop.network.counts.sum()),
             transmissions_per_robot_per_second=float(loop.network.counts.sum() / n / duration)
@@ -350,6 +363,9 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
         Path(video_dir).mkdir(parents=True, exist_ok=True)
         writer = TransportVideo(Path(video_dir), sc, plant, loop.network, trigger)
     rec_log = Log()
+    several = plant.n_payloads > 1  # each payload's centre and tilt logged as well
+    pay_xy: list[np.ndarray] = []
+    pay_tilt: list[np.ndarray] = []
     stopped = interrupt = None
     bar = None
     if progress:
@@ -365,6 +381,9 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
                 break
             rec = step.row
             rec_log.append(rec)
+            if several:
+                pay_xy.append(plant.payloads_xy())
+                pay_tilt.append(plant.payloads_tilt_deg())
             if step.stopped is not None:
                 stopped = step.stopped
                 break
@@ -390,6 +409,9 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
            "goal": plant.goal}
     if loop.links is not None:  # the radio's links per step (robots.radio_link)
         log.update(loop.links.log(len(arr["t"]) if arr else 0))
+    if several and pay_xy:
+        log["payloads_xy"] = np.array(pay_xy)  # (K, P, 2) [m]
+        log["payloads_tilt_deg"] = np.array(pay_tilt)  # (K, P) [deg]
     result = summarize(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log),
                        log=log)
     return RobotRun(sc, result, log, instants, interrupt)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .charts import ChartStrip
-from .decor import Decor, DecorState, max_decor_geoms
+from .decor import DROPPED_SECONDS, Decor, DecorState, max_decor_geoms
 from .plant import FLASH_SECONDS
 from .preview import SHEET_FRAMES, contact_sheet
 from .result import consensus_error
@@ -76,6 +76,8 @@ class TransportVideo:
         self._sheet_t = np.linspace(0.0, sc.seconds, SHEET_FRAMES)
         self.sheet: list[tuple[float, np.ndarray]] = []
         self._last: tuple[float, np.ndarray] | None = None
+        self._down_at = np.full((sc.n, sc.n), -np.inf)  # when each radio link last dropped
+        self._was_up = None
 
     def state(self, rec, lit: np.ndarray) -> DecorState:
         """What the decor shows after the control step ``rec`` (a StepRow)."""
@@ -83,15 +85,30 @@ class TransportVideo:
         leader = rec.x0 + p.goal
         # the row's felt disturbance and slip were read from this very state (no physics
         # runs between the control step and its frames)
+        radio = {}
+        links = getattr(self.network, "links", None)
+        if links is not None:  # on a radio: the links of the step (controllers.switching)
+            up = links.topology.hears
+            cut = links.in_range & ~links.clear
+            hits = links.hit[np.triu(cut | cut.T, 1)]
+            radio = {"antennas": links.points, "hears": up,
+                     "dropped": ~up & (rec.t - self._down_at <= DROPPED_SECONDS),
+                     "hits": hits[np.isfinite(hits).all(axis=1)]}
         return DecorState(points=d.xpos[ids], gust=d.xfrc_applied[ids, :2], felt=rec.d_true,
                           estimate=rec.dhat[:, :2], slip=rec.slip_ratio, leader=leader,
-                          slots=leader + p.slots, broadcast=lit)
+                          slots=leader + p.slots, broadcast=lit, **radio)
 
     def step(self, rec, t: float) -> None:
         """After a control step: ``rec`` its :class:`robots.step.StepRow` (with the
         true state ``x_true`` at ``rec.t``), ``t`` the time it ended at [s]. Renders the
         frames now due."""
         self.charts.push(rec.t, consensus_error(rec.x_true, rec.x0), rec.fire)
+        links = getattr(self.network, "links", None)
+        if links is not None:  # when each radio link dropped (drawn grey for a while)
+            up = links.topology.hears
+            if self._was_up is not None:
+                self._down_at[self._was_up & ~up] = rec.t
+            self._was_up = up
         self.flash_until = np.where(rec.fire, rec.t + FLASH_SECONDS, self.flash_until)
         while self.next_frame <= t + 1e-9:
             lit = self.flash_until > self.next_frame

@@ -33,6 +33,7 @@ from controllers.system import LinearSystem
 from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
 from models import Obstacle, Patch, SceneConfig, TerrainConfig
 from models.cameras import CAMERAS, DEFAULT_CAMERA
+from models.config import PayloadSpec
 from models.paper_form import paper_matrices
 from models.plant_config import (
     DEFAULT_LEADER_RATE,
@@ -47,7 +48,7 @@ from .check import CHECK, check_reading
 from .keys import Key, Section, field_default
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
-            "obstacles", "push", "drive", "sensors", "observer", "coupling", "trigger",
+            "obstacles", "payloads", "push", "drive", "sensors", "observer", "coupling", "trigger",
             "network", "run", "video", "check", "_source")
 
 #: The largest team a scenario may ask for (the scene is built per robot; 64 runs in real time).
@@ -105,6 +106,14 @@ OBSTACLE = _from(Obstacle, "obstacles", {
     "half_size": ("m", "[hx, hy] of its footprint, > 0"),
     "height": ("m", "> 0: its top above the ground at its centre"),
     "rgba": ("", "render colour"),
+})
+PAYLOADS = _from(PayloadSpec, "payloads", {
+    "robots": ("", "the robots under it (every robot under exactly one payload); with "
+               "[[payloads]] give [team] slots"),
+    "offset": ("m", "[x, y] of its centre from the team's formation centre (its target is "
+               "goal + offset)"),
+    "size": ("m", "[sx, sy, sz]; absent: the plank, grown to cover its robots' slots"),
+    "mass": ("kg", "absent: the plank's areal density times its area"),
 })
 PUSH = _from(PushConfig, "push", {
     "amplitude": ("N", "a_i, >= 0, one for all or one per robot (0: no push)"),
@@ -187,8 +196,8 @@ PATH_LOSS = _from(PathLoss, "network.path_loss", {
 })
 
 #: Every table of a robot scenario, in the order of the file.
-SECTIONS = (TEAM, LEADER, SCENE, TERRAIN, PATCH, OBSTACLE, PUSH, DRIVE, SENSORS, OBSERVER, COUPLING,
-            TRIGGER, RUN, VIDEO, CHECK)
+SECTIONS = (TEAM, LEADER, SCENE, TERRAIN, PATCH, OBSTACLE, PAYLOADS, PUSH, DRIVE, SENSORS,
+            OBSERVER, COUPLING, TRIGGER, RUN, VIDEO, CHECK)
 
 
 @dataclass(frozen=True)
@@ -393,8 +402,23 @@ def _scene(data: dict, n: int, seed: int) -> SceneConfig:
         obs.append(Obstacle(**_tuples(o)))
     terrain = TerrainConfig(patches=tuple(pts), obstacles=tuple(obs), **_tuples(terr))
     slots = data.get("team", {}).get("slots", TEAM.default("slots"))
+    payloads = data.get("payloads")
+    if payloads is not None:
+        if not isinstance(payloads, list) or not payloads:
+            raise BadValue("[[payloads]] must be a non-empty array of tables")
+        specs = []
+        for k, p in enumerate(payloads):
+            check_keys(p, PAYLOADS, f"payloads[{k}]")
+            if not isinstance(p["robots"], list):
+                raise BadValue(f"[payloads[{k}]] robots must be a list of robot indices, got "
+                               f"{p['robots']!r}")
+            specs.append(PayloadSpec(**_tuples(p)))
+        if slots in (None, "auto"):
+            raise BadValue("[[payloads]] needs [team] slots: where each robot sits under its "
+                           "payload")
+        payloads = tuple(specs)
     return SceneConfig(
-        n_robots=n, terrain=terrain,
+        n_robots=n, terrain=terrain, payloads=payloads,
         seed=check_seed(scene_t.get("seed", seed), "[scene] seed"),
         slots=None if slots in (None, "auto") else _pairs(slots, "[team] slots"),
         **{k: v for k, v in _tuples(scene_t).items() if k != "seed"})

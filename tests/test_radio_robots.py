@@ -107,3 +107,55 @@ def test_a_run_on_a_switching_radio_keeps_going_and_says_what_the_links_did(tran
     assert set(r["uptime"]) == {"0<-1", "1<-0", "1<-2", "2<-1", "2<-3", "3<-2", "0<-3", "3<-0"}
     again = simulate_robots(sc)
     assert again.result.digest == run.result.digest  # reproducible from the seed
+
+
+def test_several_payloads_are_checked_before_the_run(transport_data):
+    base = scenarios.merged(transport_data, {"team": {"slots": [
+        [0.4, 0.4], [-0.4, 0.4], [-0.4, -0.4], [0.4, -0.4]]}})
+
+    def with_payloads(p):
+        d = dict(base)
+        d["payloads"] = p
+        return d
+
+    with pytest.raises(ConfigError, match=r"robot 1 is under payloads 0 and 1"):
+        parse(with_payloads([{"robots": [0, 1]}, {"robots": [1, 2, 3]}]))
+    with pytest.raises(ConfigError, match=r"robots \[3\] are under no payload"):
+        parse(with_payloads([{"robots": [0, 1]}, {"robots": [2]}]))
+    with pytest.raises(ConfigError, match="names robot 7, outside the team"):
+        parse(with_payloads([{"robots": [0, 1, 2, 3, 7]}]))
+    with pytest.raises(UnknownKey, match=r"unknown key 'weight' in \[payloads\[0\]\]"):
+        parse(with_payloads([{"robots": [0, 1, 2, 3], "weight": 3.0}]))
+    no_slots = dict(transport_data)
+    no_slots["payloads"] = [{"robots": [0, 1, 2, 3]}]
+    with pytest.raises(ConfigError, match=r"\[\[payloads\]\] needs \[team\] slots"):
+        parse(no_slots)
+    two = parse(with_payloads([{"robots": [0, 1], "offset": [0.0, 0.4]},
+                               {"robots": [2, 3], "offset": [0.0, -0.4]}]), seconds=0.1)
+    planks = two.plant_config.scene.planks()
+    assert [p.robots for p in planks] == [(0, 1), (2, 3)]
+    assert all(p.dims[0] >= 1.2 for p in planks)
+
+
+def test_the_convoy_switches_links_and_keeps_its_formation():
+    """The first 4 s of the convoy: its groups pass the first rocks, the links between them
+    switch, the rear group is cut off from the leader for a while, both planks stay on
+    their decks and the team in formation (measured: 4 s, switches >= 40, RMS error
+    <= 0.07 m)."""
+    from robots.run import simulate_robots
+    from scenarios.robots import load_robot_scenario
+
+    sc = load_robot_scenario("convoy", seconds=4.0)
+    assert sc.n == 8 and sc.radio.line_of_sight and sc.radio.range == 3.4
+    run = simulate_robots(sc)
+    assert run.stopped is None
+    r = run.result
+    assert r.radio["switches"] >= 20
+    assert r.radio["copies_lost_sight"] > 0 and r.radio["copies_lost_range"] > 0
+    assert len(r.payloads) == 2
+    assert run.log["payloads_xy"].shape == (200, 2, 2)
+    assert r.team.rms_consensus_error < 0.12
+    assert max(x.final_consensus_error for x in r.robots) < 0.15
+    # the planks ride with their groups: 2.6 m apart along the route, 2.2 m across
+    gap = run.log["payloads_xy"][-1, 0] - run.log["payloads_xy"][-1, 1]
+    np.testing.assert_allclose(gap, [2.6, 2.2], atol=0.1)

@@ -62,6 +62,13 @@ FLASH_RGB = tuple(int(round(255 * c)) for c in _FLASH_RGBA[:3])
 TRUE_RGB = (220, 40, 40)
 EST_RGB = (30, 110, 230)
 LEADER_RGB = (140, 60, 200)
+#: The radio's links (on a radio): both ways, one way, recently dropped; a ray's hit.
+LINK_RGB = (50, 200, 80)
+ONE_WAY_RGB = (40, 200, 230)
+DROPPED_RGB = (140, 140, 140)
+HIT_RGB = (230, 30, 30)
+#: How long a dropped link stays drawn grey [s].
+LINK_DROPPED_SECONDS = 0.6
 GOAL_RGB = (40, 170, 70)
 GROUND_SIDES = (104, 88, 66)
 #: Height of the markers (slot rings, robot dots, arrows) above the payload centre [m].
@@ -127,6 +134,8 @@ class SceneSync:
         self._robot_sig = None
         self._last_flash = None
         self._arrows_visible = True
+        self._link_up = None  # the radio's pairs up at the last frame (link_segments)
+        self._link_down_t = None
         self._setup_world()
 
     # -- building ------------------------------------------------------------------------
@@ -168,7 +177,8 @@ class SceneSync:
         """(Re)create the nodes whose geometry changed with the source's new plant."""
         src, sc = self.source, self.server.scene
         terr = src.terrain
-        tsig = (np.asarray(terr.heights).tobytes(), tuple(terr.config.patches))
+        tsig = (np.asarray(terr.heights).tobytes(), tuple(terr.config.patches),
+                tuple(getattr(terr.config, "obstacles", ())))
         if tsig != self._terrain_sig:
             self._drop("/world/terrain")
             m, d = src.model, src.data
@@ -180,8 +190,8 @@ class SceneSync:
                     flat_shading=part == "sides", cast_shadow=False, receive_shadow=False))
             for g in range(m.ngeom):
                 name = m.geom(g).name
-                if m.geom_bodyid[g] != 0 or not name.startswith("patch"):
-                    continue
+                if m.geom_bodyid[g] != 0 or not name.startswith(("patch", "obstacle")):
+                    continue  # the patches' overlays and the rocks: static geoms
                 mesh = geom_mesh_world(m, d, g)
                 if mesh is None:
                     continue
@@ -312,12 +322,53 @@ class SceneSync:
                 set_props(arrows, points=self.arrow_points(frame, zm + 0.03))
             if self._arrows_visible != self.show_arrows:
                 arrows.visible = self._arrows_visible = self.show_arrows
+            if getattr(frame, "links", None) is not None:
+                self._update_links(frame)
             offset = (-float(frame.payload_pos[0]), -float(frame.payload_pos[1]), 0.0) \
                 if self.follow else (0.0, 0.0, 0.0)
             if offset != self._world_offset:
                 self._world.position = offset
                 self._world_offset = offset
         self.frames += 1
+
+    def link_segments(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        """(S, 2, 3) segments and (S, 2, 3) uint8 colours of the radio's links: one per pair
+        of robots (green both ways, cyan one way, grey for :data:`LINK_DROPPED_SECONDS` after
+        a drop, else a point), then a short red mark at each ray hit (at most one per pair)."""
+        n = self.source.n
+        h, a = np.asarray(frame.links, bool), np.asarray(frame.antennas, float)
+        iu = np.triu_indices(n, 1)
+        both = h[iu] & h.T[iu]
+        one = (h[iu] | h.T[iu]) & ~both
+        if self._link_up is None or len(self._link_up) != len(both):
+            self._link_up = np.zeros(len(both), bool)
+            self._link_down_t = np.full(len(both), -np.inf)
+        up = both | one
+        self._link_down_t[self._link_up & ~up] = frame.t
+        self._link_up = up
+        grey = ~up & (frame.t - self._link_down_t <= LINK_DROPPED_SECONDS)
+        seg = np.zeros((2 * len(both), 2, 3))
+        col = np.zeros((2 * len(both), 2, 3), np.uint8)
+        seg[: len(both), 0] = a[iu[0]]
+        seg[: len(both), 1] = np.where((up | grey)[:, None], a[iu[1]], a[iu[0]])
+        col[: len(both)] = np.where(both[:, None, None], LINK_RGB,
+                                    np.where(one[:, None, None], ONE_WAY_RGB, DROPPED_RGB))
+        hits = np.asarray(frame.link_hits, float).reshape(-1, 3)[: len(both)]
+        k = len(both)
+        seg[k: k + len(hits), 0] = hits
+        seg[k: k + len(hits), 1] = hits + [0.0, 0.0, 0.15]
+        seg[k + len(hits):] = a[0]  # unused: collapsed to a point
+        col[k:] = HIT_RGB
+        return seg.astype(np.float32), col
+
+    def _update_links(self, frame: Frame) -> None:
+        seg, col = self.link_segments(frame)
+        node = self._nodes.get("/world/markers/links")
+        if node is None:
+            self._add("/world/markers/links", self.server.scene.add_line_segments(
+                "/world/markers/links", seg, col, thickness=3.0, thickness_units="screen"))
+        else:
+            set_props(node, points=seg, colors=col)
 
     def arrow_points(self, frame: Frame, z: float) -> np.ndarray:
         """(2N, 2, 3) start and end of the true (first N) and estimated disturbance arrows."""

@@ -282,8 +282,18 @@ class SimSession:
             x0=np.asarray(self.loop.leader(self.t), float),
             flash=self._flash_until > self.t + 1e-9, fire=self._fire.copy(),
             d_true=self._d_true.copy(), dhat=self._dhat.copy(), counts=self.counts,
-            status=self.stopped, generation=self.generation,
+            status=self.stopped, generation=self.generation, **self._radio(),
         )
+
+    def _radio(self) -> dict:
+        """The radio's part of a frame (none without a radio): the links of the last step."""
+        links = getattr(self.loop.network, "links", None)
+        if links is None:
+            return {}
+        cut = links.in_range & ~links.clear
+        hits = links.hit[np.triu(cut | cut.T, 1)]
+        return {"links": links.topology.hears.copy(), "antennas": links.points.copy(),
+                "link_hits": hits[np.isfinite(hits).all(axis=1)]}
 
 
 #: The arrays a replay needs in a log (see robots.run for the log's keys).
@@ -507,5 +517,17 @@ class ReplaySession:
             fire=np.asarray(lg["fire"][k], bool),
             d_true=np.asarray(lg["d_true"][k], float),
             dhat=np.asarray(lg["dhat"][k][:, :2], float), counts=self.counts,
-            status=None, generation=self.generation,
+            status=None, generation=self.generation, **self._radio(k),
         )
+
+    def _radio(self, k: int) -> dict:
+        """The radio's part of frame ``k``, from the log's ``radio_*`` arrays (if any)."""
+        lg = self.log
+        if "radio_hears" not in lg:
+            return {}
+        hit = np.asarray(lg["radio_hit"][k], float)
+        cut = np.asarray(lg["radio_blocked"][k], bool)
+        hits = hit[np.triu(cut | cut.T, 1)]
+        return {"links": np.asarray(lg["radio_hears"][k], bool),
+                "antennas": np.asarray(lg["radio_antennas"][k], float),
+                "link_hits": hits[np.isfinite(hits).all(axis=1)]}

@@ -39,6 +39,10 @@ class Frame:
         counts: (N,) transmissions so far.
         status: None while healthy, else why the run stopped.
         generation: the source's plant generation the frame belongs to.
+        links: (N, N) bool, the radio's links up now ``[receiver, sender]``, or None (no
+            radio: nothing is drawn of it).
+        antennas: (N, 3) the antennas [m] (with ``links``).
+        link_hits: (K, 3) where the rays of the blocked links hit [m] (with ``links``).
     """
 
     seq: int
@@ -57,6 +61,9 @@ class Frame:
     counts: np.ndarray
     status: str | None
     generation: int = 0
+    links: np.ndarray | None = None
+    antennas: np.ndarray | None = None
+    link_hits: np.ndarray | None = None
 
 
 @runtime_checkable
