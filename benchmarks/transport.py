@@ -5,7 +5,9 @@ closed loop (sensors, observer, trigger, network, law, drive, pushes, friction m
 default rates, and bare ``mj_step`` replaying exactly the inputs the loop wrote, from the
 same state, interleaved with it; the ratio of their physics-step throughputs is the
 controller's cost. Each size is measured twice, in wall time and in this thread's CPU time
-(which other tenants of a shared machine do not disturb). Then the software renderer's
+(which other tenants of a shared machine do not disturb). Then N = 16 on a radio with line of
+sight against the same run without one (:func:`radio_rate`: what the rays cost). Then the
+software renderer's
 frame rate at 640x480 (plain scene), the frame rate of the run's video (decor, charts and
 encoding) at 640x480 and 1280x720, and the peak memory of a 20 s ``transport`` run with video in a
 subprocess.
@@ -93,6 +95,44 @@ def decor_frame_rate(resolution: str, frames: int = 60) -> tuple[float, float]:
     return n / wall, n / cpu
 
 
+def radio_rate(n: int = 16, seconds: float = 4.0, clock=time.thread_time,
+               network: dict | None = None) -> dict:
+    """The closed loop of ``transport`` with N robots on a radio with line of sight (range
+    2 m, one ray per configured pair within reach every control step) against the same run
+    without a radio: real-time factors (simulated over ``clock`` seconds, this thread's CPU
+    time by default) and the rays' share of the step, with the rays cast per step."""
+    net = {"range": 2.0, "line_of_sight": True} if network is None else network
+    out = {}
+    for label, over in (("plain", None), ("radio", net)):
+        sc = load_robot_scenario("transport", robots=n, seconds=seconds, network=over)
+        plant, loop = build(sc)
+        links = loop.links
+        spent_links = 0.0
+        if links is not None:
+            inner = links.sight
+
+            def timed(pts, inner=inner):
+                nonlocal spent_links
+                t0 = clock()
+                res = inner(pts)
+                spent_links += clock() - t0
+                return res
+            links.sight = timed
+        steps = int(round(seconds / sc.ctrl_dt))
+        rays0 = 0 if links is None else links.rays  # the loop's first links, made untimed
+        t0 = clock()
+        for _ in range(steps):
+            loop.step()
+        spent = clock() - t0
+        out[label] = {"real_time_factor": seconds / spent, "step_s": spent / steps}
+        if links is not None:
+            # step 0 uses the links found when the loop was made: steps - 1 calls timed
+            out[label].update(rays_per_step=(links.rays - rays0) / max(1, steps - 1),
+                              rays_share=spent_links / spent,
+                              ray_s=spent_links / max(1, links.rays - rays0))
+    return out
+
+
 def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -> dict:
     out = {"sizes": {}}
     log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} "
@@ -108,6 +148,13 @@ def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -
                            "real_time_factor_cpu_time": cpu_closed * sc.plant_config.scene.sim_dt}
         log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {closed / bare:>7.2f} {rt:>17.2f} "
             f"{cpu_closed / cpu_bare:>16.2f}")
+    radio = radio_rate(16, seconds)
+    out["radio_N16"] = radio
+    r, p = radio["radio"], radio["plain"]
+    log(f"N = 16 on a radio (range 2 m, line of sight): {r['real_time_factor']:.2f} x real "
+        f"time in CPU time ({p['real_time_factor']:.2f} without the radio); "
+        f"{r['rays_per_step']:.0f} rays a step, {1e6 * r['ray_s']:.1f} us a ray, "
+        f"{100 * r['rays_share']:.1f} % of the step")
     from robots.video import OffscreenRenderer
 
     for n in (4, 8):

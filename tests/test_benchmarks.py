@@ -60,3 +60,14 @@ def test_the_primitive_table_probes_the_portable_operations():
     digests = probe()
     assert "portable.sin_cos" in digests and "matmul (4,4)@(4,2) [law: lap @ held]" in digests
     assert all(len(v) == 16 for v in digests.values())
+
+
+def test_the_radio_bench_counts_the_rays_it_times():
+    from benchmarks.transport import radio_rate
+
+    out = radio_rate(4, 0.2)
+    r = out["radio"]
+    assert set(out) == {"plain", "radio"} and "rays_per_step" not in out["plain"]
+    # transport's ring of 4: 4 configured pairs, all within 2 m: 4 rays a step
+    assert r["rays_per_step"] == 4.0
+    assert 0.0 < r["rays_share"] < 1.0 and r["ray_s"] > 0

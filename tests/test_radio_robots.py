@@ -3,6 +3,7 @@ ground and the obstacles stop, the [network] radio keys, and a run on a radio th
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -159,3 +160,99 @@ def test_the_convoy_switches_links_and_keeps_its_formation():
     # the planks ride with their groups: 2.6 m apart along the route, 2.2 m across
     gap = run.log["payloads_xy"][-1, 0] - run.log["payloads_xy"][-1, 1]
     np.testing.assert_allclose(gap, [2.6, 2.2], atol=0.1)
+
+
+# -- the pictures --------------------------------------------------------------------------
+def test_the_decor_draws_the_links_up_greys_the_dropped_and_marks_the_hits(transport_data):
+    """One line per pair that hears each other (its colour says whether both ways), one grey
+    line per recently dropped pair, one ball per ray hit: counted in the scene's geoms."""
+    from robots.decor import (
+        RADIO_DROPPED_RGBA,
+        RADIO_HIT_RGBA,
+        RADIO_LINK_RGBA,
+        RADIO_ONE_WAY_RGBA,
+        Decor,
+        DecorState,
+        max_decor_geoms,
+    )
+    from robots.run import build
+
+    sc = parse(transport_data, seconds=0.1)
+    plant, _ = build(sc)
+    m, n = plant.model, sc.n
+    tyres = [[m.geom(f"robot{i}_tyre_{s}").id for s in ("left", "right")] for i in range(n)]
+    decor = Decor(m, tyres, sc.graph.adjacency, plant.terrain.height_at)
+    hears = np.zeros((n, n), bool)
+    hears[0, 1] = hears[1, 0] = True  # both ways
+    hears[2, 1] = True                 # one way
+    dropped = np.zeros((n, n), bool)
+    dropped[0, 3] = True
+    hits = np.array([[0.0, 0.0, 0.3], [0.5, 0.0, 0.3]])
+    state = DecorState(points=plant.data.xpos[plant.chassis_ids].copy(), gust=np.zeros((n, 2)),
+                       felt=np.zeros((n, 2)), estimate=np.zeros((n, 2)),
+                       slip=np.zeros((n, 2)), leader=plant.goal, slots=np.zeros((n, 2)),
+                       broadcast=np.zeros(n, bool), antennas=np.random.default_rng(0)
+                       .normal(size=(n, 3)), hears=hears, dropped=dropped, hits=hits)
+    scene = mujoco.MjvScene(m, maxgeom=max_decor_geoms(n) + 200)
+    decor.draw_radio(scene, state)
+    rgba = [tuple(np.round(scene.geoms[k].rgba, 3)) for k in range(scene.ngeom)]
+    want = [RADIO_LINK_RGBA, RADIO_ONE_WAY_RGBA, RADIO_DROPPED_RGBA, RADIO_HIT_RGBA,
+            RADIO_HIT_RGBA]
+    assert sorted(rgba) == sorted(tuple(np.round(np.float32(w), 3)) for w in want)
+
+
+def test_triggers_png_gains_the_links_strip(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from robots.figures import triggers_figure
+
+    t = np.arange(100) * 0.02
+    hears = np.ones((100, 3, 3), bool)
+    hears[:, np.arange(3), np.arange(3)] = False
+    hears[40:70, 2, :] = False  # robot 2 hears nobody for 0.6 s
+    rooted = np.ones(100, bool)
+    rooted[40:70] = False
+    path = triggers_figure(t, [[0.0, 0.5], [0.0], [0.0, 1.0]], tmp_path / "triggers.png",
+                           links=(hears, rooted))
+    import imageio.v3 as iio
+
+    img = iio.imread(path)
+    plain = iio.imread(triggers_figure(t, [[0.0, 0.5], [0.0], [0.0, 1.0]],
+                                       tmp_path / "plain.png"))
+    assert img.shape[0] > plain.shape[0] + 100  # the strip is below
+    # the red shading of the unrooted stretch is in the strip
+    red = (img[..., 0] > 230) & (img[..., 1] < 215) & (img[..., 1] > 180)
+    assert red[plain.shape[0]:].sum() > 200
+
+
+def test_the_live_view_draws_a_segment_per_pair(fake_viewer):
+    """A frame with links gives the scene one line segment per pair of robots, up ones
+    between their antennas, and a short mark per ray hit."""
+    from viewer.scene import DROPPED_RGB, HIT_RGB, LINK_RGB, ONE_WAY_RGB
+    from viewer.source import Frame
+
+    v = fake_viewer
+    n = v.session.n
+    f = v.runner.frame
+    kw = {k: getattr(f, k) for k in f.__dataclass_fields__}
+    ant = np.arange(3 * n, dtype=float).reshape(n, 3)
+    hears = np.zeros((n, n), bool)
+    hears[0, 1] = hears[1, 0] = True
+    hears[2, 0] = True
+    kw.update(seq=f.seq + 1, links=hears, antennas=ant, link_hits=np.array([[9.0, 9.0, 0.1]]))
+    seg, col = v.scene.link_segments(Frame(**kw))
+    pairs = n * (n - 1) // 2
+    assert seg.shape == (2 * pairs, 2, 3)
+    np.testing.assert_allclose(seg[0], ant[[0, 1]])          # 0-1, both ways
+    assert tuple(col[0, 0]) == LINK_RGB
+    assert tuple(col[1, 0]) == ONE_WAY_RGB                    # 0-2, one way
+    np.testing.assert_allclose(seg[2, 0], seg[2, 1])          # 1-2: down, a point
+    np.testing.assert_allclose(seg[pairs], [[9, 9, 0.1], [9, 9, 0.25]])
+    assert tuple(col[pairs, 0]) == HIT_RGB
+    hears[:] = False  # everything drops: the pairs that were up are drawn grey for a while
+    kw.update(seq=f.seq + 2, links=hears, t=f.t + 0.1)
+    seg, col = v.scene.link_segments(Frame(**kw))
+    assert tuple(col[0, 0]) == DROPPED_RGB and not np.allclose(seg[0, 0], seg[0, 1])
+    v.scene.update(Frame(**kw))  # and the node is made
+    assert "/world/markers/links" in v.scene._nodes
