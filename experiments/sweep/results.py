@@ -9,9 +9,9 @@ newest row of a run id wins, see :func:`read_results`). ``status`` is ``ok``; ``
 the run ended early for a physical reason (a robot run's :class:`robots.run.RunStopped`, a
 diverged integration), with the metrics so far; ``failed`` when it raised, with the error in
 ``message``. The radio's columns (``hold``, ``loss``, ``delay`` [s], ``jitter`` [s], ``burst``,
-``fail_robot``, ``fail_time`` [s]) are the values a robot run used, the scenario's where the grid
-does not set them. Empty cells are values that do not apply (e.g. payload columns of the paper
-plant,
+``fail_robot``, ``fail_time`` [s], ``range`` [m]) are the values a robot run used, the
+scenario's where the grid does not set them. Empty cells are values that do not apply (e.g.
+payload columns of the paper plant,
 transmissions under continuous communication), or, for a parameter, the scenario's own value
 (``friction`` when the patches keep their kinds' frictions, a trigger parameter not swept; the
 values used are in ``trigger_parameters``). ``wall_time_s`` is the whole run (with the paper
@@ -32,7 +32,7 @@ from controllers.triggers import TRIGGER_NAMES, trigger_params
 TRIGGER_PARAM_COLUMNS = tuple(dict.fromkeys(p for m in TRIGGER_NAMES for p in trigger_params(m)))
 PARAM_COLUMNS = ("run_id", "study", "plant", "scenario", "scenario_digest", "seconds",
                  "dt_out", "robots", "amplitude", "frequency", "friction", "seed",
-                 "hold", "loss", "delay", "jitter", "burst", "fail_robot", "fail_time",
+                 "hold", "loss", "delay", "jitter", "burst", "fail_robot", "fail_time", "range",
                  "mechanism", "variant", *TRIGGER_PARAM_COLUMNS)
 METRIC_COLUMNS = (
     "status", "message",

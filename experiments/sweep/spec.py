@@ -33,6 +33,7 @@ One study at top level::
     burst = [1.0]                  # robots only: mean length of a lost run [packets], >= 1
     fail_robot = [1]               # robots only: the follower whose radio fails ...
     fail_time = [8.0]              # ... and when [s] (both or neither)
+    range = [2.0, 3.4]             # robots only: every robot's radio range [m] ([network] range)
 
     [[mechanisms]]                 # at least one; each parameter may be a number or a list
     name = "dynamic"               # dynamic | static | relative | periodic | continuous
@@ -102,7 +103,7 @@ GRID_CHECKS = {"amplitude": {"nonneg": True}, "frequency": {"nonneg": True},
                "friction": {"positive": True}, "seeds": {"integer": True, "nonneg": True},
                "loss": {"nonneg": True}, "delay": {"nonneg": True}, "jitter": {"nonneg": True},
                "burst": {"positive": True}, "fail_robot": {"integer": True, "nonneg": True},
-               "fail_time": {"nonneg": True}}
+               "fail_time": {"nonneg": True}, "range": {"positive": True}}
 
 
 @dataclass(frozen=True)
@@ -310,7 +311,9 @@ def _robot_settings(raw: dict, data: dict, name: str) -> _Settings:
                 "friction": frictions.pop() if len(frictions) == 1 else None,
                 "seeds": data.get("scene", {}).get("seed", sc.seed),
                 "hold": sc.hold, "loss": ch.loss, "delay": ch.latency, "jitter": ch.jitter,
-                "burst": ch.burst, "fail_robot": ch.fail_robot, "fail_time": ch.fail_time}
+                "burst": ch.burst, "fail_robot": ch.fail_robot, "fail_time": ch.fail_time,
+                # one range for all (a list per robot is the scenario's, not an axis value)
+                "range": sc.radio.range if isinstance(sc.radio.range, float) else None}
     return _Settings(seconds, options, defaults)
 
 

@@ -46,7 +46,8 @@ def task_cost(task: dict) -> float:
 
 #: the run parameters that the radio's grid keys set, and the ``[network]`` keys they write
 NETWORK_PARAMS = {"hold": "hold", "loss": "loss", "delay": "latency", "jitter": "jitter",
-                  "burst": "burst", "fail_robot": "fail_robot", "fail_time": "fail_time"}
+                  "burst": "burst", "fail_robot": "fail_robot", "fail_time": "fail_time",
+                  "range": "range"}
 
 
 def grid_params(g: dict) -> dict:
@@ -195,7 +196,8 @@ def _run_linear(task: dict) -> dict:
 
 def robot_scenario_data(data: dict, p: dict) -> dict:
     """A copy of a robot scenario table with a run's amplitude, frequency, friction, seed,
-    radio (``[network]``: hold, loss, latency, jitter, burst, failure) and trigger parameters
+    radio (``[network]``: hold, loss, latency, jitter, burst, failure, range) and trigger
+    parameters
     written in."""
     data = copy.deepcopy(data)
     push = data.setdefault("push", {})
