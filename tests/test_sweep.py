@@ -467,6 +467,23 @@ def test_network_axes_expand_and_reach_the_run(tmp_path):
     assert data["network"]["latency"] == 0.1 and data["network"]["hold"] == rows[0]["hold"]
 
 
+def test_a_range_axis_reaches_the_runs_radio(tmp_path):
+    """A short range drops links (copies lost to range: fewer delivered than sent); an
+    unlimited radio (the scenario's) delivers every copy."""
+    path = tmp_path / "range.toml"
+    path.write_text(NET.format(grid="range = [0.3, 50.0]"))
+    out = tmp_path / "out"
+    sw.run_sweep(path, out, workers=0, progress=False, log=lambda *a: None)
+    rows = {r["range"]: r for r in sw.read_results(out)}
+    assert set(rows) == {0.3, 50.0} and all(r["status"] == "ok" for r in rows.values())
+    assert rows[50.0]["copies_delivered"] == rows[50.0]["copies_sent"] > 0
+    assert rows[0.3]["copies_delivered"] == 0 < rows[0.3]["copies_sent"]
+    with pytest.raises(ConfigError, match=r"grid.range\[0\]"):
+        sw.parse_sweep(tomllib.loads(NET.format(grid="range = [0.0]")))
+    (st,) = sw.parse_sweep(tomllib.loads(NET.format(grid=""))).studies
+    assert st.grid["range"] == [None]  # transport: no radio limit
+
+
 def test_network_axes_default_to_the_scenarios_values():
     sweep = sw.parse_sweep(tomllib.loads(NET.format(grid="")))
     (st,) = sweep.studies
