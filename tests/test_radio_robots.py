@@ -256,3 +256,23 @@ def test_the_live_view_draws_a_segment_per_pair(fake_viewer):
     assert tuple(col[0, 0]) == DROPPED_RGB and not np.allclose(seg[0, 0], seg[0, 1])
     v.scene.update(Frame(**kw))  # and the node is made
     assert "/world/markers/links" in v.scene._nodes
+
+
+def test_the_live_session_and_the_replay_carry_the_links(tmp_path):
+    """The live view's frames and a replay of the run's log both hold the radio's links."""
+    from robots.run import simulate_robots
+    from scenarios.robots import load_robot_scenario
+    from viewer.session import ReplaySession, SimSession
+
+    live = SimSession(scenarios.load("convoy"))
+    for _ in range(10):
+        live.step()
+    f = live.frame()
+    assert f.links.shape == (8, 8) and f.links.any() and f.antennas.shape == (8, 3)
+    run = simulate_robots(load_robot_scenario("convoy", seconds=0.2))
+    run.save(tmp_path, figures=False)
+    replay = ReplaySession(tmp_path / "log.npz")
+    replay.seek(0.1)
+    g = replay.frame()
+    np.testing.assert_array_equal(g.links, run.log["radio_hears"][replay.k])
+    assert live.frame().link_hits.ndim == 2
