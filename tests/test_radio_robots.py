@@ -276,3 +276,31 @@ def test_the_live_session_and_the_replay_carry_the_links(tmp_path):
     g = replay.frame()
     np.testing.assert_array_equal(g.links, run.log["radio_hears"][replay.k])
     assert live.frame().link_hits.ndim == 2
+
+
+def test_a_team_out_of_reach_of_its_base_station_keeps_running(transport_data):
+    """The leader's base station 50 m away: nobody hears the leader, the run goes on and the
+    summary says for how long the leader was unreachable (the whole run)."""
+    from robots.run import simulate_robots
+
+    sc = parse(_short(transport_data, base=[50.0, 0.0, 0.5], base_range=5.0), seconds=0.5)
+    run = simulate_robots(sc)
+    assert run.stopped is None
+    r = run.result.radio
+    assert r["leader_unreachable_s"] == pytest.approx(0.5)
+    assert r["rooted_share"] == 0.0 and r["longest_unrooted_s"] == pytest.approx(0.5)
+
+
+def test_packet_errors_are_drawn_from_the_seed(transport_data):
+    from robots.run import simulate_robots
+
+    # half the copies lost at about 1 m (P_t - PL0 - S = 0 dB at d = 1 m): a lossy ring
+    pl = {"tx_power": -55.0, "sensitivity": -95.0, "shadowing": 4.3}
+    lost = []
+    for net_seed in (None, None, 7):  # the run's seed, twice; then [network] seed = 7
+        extra = {} if net_seed is None else {"seed": net_seed}
+        d = _short(transport_data, range=5.0, path_loss=pl, **extra)
+        run = simulate_robots(parse(d, seconds=1.0, mechanism="periodic"))
+        lost.append((run.result.radio["copies_lost_channel"], run.result.digest))
+    assert lost[0] == lost[1] and lost[0][0] > 0
+    assert lost[2][1] != lost[0][1]  # the same world, other draws: another run
