@@ -165,9 +165,9 @@ class RadioConfig:
     base: tuple[float, float, float] | None = None
     base_range: float | None = None
     link_up: str = "broadcast"
-    link_timeout: float = 0.0
+    link_timeout: float = 0.5
     renormalise: bool = False
-    announce: bool = True
+    announce: bool = False
     seed: int = 0
 
     def __post_init__(self):

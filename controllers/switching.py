@@ -12,8 +12,9 @@ links", with the measurements that chose them):
   broadcast, whenever its trigger fires; under ``link_up = "broadcast"`` (the default) the
   link-up makes j broadcast at once (j's radio learns its new receiver from i's beacon: both
   ends of a link know it is up).
-* **A neighbour whose link dropped** leaves the sum after ``link_timeout`` seconds (0, the
-  default: at once; during the timeout i keeps using its last copy, carried on by the hold).
+* **A neighbour whose link dropped** leaves the sum after ``link_timeout`` seconds (0.5 s by
+  default; 0: at once; during the timeout i keeps using its last copy, carried on by the
+  hold, and a link back within it keeps that copy).
   Its weight is simply gone (``renormalise = false``, the default: ``q_i`` falls), or the
   remaining weights are scaled so that ``sum_j a_ij`` stays as configured
   (``renormalise = true``). The leader's pin is live (the base station broadcasts the leader
@@ -21,8 +22,10 @@ links", with the measurements that chose them):
 * **A broadcast carries what the closed hold needs** to predict its sender: the estimate,
   the pull point ``r_i`` from the neighbours in force for the sender now, and its degree in
   force ``q_i``; each copy keeps the ``q_i`` it came with. When the sender's neighbourhood in
-  force changes (a neighbour or the pin gained or lost), its holders' prediction is wrong, so
-  under the closed hold (``announce = true``, the default) it broadcasts at once.
+  force changes (a neighbour or the pin gained or lost), its holders' prediction is wrong;
+  the sender carries its own copy on exactly as they do, so that error is in its ``eps_i``
+  and its trigger answers it (the default). With ``announce = true`` it broadcasts at once
+  instead (the closed hold only).
 
 Counted per link ``[receiver, sender]``: copies delivered, and copies lost to range (the link
 was out of range), to line of sight (in range, blocked), and to the channel (the path-loss

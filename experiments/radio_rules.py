@@ -17,11 +17,12 @@ import numpy as np
 
 #: (label, [network] keys changed from the scenario's)
 VARIANTS = (
-    ("default (broadcast at link-up, drop at once, weights as they are, announce)", {}),
+    ("default (broadcast at link-up, 0.5 s timeout, weights as they are, no announcement)",
+     {}),
     ("link_up = wait", {"link_up": "wait"}),
-    ("link_timeout = 0.5 s", {"link_timeout": 0.5}),
+    ("link_timeout = 0 (dropped at once)", {"link_timeout": 0.0}),
     ("renormalise = true", {"renormalise": True}),
-    ("announce = false", {"announce": False}),
+    ("announce = true", {"announce": True}),
 )
 
 

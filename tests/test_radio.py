@@ -239,7 +239,8 @@ def test_a_newly_heard_neighbour_counts_from_its_first_broadcast_after_link_up(p
     out of their sums until it broadcasts after the link came up; under "broadcast" the
     link-up makes it broadcast at once and it is in force from that step on."""
     quiet = make_trigger("static", paper.n, threshold=1e9)  # the rule never fires
-    loop = _loop(paper, _far(1, 50, 2, paper.n), trigger=quiet, range=5.0, link_up=rule)
+    loop = _loop(paper, _far(1, 50, 2, paper.n), trigger=quiet, range=5.0, link_up=rule,
+                 link_timeout=0.0)
     net = loop.network
     nbrs = np.flatnonzero(paper.continuous_loop().law().graph.adjacency[:, 2] > 0)
     for _ in range(50):  # steps 0..49 (t = 0 .. 0.49): 2 is away from step 1 on
@@ -274,7 +275,8 @@ def test_a_silent_neighbour_leaves_the_sum_after_the_timeout(paper, timeout):
 
 
 def test_renormalised_weights_keep_the_configured_degree(paper):
-    loop = _loop(paper, _far(1, 1000, 2, paper.n), range=5.0, renormalise=True)
+    loop = _loop(paper, _far(1, 1000, 2, paper.n), range=5.0, renormalise=True,
+                 link_timeout=0.0)
     for _ in range(5):
         loop.step()
     net = loop.network
@@ -294,7 +296,8 @@ def test_a_neighbourhood_change_makes_a_closed_hold_sender_announce(paper):
         return make_hold("closed", p.system.A, law.graph, law.gains)
 
     quiet = make_trigger("static", paper.n, threshold=1e9)
-    loop = _loop(paper, _far(20, 1000, 2, paper.n), trigger=quiet, hold=closed, range=5.0)
+    loop = _loop(paper, _far(20, 1000, 2, paper.n), trigger=quiet, hold=closed, range=5.0,
+                 announce=True, link_timeout=0.0)
     adj = paper.continuous_loop().law().graph.adjacency
     nbrs = np.flatnonzero(adj[:, 2] > 0)
     for _ in range(20):
@@ -312,7 +315,7 @@ def test_a_neighbourhood_change_makes_a_closed_hold_sender_announce(paper):
         for j in np.flatnonzero(net.in_force[:, i]):
             assert net._views_q[j, i] == q_now[i]  # the copy carries the sender's degree
     announce_off = _loop(paper, _far(20, 1000, 2, paper.n), trigger=quiet, hold=closed,
-                         range=5.0, announce=False)
+                         range=5.0, link_timeout=0.0)  # the default: no announcement
     for _ in range(21):
         rec = announce_off.step()
     assert not rec.fire.any()
