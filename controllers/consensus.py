@@ -89,11 +89,12 @@ class ConsensusLaw:
         if lim is not None:
             # c * min(1, lim / |c|), skipped when no row is over the cap (every factor would
             # be exactly 1): the same values as the plain formula applied to every row
-            sq = c[:, 0] * c[:, 0]  # |c_i|^2, summed over the columns in order
-            for k in range(1, c.shape[1]):
-                sq += c[:, k] * c[:, k]
-            norm = np.sqrt(sq, out=sq)
-            if (norm > lim).any():
+            sq = c * c  # |c_i|^2, summed over the columns in order
+            norm = np.add(sq[:, 0], sq[:, 1]) if c.shape[1] > 1 else sq[:, 0].copy()
+            for k in range(2, c.shape[1]):
+                norm += sq[:, k]
+            np.sqrt(norm, out=norm)
+            if True in (norm > lim).tolist():  # (a list: cheaper than an array reduction)
                 c *= np.minimum(1.0, lim / np.maximum(norm, 1e-300))[:, None]
         return c
 

@@ -38,10 +38,14 @@ from .triggers import Trigger
 
 
 def _row_sq(v: np.ndarray) -> np.ndarray:
-    """(N,) ``|v_i|^2`` of (N, n) rows, summed over the columns in order (kernel-independent)."""
-    out = v[:, 0] * v[:, 0]
-    for k in range(1, v.shape[1]):
-        out += v[:, k] * v[:, k]
+    """(N,) ``|v_i|^2`` of (N, n) rows, summed over the columns in order (kernel-independent):
+    the squares in one product, then their sum column after column."""
+    sq = v * v
+    if sq.shape[1] == 1:
+        return sq[:, 0].copy()
+    out = np.add(sq[:, 0], sq[:, 1])
+    for k in range(2, sq.shape[1]):
+        out += sq[:, k]
     return out
 
 

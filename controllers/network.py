@@ -57,6 +57,7 @@ class Network:
         self.channel_config = ChannelConfig() if channel is None else channel
         n = graph.n
         self._held = xhat0.copy()
+        self._held_view = None  # the read-only view :attr:`held` hands out
         self.counts = np.zeros(n, dtype=int)
         self.instants: list[list[float]] = [[0.0] for _ in range(n)]
         self._received = np.zeros((n, n), dtype=int)
@@ -87,8 +88,10 @@ class Network:
     def held(self) -> np.ndarray:
         """(N, n1) what each agent's neighbours hold of it, as the agent itself knows it
         (a read-only view: it shows later broadcasts)."""
-        view = self._held.view()
-        view.setflags(write=False)
+        view = self._held_view
+        if view is None or view.base is not self._held:  # made once (again after a copy)
+            view = self._held_view = self._held.view()
+            view.setflags(write=False)
         return view
 
     @property
@@ -119,9 +122,10 @@ class Network:
         A sender always updates its own held value (it believes it was heard); with an
         imperfect channel each copy is lost, delayed or delivered now (a copy due by ``t``
         is delivered at once)."""
-        idx = np.asarray(fire, dtype=bool).reshape(-1).nonzero()[0]
-        if not idx.size:
+        fire = np.asarray(fire, dtype=bool).reshape(-1)
+        if True not in fire.tolist():  # nobody broadcasts (most instants): nothing changes
             return
+        idx = fire.nonzero()[0]
         self._held[idx] = xhat[idx]
         if self._pull is not None and x0 is None:
             raise BadValue(f"a broadcast under the {self.hold.name} hold needs x0")

@@ -154,7 +154,7 @@ class Observer:
 
     def all_finite(self) -> bool:
         """True while every estimate is finite (one check over the packed state)."""
-        return bool(np.isfinite(self._sT).all())
+        return np.count_nonzero(np.isfinite(self._sT)) == self._sT.size  # (no reduction)
 
     @property
     def n(self) -> int:
@@ -170,22 +170,30 @@ class Observer:
         S = n1 + m + m * m
         a_idx, b_idx, coef = _product_terms(self._MT, n1, n2, m, n)
         R = coef.shape[0]
+        # Entries whose every term is the zero padding (0 * 1 * 1 = +0: an exosystem entry
+        # that no agent adapts) have the derivative +0 at every stage. The trailing block of
+        # them is left out of the products; their rows of the stages (and of the increment)
+        # stay the zeros they start as, so the state gets + 0 there as before.
+        live = np.flatnonzero(np.any(coef != 0.0, axis=(0, 2)))
+        A = int(live[-1]) + 1 if live.size else 0  # the entries 0 .. A - 1 are computed
+        a_idx, b_idx, coef = a_idx[:, :A], b_idx[:, :A], coef[:, :A]
         E = np.zeros((S + n2 + n1 + 1, n))  # [stage state, y, u, 1] x agents
         E[-1] = 1.0
-        K4 = np.empty((4, S, n))  # the RK4 stages, each times its step (h/2, h/2, h, h/6)
+        K4 = np.zeros((4, S, n))  # the RK4 stages, each times its step (h/2, h/2, h, h/6)
         b = {
             "n": n, "E": E, "Es": E[:S], "Ey": E[S : S + n2].T, "Eu": E[S + n2 : -1].T,
             "ab": np.concatenate([a_idx.ravel(), b_idx.ravel()]), "coef": coef,
-            "G": np.empty((2 * R * S, n)), "T": np.empty((R, S, n)), "RS": R * S,
+            "G": np.empty((2 * R * A, n)), "T": np.empty((R, A, n)), "RS": R * A,
             "stages": None, "prev": None,
-            "K4": K4, "h": None, "scratch": np.empty((S, n)),
+            "K4": K4, "K4a": K4[:, :A], "h": None, "scratch": np.empty((S, n)),
             # RK4: s + h/6 (k1 + 2 k2 + 2 k3 + k4) from the scaled stages (h/2 k1, h/2 k2,
             # h k3, h/6 k4), summed in this order
             "W4": np.broadcast_to(np.array([1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0])[:, None, None],
-                                  (4, S, n)).copy(),
-            "incr": np.empty((S, n)), "WK": np.empty((4, S, n)),
+                                  (4, A, n)).copy(),
+            "incr": np.zeros((S, n)), "WK": np.empty((4, A, n)),
         }
-        b["GA"], b["GB"], b["Tflat"] = b["G"][: R * S], b["G"][R * S :], b["T"].reshape(R * S, n)
+        b["incra"] = b["incr"][:A]
+        b["GA"], b["GB"], b["Tflat"] = b["G"][: R * A], b["G"][R * A :], b["T"].reshape(R * A, n)
         return b
 
     def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> None:
@@ -205,11 +213,13 @@ class Observer:
             b["h"] = h
             RS, K4 = b["RS"], b["K4"]
             # per stage: (the stage's scaled coefficients, flat; where its derivative goes)
-            b["stages"] = [((b["coef"] * a).reshape(RS, -1), K4[i])
+            Ka = b["K4a"]
+            b["stages"] = [((b["coef"] * a).reshape(RS, -1), Ka[i])
                            for i, a in enumerate((0.5 * h, 0.5 * h, h, h / 6))]
             b["prev"] = (None, K4[0], K4[1], K4[2])
         E, Es, G, T, ab = b["E"], b["Es"], b["G"], b["T"], b["ab"]
         GA, GB, Tflat = b["GA"], b["GB"], b["Tflat"]
+        W4, K4a, WK, incr, incra = b["W4"], b["K4a"], b["WK"], b["incr"], b["incra"]
         take, mul, add, reduce = E.take, np.multiply, np.add, np.add.reduce
         b["Ey"][...] = y
         b["Eu"][...] = u
@@ -224,8 +234,8 @@ class Observer:
                 mul(coef, GA, out=Tflat)
                 mul(Tflat, GB, out=Tflat)
                 reduce(T, 0, None, k_out)  # over the terms, in order
-            mul(b["W4"], b["K4"], out=b["WK"])
-            incr = reduce(b["WK"], 0, None, b["incr"])
+            mul(W4, K4a, out=WK)
+            reduce(WK, 0, None, incra)
             # the last substep writes a fresh array: estimates read before keep their values
             out = np.empty_like(s) if j == substeps - 1 else b["scratch"]
             s = add(s, incr, out=out)

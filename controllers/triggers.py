@@ -116,6 +116,8 @@ class Trigger:
     name: str = field(init=False, default="")
     #: whether the rule accepts a dwell (the clocks and the continuous baseline do not)
     takes_dwell = True
+    #: whether :meth:`rule_margin` reads ``since`` (the sampled rule passes None otherwise)
+    reads_since = True
 
     def __post_init__(self):
         if int(self.n) < 1:
@@ -185,6 +187,7 @@ class Trigger:
         #: end (the first instant the gate was open). A count only: it changes no decision.
         self.dwell_delayed = np.zeros(self.n, dtype=np.int64)
         self._asked = np.zeros(self.n, dtype=bool)  # the rule asked while the gate was shut
+        self._asked_any = False  # whether any _asked is set (the fast path of check_inplace)
 
     def check_inplace(
         self, t: float, eps_sq: np.ndarray, z_sq: np.ndarray, dt: float,
@@ -207,8 +210,18 @@ class Trigger:
         if self.continuous:
             fire = np.full(self.n, t > 0)
         else:
-            since = t - self.last
+            since = t - self.last if self.reads_since else None
             g = self.rule_margin(t, self.state, eps_sq, z_sq, since)
+            # The common instant: no margin at or below zero, no heartbeat, no request left
+            # from the dwell. Then nobody fires, the counts and the dwell's requests stay as
+            # they are, and only the state moves: the slow path below would do exactly that.
+            # (Python's min over the list: a NaN either comes out, and the slow path decides,
+            # or is passed over, and a NaN margin never fires.)
+            if force is None and not self._asked_any and min(g.tolist()) > 0.0:
+                self.state = self.step_state(t, dt, self.state, eps_sq)
+                return np.zeros(self.n, dtype=bool)
+            if since is None:
+                since = t - self.last
             if self.dwell:  # the same margin as margin(), its two terms kept for the count
                 gate = self._gate(since)
                 fire = np.maximum(g, gate) <= 0.0
@@ -224,6 +237,7 @@ class Trigger:
                 fire[:] = False
         if self.dwell:
             self._asked &= ~fire  # a broadcast (a heartbeat too) starts a new dwell
+            self._asked_any = bool(self._asked.any())
         self.fired += fire
         if fire.any():
             self.last = np.where(fire, t, self.last)
@@ -239,6 +253,8 @@ class Trigger:
 @dataclass
 class DynamicTrigger(Trigger):
     """The paper's dynamic rule (3.16)-(3.17); ``xi`` may be a scalar or one value per agent."""
+
+    reads_since = False
 
     xi: float | np.ndarray = 2.0
     r1: float = -1.0
@@ -267,6 +283,7 @@ class DynamicTrigger(Trigger):
             raise BadValue(f"alpha must be >= 0, got {self.alpha}")
         self.xi, self.eta0 = xi, eta0
         self._dt_cache = None
+        self._exp_memo = None  # (-alpha t, exp(-alpha t)) of the last sampling instant
         super().__post_init__()
 
     def initial_state(self) -> np.ndarray:
@@ -281,7 +298,20 @@ class DynamicTrigger(Trigger):
         return -self.xi.reshape(-1, 1, 1), np.full((self.n, 1), self.r1)
 
     def rule_margin(self, t, state, eps_sq, z_sq, since):
+        if isinstance(t, float):  # a sampling instant: the same value, fewer numpy calls
+            # r4 = 1 multiplies exactly (1 x = x), so the product is left out then
+            e = eps_sq if self.r4 == 1.0 else self.r4 * eps_sq
+            return self.xi * state[..., 0] - self.r3 * self._exp_at(t) - e
         return self.xi * state[..., 0] - self.r3 * _exp_neg(self.alpha, t) - self.r4 * eps_sq
+
+    def _exp_at(self, t: float) -> float:
+        """``exp(-alpha t)`` at the sampling instant ``t`` (:func:`_exp_neg` of a float), kept
+        for the next call: the margin and the state's step at one instant both need it."""
+        arg = -self.alpha * t
+        memo = self._exp_memo
+        if memo is None or memo[0] != arg:  # exp(+0) = exp(-0) = 1 exactly, so == will do
+            memo = self._exp_memo = (arg, exp_scalar(arg))
+        return memo[1]
 
     def _zoh_factors(self, dt):
         """Factors of the exact update over ``dt`` that do not depend on t or the state.
@@ -308,14 +338,16 @@ class DynamicTrigger(Trigger):
         tests' plain reference, tests/reference_impl.py).
         """
         # the key holds xi's values, so an in-place change of xi (or a new array) is seen
-        key = (dt, self.alpha, self.r1, self.xi.tobytes())
+        key = (dt, self.alpha, self.r1, self.r2, self.xi.tobytes())
         c = self._dt_cache
         if c is None or c[0] != key:
             decay, phi, psi0 = self._zoh_factors(dt)
-            c = self._dt_cache = (key, decay, phi * self.r1, psi0)
-        _, decay, phi_r1, psi0 = c
-        psi = psi0 * exp_scalar(-self.alpha * t)
-        eta = decay * state[:, 0] + phi_r1 * eps_sq + self.r2 * psi
+            # r2 psi when exp(-alpha t) = 1 (alpha = 0: every step): psi0 * 1 = psi0 exactly
+            c = self._dt_cache = (key, decay, phi * self.r1, psi0, self.r2 * psi0)
+        _, decay, phi_r1, psi0, r2_psi0 = c
+        e = self._exp_at(t)
+        forcing = r2_psi0 if e == 1.0 else self.r2 * (psi0 * e)
+        eta = decay * state[:, 0] + phi_r1 * eps_sq + forcing
         return eta[:, None]
 
     def max_dt(self) -> float:
@@ -358,6 +390,8 @@ class DynamicTrigger(Trigger):
 class StaticTrigger(Trigger):
     """Fixed absolute threshold: broadcast when ``|eps_i|^2 >= threshold``."""
 
+    reads_since = False
+
     threshold: float = 0.1
 
     def __post_init__(self):
@@ -372,6 +406,8 @@ class StaticTrigger(Trigger):
 @dataclass
 class RelativeTrigger(Trigger):
     """Relative rule: broadcast when ``|eps_i|^2 >= sigma |z_i|^2 + offset``."""
+
+    reads_since = False
 
     sigma: float = 0.05
     offset: float = 1e-4

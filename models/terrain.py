@@ -319,7 +319,12 @@ class Terrain:
             mu[inside] = friction
         return mu
 
-    def _friction_small(self, points: list) -> list[float]:
+    def friction_at_flat(self, xy: list) -> list[float]:
+        """:meth:`friction_at` of ``[x0, y0, x1, y1, ...]`` [m] as a list, in Python floats
+        (the same operations, so the same values; for a few points per control step)."""
+        return self._friction_small(zip(xy[0::2], xy[1::2], strict=True))
+
+    def _friction_small(self, points) -> list[float]:
         """:meth:`friction_at` of a list of (x, y) in Python floats (the same operations)."""
         tests = self.__dict__.get("_patch_tests_py")
         if tests is None:

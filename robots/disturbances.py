@@ -24,6 +24,7 @@ import numpy as np
 from controllers.errors import BadValue
 from controllers.portable import sin_cos
 from models.plant_config import PushConfig
+from models.terrain import SMALL_QUERY
 
 
 def force_at(t: float, amplitude, frequency, phase, direction) -> np.ndarray:
@@ -73,6 +74,15 @@ class Disturbances:
         s, c = sin_cos(self.direction)
         self._dir_xy = np.stack([c, s], 1)
         self._force = np.zeros((self.n, 3))
+        # flat indices into the (C-contiguous) MuJoCo arrays written and read every step:
+        # xfrc_applied (nbody, 6) [chassis, :3], geom_friction (ngeom, 3) [wheel, 0] and
+        # xpos (nbody, 3) [wheel, :2]
+        self._xfrc_flat = (6 * self.chassis_body[:, None] + np.arange(3)).ravel()
+        self._friction_flat = 3 * self.wheel_geom
+        self._xy_flat = (3 * self.wheel_body[:, None] + np.arange(2)).ravel()
+        # a few wheels: the terrain's friction_at in Python floats, from a flat list
+        self._flat = (getattr(terrain, "friction_at_flat", None)
+                      if len(self.wheel_body) <= SMALL_QUERY else None)
         self._mags: dict[float, np.ndarray] = {}  # push magnitudes of upcoming steps, by t
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
@@ -128,14 +138,19 @@ class Disturbances:
                     self._mags = dict(zip(times.tolist(), mags, strict=True))
                     mag = self._mags[t]
             np.multiply(mag[:, None], self._dir_xy, out=f[:, :2])
-            data.xfrc_applied[self.chassis_body, :3] = f
+            # = data.xfrc_applied[chassis_body, :3] = f, by flat index (a cheaper scatter)
+            np.put(data.xfrc_applied, self._xfrc_flat, f)
         self.write_friction(data)
 
     def write_friction(self, data) -> None:
         """Set each wheel's friction from the map at its centre's x, y (``data.xpos``)."""
-        self.model.geom_friction[self.wheel_geom, 0] = self.terrain.friction_at(
-            data.xpos[self.wheel_body, :2]
-        )
+        # = geom_friction[wheel_geom, 0] = friction_at(xpos[wheel_body, :2]), by flat index
+        xy = data.xpos.take(self._xy_flat)
+        if self._flat is not None:  # a few wheels: in Python floats
+            mu = self._flat(xy.tolist())
+        else:
+            mu = self.terrain.friction_at(xy.reshape(-1, 2))
+        np.put(self.model.geom_friction, self._friction_flat, mu)
 
     def wheel_friction(self) -> np.ndarray:
         """(N, 2) current wheel friction coefficients [left, right]."""

@@ -143,16 +143,15 @@ def wheel_speeds_fast(v, heading, p: DriveParams, out: np.ndarray | None = None)
     """
     v = np.asarray(v, dtype=float).reshape(-1, 2)
     h = np.asarray(heading, dtype=float).reshape(-1, 2)
-    a = v * h  # (vx c, vy s)
-    b = v[:, ::-1] * h  # (vy c, vx s)
-    fwd = np.add(a[:, 0], a[:, 1])  # v . h
-    side = np.subtract(b[:, 0], b[:, 1])  # v . h_perp = l omega
-    R = _body_to_wheels(p)
-    w = np.multiply(fwd[:, None], R[0], out=out)
-    w += side[:, None] * R[1]
+    vh = v[:, :, None] * h[:, None, :]  # (N, 2, 2): [[vx c, vx s], [vy c, vy s]]
+    body = np.empty((len(v), 2))  # (s, l omega)
+    np.add(vh[:, 0, 0], vh[:, 1, 1], out=body[:, 0])  # v . h
+    np.subtract(vh[:, 1, 0], vh[:, 0, 1], out=body[:, 1])  # v . h_perp = l omega
+    terms = body[:, :, None] * _body_to_wheels(p)  # (N, 2, 2): s R[0] and l omega R[1]
+    w = np.add(terms[:, 0], terms[:, 1], out=out)
     aw = np.abs(w)
     peak = np.maximum(aw[:, 0], aw[:, 1])
     saturated = peak > p.max_wheel_speed
-    if saturated.any():
+    if True in saturated.tolist():  # (a list: cheaper than an array reduction for a team)
         w *= np.where(saturated, p.max_wheel_speed / np.maximum(peak, 1e-300), 1.0)[:, None]
     return w, peak, saturated

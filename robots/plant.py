@@ -231,7 +231,7 @@ class RobotPlant(Plant):
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n_agents, 2):
             raise BadShape(f"u must have shape ({self.n_agents}, 2), got {u.shape}")
-        if not np.isfinite(u).all():
+        if np.count_nonzero(np.isfinite(u)) != u.size:  # (no reduction: the common case)
             bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
             raise BadValue(f"u is not finite for robots {bad.tolist()}")
         _, p, _, heading = self._measurement()
@@ -243,7 +243,7 @@ class RobotPlant(Plant):
             self._ctrl[self._act_flat] = w.ravel()
         # saturation scales a robot's command keeping its direction: what is realised is
         # scale * v_cmd, i.e. the input actually applied is scale * v_cmd - A x_meas
-        if self._saturated.any():
+        if True in self._saturated.tolist():
             scale = np.where(self._saturated, np.maximum(np.abs(w[:, 0]), np.abs(w[:, 1]))
                              / np.maximum(peak, 1e-300),
                              1.0)

@@ -56,14 +56,14 @@ def _heading(pq: np.ndarray) -> np.ndarray:
     """(N, 2) ``(cos theta, sin theta)`` of the yaw, from rows ``(px, py, x, w, y, z, y, z)``:
     :func:`_yaw_args` ``(s, c)`` over ``sqrt(c c + s s)`` (a chassis pointing straight up gets
     (1, 0)), in a few numpy calls on (N, 2) arrays."""
-    n = len(pq)
-    sc = np.add.reduce((pq[:, 2:6] * pq[:, 4:8]).reshape(n, 2, 2), axis=2)  # (xy + wz, yy + zz)
+    pr = pq[:, 2:6] * pq[:, 4:8]  # (xy, wz, yy, zz)
+    sc = np.add(pr[:, 0::2], pr[:, 1::2])  # (xy + wz, yy + zz)
     sc *= 2.0
     np.subtract(1.0, sc[:, 1], out=sc[:, 1])  # (s, c)
     sq = sc * sc
     r = np.add(sq[:, 1], sq[:, 0])
     np.sqrt(r, out=r)
-    if not r.all():  # a chassis pointing straight up: heading (1, 0)
+    if 0.0 in r.tolist():  # a chassis pointing straight up: heading (1, 0)
         zero = r == 0.0
         sc[zero] = (0.0, 1.0)
         r[zero] = 1.0
@@ -95,16 +95,16 @@ class Sensors:
 
     def true_position(self, data) -> np.ndarray:
         """(N, 2) exact positions of the controlled points [m]."""
-        return data.qpos[self._ip]
+        return data.qpos.take(self._ip)  # (take: a cheaper gather than fancy indexing)
 
     def true_velocity(self, data) -> np.ndarray:
         """(N, 2) exact planar velocities of the controlled points [m/s]."""
-        return data.qvel[self._iv]
+        return data.qvel.take(self._iv)
 
     def true_heading(self, data) -> np.ndarray:
         """(N,) exact headings [rad]: :func:`quat_yaw` of the free joints' quaternions, in
         fewer numpy calls (the same arithmetic, bit for bit; tests/test_robots.py)."""
-        return _yaw(data.qpos[self._ipq])
+        return _yaw(data.qpos.take(self._ipq))
 
     def measure(self, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noisy measurement of every robot.
@@ -112,7 +112,7 @@ class Sensors:
         Returns:
             (p (N, 2) [m], v (N, 2) [m/s], heading (N, 2): ``(cos theta, sin theta)``).
         """
-        pq = data.qpos[self._ipq]
+        pq = data.qpos.take(self._ipq)
         p, v, h = pq[:, :2], self.true_velocity(data), _heading(pq)
         if self.noise.any:
             nz = self.noise
