@@ -13,6 +13,10 @@ The references, and the fast path each one checks:
 - :func:`law_input`, :func:`agent_input`: :meth:`controllers.consensus.ConsensusLaw.__call__`;
 - :func:`cancellation`: :meth:`controllers.consensus.ConsensusLaw.cancellation`;
 - :func:`dynamic_step_state`: :meth:`controllers.triggers.DynamicTrigger.step_state`;
+- :func:`sampled_check`: :meth:`controllers.triggers.Trigger.check_inplace` (its quiet-instant
+  path, bit for bit);
+- :func:`packed_observer_step`: :meth:`controllers.observer.Observer.step_inplace` term by
+  term in Python floats (its evaluation, bit for bit);
 - :func:`flat_loop_rhs`: :meth:`controllers.flat_loop.FlatLoop.rhs`.
 
 :func:`plain_loop` builds a sampled loop whose observer, law and trigger step are these
@@ -33,7 +37,8 @@ import numpy as np
 from controllers.consensus import ConsensusLaw
 from controllers.integrate import rk4_step
 from controllers.loop import Leader, SampledLoop
-from controllers.observer import Observer, ObserverGains
+from controllers.observer import Observer, ObserverGains, _product_terms
+from controllers.portable import exp_scalar
 from controllers.system import LinearSystem
 from controllers.triggers import DynamicTrigger, Trigger
 
@@ -73,6 +78,58 @@ def observer_step(observer: Observer, y: np.ndarray, u: np.ndarray, dt: float,
     for _ in range(substeps):
         state = rk4_step(f, 0.0, state, h)
     return state
+
+
+def packed_observer_step(observer: Observer, y: np.ndarray, u: np.ndarray, dt: float,
+                         substeps: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(xhat, dhat, Dhat)`` after ``dt`` [s]: the packed RK4 of ``step_inplace`` written out
+    in Python floats, one derivative entry and one agent at a time (new arrays; ``observer``
+    is not changed).
+
+    Every entry of ``s = [xhat, dhat, vec(Dhat)]``, the all-zero ones included, is the sum in
+    order of its terms ``(coef * step) * E[a] * E[b]`` (``E = [stage state, y, u, 1]``, the
+    term table of :func:`controllers.observer._product_terms`, zero padding included); the
+    stages are ``s``, ``s + k1``, ``s + k2``, ``s + k3`` with each ``k`` already times its step
+    (h/2, h/2, h, h/6); the increment is ``((k1/3 + 2 k2/3) + k3/3) + k4``. The same
+    IEEE operations as numpy's elementwise ones, so the same bits.
+    """
+    n, sysm = observer.n, observer.system
+    n1, n2, m = sysm.n1, sysm.n2, sysm.m
+    S = n1 + m + m * m
+    a, b, coef = _product_terms(observer._MT, n1, n2, m, n)
+    a, b, coef = a.tolist(), b.tolist(), coef.tolist()  # (R, S), (R, S), (R, S, N)
+    rows = range(len(a))
+    h = dt / substeps
+    fixed = np.asarray(y, float).T.tolist() + np.asarray(u, float).T.tolist() + [[1.0] * n]
+
+    def scaled_rhs(state, step):
+        E = state + fixed
+        return [[_sum_in_order([(coef[r][e][i] * step) * E[a[r][e]][i] * E[b[r][e]][i]
+                                for r in rows]) for i in range(n)] for e in range(S)]
+
+    def plus(x, k):
+        return [[xi + ki for xi, ki in zip(xr, kr, strict=True)] for xr, kr in
+                zip(x, k, strict=True)]
+
+    s = observer._sT.tolist()
+    for _ in range(substeps):
+        k1 = scaled_rhs(s, 0.5 * h)
+        k2 = scaled_rhs(plus(s, k1), 0.5 * h)
+        k3 = scaled_rhs(plus(s, k2), h)
+        k4 = scaled_rhs(plus(s, k3), h / 6)
+        incr = [[((w1 * (1.0 / 3.0) + w2 * (2.0 / 3.0)) + w3 * (1.0 / 3.0)) + w4 * 1.0
+                 for w1, w2, w3, w4 in zip(*rows4, strict=True)]
+                for rows4 in zip(k1, k2, k3, k4, strict=True)]
+        s = plus(s, incr)
+    sT = np.array(s)
+    return sT[:n1].T.copy(), sT[n1:n1 + m].T.copy(), sT[n1 + m:].T.reshape(n, m, m).copy()
+
+
+def _sum_in_order(terms: list) -> float:
+    acc = terms[0]
+    for t in terms[1:]:
+        acc = acc + t
+    return acc
 
 
 class PlainObserver(Observer):
@@ -180,6 +237,48 @@ def dynamic_step_state(trigger: DynamicTrigger, t: float, dt: float, state: np.n
     psi = psi0 * math.exp(-a * t)
     eta = decay * state[:, 0] + phi * trigger.r1 * eps_sq + trigger.r2 * psi
     return eta[:, None]
+
+
+def sampled_check(trigger: Trigger, t: float, eps_sq: np.ndarray, z_sq: np.ndarray, dt: float,
+                  force: np.ndarray | None = None) -> np.ndarray:
+    """(N,) who broadcasts at ``t`` under ``trigger``'s sampled rule, every step taken in full
+    as :meth:`controllers.triggers.Trigger.check_inplace` describes it (no quiet-instant
+    shortcut); changes ``trigger`` as that method does. The dynamic rule's margin is written
+    here from (3.16) at a float ``t`` (``exp(-alpha t)`` by the portable exp, as the sampled
+    rule uses); the others use their own :meth:`rule_margin`; the state steps by the
+    trigger's :meth:`step_state`."""
+    tr = trigger
+    if tr.continuous:
+        fire = np.full(tr.n, t > 0)
+    else:
+        since = t - tr.last
+        if isinstance(tr, DynamicTrigger):
+            g = (tr.xi * tr.state[:, 0] - tr.r3 * exp_scalar(-tr.alpha * t)
+                 - tr.r4 * eps_sq)
+        else:
+            g = tr.rule_margin(t, tr.state, eps_sq, z_sq, since)
+        if tr.dwell:
+            gate = tr.dwell - since - 1e-9 * max(1.0, tr.dwell)
+            fire = np.maximum(g, gate) <= 0.0
+            shut = gate > 0
+            if t > 0:
+                tr.dwell_delayed += fire & tr._asked & ~shut
+            tr._asked = shut & (tr._asked | (g <= 0.0))
+        else:
+            fire = g <= 0.0
+        if force is not None:
+            fire |= force
+        if t <= 0:
+            fire[:] = False
+    if tr.dwell:
+        tr._asked &= ~fire
+        tr._asked_any = bool(tr._asked.any())
+    tr.fired += fire
+    if fire.any():
+        tr.last = np.where(fire, t, tr.last)
+        eps_sq = np.where(fire, 0.0, eps_sq)
+    tr.state = tr.step_state(t, dt, tr.state, eps_sq)
+    return fire
 
 
 class PlainDynamicTrigger(DynamicTrigger):

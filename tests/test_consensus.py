@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from reference_impl import agent_input, cancellation, law_input
@@ -217,3 +219,22 @@ def test_fast_law_matches_the_plain_reference_and_loop(gain, limit):
             np.testing.assert_allclose(u, ref, rtol=0, atol=1e-12)
             np.testing.assert_array_equal(law.cancellation(dhat),
                                           cancellation(law, dhat))
+
+
+@pytest.mark.parametrize("limit", [None, 0.15])
+def test_cancellation_is_the_per_row_cap_bit_for_bit(limit):
+    """The capped cancellation (checked for any row over the cap on a list) against the cap
+    applied row by row in Python floats: the same bits, whether no row, some or all are over."""
+    sc = load_linear_scenario("paper")
+    law = ConsensusLaw(sc.system, sc.graph, sc.coupling, True, limit)
+    rng = np.random.default_rng(4)
+    n, m = sc.graph.n, sc.system.m
+    for scale in (0.01, 0.1, 1.0):
+        dhat = rng.normal(size=(n, m)) * scale
+        got = law.cancellation(dhat)
+        for i, row in enumerate((dhat @ sc.system.E1.T).tolist()):  # E1 selects: exact
+            if limit is not None:
+                norm = math.sqrt(row[0] * row[0] + row[1] * row[1]) if len(row) > 1 else abs(row[0])
+                if norm > limit:
+                    row = [c * (limit / norm) for c in row]
+            assert got[i].tolist() == row

@@ -187,3 +187,19 @@ def test_a_heartbeat_bounds_each_agents_silence(paper):
     np.testing.assert_allclose(gaps, 0.1, atol=1e-9)  # never silent long enough to matter
     with pytest.raises(ConfigError, match="heartbeat must be a longest silence > 0 s"):
         ChannelConfig(heartbeat=0.0)
+
+
+def test_row_squares_are_summed_column_after_column_bit_for_bit():
+    from controllers.loop import _row_sq
+
+    rng = np.random.default_rng(5)
+    for cols in (1, 2, 3, 5):
+        v = rng.normal(size=(7, cols))
+        v[0] = -0.0
+        want = []
+        for row in v.tolist():
+            acc = row[0] * row[0]
+            for x in row[1:]:
+                acc = acc + x * x
+            want.append(acc)
+        assert _row_sq(v).tolist() == want and _row_sq(v).shape == (7,)

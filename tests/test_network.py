@@ -217,3 +217,25 @@ def test_bad_channel_settings_are_refused_by_name(kw, match):
 def test_a_failed_robot_outside_the_team_is_refused():
     with pytest.raises(ConfigError, match="fail_robot = 9 is outside the team 0..4"):
         Network(_ring(5), np.zeros((5, 2)), channel=ChannelConfig(fail_robot=9, fail_time=1.0))
+
+
+def test_held_is_one_read_only_view_that_shows_every_broadcast_also_after_a_copy():
+    import copy
+    import pickle
+
+    g = Graph.from_edges(3, ring_edges(3), pinning=[1.0, 0.0, 0.0])
+    net = Network(g, np.zeros((3, 2)))
+    held = net.held
+    assert net.held is held and not held.flags.writeable
+    with pytest.raises(ValueError):
+        held[0, 0] = 1.0
+    net.broadcast_inplace(0.1, np.array([False, True, False]), np.ones((3, 2)))
+    np.testing.assert_array_equal(held, [[0, 0], [1, 1], [0, 0]])  # the view shows it
+    net.broadcast_inplace(0.2, np.zeros(3, dtype=bool), np.full((3, 2), 5.0))  # nobody
+    np.testing.assert_array_equal(net.held, [[0, 0], [1, 1], [0, 0]])
+    assert net.counts.tolist() == [0, 1, 0] and net.instants[1] == [0.0, 0.1]
+    for twin in (copy.deepcopy(net), pickle.loads(pickle.dumps(net))):
+        twin.broadcast_inplace(0.3, np.array([True, False, False]), np.full((3, 2), 2.0))
+        np.testing.assert_array_equal(twin.held, [[2, 2], [1, 1], [0, 0]])
+        assert not twin.held.flags.writeable
+    np.testing.assert_array_equal(net.held, [[0, 0], [1, 1], [0, 0]])  # the original kept

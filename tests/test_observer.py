@@ -321,3 +321,36 @@ def test_estimates_are_views_that_a_step_replaces():
     assert twin.xhat[0, 0] == obs.xhat[0, 0] + 1.0
     obs.Dhat[2, 1, 1] = np.nan
     assert not obs.all_finite() and twin.all_finite()
+
+
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_fast_step_is_its_packed_evaluation_bit_for_bit(substeps):
+    """step_inplace (preallocated buffers, the trailing all-zero exosystem entries left out of
+    the products) against the same packed RK4 written out entry by entry in Python floats
+    (tests/reference_impl.py): the same bits, signs of zero included, step after step. The
+    robots' observer has such entries (an exosystem no agent adapts there), a random one
+    need not."""
+    from reference_impl import packed_observer_step
+
+    for system, _, obs, rng in (_transport_observer(4, 1), _random_observer(3)):
+        for _ in range(4):
+            y = rng.normal(size=(obs.n, system.n2)) * 0.3
+            u = rng.normal(size=(obs.n, system.n1)) * 0.3
+            want = packed_observer_step(obs, y, u, 0.02, substeps)
+            obs.step_inplace(y, u, 0.02, substeps)
+            for got, ref in zip((obs.xhat, obs.dhat, obs.Dhat), want, strict=True):
+                assert got.tobytes() == ref.tobytes()
+    S = 2 + 4 + 16
+    assert _transport_observer(4, 1)[2]._make_buffers()["T"].shape[1] < S  # rows left out
+
+
+def test_all_finite_sees_every_entry():
+    _, _, obs, _ = _transport_observer(3)
+    assert obs.all_finite()
+    for bad in (np.inf, -np.inf, np.nan):
+        for view, idx in ((obs.xhat, (2, 1)), (obs.dhat, (0, 3)), (obs.Dhat, (1, 3, 2))):
+            keep = view[idx]
+            view[idx] = bad
+            assert not obs.all_finite()
+            view[idx] = keep
+            assert obs.all_finite()

@@ -393,3 +393,57 @@ def test_friction_small_query_path_equals_the_vectorised_one():
     big = terr.friction_at(xy)
     small = np.concatenate([terr.friction_at(c) for c in np.split(xy, len(xy) // SMALL_QUERY)])
     np.testing.assert_array_equal(small, big)
+
+
+def test_drive_heading_and_friction_fast_paths_are_their_formulas_bit_for_bit():
+    """The per-step drive, heading and wheel-friction code against the formulas they evaluate,
+    written out per robot in Python floats (the same IEEE operations, so the same bits)."""
+    from robots.drive import _body_to_wheels, wheel_speeds_fast
+    from robots.sensors import _heading
+
+    rng = np.random.default_rng(11)
+    n = 9
+    v = rng.normal(size=(n, 2)) * 1.2
+    th = rng.uniform(-np.pi, np.pi, n)
+    h = np.stack([np.cos(th), np.sin(th)], 1)
+    R = _body_to_wheels(DRIVE).tolist()
+    out = np.empty((n, 2))
+    w, peak, sat = wheel_speeds_fast(v, h, DRIVE, out=out)
+    assert w is out and sat.any() and not sat.all()
+    for i, ((vx, vy), (c, s)) in enumerate(zip(v.tolist(), h.tolist(), strict=True)):
+        fwd, side = vx * c + vy * s, vy * c - vx * s
+        wl, wr = fwd * R[0][0] + side * R[1][0], fwd * R[0][1] + side * R[1][1]
+        pk = max(abs(wl), abs(wr))
+        assert peak[i] == pk and sat[i] == (pk > DRIVE.max_wheel_speed)
+        if pk > DRIVE.max_wheel_speed:
+            f = DRIVE.max_wheel_speed / pk
+            wl, wr = wl * f, wr * f
+        assert w[i].tolist() == [wl, wr]
+    # the heading's unit vector from rows (px, py, x, w, y, z, y, z), a chassis straight up too
+    q = rng.normal(size=(n, 4))
+    q /= np.sqrt((q * q).sum(1))[:, None]
+    q[3] = (0.5, 0.5, 0.5, -0.5)  # the chassis x axis straight up: no yaw, heading (1, 0)
+    pq = np.column_stack([rng.normal(size=(n, 2)), q[:, [1, 0, 2, 3, 2, 3]]])
+    got = _heading(pq)
+    for i, (_, _, x, ww, y, z, _, _) in enumerate(pq.tolist()):
+        s, c = (x * y + ww * z) * 2.0, 1.0 - (y * y + z * z) * 2.0
+        r = math.sqrt(c * c + s * s)
+        if r == 0.0:
+            s, c, r = 0.0, 1.0, 1.0
+        assert got[i].tolist() == [c / r, s / r]
+    assert got[3].tolist() == [1.0, 0.0]
+
+
+def test_wheel_frictions_written_each_step_are_the_map_under_the_wheels():
+    plant = RobotPlant(PlantConfig(scene=SceneConfig(n_robots=3, terrain=TerrainConfig(
+        patches=(Patch.mud((-2.2, 0.0), half_size=(0.6, 1.5)),)))))
+    d, dist = plant.data, plant.disturbances
+    for _ in range(3):
+        plant.apply(np.full((3, 2), 0.2))
+        plant.advance()
+        dist.write_friction(d)
+        xy = d.xpos[dist.wheel_body, :2]
+        want = plant.terrain.friction_at_reference(xy)
+        np.testing.assert_array_equal(plant.model.geom_friction[dist.wheel_geom, 0], want)
+        assert plant.terrain.friction_at_flat(xy.ravel().tolist()) == want.tolist()
+    assert 0.3 in want.tolist() or 0.4 in want.tolist() or set(want.tolist()) != {1.0}

@@ -350,9 +350,9 @@ def test_dynamic_step_state_with_cached_factors_is_bitwise_the_reference():
     """step_state keeps the dt-only factors between calls; the result is the plain formula's
     bit for bit, also when dt changes and for xi == alpha (the psi limit)."""
     rng = np.random.default_rng(3)
-    for xi in (2.0, [0.5, 1.0, 3.0, 0.05]):
+    for xi, alpha in ((2.0, 0.05), ([0.5, 1.0, 3.0, 0.05], 0.05), ([0.5, 1.0, 3.0, 0.05], 0.0)):
         tr = make_trigger("dynamic", 4, xi=xi, r1=-1.0, r2=0.003, r3=-0.0025, r4=1.0,
-                          alpha=0.05, eta0=0.001)
+                          alpha=alpha, eta0=0.001)
         for dt in (0.02, 0.02, 0.01, 0.02, 1e-3):
             for t in rng.uniform(0, 20, 3):
                 state = rng.uniform(1e-4, 1e-2, (4, 1))
@@ -373,3 +373,56 @@ def test_dynamic_cached_step_follows_parameter_changes():
         change()
         np.testing.assert_array_equal(tr.step_state(1.0, 0.02, state, eps),
                                       dynamic_step_state(tr, 1.0, 0.02, state, eps))
+
+
+_RULES = [
+    ("dynamic", dict(xi=2.0, r1=-1.0, r2=0.0005, r3=-0.0004, r4=1.0, alpha=0.0, eta0=0.001)),
+    ("dynamic", dict(xi=[1.0, 2.0, 0.5, 3.0, 2.0], r1=-0.7, r2=0.002, r3=-0.001, r4=0.8,
+                     alpha=0.3, eta0=0.002)),
+    ("static", dict(threshold=4e-4)),
+    ("relative", dict(sigma=0.05, offset=1e-4)),
+    ("periodic", dict(period=0.05)),
+]
+
+
+@pytest.mark.parametrize("rule, dwell", [(k, d) for k in range(len(_RULES)) for d in (0.0, 0.05)
+                                         if not (d and _RULES[k][0] == "periodic")])
+def test_check_inplace_is_the_full_rule_bit_for_bit(rule, dwell):
+    """check_inplace, with its quiet-instant path (no margin at or below zero, no heartbeat,
+    no request left from the dwell: only the state moves), against the rule taken in full at
+    every instant (tests/reference_impl.py): the same broadcasts, states, counts and dwell
+    requests, bit for bit, through broadcasts, heartbeats and a NaN error."""
+    from reference_impl import sampled_check
+
+    name, params = _RULES[rule]  # (a clock takes no dwell)
+    n, dt = 5, 0.01
+    fast, ref = (make_trigger(name, n, **params, **({"dwell": dwell} if dwell else {}))
+                 for _ in range(2))
+    rng = np.random.default_rng(rule)
+    quiet = 0
+    for k in range(400):
+        t = k * dt
+        eps = rng.uniform(0.0, 1.0, n) ** 6 * 2e-3
+        if k == 350:
+            eps[1] = np.nan  # from here agent 1's dynamic state is NaN: its margin too
+        z = rng.uniform(0.0, 0.02, n)
+        force = (rng.uniform(size=n) < 0.1) if k % 25 == 7 else None
+        got = fast.check_inplace(t, eps.copy(), z, dt, None if force is None else force.copy())
+        want = sampled_check(ref, t, eps.copy(), z, dt, force)
+        assert got.dtype == bool and got.tolist() == want.tolist()
+        quiet += not want.any()
+        for attr in ("state", "last", "fired", "dwell_delayed", "_asked"):
+            assert getattr(fast, attr).tobytes() == getattr(ref, attr).tobytes(), (k, attr)
+    assert 0 < ref.fired.sum() and quiet > 40  # both paths were taken
+
+
+def test_exp_of_both_zeros_is_one():
+    """DynamicTrigger keeps exp(-alpha t) by its argument compared with ==, which does not tell
+    -0 from +0: both give exactly 1."""
+    from controllers.portable import exp_scalar
+
+    assert exp_scalar(0.0) == exp_scalar(-0.0) == 1.0
+    tr = DynamicTrigger(2, alpha=0.0)
+    assert tr._exp_at(0.0) == tr._exp_at(3.0) == 1.0
+    tr.alpha = 0.5
+    assert tr._exp_at(3.0) == exp_scalar(-1.5)  # a new argument: computed afresh
