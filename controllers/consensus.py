@@ -12,6 +12,8 @@ its own last broadcast, its own live disturbance estimate and, when pinned, the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import BadShape, BadValue
@@ -19,6 +21,9 @@ from .gains import CouplingGains
 from .graph import Graph
 from .portable import SmallMatrix, mat_t
 from .system import LinearSystem
+
+#: The largest team whose law is evaluated in Python floats (:meth:`ConsensusLaw._call_rows`).
+SMALL_LAW = 8
 
 
 def disagreement(graph: Graph, held: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -113,11 +118,18 @@ class ConsensusLaw:
             # these hold while the same objects are in use
             g, k = self.graph, self.gains.constant
             lap = g.adjacency - np.diag(g.adjacency.sum(axis=1) + g.pinning)
+            kcol = None if k is None or np.all(k == 1.0) else k[:, None]
             terms = self._terms = (
-                g, self.gains, lap, g.pinning[:, None], k is not None,
-                None if k is None or np.all(k == 1.0) else k[:, None],
-                np.ascontiguousarray(lap.T[:, :, None]))  # (j, i, 1): lap[i, j]
-        _, _, lap, pin, constant, kcol, lap_t3 = terms
+                g, self.gains, lap, g.pinning[:, None], k is not None, kcol,
+                np.ascontiguousarray(lap.T[:, :, None]),  # (j, i, 1): lap[i, j]
+                (lap.tolist(), g.pinning.tolist(), None if kcol is None else k.tolist()))
+        if self.graph.n <= SMALL_LAW:
+            return self._call_rows(t, held, x0, dhat, terms)
+        return self._call_arrays(t, held, x0, dhat, terms)
+
+    def _call_arrays(self, t, held, x0, dhat, terms) -> np.ndarray:
+        """:meth:`__call__` in numpy, for any team."""
+        _, _, lap, pin, constant, kcol, lap_t3, _ = terms
         # = mat_t(lap, held): the sum over j of lap[:, j] held[j] in order
         z = np.add.reduce(lap_t3 * held[:, None, :], axis=0)
         z += pin * x0
@@ -128,6 +140,58 @@ class ConsensusLaw:
         if self.compensate:
             z -= self.cancellation(dhat)
         return z
+
+    def _call_rows(self, t, held, x0, dhat, terms) -> np.ndarray:
+        """:meth:`_call_arrays` in Python floats for a small team (up to :data:`SMALL_LAW`
+        followers, where numpy's call overhead outweighs the N^2 n1 products): the same
+        operations in the same order, so the same bits (tests/test_consensus.py). Per
+        follower i and component k: ``sum_j lap[i][j] held[j][k]`` from j = 0 (the zero
+        entries too, as the array reduction adds them), ``+ gamma_i x0[k]``, times ``k_i``,
+        minus the (capped) cancellation."""
+        lap, pin, kl = terms[7]
+        h, x = held.tolist(), x0.tolist()
+        n, cols = len(h), range(len(x))
+        if not terms[4]:  # gains that vary in time
+            kl = self.gains(t).tolist()
+        z = []
+        for i in range(n):
+            row, p = lap[i], pin[i]
+            zi = []
+            for k in cols:
+                acc = row[0] * h[0][k]
+                for j in range(1, n):
+                    acc = acc + row[j] * h[j][k]
+                zi.append(acc + p * x[k])
+            if kl is not None:
+                zi = [v * kl[i] for v in zi]
+            z.append(zi)
+        if self.compensate:
+            c = self._cancellation_rows(dhat.tolist())
+            z = [[a - b for a, b in zip(zr, cr, strict=True)] for zr, cr in
+                 zip(z, c, strict=True)]
+        return np.array(z, dtype=float).reshape(held.shape)
+
+    def _cancellation_rows(self, dhat: list) -> list:
+        """:meth:`cancellation` of rows of Python floats (the same values)."""
+        c = self._E1T.rows(dhat)
+        lim = self.compensation_limit
+        if lim is None:
+            return c
+        norms = []
+        for row in c:
+            acc = row[0] * row[0]
+            for v in row[1:]:
+                acc = acc + v * v
+            norms.append(math.sqrt(acc))
+        if True not in [v > lim for v in norms]:
+            return c
+        out = []
+        for row, nv in zip(c, norms, strict=True):
+            # np.minimum(1, lim / np.maximum(norm, 1e-300)), NaN in, NaN out
+            f = lim / (nv if nv != nv or nv >= 1e-300 else 1e-300)
+            f = f if f != f or f < 1.0 else 1.0
+            out.append([v * f for v in row])
+        return out
 
     def with_views(self, t: float, own: np.ndarray, views: np.ndarray, x0: np.ndarray,
                    dhat: np.ndarray) -> np.ndarray:

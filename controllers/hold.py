@@ -186,6 +186,7 @@ class ClosedLoopHold(ModelHold):
         # an agent that hears nobody (q = 0) has no consensus input: its pull is its own value
         self._inv_q = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)
         self._decay_cache: dict[float, np.ndarray] = {}  # constant gains: decay per tau
+        self._full = None  # (decay, phi_t, shape, decay and phi's diagonal at that shape)
 
     def pull(self, own: np.ndarray, views: np.ndarray | None, x0: np.ndarray,
              idx: np.ndarray) -> np.ndarray:
@@ -244,14 +245,29 @@ class ClosedLoopHold(ModelHold):
         """Advance ``values`` and ``pull`` (..., N, n1), the last agent axis being the sender,
         from ``t`` to ``t + tau`` [s] in place; ``decay`` is :meth:`decay` ``(t, tau)`` when the
         caller has it already (one evaluation of the gains for several arrays)."""
-        f = (self.decay(t, tau) if decay is None else decay)[:, None]
+        f = self.decay(t, tau) if decay is None else decay
         phi_t = self.transition_t(tau)
         # = _carried, in place: expm(A tau) (r + f (h - r)) and expm(A tau) r
         tmp = np.subtract(values, pull)
-        tmp *= f
+        full = self._full
+        if full is not None and full[0] is f and full[1] is phi_t and full[2] == values.shape:
+            # the factors spread to the values' shape once (a product of equal shapes is
+            # cheaper than a broadcast one; the same products)
+            f_full, d_full = full[3], full[4]
+        else:
+            f_full = np.ascontiguousarray(np.broadcast_to(f[:, None], values.shape))
+            d_full = (np.ascontiguousarray(np.broadcast_to(phi_t._d, values.shape))
+                      if phi_t.kind == "diagonal" else None)
+            if not f.flags.writeable:  # a cached decay (constant gains): keep its spread
+                self._full = (f, phi_t, values.shape, f_full, d_full)
+        tmp *= f_full
         tmp += pull
-        phi_t(tmp, out=values)
-        phi_t(pull, out=pull)
+        if d_full is not None:  # = phi_t(tmp, out=values) and phi_t(pull, out=pull)
+            np.multiply(tmp, d_full, out=values)
+            np.multiply(pull, d_full, out=pull)
+        else:
+            phi_t(tmp, out=values)
+            phi_t(pull, out=pull)
 
     def _carried(self, values, pull, f, tau):
         """The closed form: ``(expm(A tau) [r + f (h - r)], expm(A tau) r)`` (new arrays)."""

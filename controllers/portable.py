@@ -132,6 +132,27 @@ class SmallMatrix:
         return out
 
 
+    def rows(self, rows: list) -> list:
+        """``x @ M`` for ``x`` given as rows of Python floats (a list of K-lists): each output
+        entry the sum of its nonzero terms from the first, an empty column +0, so the same
+        values as :meth:`__call__` whatever the kind (a diagonal's product is its one term, a
+        selection's ``x_k * 1``); for a few rows, where numpy's call overhead dominates."""
+        out = []
+        for x in rows:
+            row = []
+            for terms in self.cols:
+                if not terms:
+                    row.append(0.0)
+                    continue
+                k, c = terms[0]
+                acc = x[k] * c
+                for k, c in terms[1:]:
+                    acc = acc + x[k] * c
+                row.append(acc)
+            out.append(row)
+        return out
+
+
 def expm(A) -> np.ndarray:
     """The matrix exponential of a small square ``A`` (n, n), in Python floats.
 

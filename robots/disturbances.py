@@ -83,7 +83,7 @@ class Disturbances:
         # a few wheels: the terrain's friction_at in Python floats, from a flat list
         self._flat = (getattr(terrain, "friction_at_flat", None)
                       if len(self.wheel_body) <= SMALL_QUERY else None)
-        self._mags: dict[float, np.ndarray] = {}  # push magnitudes of upcoming steps, by t
+        self._forces_ahead: dict[float, np.ndarray] = {}  # (N, 3) push forces of steps ahead
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
                  t: float = 0.0) -> None:
@@ -107,7 +107,7 @@ class Disturbances:
         if amplitude is not None:
             self.amplitude[:] = float(amplitude)
         self._push_on = True
-        self._mags.clear()
+        self._forces_ahead.clear()
 
     def force_at(self, t: float) -> np.ndarray:
         """(N, 3) push forces at time t [N]."""
@@ -120,24 +120,26 @@ class Disturbances:
         after ``mj_step``: < 2 mm at 1 m/s, irrelevant for a friction map).
 
         ``schedule = (step, k, dt)``, when the caller steps on a grid (``t = step * dt``, then
-        ``(step + k) * dt``, ...), lets the push magnitudes of the next :data:`PUSH_BLOCK`
+        ``(step + k) * dt``, ...), lets the push forces of the next :data:`PUSH_BLOCK`
         steps be computed at once: the same bits as one at a time.
         """
         if self._push_on:
             # = force_at(t), fewer numpy calls, same bits (tests/test_robots.py)
-            f = self._force
-            mag = self._mags.get(t)
-            if mag is None:
+            f = self._forces_ahead.get(t)  # the (N, 3) forces of t, if made with a block
+            if f is None:
                 if schedule is None:
                     mag = self.amplitude * sin_cos(self.frequency * t + self.phase)[0]
-                else:
+                    f = self._force
+                    np.multiply(mag[:, None], self._dir_xy, out=f[:, :2])
+                else:  # the forces of the next PUSH_BLOCK steps at once: the same products
                     step, k, dt = schedule
                     times = (step + k * np.arange(PUSH_BLOCK)) * dt  # as t = step * dt
                     mags = self.amplitude * sin_cos(self.frequency * times[:, None]
                                                     + self.phase)[0]
-                    self._mags = dict(zip(times.tolist(), mags, strict=True))
-                    mag = self._mags[t]
-            np.multiply(mag[:, None], self._dir_xy, out=f[:, :2])
+                    forces = np.zeros((PUSH_BLOCK, self.n, 3))
+                    np.multiply(mags[:, :, None], self._dir_xy, out=forces[:, :, :2])
+                    self._forces_ahead = dict(zip(times.tolist(), forces, strict=True))
+                    f = self._forces_ahead[t]
             # = data.xfrc_applied[chassis_body, :3] = f, by flat index (a cheaper scatter)
             np.put(data.xfrc_applied, self._xfrc_flat, f)
         self.write_friction(data)

@@ -43,8 +43,9 @@ from models.paper_form import paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
 from models.scene import PAYLOAD_PLANK, PAYLOAD_PREFIX
 
+from . import small_team
 from .disturbances import Disturbances
-from .drive import DriveParams, wheel_speeds_fast
+from .drive import DriveParams, _body_to_wheels, wheel_speeds_fast
 from .sensors import Sensors
 
 #: RGBA of a deck whose robot broadcast this step (see RobotPlant.set_flash).
@@ -119,11 +120,19 @@ class RobotPlant(Plant):
         )
         self._flash_rgba = self.model.geom_rgba[self._flash_geoms].copy()
 
+        # a small noise-free team does its per-step arithmetic in Python floats (the same
+        # operations, so the same bits: robots.small_team); the numpy path otherwise
+        self._small = (n <= small_team.SMALL_TEAM and not cfg.noise.any
+                       and self._wheel_ctrl is not None)
+        if self._small:
+            self._offset_rows = self._offset.tolist()
+            self._R = _body_to_wheels(self.drive).tolist()
         self._u = np.zeros((n, 2))
+        self._u_rows = self._u.tolist()  # the small path's copy of _u
         self._v_cmd = np.zeros((n, 2))
         self._saturated = np.zeros(n, dtype=bool)
         self._d_true = np.zeros((n, 2))
-        self._meas = None  # (step, p, v, theta) of the last measurement
+        self._meas = None  # (step, p, v, heading[, x]) of the last measurement
         self._step = 0
         self._settle(cfg.settle_time)
         self._snapshot = copy.copy(self.data)
@@ -186,8 +195,9 @@ class RobotPlant(Plant):
         mujoco.mj_copyData(self.data, self.model, self._snapshot)
         self.model.geom_rgba[self._flash_geoms] = self._flash_rgba
         self._u = np.zeros((self.n_agents, 2))
-        self._v_cmd[:] = 0.0
-        self._saturated[:] = False
+        self._u_rows = self._u.tolist()
+        self._v_cmd = np.zeros((self.n_agents, 2))
+        self._saturated = np.zeros(self.n_agents, dtype=bool)
         self._d_true = np.zeros((self.n_agents, 2))
         self._meas = None
         self._step = 0
@@ -201,9 +211,20 @@ class RobotPlant(Plant):
         return self._step * self.sim_dt
 
     def _measurement(self):
+        """``(step, p, v, heading)`` of this step's measurement (Sensors.measure), made once
+        per step; on the small path lists of rows, with ``x = p - c - g`` as a fifth."""
         if self._meas is None or self._meas[0] != self._step:
-            p, v, th = self.sensors.measure(self.data)
-            self._meas = (self._step, p, v, th)
+            if self._small:
+                d, sn = self.data, self.sensors
+                pq = d.qpos.take(sn._ipq).tolist()
+                p = [row[:2] for row in pq]
+                x = [[px - ox, py - oy] for (px, py), (ox, oy) in
+                     zip(p, self._offset_rows, strict=True)]
+                self._meas = (self._step, p, d.qvel.take(sn._iv).tolist(),
+                              small_team.headings(pq), x)
+            else:
+                p, v, th = self.sensors.measure(self.data)
+                self._meas = (self._step, p, v, th)
         return self._meas
 
     def measure(self) -> np.ndarray:
@@ -215,6 +236,10 @@ class RobotPlant(Plant):
         Returns:
             (N, 4): x_i = p_i - c_i - g [m] and v_i - u_i [m/s] (u_i the last input applied).
         """
+        if self._small:
+            m = self._measurement()
+            return np.array([[x0, x1, v0 - u0, v1 - u1] for (x0, x1), (v0, v1), (u0, u1) in
+                             zip(m[4], m[2], self._u_rows, strict=True)])
         _, p, v, _ = self._measurement()
         y = np.empty((self.n_agents, 4))
         np.subtract(p, self._offset, out=y[:, :2])
@@ -231,6 +256,14 @@ class RobotPlant(Plant):
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n_agents, 2):
             raise BadShape(f"u must have shape ({self.n_agents}, 2), got {u.shape}")
+        if self._small:
+            rows = u.tolist()
+            bad = [i for i, (a, b) in enumerate(rows)
+                   if not (math.isfinite(a) and math.isfinite(b))]
+            if bad:
+                raise BadValue(f"u is not finite for robots {bad}")
+            self._apply_small(rows)
+            return
         if np.count_nonzero(np.isfinite(u)) != u.size:  # (no reduction: the common case)
             bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
             raise BadValue(f"u is not finite for robots {bad.tolist()}")
@@ -251,6 +284,20 @@ class RobotPlant(Plant):
         else:
             self._u = self._v_cmd - ax
 
+    def _apply_small(self, rows: list) -> None:
+        """:meth:`apply` of the inputs ``rows`` for a small team, in Python floats
+        (robots.small_team). The commanded velocity and the saturation flags are kept as
+        lists (the properties make arrays); the wheel speeds go straight into ``ctrl``."""
+        m = self._measurement()
+        ax = self._AT.rows(m[4])  # A x_meas
+        v_cmd = [[a + b for a, b in zip(ar, ur, strict=True)] for ar, ur in
+                 zip(ax, rows, strict=True)]
+        w, peak, sat = small_team.wheel_commands(v_cmd, m[3], self._R,
+                                                 self.drive.max_wheel_speed)
+        self._wheel_ctrl[...] = w
+        self._v_cmd, self._saturated = v_cmd, sat
+        self._u_rows = small_team.applied_rows(v_cmd, ax, w, peak, sat)
+
     def applied_input(self) -> np.ndarray:
         """(N, 2) the paper input the wheels realise after saturation [m/s].
 
@@ -259,7 +306,7 @@ class RobotPlant(Plant):
         actuator, so the control loop feeds this to its observer (anti-windup), and
         ``measure`` reports ``v - u_applied``.
         """
-        return self._u.copy()
+        return np.array(self._u_rows) if self._small else self._u.copy()
 
     def advance(self, dt: float | None = None) -> None:
         """Simulate dt seconds (default ctrl_dt) with the held input.
@@ -282,7 +329,8 @@ class RobotPlant(Plant):
         self._step += k
         # the ground truth is computed when asked for (u is replaced, never changed in place)
         self._d_true = None
-        self._d_true_from = (p0, self.sensors.true_position(d), self._u, k * self.sim_dt)
+        u = self._u_rows if self._small else self._u  # (rows: made an array when asked)
+        self._d_true_from = (p0, self.sensors.true_position(d), u, k * self.sim_dt)
 
     def ground_truth_disturbance(self) -> np.ndarray:
         """The disturbance actually felt over the last advance(): p' - (A x + u).
@@ -297,7 +345,7 @@ class RobotPlant(Plant):
         if self._d_true is None:
             p0, p1, u, dt = self._d_true_from
             x_mid = 0.5 * (p0 + p1) - self._offset
-            self._d_true = (p1 - p0) / dt - (self._AT(x_mid) + u)
+            self._d_true = (p1 - p0) / dt - (self._AT(x_mid) + np.asarray(u, dtype=float))
         return self._d_true.copy()
 
     # -- ground truth and diagnostics --------------------------------------------------------
@@ -325,12 +373,12 @@ class RobotPlant(Plant):
     @property
     def v_cmd(self) -> np.ndarray:
         """(N, 2) the velocity commanded to the drive, A x_meas + u, before saturation."""
-        return self._v_cmd.copy()
+        return np.array(self._v_cmd, dtype=float)  # (a copy; a list on the small path)
 
     @property
     def saturated(self) -> np.ndarray:
         """(N,) bool: robot's wheel command was scaled down at the last apply()."""
-        return self._saturated.copy()
+        return np.array(self._saturated, dtype=bool)  # (a copy; a list on the small path)
 
     def payload_xy(self) -> np.ndarray:
         """(2,) payload centre x, y [m]."""

@@ -238,3 +238,27 @@ def test_cancellation_is_the_per_row_cap_bit_for_bit(limit):
                 if norm > limit:
                     row = [c * (limit / norm) for c in row]
             assert got[i].tolist() == row
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.7, "1 + sin(t)/4"])
+@pytest.mark.parametrize("limit", [None, 0.5])
+def test_small_team_law_in_python_floats_is_the_array_law_bit_for_bit(gain, limit):
+    """For up to SMALL_LAW followers __call__ evaluates the law in Python floats; it equals
+    the numpy evaluation (which larger teams use) bit for bit: with and without the cap
+    (rows over it and under), compensation, constant, unit and time-varying gains."""
+    from controllers.consensus import SMALL_LAW
+
+    for seed in range(3):
+        rng, graph, system, _ = _random_setup(seed)
+        assert graph.n <= SMALL_LAW
+        gains = CouplingGains([gain] * graph.n)
+        for compensate in (True, False):
+            law = ConsensusLaw(system, graph, gains, compensate=compensate,
+                               compensation_limit=limit)
+            n, n1, m = graph.n, system.n1, system.m
+            for t in (0.0, 1.3):
+                held, x0 = rng.normal(size=(n, n1)), rng.normal(size=n1)
+                dhat = rng.normal(size=(n, m)) * rng.choice([0.01, 10.0], n)[:, None]
+                small = law(t, held, x0, dhat)
+                arrays = law._call_arrays(t, held, x0, dhat, law._terms)
+                assert small.shape == arrays.shape and small.tobytes() == arrays.tobytes()
