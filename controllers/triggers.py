@@ -63,6 +63,8 @@ from .errors import BadShape, BadValue, ConfigError, UnknownKey, UnknownName
 from .portable import exp, exp_scalar
 
 TRIGGER_NAMES = ("dynamic", "static", "relative", "periodic", "continuous")
+#: The largest team whose dynamic rule steps a quiet instant in Python floats.
+SMALL_RULE = 16
 
 
 def _exp_neg(alpha: float, t):
@@ -210,18 +212,15 @@ class Trigger:
         if self.continuous:
             fire = np.full(self.n, t > 0)
         else:
-            since = t - self.last if self.reads_since else None
-            g = self.rule_margin(t, self.state, eps_sq, z_sq, since)
             # The common instant: no margin at or below zero, no heartbeat, no request left
             # from the dwell. Then nobody fires, the counts and the dwell's requests stay as
-            # they are, and only the state moves: the slow path below would do exactly that.
-            # (Python's min over the list: a NaN either comes out, and the slow path decides,
-            # or is passed over, and a NaN margin never fires.)
-            if force is None and not self._asked_any and min(g.tolist()) > 0.0:
-                self.state = self.step_state(t, dt, self.state, eps_sq)
-                return np.zeros(self.n, dtype=bool)
-            if since is None:
-                since = t - self.last
+            # they are, and only the state moves: the full rule below would do exactly that.
+            if force is None and not self._asked_any:
+                fire = self._quiet_instant(t, eps_sq, z_sq, dt)
+                if fire is not None:
+                    return fire
+            since = t - self.last
+            g = self.rule_margin(t, self.state, eps_sq, z_sq, since)
             if self.dwell:  # the same margin as margin(), its two terms kept for the count
                 gate = self._gate(since)
                 fire = np.maximum(g, gate) <= 0.0
@@ -244,6 +243,17 @@ class Trigger:
             eps_sq = np.where(fire, 0.0, eps_sq)
         self.state = self.step_state(t, dt, self.state, eps_sq)
         return fire
+
+    def _quiet_instant(self, t, eps_sq, z_sq, dt) -> np.ndarray | None:
+        """At an instant with no heartbeat and no request left from the dwell: None if some
+        margin is at or below zero (the full rule decides), else nobody fires: the state is
+        stepped and the (N,) False mask returned. (Python's min over the list: a NaN margin
+        either comes out, and the full rule decides, or is passed over; it never fires.)"""
+        since = t - self.last if self.reads_since else None
+        if min(self.rule_margin(t, self.state, eps_sq, z_sq, since).tolist()) > 0.0:
+            self.state = self.step_state(t, dt, self.state, eps_sq)
+            return np.zeros(self.n, dtype=bool)
+        return None
 
     def step_state(self, t: float, dt: float, state: np.ndarray, eps_sq: np.ndarray) -> np.ndarray:
         """State at ``t + dt`` with ``eps_sq`` held over the step."""
@@ -304,6 +314,31 @@ class DynamicTrigger(Trigger):
             return self.xi * state[..., 0] - self.r3 * self._exp_at(t) - e
         return self.xi * state[..., 0] - self.r3 * _exp_neg(self.alpha, t) - self.r4 * eps_sq
 
+    def _quiet_instant(self, t, eps_sq, z_sq, dt) -> np.ndarray | None:
+        """:meth:`Trigger._quiet_instant` in Python floats for up to :data:`SMALL_RULE`
+        agents at a sampling instant: the margin ``xi_i eta_i - r3 exp(-alpha t) - r4 eps_i``
+        and the step of :meth:`step_state`, the same operations in the same order, so the same
+        bits (a subclass with its own margin or step takes the arrays)."""
+        cls = type(self)
+        if (self.n > SMALL_RULE or not isinstance(t, float)
+                or cls.step_state is not DynamicTrigger.step_state
+                or cls.rule_margin is not DynamicTrigger.rule_margin):
+            return super()._quiet_instant(t, eps_sq, z_sq, dt)
+        _, _, _, _, _, rows = self._factors(dt)
+        xi, decay, phi_r1, psi0, r2_psi0 = rows
+        e = self._exp_at(t)
+        floor, r4 = self.r3 * e, self.r4
+        eta = self.state.ravel().tolist()
+        eps = eps_sq.tolist()
+        for x, h, q in zip(xi, eta, eps, strict=True):
+            if not (x * h - floor - (q if r4 == 1.0 else r4 * q)) > 0.0:
+                return None  # at or below zero (or NaN): the full rule decides
+        r2 = self.r2
+        forcing = r2_psi0 if e == 1.0 else [r2 * (p * e) for p in psi0]
+        self.state = np.array([[dk * h + pk * q + fk] for dk, h, pk, q, fk in
+                               zip(decay, eta, phi_r1, eps, forcing, strict=True)])
+        return np.zeros(self.n, dtype=bool)
+
     def _exp_at(self, t: float) -> float:
         """``exp(-alpha t)`` at the sampling instant ``t`` (:func:`_exp_neg` of a float), kept
         for the next call: the margin and the state's step at one instant both need it."""
@@ -330,6 +365,21 @@ class DynamicTrigger(Trigger):
             )
         return decay, (1.0 - decay) / xi, psi0
 
+    def _factors(self, dt: float):
+        """``(key, decay, phi r1, psi0, r2 psi0, the same as lists with xi first)`` for the
+        step ``dt``, made once per ``dt`` and parameters (:meth:`_zoh_factors`); ``r2 psi0``
+        is the forcing when ``exp(-alpha t) = 1`` (alpha = 0: every step), as
+        ``psi0 * 1 = psi0`` exactly."""
+        # the key holds xi's values, so an in-place change of xi (or a new array) is seen
+        key = (dt, self.alpha, self.r1, self.r2, self.xi.tobytes())
+        c = self._dt_cache
+        if c is None or c[0] != key:
+            decay, phi, psi0 = self._zoh_factors(dt)
+            phi_r1, r2_psi0 = phi * self.r1, self.r2 * psi0
+            c = self._dt_cache = (key, decay, phi_r1, psi0, r2_psi0, tuple(
+                a.tolist() for a in (self.xi, decay, phi_r1, psi0, r2_psi0)))
+        return c
+
     def step_state(self, t, dt, state, eps_sq):
         """Exact solution of (3.17) over [t, t+dt] with ``eps_sq`` held (zero-order hold).
 
@@ -337,14 +387,7 @@ class DynamicTrigger(Trigger):
         ``dt``; the result is the same, bit for bit, as the formula evaluated afresh (the
         tests' plain reference, tests/reference_impl.py).
         """
-        # the key holds xi's values, so an in-place change of xi (or a new array) is seen
-        key = (dt, self.alpha, self.r1, self.r2, self.xi.tobytes())
-        c = self._dt_cache
-        if c is None or c[0] != key:
-            decay, phi, psi0 = self._zoh_factors(dt)
-            # r2 psi when exp(-alpha t) = 1 (alpha = 0: every step): psi0 * 1 = psi0 exactly
-            c = self._dt_cache = (key, decay, phi * self.r1, psi0, self.r2 * psi0)
-        _, decay, phi_r1, psi0, r2_psi0 = c
+        _, decay, phi_r1, psi0, r2_psi0, _ = self._factors(dt)
         e = self._exp_at(t)
         forcing = r2_psi0 if e == 1.0 else self.r2 * (psi0 * e)
         eta = decay * state[:, 0] + phi_r1 * eps_sq + forcing

@@ -385,24 +385,32 @@ _RULES = [
 ]
 
 
+@pytest.mark.parametrize("n", [5, 20])
 @pytest.mark.parametrize("rule, dwell", [(k, d) for k in range(len(_RULES)) for d in (0.0, 0.05)
                                          if not (d and _RULES[k][0] == "periodic")])
-def test_check_inplace_is_the_full_rule_bit_for_bit(rule, dwell):
+def test_check_inplace_is_the_full_rule_bit_for_bit(rule, dwell, n):
     """check_inplace, with its quiet-instant path (no margin at or below zero, no heartbeat,
-    no request left from the dwell: only the state moves), against the rule taken in full at
-    every instant (tests/reference_impl.py): the same broadcasts, states, counts and dwell
-    requests, bit for bit, through broadcasts, heartbeats and a NaN error."""
+    no request left from the dwell: only the state moves; for the dynamic rule of a few agents
+    in Python floats), against the rule taken in full at every instant
+    (tests/reference_impl.py): the same broadcasts, states, counts and dwell requests, bit for
+    bit, through broadcasts, heartbeats and a NaN error, for a team below SMALL_RULE and one
+    above it."""
     from reference_impl import sampled_check
 
+    from controllers.triggers import SMALL_RULE
+
     name, params = _RULES[rule]  # (a clock takes no dwell)
-    n, dt = 5, 0.01
+    dt = 0.01
+    assert (n <= SMALL_RULE) == (n == 5)
+    if isinstance(params.get("xi"), list):
+        params = {**params, "xi": (params["xi"] * n)[:n]}
     fast, ref = (make_trigger(name, n, **params, **({"dwell": dwell} if dwell else {}))
                  for _ in range(2))
     rng = np.random.default_rng(rule)
     quiet = 0
     for k in range(400):
         t = k * dt
-        eps = rng.uniform(0.0, 1.0, n) ** 6 * 2e-3
+        eps = rng.uniform(0.0, 1.0, n) ** (6 if n == 5 else 20) * 2e-3  # some quiet instants
         if k == 350:
             eps[1] = np.nan  # from here agent 1's dynamic state is NaN: its margin too
         z = rng.uniform(0.0, 0.02, n)
