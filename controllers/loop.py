@@ -125,7 +125,7 @@ class Leader:
     def __init__(self, A: np.ndarray, x0_init: np.ndarray):
         self.A = np.asarray(A, dtype=float)
         self.x0_init = np.asarray(x0_init, dtype=float).reshape(self.A.shape[0])
-        self._last = (0.0, self.x0_init.copy())
+        self._last = (0.0, self.x0_init.tolist())  # (t, x0(t) as a list) of the last call
         self._step = (None, None)  # (dt, expm(A dt)) of the last forward step
         self._step_t = None  # x -> x @ expm(A dt)^T for that dt
 
@@ -138,17 +138,18 @@ class Leader:
         t_prev, x_prev = self._last
         dt = t - t_prev
         if dt == 0.0:
-            return x_prev.copy()
+            return np.array(x_prev)
         if dt > 0.0:
             if self._step[0] is None or abs(self._step[0] - dt) > 1e-12 * max(1.0, dt):
                 phi = expm(self.A * dt)
                 self._step = (dt, phi)
                 self._step_t = SmallMatrix(phi.T)
-            x = self._step_t(x_prev)
+            # x_prev @ expm(A dt)^T in Python floats (SmallMatrix.rows: the same values)
+            x = self._step_t.rows([x_prev])[0]
         else:
-            x = mat(self.x0_init, expm(self.A * t).T)
+            x = mat(self.x0_init, expm(self.A * t).T).tolist()
         self._last = (t, x)
-        return x.copy()
+        return np.array(x)
 
 
 class SampledLoop:

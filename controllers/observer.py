@@ -237,8 +237,7 @@ class Observer:
             mul(W4, K4a, out=WK)
             reduce(WK, 0, None, incra)
             # the last substep writes a fresh array: estimates read before keep their values
-            out = np.empty_like(s) if j == substeps - 1 else b["scratch"]
-            s = add(s, incr, out=out)
+            s = add(s, incr) if j == substeps - 1 else add(s, incr, out=b["scratch"])
         self._adopt(s)
 
 

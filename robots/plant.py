@@ -324,7 +324,11 @@ class RobotPlant(Plant):
             k = steps_per(dt, self.sim_dt)
         d = self.data
         self.disturbances.write(d, self.time, (self._step, k, self.sim_dt))
-        p0 = self.sensors.true_position(d)
+        m = self._meas
+        if self._small and m is not None and m[0] == self._step:
+            p0 = m[1]  # this state's noise-free positions, read by the measurement (rows)
+        else:
+            p0 = self.sensors.true_position(d)
         mujoco.mj_step(self.model, d, nstep=k)
         self._step += k
         # the ground truth is computed when asked for (u is replaced, never changed in place)
@@ -344,6 +348,7 @@ class RobotPlant(Plant):
         """
         if self._d_true is None:
             p0, p1, u, dt = self._d_true_from
+            p0 = np.asarray(p0, dtype=float)
             x_mid = 0.5 * (p0 + p1) - self._offset
             self._d_true = (p1 - p0) / dt - (self._AT(x_mid) + np.asarray(u, dtype=float))
         return self._d_true.copy()

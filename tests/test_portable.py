@@ -267,3 +267,24 @@ def test_small_matrix_is_mat(M, kind):
         y = x.copy()
         sm(y, out=y)  # in place, though out is the input
         np.testing.assert_array_equal(y, sm(x))
+
+
+def test_small_matrix_rows_are_its_products_bit_for_bit():
+    """SmallMatrix.rows (rows of Python floats) gives the bits of SmallMatrix.__call__ for every
+    kind: diagonal, selection, general (with a zero column), signed zeros and NaN included."""
+    from controllers.portable import SmallMatrix
+
+    rng = np.random.default_rng(8)
+    x = rng.normal(size=(6, 3))
+    x[0] = (-0.0, 0.0, -0.0)
+    x[1, 2] = np.nan
+    general = rng.normal(size=(3, 3))
+    general[:, 1] = 0.0
+    general[0, 2] = 0.0
+    for M in (np.diag([-0.2, 0.5, 3.0]), np.eye(3)[:, [2, 0]], general):
+        sm = SmallMatrix(M)
+        want = sm(x)
+        got = np.array(sm.rows(x.tolist()))
+        assert got.shape == want.shape and got.tobytes() == want.tobytes(), sm.kind
+    assert {SmallMatrix(M).kind for M in (np.diag([1.0, 2.0]), np.eye(2)[:, ::-1],
+                                          general)} == {"diagonal", "selection", "general"}
