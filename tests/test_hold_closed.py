@@ -285,3 +285,23 @@ def test_continuous_closed_hold_radau_agrees_with_rk4_reference_and_pulls_at_bro
         h2, None, lp.layout.view(y, "x0"), np.flatnonzero(fire))
     np.testing.assert_allclose(lp.layout.view(y2, "r")[fire], pulls, atol=1e-14)
     np.testing.assert_array_equal(lp.layout.view(y2, "r")[~fire], lp.layout.view(y, "r")[~fire])
+
+
+@pytest.mark.parametrize("A", [-0.2 * np.eye(2), np.array([[-0.3, 0.1], [0.0, -0.5]])])
+@pytest.mark.parametrize("gain", [0.8, "1 + sin(t)/4"])
+def test_the_pair_in_place_is_its_closed_form_bit_for_bit(A, gain):
+    """propagate_pair_inplace (the decay and a diagonal transition spread to the values' shape
+    once, kept while they are the cached ones) against _carried, the closed form on new
+    arrays: the same bits for a sender's own values (N, n1) and every receiver's (N, N, n1),
+    step after step, alternating shapes; constant and time-varying gains."""
+    g = _graph()
+    n = g.n
+    hold = ClosedLoopHold(A, g, CouplingGains([gain] * n))
+    rng = np.random.default_rng(6)
+    for shape in ((n, 2), (n, n, 2), (n, 2), (n, 2)):
+        for t in (0.0, 0.02, 0.04):
+            h, r = rng.normal(size=shape), rng.normal(size=shape)
+            f = hold.decay(t, 0.02)
+            want = hold._carried(h, r, f[:, None], 0.02)
+            hold.propagate_pair_inplace(h, r, t, 0.02)
+            assert h.tobytes() == want[0].tobytes() and r.tobytes() == want[1].tobytes()
