@@ -63,6 +63,8 @@ from .errors import BadShape, BadValue, ConfigError, UnknownKey, UnknownName
 from .portable import exp, exp_scalar
 
 TRIGGER_NAMES = ("dynamic", "static", "relative", "periodic", "continuous")
+#: The largest team whose dynamic rule steps a quiet instant in Python floats.
+SMALL_RULE = 16
 
 
 def _exp_neg(alpha: float, t):
@@ -116,6 +118,8 @@ class Trigger:
     name: str = field(init=False, default="")
     #: whether the rule accepts a dwell (the clocks and the continuous baseline do not)
     takes_dwell = True
+    #: whether :meth:`rule_margin` reads ``since`` (the sampled rule passes None otherwise)
+    reads_since = True
 
     def __post_init__(self):
         if int(self.n) < 1:
@@ -185,6 +189,7 @@ class Trigger:
         #: end (the first instant the gate was open). A count only: it changes no decision.
         self.dwell_delayed = np.zeros(self.n, dtype=np.int64)
         self._asked = np.zeros(self.n, dtype=bool)  # the rule asked while the gate was shut
+        self._asked_any = False  # whether any _asked is set (the fast path of check_inplace)
 
     def check_inplace(
         self, t: float, eps_sq: np.ndarray, z_sq: np.ndarray, dt: float,
@@ -207,6 +212,13 @@ class Trigger:
         if self.continuous:
             fire = np.full(self.n, t > 0)
         else:
+            # The common instant: no margin at or below zero, no heartbeat, no request left
+            # from the dwell. Then nobody fires, the counts and the dwell's requests stay as
+            # they are, and only the state moves: the full rule below would do exactly that.
+            if force is None and not self._asked_any:
+                fire = self._quiet_instant(t, eps_sq, z_sq, dt)
+                if fire is not None:
+                    return fire
             since = t - self.last
             g = self.rule_margin(t, self.state, eps_sq, z_sq, since)
             if self.dwell:  # the same margin as margin(), its two terms kept for the count
@@ -224,12 +236,24 @@ class Trigger:
                 fire[:] = False
         if self.dwell:
             self._asked &= ~fire  # a broadcast (a heartbeat too) starts a new dwell
+            self._asked_any = bool(self._asked.any())
         self.fired += fire
         if fire.any():
             self.last = np.where(fire, t, self.last)
             eps_sq = np.where(fire, 0.0, eps_sq)
         self.state = self.step_state(t, dt, self.state, eps_sq)
         return fire
+
+    def _quiet_instant(self, t, eps_sq, z_sq, dt) -> np.ndarray | None:
+        """At an instant with no heartbeat and no request left from the dwell: None if some
+        margin is at or below zero (the full rule decides), else nobody fires: the state is
+        stepped and the (N,) False mask returned. (Python's min over the list: a NaN margin
+        either comes out, and the full rule decides, or is passed over; it never fires.)"""
+        since = t - self.last if self.reads_since else None
+        if min(self.rule_margin(t, self.state, eps_sq, z_sq, since).tolist()) > 0.0:
+            self.state = self.step_state(t, dt, self.state, eps_sq)
+            return np.zeros(self.n, dtype=bool)
+        return None
 
     def step_state(self, t: float, dt: float, state: np.ndarray, eps_sq: np.ndarray) -> np.ndarray:
         """State at ``t + dt`` with ``eps_sq`` held over the step."""
@@ -239,6 +263,8 @@ class Trigger:
 @dataclass
 class DynamicTrigger(Trigger):
     """The paper's dynamic rule (3.16)-(3.17); ``xi`` may be a scalar or one value per agent."""
+
+    reads_since = False
 
     xi: float | np.ndarray = 2.0
     r1: float = -1.0
@@ -267,6 +293,7 @@ class DynamicTrigger(Trigger):
             raise BadValue(f"alpha must be >= 0, got {self.alpha}")
         self.xi, self.eta0 = xi, eta0
         self._dt_cache = None
+        self._exp_memo = None  # (-alpha t, exp(-alpha t)) of the last sampling instant
         super().__post_init__()
 
     def initial_state(self) -> np.ndarray:
@@ -281,7 +308,45 @@ class DynamicTrigger(Trigger):
         return -self.xi.reshape(-1, 1, 1), np.full((self.n, 1), self.r1)
 
     def rule_margin(self, t, state, eps_sq, z_sq, since):
+        if isinstance(t, float):  # a sampling instant: the same value, fewer numpy calls
+            # r4 = 1 multiplies exactly (1 x = x), so the product is left out then
+            e = eps_sq if self.r4 == 1.0 else self.r4 * eps_sq
+            return self.xi * state[..., 0] - self.r3 * self._exp_at(t) - e
         return self.xi * state[..., 0] - self.r3 * _exp_neg(self.alpha, t) - self.r4 * eps_sq
+
+    def _quiet_instant(self, t, eps_sq, z_sq, dt) -> np.ndarray | None:
+        """:meth:`Trigger._quiet_instant` in Python floats for up to :data:`SMALL_RULE`
+        agents at a sampling instant: the margin ``xi_i eta_i - r3 exp(-alpha t) - r4 eps_i``
+        and the step of :meth:`step_state`, the same operations in the same order, so the same
+        bits (a subclass with its own margin or step takes the arrays)."""
+        cls = type(self)
+        if (self.n > SMALL_RULE or not isinstance(t, float)
+                or cls.step_state is not DynamicTrigger.step_state
+                or cls.rule_margin is not DynamicTrigger.rule_margin):
+            return super()._quiet_instant(t, eps_sq, z_sq, dt)
+        _, _, _, _, _, rows = self._factors(dt)
+        xi, decay, phi_r1, psi0, r2_psi0 = rows
+        e = self._exp_at(t)
+        floor, r4 = self.r3 * e, self.r4
+        eta = self.state.ravel().tolist()
+        eps = eps_sq.tolist()
+        for x, h, q in zip(xi, eta, eps, strict=True):
+            if not (x * h - floor - (q if r4 == 1.0 else r4 * q)) > 0.0:
+                return None  # at or below zero (or NaN): the full rule decides
+        r2 = self.r2
+        forcing = r2_psi0 if e == 1.0 else [r2 * (p * e) for p in psi0]
+        self.state = np.array([[dk * h + pk * q + fk] for dk, h, pk, q, fk in
+                               zip(decay, eta, phi_r1, eps, forcing, strict=True)])
+        return np.zeros(self.n, dtype=bool)
+
+    def _exp_at(self, t: float) -> float:
+        """``exp(-alpha t)`` at the sampling instant ``t`` (:func:`_exp_neg` of a float), kept
+        for the next call: the margin and the state's step at one instant both need it."""
+        arg = -self.alpha * t
+        memo = self._exp_memo
+        if memo is None or memo[0] != arg:  # exp(+0) = exp(-0) = 1 exactly, so == will do
+            memo = self._exp_memo = (arg, exp_scalar(arg))
+        return memo[1]
 
     def _zoh_factors(self, dt):
         """Factors of the exact update over ``dt`` that do not depend on t or the state.
@@ -300,6 +365,21 @@ class DynamicTrigger(Trigger):
             )
         return decay, (1.0 - decay) / xi, psi0
 
+    def _factors(self, dt: float):
+        """``(key, decay, phi r1, psi0, r2 psi0, the same as lists with xi first)`` for the
+        step ``dt``, made once per ``dt`` and parameters (:meth:`_zoh_factors`); ``r2 psi0``
+        is the forcing when ``exp(-alpha t) = 1`` (alpha = 0: every step), as
+        ``psi0 * 1 = psi0`` exactly."""
+        # the key holds xi's values, so an in-place change of xi (or a new array) is seen
+        key = (dt, self.alpha, self.r1, self.r2, self.xi.tobytes())
+        c = self._dt_cache
+        if c is None or c[0] != key:
+            decay, phi, psi0 = self._zoh_factors(dt)
+            phi_r1, r2_psi0 = phi * self.r1, self.r2 * psi0
+            c = self._dt_cache = (key, decay, phi_r1, psi0, r2_psi0, tuple(
+                a.tolist() for a in (self.xi, decay, phi_r1, psi0, r2_psi0)))
+        return c
+
     def step_state(self, t, dt, state, eps_sq):
         """Exact solution of (3.17) over [t, t+dt] with ``eps_sq`` held (zero-order hold).
 
@@ -307,15 +387,10 @@ class DynamicTrigger(Trigger):
         ``dt``; the result is the same, bit for bit, as the formula evaluated afresh (the
         tests' plain reference, tests/reference_impl.py).
         """
-        # the key holds xi's values, so an in-place change of xi (or a new array) is seen
-        key = (dt, self.alpha, self.r1, self.xi.tobytes())
-        c = self._dt_cache
-        if c is None or c[0] != key:
-            decay, phi, psi0 = self._zoh_factors(dt)
-            c = self._dt_cache = (key, decay, phi * self.r1, psi0)
-        _, decay, phi_r1, psi0 = c
-        psi = psi0 * exp_scalar(-self.alpha * t)
-        eta = decay * state[:, 0] + phi_r1 * eps_sq + self.r2 * psi
+        _, decay, phi_r1, psi0, r2_psi0, _ = self._factors(dt)
+        e = self._exp_at(t)
+        forcing = r2_psi0 if e == 1.0 else self.r2 * (psi0 * e)
+        eta = decay * state[:, 0] + phi_r1 * eps_sq + forcing
         return eta[:, None]
 
     def max_dt(self) -> float:
@@ -358,6 +433,8 @@ class DynamicTrigger(Trigger):
 class StaticTrigger(Trigger):
     """Fixed absolute threshold: broadcast when ``|eps_i|^2 >= threshold``."""
 
+    reads_since = False
+
     threshold: float = 0.1
 
     def __post_init__(self):
@@ -372,6 +449,8 @@ class StaticTrigger(Trigger):
 @dataclass
 class RelativeTrigger(Trigger):
     """Relative rule: broadcast when ``|eps_i|^2 >= sigma |z_i|^2 + offset``."""
+
+    reads_since = False
 
     sigma: float = 0.05
     offset: float = 1e-4
