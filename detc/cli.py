@@ -62,8 +62,18 @@ def _cmd_check(args) -> int:
               + ("certified" if ok else "NOT certified"))
     ok, failed = certificate(checks, chosen)
     how = "[check] reading" if "reading" in data.get("check", {}) else "the default"
+    other = "printed" if chosen == "proof" else "proof"
+    print(f"lines marked [{other}] belong to the {other} reading, which this certificate does "
+          "not use: they are reported and may fail")
     print(f"certificate: the {chosen} reading ({how}): "
           + ("certified" if ok else "NOT certified, by " + "; ".join(c.label for c in failed)))
+    if data.get("plant") == "robots":
+        from scenarios.robots import engineering_additions
+
+        print("outside the theorems (engineering additions; summary.json's "
+              "certificate.engineering says how often each was active):")
+        for line in engineering_additions(sc):
+            print(f"  - {line}")
     note = leader_note(sc.system.A)
     if note:
         print(f"note: {note}")

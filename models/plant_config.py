@@ -12,9 +12,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
-from controllers.errors import BadShape, BadValue
+from controllers.errors import BadShape, BadValue, UnknownName
 
 from .config import SceneConfig, robot_geometry
 
@@ -97,6 +98,86 @@ class SensorNoise:
         return bool(self.pos_std or self.vel_std or self.heading_std)
 
 
+#: Standard gravity [m/s^2], which the datasheets' "g" means.
+STANDARD_GRAVITY = 9.80665
+#: MuJoCo's sensor type names (``mjtSensor`` without ``mjSENS_``, lower case).
+MUJOCO_SENSORS = tuple(n[len("mjSENS_"):].lower() for n in mujoco.mjtSensor.__members__)
+#: The MuJoCo sensors an IMU is made of: the accelerometer (required) and the gyro.
+IMU_SENSORS = ("accelerometer", "gyro")
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    """A 6-axis MEMS IMU on each chassis: MuJoCo ``accelerometer`` and ``gyro`` sensors on the
+    chassis site ``p`` (the controlled point), with the noise of a named consumer part.
+
+    The defaults are the TDK InvenSense ICM-42688-P's typical figures (datasheet DS-000347,
+    low-noise mode): accelerometer noise spectral density 70 ug/sqrt(Hz), zero-g offset
+    +-20 mg; gyro rate noise spectral density 0.0028 dps/sqrt(Hz), zero-rate output +-0.5 dps.
+    The offsets are drawn once per run and robot (a turn-on bias, Gaussian with the typical
+    offset as its standard deviation); the white noise is drawn per physics step with the
+    standard deviation ``density / sqrt(sim_dt)`` (a sensor sampled at 1 / sim_dt, its noise
+    averaged to ``density / sqrt(h)`` over a window h). Bias instability (drift within a run)
+    is not modelled. docs/theorems.md, "The IMU", states what the figures give.
+
+    Attributes:
+        sensors: MuJoCo sensor names of the IMU, from :data:`IMU_SENSORS` (the accelerometer
+            is required; without the gyro the attitude is the accelerometer's low-passed).
+        part: the part whose figures these are (a label, reported).
+        accel_noise_density: [m/s^2/sqrt(Hz)], >= 0.
+        accel_bias: standard deviation of the turn-on bias per axis [m/s^2], >= 0.
+        gyro_noise_density: [rad/s/sqrt(Hz)], >= 0.
+        gyro_bias: standard deviation of the turn-on bias per axis [rad/s], >= 0; the gyro
+            is calibrated at rest over the last ``calibration`` seconds of the settle.
+        attitude_time_constant: the complementary filter's time constant tau [s], > 0: the
+            gravity direction follows the gyro and is pulled to the accelerometer's at 1/tau.
+        calibration: seconds of the settle (at rest) averaged for the gyro's bias and the
+            initial gravity direction, > 0 and at most the settle time.
+        w0: the observer's nominal gust frequency [rad/s] (``[observer] nominal_frequency``),
+            which scales the disturbance's second state ``f' / w0``: the plant's ``E2``
+            (:func:`models.paper_form.imu_matrices`) uses it, nothing else.
+    """
+
+    sensors: tuple[str, ...] = IMU_SENSORS
+    part: str = "TDK InvenSense ICM-42688-P"
+    accel_noise_density: float = 70e-6 * STANDARD_GRAVITY
+    accel_bias: float = 20e-3 * STANDARD_GRAVITY
+    gyro_noise_density: float = 0.0028 * math.pi / 180.0
+    gyro_bias: float = 0.5 * math.pi / 180.0
+    attitude_time_constant: float = 2.0
+    calibration: float = 0.5
+    w0: float = 0.5
+
+    def __post_init__(self):
+        names = (self.sensors,) if isinstance(self.sensors, str) else tuple(self.sensors)
+        object.__setattr__(self, "sensors", names)
+        for s in names:
+            if s not in MUJOCO_SENSORS:
+                raise UnknownName(f"ImuConfig.sensors: MuJoCo has no sensor {s!r}; an IMU is "
+                                  f"made of {', '.join(IMU_SENSORS)}", name=s,
+                                  valid=IMU_SENSORS)
+            if s not in IMU_SENSORS:
+                raise UnknownName(f"ImuConfig.sensors: {s!r} is a MuJoCo sensor but not one "
+                                  f"of an IMU; valid: {', '.join(IMU_SENSORS)}", name=s,
+                                  valid=IMU_SENSORS)
+        if "accelerometer" not in names or len(set(names)) != len(names):
+            raise BadValue(f"ImuConfig.sensors must name the accelerometer (and may name the "
+                           f"gyro), each once, got {list(names)}")
+        for name in ("accel_noise_density", "accel_bias", "gyro_noise_density", "gyro_bias"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise BadValue(f"ImuConfig.{name} must be finite and >= 0, got {v!r}")
+        for name in ("attitude_time_constant", "calibration", "w0"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise BadValue(f"ImuConfig.{name} must be finite and > 0, got {v!r}")
+
+    @property
+    def gyro(self) -> bool:
+        """Whether the IMU has its gyro."""
+        return "gyro" in self.sensors
+
+
 def steps_per(dt: float, sim_dt: float, name: str = "dt") -> int:
     """Number of physics steps in dt; BadValue unless dt is a positive multiple of sim_dt."""
     k = dt / sim_dt
@@ -143,6 +224,8 @@ class PlantConfig:
         drive: wheel servo overrides.
         push: sinusoidal pushes on the chassis.
         noise: sensor noise.
+        imu: the chassis IMUs (accelerometer and gyro, :class:`ImuConfig`), or None: no IMU
+            (the default; the model then has no sensors).
         seed: seed of the sensor noise.
         settle_time: physics time run at construction with the wheels held, so the robots
             and payload rest in contact at t = 0 [s], >= 0 (multiple of sim_dt).
@@ -155,6 +238,7 @@ class PlantConfig:
     drive: DriveConfig = field(default_factory=DriveConfig)
     push: PushConfig = field(default_factory=PushConfig)
     noise: SensorNoise = field(default_factory=SensorNoise)
+    imu: ImuConfig | None = None
     seed: int = 0
     settle_time: float = 1.0
 
@@ -169,6 +253,13 @@ class PlantConfig:
         elif self.settle_time != 0:
             raise BadValue(f"settle_time must be >= 0 s, got {self.settle_time!r}")
         self.push.arrays(self.scene.n_robots)  # validates shapes and signs
+        if self.imu is not None:
+            if not isinstance(self.imu, ImuConfig):
+                raise BadValue(f"imu must be an ImuConfig or None, got {type(self.imu)}")
+            steps_per(self.imu.calibration, self.scene.sim_dt, "imu calibration")
+            if self.imu.calibration > self.settle_time + 1e-12:
+                raise BadValue(f"imu calibration = {self.imu.calibration} s exceeds the settle "
+                               f"time {self.settle_time} s (the gyro is calibrated at rest)")
         if self.drive.kv is not None:
             # The scene integrates with explicit Euler (see models.scene); a free-spinning
             # wheel's servo is stable for kv * sim_dt / I < 2; keep a margin.

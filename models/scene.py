@@ -201,12 +201,16 @@ def _add_visual_settings(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
     )
 
 
-def build_spec(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjSpec:
+def build_spec(cfg: SceneConfig, terrain: Terrain | None = None,
+               imu_sensors: tuple[str, ...] = ()) -> mujoco.MjSpec:
     """Assemble the scene as an MjSpec (not yet compiled).
 
     Args:
         cfg: the scene configuration.
         terrain: the terrain of ``cfg`` if already made (saves regenerating it).
+        imu_sensors: MuJoCo sensor type names (``"accelerometer"``, ``"gyro"``) to put on
+            every robot's chassis site ``p`` (its controlled point), named
+            ``robot{i}_imu_{name}`` (:func:`imu_sensor_name`), in this order; none by default.
     """
     terrain = make_terrain(cfg) if terrain is None else terrain
     spec = mujoco.MjSpec()
@@ -297,12 +301,25 @@ def build_spec(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjSpe
         child.option.timestep = cfg.sim_dt  # identical options: no attach conflict
         frame = world.add_frame(pos=pos[i].tolist(), quat=quat)
         frame.attach_body(child.body("chassis"), robot_prefix(i), "")
+    for i in range(cfg.n_robots):
+        for name in imu_sensors:
+            kind = getattr(mujoco.mjtSensor, "mjSENS_" + name.upper(), None)
+            if kind is None:
+                raise ValueError(f"MuJoCo has no sensor {name!r}")
+            spec.add_sensor(name=imu_sensor_name(i, name), type=kind,
+                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=robot_prefix(i) + "p")
     return spec
 
 
-def build_model(cfg: SceneConfig, terrain: Terrain | None = None) -> mujoco.MjModel:
-    """Compile the scene of ``cfg`` into an MjModel."""
-    return build_spec(cfg, terrain).compile()
+def imu_sensor_name(i: int, sensor: str) -> str:
+    """The name of robot ``i``'s IMU sensor ``sensor`` (``"accelerometer"``, ``"gyro"``)."""
+    return f"{robot_prefix(i)}imu_{sensor}"
+
+
+def build_model(cfg: SceneConfig, terrain: Terrain | None = None,
+                imu_sensors: tuple[str, ...] = ()) -> mujoco.MjModel:
+    """Compile the scene of ``cfg`` into an MjModel (``imu_sensors`` as :func:`build_spec`)."""
+    return build_spec(cfg, terrain, imu_sensors).compile()
 
 
 def to_xml(cfg: SceneConfig) -> str:

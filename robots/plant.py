@@ -39,12 +39,13 @@ from controllers.errors import BadShape, BadValue
 from controllers.loop import Plant
 from controllers.portable import SmallMatrix, acos_scalar
 from models import build_model, make_terrain, robot_geometry, robot_prefix
-from models.paper_form import paper_matrices
+from models.paper_form import imu_matrices, paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
 from models.scene import PAYLOAD_PLANK, PAYLOAD_PREFIX
 
 from .disturbances import Disturbances
 from .drive import DriveParams, wheel_speeds_fast
+from .imu import Imu
 from .sensors import Sensors
 
 #: RGBA of a deck whose robot broadcast this step (see RobotPlant.set_flash).
@@ -75,8 +76,11 @@ class RobotPlant(Plant):
     realised of the last input.
 
     Attributes:
-        A (2, 2), C (4, 2), E1 (2, 4), E2 (4, 4): paper-model matrices.
-        n_agents: N; n1 = 2 (state), n2 = 4 (output), m = 4 (disturbance).
+        A (2, 2), C (n2, 2), E1 (2, 4), E2 (n2, 4): paper-model matrices
+            (:func:`models.paper_form.paper_matrices`, or with the IMU ``imu_matrices``).
+        n_agents: N; n1 = 2 (state), n2 = 4 (output; 6 with the IMU), m = 4 (disturbance).
+        imu: the chassis IMUs (:class:`robots.imu.Imu`) or None; ``imu_reading`` then holds
+            the last measurement's third output, its truth and the attitude error.
         slots: (N, 2) formation offsets c_i [m]; goal: (2,) goal g [m].
         model, data: the MuJoCo model and data (read freely; write through the methods).
         terrain: the terrain (height_at, friction_at).
@@ -85,7 +89,6 @@ class RobotPlant(Plant):
     """
 
     n1 = 2
-    n2 = 4
     m = 4
     saturates = True
 
@@ -101,14 +104,16 @@ class RobotPlant(Plant):
         self.A = np.array(cfg.A, dtype=float)
         self.A.setflags(write=False)  # A x is cached as x @ _AT
         self._AT = SmallMatrix(self.A.T)  # x -> x @ A^T
-        form = paper_matrices(self.A)
+        imu = cfg.imu
+        form = paper_matrices(self.A) if imu is None else imu_matrices(self.A, imu.w0)
         self.C, self.E1, self.E2 = form.C, form.E1, form.E2
+        self.n2 = form.n2
         self.slots = sc.slot_array
         self.goal = np.asarray(sc.goal, dtype=float)
         self._offset = self.slots + self.goal
 
         self.terrain = make_terrain(sc)
-        self.model = build_model(sc, self.terrain)
+        self.model = build_model(sc, self.terrain, () if imu is None else imu.sensors)
         self.data = mujoco.MjData(self.model)
         self._ctrl = self.data.ctrl  # a view of MuJoCo's buffer (fixed for the data's life)
         self._index(n)
@@ -125,8 +130,12 @@ class RobotPlant(Plant):
         self._d_true = np.zeros((n, 2))
         self._meas = None  # (step, p, v, theta) of the last measurement
         self._step = 0
+        self.imu = None if imu is None else Imu(self.model, self._chassis, imu, self.sim_dt,
+                                                 cfg.seed)
+        self._imu_reset()
         self._settle(cfg.settle_time)
         self._snapshot = copy.copy(self.data)
+        self._imu_snapshot = copy.deepcopy(self.imu)
 
     # -- setup ---------------------------------------------------------------------------
     def _index(self, n: int) -> None:
@@ -172,11 +181,36 @@ class RobotPlant(Plant):
             max_wheel_speed=float(m.actuator_ctrlrange[a[0], 1]),
         )
 
+    def _imu_reset(self) -> None:
+        """The output's increments start again: no previous sample (y_3 = 0 at first)."""
+        n = self.n_agents
+        self._u_prev = np.zeros((n, 2))  # the input over the sample before the last
+        self._du = np.zeros((n, 2))  # the input's jump at the last sample's start
+        self._dv = None  # the IMU's delta-velocity over the last sample (N, 2) [m/s]
+        self._dv_true = np.zeros((n, 2))
+        self._h_last = self.ctrl_dt
+        self._p_prev = None  # the measured and the true position at the last measurement
+        self._p_true_prev = None
+        self._v_prev = None  # the measured velocity at the last measurement
+        self._aid = None  # (N, 2) its difference over the last sample / h [m/s^2]
+        self.imu_reading = None
+
     def _settle(self, settle_time: float) -> None:
         if settle_time:
             self.data.ctrl[:] = 0.0
             self.disturbances.write_friction(self.data)  # no pushes while settling
-            mujoco.mj_step(self.model, self.data, nstep=steps_per(settle_time, self.sim_dt))
+            total = steps_per(settle_time, self.sim_dt)
+            if self.imu is None:
+                mujoco.mj_step(self.model, self.data, nstep=total)
+            else:  # the last `calibration` seconds at rest, one physics step at a time
+                cal = steps_per(self.imu.config.calibration, self.sim_dt)
+                if total > cal:
+                    mujoco.mj_step(self.model, self.data, nstep=total - cal)
+                samples = []
+                for _ in range(cal):
+                    mujoco.mj_step(self.model, self.data)
+                    samples.append(self.imu.readings(self.data))
+                self.imu.calibrate(samples)
         self.data.xfrc_applied[:] = 0.0
         self.data.time = 0.0
         mujoco.mj_forward(self.model, self.data)
@@ -192,6 +226,8 @@ class RobotPlant(Plant):
         self._meas = None
         self._step = 0
         self.sensors = Sensors(self._qadr, self._dadr, self.config.noise, self.config.seed)
+        self.imu = copy.deepcopy(self._imu_snapshot)
+        self._imu_reset()
         self.disturbances.write_friction(self.data)
 
     # -- the loop ------------------------------------------------------------------------
@@ -204,21 +240,51 @@ class RobotPlant(Plant):
         if self._meas is None or self._meas[0] != self._step:
             p, v, th = self.sensors.measure(self.data)
             self._meas = (self._step, p, v, th)
+            if self.imu is not None:
+                self._imu_output(p, v)
         return self._meas
 
+    def _imu_output(self, p: np.ndarray, v: np.ndarray) -> None:
+        """``y_3 = a - A v - u'`` over the last sample in the increment form
+        (docs/theorems.md): ``(dv_imu - A (p - p_prev) - du) / h``, with ``du`` the input's
+        jump at the sample's start (the hold's jumps heard in the sample); 0 before the first
+        sample. Beside it, the same with the true delta-velocity and positions (the truth
+        the log keeps)."""
+        p_true = self.sensors.true_position(self.data)
+        if self._p_prev is None:  # at rest with the wheels held: v_cmd = 0, u = -A x
+            self._u_prev = -self._AT(p - self._offset)
+        if self._p_prev is None or self._dv is None:
+            y3 = np.zeros((self.n_agents, 2))
+            y3_true = acc = acc_true = y3
+        else:
+            h = self._h_last
+            y3 = (self._dv - self._AT(p - self._p_prev) - self._du) / h
+            y3_true = (self._dv_true - self._AT(p_true - self._p_true_prev) - self._du) / h
+            acc, acc_true = self._dv / h, self._dv_true / h
+            self._aid = (v - self._v_prev) / h
+        self._p_prev, self._p_true_prev, self._v_prev = p.copy(), p_true.copy(), v.copy()
+        self._y3 = y3
+        self.imu_reading = {"y3": y3, "y3_true": y3_true, "acc": acc, "acc_true": acc_true,
+                            "attitude_error": self.imu.last_attitude_error,
+                            "du": self._du.copy()}
+
     def measure(self) -> np.ndarray:
-        """What each robot's own sensors give it: y_i = [x_i ; v_i - u_i].
+        """What each robot's own sensors give it: y_i = [x_i ; v_i - u_i], and with the IMU
+        also ``a_i - A v_i - u_i'`` (:meth:`_imu_output`).
 
         One noise draw per control step: measure() and apply() at the same time see the
         same measurement.
 
         Returns:
-            (N, 4): x_i = p_i - c_i - g [m] and v_i - u_i [m/s] (u_i the last input applied).
+            (N, n2): x_i = p_i - c_i - g [m] and v_i - u_i [m/s] (u_i the last input applied),
+            and with the IMU (n2 = 6) the third output [m/s^2].
         """
         _, p, v, _ = self._measurement()
-        y = np.empty((self.n_agents, 4))
+        y = np.empty((self.n_agents, self.n2))
         np.subtract(p, self._offset, out=y[:, :2])
-        np.subtract(v, self._u, out=y[:, 2:])
+        np.subtract(v, self._u, out=y[:, 2:4])
+        if self.imu is not None:
+            y[:, 4:] = self._y3
         return y
 
     def apply(self, u: np.ndarray) -> None:
@@ -278,7 +344,18 @@ class RobotPlant(Plant):
         d = self.data
         self.disturbances.write(d, self.time, (self._step, k, self.sim_dt))
         p0 = self.sensors.true_position(d)
-        mujoco.mj_step(self.model, d, nstep=k)
+        if self.imu is None:
+            mujoco.mj_step(self.model, d, nstep=k)
+        else:  # the IMU integrates every physics step of the sample
+            v0 = self.sensors.true_velocity(d)
+            for _ in range(k):
+                mujoco.mj_step(self.model, d)
+                self.imu.step(d, self._aid)
+            self._dv = self.imu.take()
+            self._dv_true = self.sensors.true_velocity(d) - v0
+            self._du = self._u - self._u_prev
+            self._u_prev = self._u
+            self._h_last = k * self.sim_dt
         self._step += k
         # the ground truth is computed when asked for (u is replaced, never changed in place)
         self._d_true = None

@@ -28,14 +28,16 @@ from controllers.graph import GRAPH_KINDS, Graph
 from controllers.hold import make_hold
 from controllers.observer import ObserverGains
 from controllers.observer_design import design_observer, nominal_exosystem, rk4_pole_limit
-from controllers.system import LinearSystem
+from controllers.system import LinearSystem, per_agent
 from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
 from models import Patch, SceneConfig, TerrainConfig
 from models.cameras import CAMERAS, DEFAULT_CAMERA
-from models.paper_form import paper_matrices
+from models.paper_form import imu_matrices, paper_matrices
 from models.plant_config import (
     DEFAULT_LEADER_RATE,
+    IMU_SENSORS,
     DriveConfig,
+    ImuConfig,
     PlantConfig,
     PushConfig,
     SensorNoise,
@@ -46,7 +48,7 @@ from .check import CHECK, check_reading
 from .keys import Key, Section, field_default
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",
-            "push", "drive", "sensors", "observer", "coupling", "trigger", "network", "run",
+            "push", "drive", "sensors", "imu", "observer", "coupling", "trigger", "network", "run",
             "video", "check", "_source")
 
 #: The largest team a scenario may ask for (the scene is built per robot; 64 runs in real time).
@@ -115,9 +117,28 @@ SENSORS = _from(SensorNoise, "sensors", {
     "vel_std": ("m/s", "velocity noise per axis, >= 0"),
     "heading_std": ("rad", "heading noise, >= 0"),
 })
-OBSERVER = Section("observer", "The adaptive observer (3.4)-(3.5), by pole placement.", (
+IMU = _from(ImuConfig, "imu", {
+    "sensors": ("", "the MuJoCo sensors on each chassis site p: " + ", ".join(IMU_SENSORS)
+                + " (the accelerometer required)"),
+    "part": ("", "the MEMS part the figures are from (a label)"),
+    "accel_noise_density": ("m/s^2/sqrt(Hz)", "white noise, >= 0 (ICM-42688-P: 70 ug/sqrt(Hz))"),
+    "accel_bias": ("m/s^2", "turn-on bias, standard deviation per axis, >= 0 (+-20 mg)"),
+    "gyro_noise_density": ("rad/s/sqrt(Hz)", "white noise, >= 0 (0.0028 dps/sqrt(Hz))"),
+    "gyro_bias": ("rad/s", "turn-on bias, standard deviation per axis, >= 0 (+-0.5 dps); "
+                  "calibrated at rest across gravity"),
+    "attitude_time_constant": ("s", "the complementary filter's tau, > 0"),
+    "calibration": ("s", "the settle's last seconds averaged at rest, > 0, <= 1 (the settle)"),
+})
+OBSERVER = Section("observer", "The adaptive observer (3.4)-(3.5): by pole placement, or "
+                   "the gains G1, G2, P given (what `detc design` prints).", (
+    Key("output", "velocity", "", "velocity: y = [x; v - u] | imu: also a - A v - u' from "
+        "the chassis IMU ([imu]; docs/theorems.md), which needs G1, G2, P"),
     Key("poles", [-4.0, -5.0, -6.0, -7.0, -8.0, -9.0], "1/s",
-        "six distinct negative poles of the nominal error dynamics"),
+        "six distinct negative poles of the nominal error dynamics (output velocity)"),
+    Key("G1", None, "", "n1 x n2 (2 x 4, or 2 x 6 with the IMU), one for all or one per "
+        "robot: instead of poles and adaptation"),
+    Key("G2", None, "", "m x n2 (4 x 4 or 4 x 6), with G1"),
+    Key("P", None, "", "m x n2, the adaptive law's gain, with G1"),
     Key("nominal_frequency", 0.5, "rad/s", "the prior exosystem D0 = Dhat(0): a harmonic "
         "oscillator per axis"),
     Key("adaptation", 0.3, "-", "P = adaptation * E2^T (0: no adaptation of Dhat)"),
@@ -145,7 +166,7 @@ TRIGGER = Section("trigger", "Which rule runs; one [trigger.NAME] table per rule
                   (Key("mechanism", "dynamic", "", " | ".join(TRIGGER_NAMES)),))
 
 #: Every table of a robot scenario, in the order of the file.
-SECTIONS = (TEAM, LEADER, SCENE, TERRAIN, PATCH, PUSH, DRIVE, SENSORS, OBSERVER, COUPLING,
+SECTIONS = (TEAM, LEADER, SCENE, TERRAIN, PATCH, PUSH, DRIVE, SENSORS, IMU, OBSERVER, COUPLING,
             TRIGGER, RUN, VIDEO, CHECK)
 
 
@@ -350,10 +371,44 @@ def _scene(data: dict, n: int, seed: int) -> SceneConfig:
         **{k: v for k, v in _tuples(scene_t).items() if k != "seed"})
 
 
+def observer_output(data: dict) -> str:
+    """``[observer] output`` (``"velocity"`` or ``"imu"``), validated; ``[imu]`` only with the
+    IMU output."""
+    ob = data.get("observer", {})
+    check_keys(ob, OBSERVER, "observer")
+    out = OBSERVER.get(ob, "output")
+    if out not in OUTPUTS:
+        raise UnknownName(f"[observer] output = {out!r} is not an output; valid: "
+                          f"{', '.join(OUTPUTS)}", name=out, valid=OUTPUTS)
+    if "imu" in data and out != "imu":
+        raise BadValue("[imu] is given but [observer] output is 'velocity': the IMU is read "
+                       "only with output = \"imu\"")
+    return out
+
+
+#: The robots' output maps: ``velocity`` (``y = [x; v - u]``) and ``imu`` (also the IMU's).
+OUTPUTS = ("velocity", "imu")
+
+
+def _imu(data: dict) -> ImuConfig | None:
+    """``[imu]`` as an :class:`ImuConfig` (with ``w0 = [observer] nominal_frequency``) when the
+    output is the IMU's, else None."""
+    if observer_output(data) != "imu":
+        return None
+    table = data.get("imu", {})
+    check_keys(table, IMU, "imu")
+    ob = data.get("observer", {})
+    w0 = number(ob, "nominal_frequency", "observer", OBSERVER.default("nominal_frequency"),
+                positive=True)
+    return ImuConfig(**_tuples(table), w0=w0)
+
+
 def _plant(data: dict, n: int, A: np.ndarray, seed: int) -> PlantConfig:
-    """The robot plant: the world, ``[push]``, ``[drive]``, ``[sensors]``, ``[run] ctrl_dt``."""
+    """The robot plant: the world, ``[push]``, ``[drive]``, ``[sensors]``, ``[imu]``,
+    ``[run] ctrl_dt``."""
     run = data.get("run", {})
     try:
+        imu = _imu(data)
         scene = _scene(data, n, seed)
         push_t, drive_t, sens_t = (data.get(k, {}) for k in ("push", "drive", "sensors"))
         check_keys(push_t, PUSH, "push")
@@ -362,12 +417,33 @@ def _plant(data: dict, n: int, A: np.ndarray, seed: int) -> PlantConfig:
         ctrl_dt = number(run, "ctrl_dt", "run", RUN.default("ctrl_dt"), positive=True)
         return PlantConfig(scene=scene, A=tuple(map(tuple, A.tolist())), ctrl_dt=ctrl_dt,
                            drive=DriveConfig(**drive_t), push=PushConfig(**_tuples(push_t)),
-                           noise=SensorNoise(**sens_t), seed=seed)
+                           noise=SensorNoise(**sens_t), imu=imu, seed=seed)
     except ConfigError as exc:  # a dataclass's refusal: the same error, the scenario named
         exc.args = (f"scenario {data.get('name')!r}: {exc}",)
         raise exc from None
     except (ValueError, TypeError) as exc:
         raise BadValue(f"scenario {data.get('name')!r}: {exc}") from None
+
+
+def _given_gains(ob: dict, system: LinearSystem, n: int) -> ObserverGains:
+    """``[observer] G1, G2, P`` as given (shapes checked against the output's ``n2``)."""
+    missing = [k for k in ("G1", "G2", "P") if k not in ob]
+    if missing:
+        raise BadValue(f"[observer] gives {', '.join(k for k in ('G1', 'G2', 'P') if k in ob)}"
+                       f" but not {', '.join(missing)}: give all three (what `detc design` "
+                       "prints), or none and the poles")
+    for k in ("poles", "adaptation"):
+        if k in ob:
+            raise BadValue(f"[observer] gives G1, G2, P and {k}: {k} is for pole placement; "
+                           "give one or the other")
+    out = {}
+    for key, rows in (("G1", system.n1), ("G2", system.m), ("P", system.m)):
+        try:
+            out[key] = per_agent(f"[observer] {key}", ob[key], n, (rows, system.n2))
+        except ConfigError as exc:
+            exc.args = (f"{exc} (the output map has n2 = {system.n2} outputs)",)
+            raise exc from None
+    return ObserverGains(out["G1"], out["G2"], out["P"])
 
 
 def _observer(ob: dict, system: LinearSystem, n: int, ctrl_dt: float):
@@ -376,11 +452,17 @@ def _observer(ob: dict, system: LinearSystem, n: int, ctrl_dt: float):
     check_keys(ob, OBSERVER, "observer")
     D0 = nominal_exosystem(number(ob, "nominal_frequency", "observer",
                                   OBSERVER.default("nominal_frequency")))
+    substeps = number(ob, "substeps", "observer", OBSERVER.default("substeps"), integer=True,
+                      positive=True)
+    if any(k in ob for k in ("G1", "G2", "P")):
+        return _given_gains(ob, system, n), D0, substeps
+    if system.n2 != 4:
+        raise BadValue("[observer] output = \"imu\" needs the gains G1, G2, P (pole placement "
+                       "is for the velocity output): `detc design SCENARIO --sensors imu` "
+                       "prints them")
     poles = OBSERVER.get(ob, "poles")
     gains = design_observer(system, D0, poles, n,
                             number(ob, "adaptation", "observer", OBSERVER.default("adaptation")))
-    substeps = number(ob, "substeps", "observer", OBSERVER.default("substeps"), integer=True,
-                      positive=True)
     h = ctrl_dt / substeps
     fastest = min(float(p) for p in poles)
     if fastest < rk4_pole_limit(h):
@@ -480,6 +562,10 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
     n = _team_size(team, robots)
     offset, A, omega = _leader(data.get("leader", {}))
     system = paper_matrices(A)
+    if observer_output(data) == "imu":
+        system = imu_matrices(A, number(data.get("observer", {}), "nominal_frequency",
+                                        "observer", OBSERVER.default("nominal_frequency"),
+                                        positive=True))
     seed = _run_seed(run, seed)
     plant_config = _plant(data, n, A, seed)
     graph = _graph(team, n, resized=robots is not None)
@@ -539,15 +625,45 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
+def exosystem_bound(sc: RobotScenario) -> float:
+    """The bound ``d`` on ``||D_i||`` (Assumption 1) that ``detc check`` uses for a robot
+    scenario. The robots' lumped disturbance is not an exosystem at all; the check uses the
+    observer's nominal ``D0`` (the pushes' model), so the verdicts are about that model, not a
+    guarantee for the physics. With the IMU output, ``d = (f, f' / w0)``, and the bound also
+    covers the pushes' frequencies ``w`` (``||D(w)|| = max(w0, w^2 / w0)``, as
+    ``detc design --sensors imu`` takes it)."""
+    d = float(np.linalg.norm(sc.Dhat0[0], 2))
+    if sc.system.n2 == 6:
+        from models.paper_form import imu_exosystem
+
+        w0 = float(sc.Dhat0[0][0, 2])
+        _, freq, _, _ = sc.plant_config.push.arrays(sc.n)
+        d = max([d] + [float(np.linalg.norm(imu_exosystem(float(w), w0), 2)) for w in freq])
+    return d
+
+
 def condition_report(sc: RobotScenario, h1=None):
     """The paper's conditions for a parsed robot scenario (``detc check transport``); ``h1``:
-    the committed ``H_i1`` of ``[check] H1``, if any."""
+    the committed ``H_i1`` of ``[check] H1``, if any; ``d`` of :func:`exosystem_bound`."""
     from controllers.conditions import check_all
 
-    # Assumption 1 needs a bound d on ||D_i||. The robots' lumped disturbance is not an
-    # exosystem at all; the check uses the observer's nominal D0 (the pushes' model), so the
-    # verdicts are about that model, not a guarantee for the physics.
-    d = float(np.linalg.norm(sc.Dhat0[0], 2))
-    return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.seconds,
-                     sc.trigger("dynamic") if "dynamic" in sc.triggers else None, h1=h1)
+    return check_all(sc.system, sc.graph, sc.observer, sc.coupling, exosystem_bound(sc),
+                     sc.seconds, sc.trigger("dynamic") if "dynamic" in sc.triggers else None,
+                     h1=h1)
 
+
+def engineering_additions(sc: RobotScenario) -> list[str]:
+    """What a robot run adds to the paper's law that no theorem covers (``detc check`` lists
+    it; summary.json's ``certificate.engineering`` counts how often each was active)."""
+    out = [f"the trigger is checked every ctrl_dt = {sc.ctrl_dt:g} s, not continuously "
+           "(the theorems monitor (3.16) at all times; between checks |eps_i|^2 may pass the "
+           "threshold for up to one period)"]
+    if sc.compensate and sc.compensation_limit is not None:
+        out.append(f"the compensation -E1 dhat_i is capped at {sc.compensation_limit:g} m/s "
+                   "([coupling] compensation_limit; (3.15) has no cap)")
+    out.append("the wheels saturate (|speed| <= the servo's limit): the law's input is then "
+               "scaled down, which (3.15) does not do")
+    if sc.system.n2 == 6:
+        out.append("the IMU output is formed over each control sample (increment form), and "
+                   "the wheels' velocity loop lags the input's jumps")
+    return out
