@@ -286,7 +286,8 @@ def _committed(system: LinearSystem, G1, G2, P, d: float, H1: np.ndarray):
     return v / float(np.linalg.norm(H, 2)), v, ""
 
 
-def _theorem1_checks(system: LinearSystem, gains: ObserverGains, d: float, h1=None):
+def _theorem1_checks(system: LinearSystem, gains: ObserverGains, d: float, h1=None,
+                     printed_too: bool = True):
     """Theorem 1 per follower in both readings: the printed and the supported lines, and the
     worst value each reading's (3.23) adds ``max(1/c1, 1/c2)`` to, with whether every printed
     ``H_i`` has ``||H_i|| >= 1`` (where the printed step holds). ``h1`` (N, n1, n1): the
@@ -294,9 +295,14 @@ def _theorem1_checks(system: LinearSystem, gains: ObserverGains, d: float, h1=No
     printed, proof, f_printed, f_proof, unit = [], [], [], [], True
     for i in range(gains.n):
         G1, G2, P = gains.G1[i], gains.G2[i], gains.P[i]
-        val, H1, why = best_theorem1(system, G1, G2, P, d)
         name = f"Theorem 1 (3.8), follower {i + 1}"
-        if why:
+        if printed_too:
+            val, H1, why = best_theorem1(system, G1, G2, P, d)
+        else:  # the proof reading alone: no printed search, only why no H_i > 0 exists
+            why = _search_h1(system, P, None, 0, 0)[2]
+        if not printed_too:
+            f_printed.append(np.inf if why else np.nan)
+        elif why:
             printed.append(Check(name, False, -val, why, "printed"))
             f_printed.append(val)
         else:
@@ -433,6 +439,7 @@ def check_all(
     t_end: float,
     trigger: Trigger | None = None,
     h1: np.ndarray | None = None,
+    only: str | None = None,
 ) -> list[Check]:
     """Every condition of the paper for a scenario, in both readings (module docstring).
 
@@ -444,14 +451,21 @@ def check_all(
             trigger with a dwell adds the uncertified dwell line.
         h1: (N, n1, n1) committed ``H_i1`` (``[check] H1``, what ``detc design`` prints):
             the proof reading evaluates these instead of searching.
+        only: ``"proof"`` to evaluate the proof reading's lines (and the shared ones) alone,
+            without the printed reading's searches; None: both.
     """
+    if only not in (None, "proof"):
+        raise BadValue(f"only must be None or 'proof', got {only!r}")
     kmin = coupling.min_value(t_end)
     checks = [Check("k_i(t) >= 0 on [0, T] (3.15)", kmin >= 0, kmin,
                     f"min k_i(t) = {kmin:.4g}")]
-    printed1, proof1, f_printed, f_proof, unit = _theorem1_checks(system, gains, d, h1)
+    printed1, proof1, f_printed, f_proof, unit = _theorem1_checks(system, gains, d, h1,
+                                                                   printed_too=only is None)
     hmat = graph.h_matrix
-    checks += printed1
-    checks += _printed_theorem3(system, hmat, coupling.bound(t_end), f_printed, unit, trigger)
+    if only is None:
+        checks += printed1
+        checks += _printed_theorem3(system, hmat, coupling.bound(t_end), f_printed, unit,
+                                    trigger)
     checks += proof1
     checks += _proof_theorem3(system, hmat, coupling.ranges(t_end), f_proof, trigger)
     if isinstance(trigger, DynamicTrigger):

@@ -136,6 +136,7 @@ class RunResult:
     real_time_factor: float | None
     digest: str | None = None               # log_digest of log.npz's arrays
     versions: dict = field(default_factory=dict)  # run_versions()
+    certificate: dict | None = None         # robots.certificate.certificate_summary
 
     def summary(self) -> dict:
         """The content of ``summary.json`` (pass it through :func:`scenarios.json_safe`)."""

@@ -208,6 +208,9 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         dx, dy = (plant.payload_xy() - point).tolist()
         target, dist = "leader", math.sqrt(dx * dx + dy * dy)
     tilt = float(np.max(arr["payload_tilt_deg"])) if arr else float(plant.payload_tilt_deg())
+    from .certificate import certificate_summary
+
+    cert = certificate_summary(sc, arr, loop)
     return RunResult(
         scenario=sc.name,
         source=sc.raw.get("_source"),
@@ -249,6 +252,7 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         real_time_factor=float(duration / wall) if wall > 0 else None,
         digest=digest,
         versions=run_versions(),
+        certificate=cert,
     )
 
 
@@ -300,7 +304,8 @@ class RobotRun:
         from .figures import save_run_figures
 
         arr = {k: v for k, v in self.log.items()
-               if k not in ("event_times", "event_robot", "slots", "goal")}
+               if k not in ("event_times", "event_robot", "slots", "goal")
+               and not k.startswith("imu_")}
         if not arr:
             return []
         out = Path(out)
@@ -308,13 +313,19 @@ class RobotRun:
         sc = self.scenario
         terrain = sc.plant_config.scene.terrain
         res = self.result
-        return save_run_figures(arr, self.instants, out, terrain.patches, terrain.base_friction,
-                                push_peaks(sc.plant_config.push, sc.n, float(arr["t"][-1])),
-                                dwell=float(res.trigger_parameters.get("dwell", 0.0)),
-                                ctrl_dt=res.ctrl_dt,
-                                dwell_delayed=[r.dwell_delayed for r in res.robots],
-                                dwell_delayed_share=[r.dwell_delayed_share for r in res.robots],
-                                team_delayed_share=res.team.dwell_delayed_share)
+        extra = []
+        if res.certificate is not None and res.certificate.get("bound_m") is not None:
+            from .certificate import save_certificate_figure
+
+            save_certificate_figure(arr, res.certificate, out / "certificate.png")
+            extra.append(out / "certificate.png")
+        return extra + save_run_figures(
+            arr, self.instants, out, terrain.patches, terrain.base_friction,
+            push_peaks(sc.plant_config.push, sc.n, float(arr["t"][-1])),
+            dwell=float(res.trigger_parameters.get("dwell", 0.0)), ctrl_dt=res.ctrl_dt,
+            dwell_delayed=[r.dwell_delayed for r in res.robots],
+            dwell_delayed_share=[r.dwell_delayed_share for r in res.robots],
+            team_delayed_share=res.team.dwell_delayed_share)
 
 
 def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=None,
@@ -325,9 +336,13 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     A run that diverges or stops (a robot on its back, the payload down) returns what it
     computed, with ``stopped`` saying why; Ctrl-C and SIGTERM too, with ``interrupt`` set.
     """
+    from .certificate import require_certificate
+
+    require_certificate(sc)
     trigger = sc.mechanism if trigger is None else trigger
     wall0 = time.perf_counter()
     plant, loop = build(sc, trigger)
+    imu_log = []
     n_steps = int(round(sc.seconds / sc.ctrl_dt))
     writer = None
     if video_dir is not None:
@@ -351,6 +366,8 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
                 break
             rec = step.row
             rec_log.append(rec)
+            if plant.imu_reading is not None:
+                imu_log.append(plant.imu_reading)
             if step.stopped is not None:
                 stopped = step.stopped
                 break
@@ -374,6 +391,9 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     ev_i = np.concatenate([np.full(len(e), i) for i, e in enumerate(loop.network.instants)])
     log = {**arr, "event_times": ev_t, "event_robot": ev_i, "slots": plant.slots,
            "goal": plant.goal}
+    if imu_log:  # the IMU's output beside its truth, per step (the sample before t)
+        for key in imu_log[0]:
+            log[f"imu_{key}"] = np.array([r[key] for r in imu_log[:len(arr.get("t", []))]])
     result = summarize(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log))
     return RobotRun(sc, result, log, instants, interrupt)
 

@@ -20,6 +20,8 @@ CHECK = Section("check", "What `detc check` certifies.", (
     Key("H1", None, "", "H_i1 of Theorem 1's H_i, n1 x n1, one for all or one per follower "
         "(what `detc design` prints): the proof reading then checks this H_i rather than "
         "searching one; absent: searched"),
+    Key("certify", False, "", "true: a run refuses the scenario unless this reading certifies "
+        "every line (the error names the lines that fail), before anything runs"),
 ))
 
 
