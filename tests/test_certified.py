@@ -1,0 +1,189 @@
+"""The certified robots (issue 20): the chassis IMU, the output y3 = a - A v - u', the reader's
+committed gains, the `certified` preset's certificate and what a run measures against it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers.errors import BadShape, BadValue, ConfigError, UnknownName
+from models.paper_form import imu_matrices
+from models.plant_config import ImuConfig
+from scenarios import load
+from scenarios.robots import load_robot_scenario, parse
+
+ROOT = Path(__file__).resolve().parents[1]
+QUIET = {"accel_noise_density": 0.0, "accel_bias": 0.0, "gyro_noise_density": 0.0,
+         "gyro_bias": 0.0}
+
+
+def _plant(seconds=2.0, **imu):
+    from robots.plant import RobotPlant
+
+    sc = load_robot_scenario("transport", seconds=seconds)
+    return RobotPlant(replace(sc.plant_config, imu=ImuConfig(**imu)))
+
+
+def _drive(plant, steps, seed=0):
+    """Steps with a smooth input (the closed loop's kind), returning the IMU readings."""
+    out = []
+    plant.measure()
+    for k in range(steps):
+        t = k * plant.ctrl_dt
+        plant.apply(np.tile([0.15 * np.sin(0.8 * t), 0.05 * np.cos(0.5 * t)], (plant.n_agents, 1)))
+        plant.advance()
+        plant.measure()
+        out.append(plant.imu_reading)
+    return out
+
+
+def test_the_plant_with_the_imu_has_the_accelerometers_output_map():
+    plant = _plant()
+    ref = imu_matrices(plant.A, 0.5)
+    assert plant.n2 == 6 and plant.measure().shape == (plant.n_agents, 6)
+    np.testing.assert_array_equal(plant.C, ref.C)
+    np.testing.assert_array_equal(plant.E2, ref.E2)
+    assert np.linalg.matrix_rank(plant.E2) == 4
+    assert np.linalg.matrix_rank(np.hstack([plant.C, plant.E2])) == 6
+    names = {plant.model.sensor(i).name for i in range(plant.model.nsensor)}
+    assert names == {f"robot{i}_imu_{s}" for i in range(4) for s in ("accelerometer", "gyro")}
+
+
+def test_imu_reading_against_the_models_true_acceleration():
+    """Noise-free, the gravity-free acceleration over a sample matches MuJoCo's velocity
+    increment to the attitude filter's error (measured 0.032 m/s^2 RMS at tau = 2 s, from the
+    gyro calibrated while the robots creep and the velocity aid's one-sample lag; 0.0036 with
+    the gyro alone and no calibration, the start's tilt); with white noise alone, the error
+    has the stated standard deviation density / sqrt(h) per axis."""
+    quiet = _drive(_plant(**QUIET), 100)
+    err = np.array([r["acc"] - r["acc_true"] for r in quiet[5:]])
+    assert np.sqrt(np.mean(err**2)) < 0.05
+    density = 0.05  # [m/s^2/sqrt(Hz)]: large, so that it dominates
+    noisy = _drive(_plant(**{**QUIET, "accel_noise_density": density}), 150)
+    err = np.array([r["acc"] - r["acc_true"] for r in noisy[5:]])
+    want = density / np.sqrt(0.02)  # averaged over the 0.02 s sample
+    assert 0.85 < err.std() / want < 1.15
+    # the output's own truth: y3 less y3_true is the IMU's error, nothing else
+    for r in noisy[5:]:
+        np.testing.assert_allclose(r["y3"] - r["y3_true"], r["acc"] - r["acc_true"],
+                                   atol=1e-9)
+
+
+def test_imu_with_the_datasheet_noise_stays_within_its_stated_accuracy():
+    """ICM-42688-P figures: the gravity-removal error stays below 0.04 m/s^2 RMS (measured in
+    the closed loop: 0.019); the attitude estimate's own error is mostly the accelerometer's
+    turn-on bias read as a tilt (20 mg: 1.15 degrees per axis), below 5 degrees."""
+    rs = _drive(_plant(), 150)
+    err = np.array([r["acc"] - r["acc_true"] for r in rs[5:]])
+    assert np.sqrt(np.mean(err**2)) < 0.04
+    assert max(float(r["attitude_error"].max()) for r in rs) < np.radians(5.0)
+
+
+def test_transport_has_no_imu():
+    sc = load_robot_scenario("transport")
+    assert sc.plant_config.imu is None and sc.system.n2 == 4
+
+
+def test_the_certified_preset_reads_the_committed_design():
+    sc = load_robot_scenario("certified")
+    assert sc.system.n2 == 6 and sc.plant_config.imu is not None
+    assert sc.observer.G1.shape == (4, 2, 6) and sc.observer.P.shape == (4, 4, 6)
+    assert sc.hold == "zoh" and sc.trigger().dwell == 0 and sc.trigger().alpha > 0
+
+
+@pytest.mark.parametrize("bad, err, words", [
+    ({"imu": {"sensors": ["accelerometer", "magnetometr"]}}, UnknownName, "MuJoCo has no sensor"),
+    ({"imu": {"sensors": ["touch"]}}, UnknownName, "not one of an IMU"),
+    ({"imu": {"sensors": ["gyro"]}}, BadValue, "accelerometer"),
+    ({"imu": {"accel_noise_density": -1.0}}, BadValue, "accel_noise_density"),
+    ({"imu": {"gyro_bias": float("nan")}}, BadValue, "gyro_bias"),
+    ({"imu": {"calibration": 2.0}}, BadValue, "calibration"),
+    ({"observer": {"G1": [[1.0, 0.0], [0.0, 1.0]]}}, BadShape, "G1"),
+    ({"observer": {"poles": [-1.0, -2.0, -3.0, -4.0, -5.0, -6.0]}}, BadValue, "poles"),
+])
+def test_bad_imu_and_observer_input_is_refused_naming_the_key(bad, err, words):
+    data = load("certified")
+    for table, keys in bad.items():
+        data.setdefault(table, {}).update(keys)
+    with pytest.raises(err, match=words):
+        parse(data)
+
+
+def test_imu_output_needs_gains_and_imu_needs_its_output():
+    data = load("certified")
+    for k in ("G1", "G2", "P"):
+        del data["observer"][k]
+    with pytest.raises(BadValue, match="needs the gains G1, G2, P"):
+        parse(data)
+    data = load("transport")
+    data["imu"] = {}
+    with pytest.raises(BadValue, match=r"\[imu\] is given"):
+        parse(data)
+
+
+def test_a_certified_preset_whose_condition_fails_is_refused_before_the_run():
+    from robots.run import simulate_robots
+
+    data = load("certified")
+    data["coupling"]["k"] = 1.0  # the (3.27) matrix and r1 + 1/c2 < r4 conflict at k = 1
+    sc = parse(data, seconds=0.02)
+    with pytest.raises(ConfigError, match=r"certify = true.*Theorem 3"):
+        simulate_robots(sc)
+
+
+def test_check_certified_exits_0_with_every_proof_line_positive():
+    r = subprocess.run([sys.executable, "-m", "detc", "check", "certified"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "certificate: the proof reading ([check] reading): certified" in r.stdout
+    assert "proof reading: 16 of 16 lines certified: certified" in r.stdout
+    assert "which this certificate does not use" in r.stdout
+    assert "outside the theorems" in r.stdout and "capped at 0.15 m/s" in r.stdout
+    from controllers.conditions import check_all
+    from scenarios.check import check_h1
+    from scenarios.robots import exosystem_bound
+
+    sc = load_robot_scenario("certified")
+    assert exosystem_bound(sc) == pytest.approx(0.72)  # ||D(0.6)|| with w0 = 0.5
+    checks = check_all(sc.system, sc.graph, sc.observer, sc.coupling, exosystem_bound(sc),
+                       sc.seconds, sc.trigger("dynamic"), h1=check_h1(sc.raw, 4, 2),
+                       only="proof")
+    assert checks and all(c.reading in ("", "proof") for c in checks)
+    for c in checks:
+        assert c.certified and c.margin > 0, c.line()
+
+
+def test_a_certified_rollout_stays_under_its_bound_after_the_transient(tmp_path):
+    from robots.run import simulate_robots
+
+    run = simulate_robots(load_robot_scenario("certified", seconds=6.0))
+    assert run.stopped is None
+    cert = run.result.certificate
+    assert cert["certified"] and cert["bound_m"] is not None
+    assert cert["max_error_after_m"] < cert["bound_m"]
+    # the bound's parts are what the docstring says: V1(0) adds up
+    v0 = cert["V0"]
+    assert v0["total"] == pytest.approx(v0["e"] + v0["eta"] + v0["observer"] + v0["exosystem"])
+    assert cert["bound_m"] == pytest.approx(np.sqrt(v0["total"] + 4 * 0.0009 / 0.1))
+    assert 0 < cert["inter_event_lower_bound_s"] <= cert["min_inter_event_time_s"]
+    eng = cert["engineering"]
+    assert 0 <= eng["saturated_share"] <= 1 and 0 <= eng["compensation_capped_share"] <= 1
+    assert {"imu_y3", "imu_y3_true", "imu_acc", "imu_acc_true"} <= set(run.log)
+    run.save(tmp_path)
+    assert (tmp_path / "certificate.png").stat().st_size > 0
+
+
+def test_the_committed_gains_are_the_designs():
+    pytest.importorskip("cvxpy")
+    from experiments.design import design, problem_of
+
+    des = design(problem_of("transport", sensors="imu", gain=0.3))
+    sc = load_robot_scenario("certified")
+    np.testing.assert_allclose(sc.observer.G1[0], des.G1, rtol=1e-7)
+    np.testing.assert_allclose(sc.observer.G2[0], des.G2, rtol=1e-7)
+    np.testing.assert_allclose(sc.observer.P[0], des.P, rtol=1e-7)
