@@ -108,7 +108,9 @@ IMU_SENSORS = ("accelerometer", "gyro")
 
 @dataclass(frozen=True)
 class ImuConfig:
-    """A 6-axis MEMS IMU on each chassis: MuJoCo ``accelerometer`` and ``gyro`` sensors on the
+    """The chassis IMUs (with [observer] output = "imu"): a named MEMS part's noise.
+
+    A 6-axis MEMS IMU on each chassis: MuJoCo ``accelerometer`` and ``gyro`` sensors on the
     chassis site ``p`` (the controlled point), with the noise of a named consumer part.
 
     The defaults are the TDK InvenSense ICM-42688-P's typical figures (datasheet DS-000347,
