@@ -126,10 +126,19 @@ def _cmd_claims(args) -> int:
     outs = [Path(args.out) / stem if len(names) > 1 else Path(args.out) for stem in stems]
     for out in outs:  # every folder before the first run
         check_out_dir(out)
-    for name, out in zip(names, outs, strict=True):
-        run_claims(name, seeds=args.seeds, periods=args.periods, zoh_periods=args.zoh_periods,
-                   hold=args.hold, seconds=args.seconds, tolerance=args.tolerance,
-                   workers=args.workers, out=out)
+    verdicts = {}
+    for name, stem, out in zip(names, stems, outs, strict=True):
+        verdicts[stem] = run_claims(name, seeds=args.seeds, periods=args.periods,
+                                    zoh_periods=args.zoh_periods, hold=args.hold,
+                                    seconds=args.seconds, tolerance=args.tolerance,
+                                    workers=args.workers, out=out)
+    if len(names) > 1:  # the scenarios side by side (e.g. certified against transport)
+        from experiments.claims import comparison
+
+        holds = {k: (v[0]["hold"] if v else "-") for k, v in verdicts.items()}
+        text = comparison(verdicts, holds, args.tolerance)
+        (Path(args.out) / "comparison.md").write_text(text)
+        print(text)
     return 0
 
 

@@ -257,6 +257,49 @@ def markdown(verdicts: list[dict], rows: list[dict], tolerance: float, header: s
     return "\n".join(lines) + "\n"
 
 
+def comparison(verdicts: dict[str, list[dict]], holds: dict[str, str],
+               tolerance: float = 1.1) -> str:
+    """``comparison.md`` of ``detc claims A B ...``: the scenarios side by side on the seeds
+    they share (e.g. ``certified`` against ``transport``): per scenario the seeds delivered by
+    the dynamic rule, the medians over seeds of its RMS error, its messages, the compensation
+    ratio (no comp. / comp.) and the message ratio of the cheapest clock of its own hold
+    within ``tolerance`` of its error (> 1: the rule sends fewer); then the per-seed cells."""
+    names = list(verdicts)
+    seeds = sorted(set.intersection(*({v["seed"] for v in verdicts[n]} for n in names)))
+    by = {n: {v["seed"]: v for v in verdicts[n]} for n in names}
+    lines = [f"Side by side on seeds {', '.join(map(str, seeds)) or 'none'}: the dynamic rule "
+             "of each scenario with its own hold; medians over the seeds with a verdict.", "",
+             "| scenario | hold | delivered | RMS error [m] | messages | compensation ratio "
+             "(no comp. / comp.) | seeds with ratio >= 1.4 | cheapest same-hold clock within "
+             f"{tolerance:g}x: messages ratio |", "| --- |" + " --- |" * 7]
+    for n in names:
+        vs = [by[n][s] for s in seeds]
+        judged = [v for v in vs if not v["stopped"]]
+        ratios = [v["compensation_ratio"] for v in judged]
+        lines.append(
+            f"| {n} | {holds[n]} | {sum(bool(v['dynamic']['delivered']) for v in vs)} of "
+            f"{len(vs)} | {_median(v['dynamic']['rms_consensus_error'] for v in vs)} | "
+            f"{_median(v['dynamic']['transmissions'] for v in vs)} | {_median(ratios)} | "
+            f"{sum(1 for r in ratios if r is not None and r >= 1.4)} of {len(judged)} | "
+            f"{_median(v['same_ratio'] for v in judged)} |")
+    if len(names) >= 2 and seeds:
+        a, b = names[0], names[1]
+        err = [by[a][s]["dynamic"]["rms_consensus_error"]
+               / by[b][s]["dynamic"]["rms_consensus_error"] for s in seeds
+               if by[b][s]["dynamic"]["rms_consensus_error"] > 0]
+        msg = [by[a][s]["dynamic"]["transmissions"] / by[b][s]["dynamic"]["transmissions"]
+               for s in seeds if by[b][s]["dynamic"]["transmissions"] > 0]
+        lines += ["", f"`{a}` against `{b}`, medians over seeds: RMS error x{_median(err)}, "
+                  f"messages x{_median(msg)}."]
+    lines += ["", "Per seed (messages / RMS error / delivered; compensation ratio):", "",
+              "| seed | " + " | ".join(names) + " |", "| --- |" + " --- |" * len(names)]
+    for s in seeds:
+        cells = [f"{_run_cell(by[n][s]['dynamic'])}; {_num(by[n][s]['compensation_ratio'])}"
+                 for n in names]
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _is_10hz(period: float) -> bool:
     """Whether ``period`` [s] is the 10 Hz clock of claim (a)."""
     return abs(period - CLOCK_10HZ) < 1e-12
@@ -379,4 +422,6 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     log(text)
     if interrupt is not None:
         raise interrupt
+    for v in verdicts:
+        v["hold"] = hold
     return verdicts

@@ -289,8 +289,8 @@ def design_toml(des: Design) -> str:
              "rounded gains):"]
     lines += [f"#   {k}: {v:+.6g}" for k, v in des.margins.items()]
     if p.plant == "robots":
-        lines.append("# the robot reader does not read these keys yet (issue 20, the "
-                     "`certified` preset): [observer] today takes poles")
+        lines.append("# the robot reader takes these keys with [observer] output = \"imu\" "
+                     "(scenarios/certified.toml)")
     if p.sensors == "imu":
         lines.append("# output map y = [x; v - u; a - A v - u'], d = (f, f'/w0): "
                      "models.paper_form.imu_matrices")

@@ -287,6 +287,29 @@ def claims(folder: Path, ctx: Context, scenario: str, seeds=(0, 1, 2, 3),
     return "\n".join(lines), ctx.pool()
 
 
+def claims_compared(folder: Path, ctx: Context, scenarios=("certified", "transport"),
+                    seeds=tuple(range(12)), seconds: float | None = None) -> tuple[str, str]:
+    """``detc claims certified transport --seeds 0..11``: each scenario's claims.md in
+    ``folder/NAME/``, and the two side by side (``comparison.md``)."""
+    from experiments.claims import comparison, run_claims
+
+    workers = None if ctx.scheduler else ((os.cpu_count() or 1) if ctx.workers is None
+                                          else ctx.workers)
+    verdicts = {}
+    for name in scenarios:
+        verdicts[name] = run_claims(name, seeds=list(seeds), seconds=seconds, workers=workers,
+                                    scheduler=ctx.scheduler, out=folder / name, log=_quiet)
+    holds = {k: (v[0]["hold"] if v else "-") for k, v in verdicts.items()}
+    text = comparison(verdicts, holds)
+    (folder / "comparison.md").write_text(text)
+    lines = [f"The `certified` team (docs/theorems.md: inside Theorems 1 and 3) against the "
+             f"default `{scenarios[1]}`, seed by seed: [`comparison.md`]"
+             f"({folder.name}/comparison.md); each scenario's own claims: "
+             + ", ".join(f"[`{n}/claims.md`]({folder.name}/{n}/claims.md)" for n in scenarios)
+             + ".", "", _demote(text)]
+    return "\n".join(lines), ctx.pool()
+
+
 # --- sweeps -----------------------------------------------------------------------------------
 
 def sweep(folder: Path, ctx: Context, name: str) -> tuple[str, str]:
@@ -388,6 +411,16 @@ SECTIONS: tuple[Section, ...] = (
     _claims_section("transport", True, 54, "20 s"),
     _claims_section("station", False, 47, "20 s"),
     _claims_section("loop", False, 154, "90 s"),
+    Section("claims-certified", "Claims: certified against transport",
+            "`detc claims certified transport --seeds 0..11`: the certified team against the "
+            "default one: delivered, RMS error, messages against clocks of the same hold, "
+            "compensation on and off",
+            Job("detc claims certified transport --seeds 0 1 2 3 4 5 6 7 8 9 10 11",
+                claims_compared),
+            Job("detc claims certified transport --seeds 0", partial(claims_compared,
+                                                                    seeds=(0,))),
+            Cost(12 * 120, "estimated: 12 x the ~120 s of one seed's 30 runs of 20 s "
+                 "(19 of transport, 11 of certified) over 2 processes", 120)),
     Section("sweep", "The sweep",
             "`detc sweep` (the quick one under `--quick`, else the full one) and its report",
             Job("detc sweep full --report", partial(sweep, name="full")),
