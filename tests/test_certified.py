@@ -187,3 +187,23 @@ def test_the_committed_gains_are_the_designs():
     np.testing.assert_allclose(sc.observer.G1[0], des.G1, rtol=1e-7)
     np.testing.assert_allclose(sc.observer.G2[0], des.G2, rtol=1e-7)
     np.testing.assert_allclose(sc.observer.P[0], des.P, rtol=1e-7)
+
+
+def test_comparison_puts_the_scenarios_side_by_side():
+    from experiments.claims import comparison
+
+    def verdict(seed, msgs, err, nocomp_err, same_ratio, delivered=True):
+        dyn = {"transmissions": msgs, "rms_consensus_error": err, "delivered": delivered,
+               "stopped": ""}
+        return {"seed": seed, "dynamic": dyn, "stopped": "", "compensation_ratio":
+                nocomp_err / err, "same_ratio": same_ratio, "hold": "zoh"}
+
+    a = [verdict(s, 800, 0.025, 0.125, 0.5) for s in range(3)]
+    b = [verdict(s, 20, 0.02, 0.12, 4.0, delivered=s != 1) for s in range(3)]
+    b.append(verdict(3, 20, 0.02, 0.12, 4.0))  # a seed the other lacks: left out
+    text = comparison({"certified": a, "transport": b}, {"certified": "zoh",
+                                                         "transport": "closed"})
+    assert "seeds 0, 1, 2" in text
+    assert "| certified | zoh | 3 of 3 | 0.03 | 800.00 | 5.00 | 3 of 3 | 0.50 |" in text
+    assert "| transport | closed | 2 of 3 | 0.02 | 20.00 | 6.00 | 3 of 3 | 4.00 |" in text
+    assert "RMS error x1.25, messages x40.00" in text

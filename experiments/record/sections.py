@@ -417,10 +417,9 @@ SECTIONS: tuple[Section, ...] = (
             "compensation on and off",
             Job("detc claims certified transport --seeds 0 1 2 3 4 5 6 7 8 9 10 11",
                 claims_compared),
-            Job("detc claims certified transport --seeds 0", partial(claims_compared,
-                                                                    seeds=(0,))),
-            Cost(12 * 120, "estimated: 12 x the ~120 s of one seed's 30 runs of 20 s "
-                 "(19 of transport, 11 of certified) over 2 processes", 120)),
+            None,
+            Cost(12 * 150, "estimated: 12 x the ~150 s of one seed's 30 runs of 20 s "
+                 "(19 of transport, 11 of certified) over 2 processes")),
     Section("sweep", "The sweep",
             "`detc sweep` (the quick one under `--quick`, else the full one) and its report",
             Job("detc sweep full --report", partial(sweep, name="full")),
