@@ -40,18 +40,18 @@ TRANSIENT = 2.0
 
 def scenario_certificate(sc) -> tuple[bool, list[str], str]:
     """``(certified, failed labels, reading)`` of a robot scenario: its ``[check] reading``
-    evaluated with the committed ``[check] H1`` (the proof reading alone when it is the one)."""
-    from controllers.conditions import certificate, check_all
+    evaluated with the committed ``[check] H1`` (the proof reading alone when it is the one),
+    the hold's line included (the scenario's hold, or the one a run overrides it with)."""
+    from controllers.conditions import certificate
     from scenarios.check import check_h1, check_reading
-    from scenarios.robots import exosystem_bound
+    from scenarios.robots import condition_report
 
     reading = check_reading(sc.raw)
     h1 = check_h1(sc.raw, sc.n, sc.system.n1)
-    trig = sc.trigger("dynamic") if "dynamic" in sc.triggers else None
-    checks = check_all(sc.system, sc.graph, sc.observer, sc.coupling, exosystem_bound(sc),
-                       sc.seconds, trig, h1=h1, only="proof" if reading == "proof" else None)
+    checks = condition_report(sc, h1=h1, only="proof" if reading == "proof" else None)
     ok, failed = certificate(checks, reading)
-    return ok, [f"{c.label} (margin {c.margin:+.4g})" for c in failed], reading
+    return ok, [f"{c.label} (margin {c.margin:+.4g}"
+                + (f"; {c.detail})" if c.name.startswith("hold") else ")") for c in failed], reading
 
 
 def require_certificate(sc) -> None:

@@ -642,14 +642,33 @@ def exosystem_bound(sc: RobotScenario) -> float:
     return d
 
 
-def condition_report(sc: RobotScenario, h1=None):
+def hold_check(hold: str):
+    """The shared line on the hold: the theorems are proved for the zero-order hold of (3.15);
+    for the model and closed holds Theorem 3 carries over in the project's reading and
+    Theorem 4 is not written out (docs/holds-and-radio.md), so they are not certified. Its
+    margin is +1 or -1 (a yes or a no)."""
+    from controllers.conditions import Check
+
+    if hold == "zoh":
+        return Check("hold: the zero-order hold of (3.15)", True, 1.0,
+                     "the hold the theorems are proved for")
+    return Check("hold: the zero-order hold of (3.15)", False, -1.0,
+                 f"the {hold} hold: Theorem 3 carries over in the project's reading, Theorem 4 "
+                 "is not written out for it (docs/holds-and-radio.md)")
+
+
+def condition_report(sc: RobotScenario, h1=None, only: str | None = None):
     """The paper's conditions for a parsed robot scenario (``detc check transport``); ``h1``:
-    the committed ``H_i1`` of ``[check] H1``, if any; ``d`` of :func:`exosystem_bound`."""
+    the committed ``H_i1`` of ``[check] H1``, if any; ``d`` of :func:`exosystem_bound`;
+    ``only`` as :func:`controllers.conditions.check_all`; and the hold's line
+    (:func:`hold_check`)."""
     from controllers.conditions import check_all
 
-    return check_all(sc.system, sc.graph, sc.observer, sc.coupling, exosystem_bound(sc),
-                     sc.seconds, sc.trigger("dynamic") if "dynamic" in sc.triggers else None,
-                     h1=h1)
+    return [*check_all(sc.system, sc.graph, sc.observer, sc.coupling, exosystem_bound(sc),
+                       sc.seconds,
+                       sc.trigger("dynamic") if "dynamic" in sc.triggers else None, h1=h1,
+                       only=only),
+            hold_check(sc.hold)]
 
 
 def engineering_additions(sc: RobotScenario) -> list[str]:

@@ -134,6 +134,10 @@ def test_a_certified_preset_whose_condition_fails_is_refused_before_the_run():
     sc = parse(data, seconds=0.02)
     with pytest.raises(ConfigError, match=r"certify = true.*Theorem 3"):
         simulate_robots(sc)
+    # a hold the theorems are not proved for
+    sc = load_robot_scenario("certified", seconds=0.02, hold="closed")
+    with pytest.raises(ConfigError, match=r"certify = true.*the closed hold"):
+        simulate_robots(sc)
 
 
 def test_check_certified_exits_0_with_every_proof_line_positive():
@@ -141,7 +145,8 @@ def test_check_certified_exits_0_with_every_proof_line_positive():
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert "certificate: the proof reading ([check] reading): certified" in r.stdout
-    assert "proof reading: 16 of 16 lines certified: certified" in r.stdout
+    assert "proof reading: 17 of 17 lines certified: certified" in r.stdout
+    assert "certified      margin +1  hold: the zero-order hold of (3.15)" in r.stdout
     assert "which this certificate does not use" in r.stdout
     assert "outside the theorems" in r.stdout and "capped at 0.15 m/s" in r.stdout
     from controllers.conditions import check_all
