@@ -24,6 +24,7 @@ import numpy as np
 from controllers.errors import BadValue
 from controllers.portable import sin_cos
 from models.plant_config import PushConfig
+from models.terrain import SMALL_QUERY
 
 
 def force_at(t: float, amplitude, frequency, phase, direction) -> np.ndarray:
@@ -73,7 +74,16 @@ class Disturbances:
         s, c = sin_cos(self.direction)
         self._dir_xy = np.stack([c, s], 1)
         self._force = np.zeros((self.n, 3))
-        self._mags: dict[float, np.ndarray] = {}  # push magnitudes of upcoming steps, by t
+        # flat indices into the (C-contiguous) MuJoCo arrays written and read every step:
+        # xfrc_applied (nbody, 6) [chassis, :3], geom_friction (ngeom, 3) [wheel, 0] and
+        # xpos (nbody, 3) [wheel, :2]
+        self._xfrc_flat = (6 * self.chassis_body[:, None] + np.arange(3)).ravel()
+        self._friction_flat = 3 * self.wheel_geom
+        self._xy_flat = (3 * self.wheel_body[:, None] + np.arange(2)).ravel()
+        # a few wheels: the terrain's friction_at in Python floats, from a flat list
+        self._flat = (getattr(terrain, "friction_at_flat", None)
+                      if len(self.wheel_body) <= SMALL_QUERY else None)
+        self._forces_ahead: dict[float, np.ndarray] = {}  # (N, 3) push forces of steps ahead
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
                  t: float = 0.0) -> None:
@@ -97,7 +107,7 @@ class Disturbances:
         if amplitude is not None:
             self.amplitude[:] = float(amplitude)
         self._push_on = True
-        self._mags.clear()
+        self._forces_ahead.clear()
 
     def force_at(self, t: float) -> np.ndarray:
         """(N, 3) push forces at time t [N]."""
@@ -110,32 +120,39 @@ class Disturbances:
         after ``mj_step``: < 2 mm at 1 m/s, irrelevant for a friction map).
 
         ``schedule = (step, k, dt)``, when the caller steps on a grid (``t = step * dt``, then
-        ``(step + k) * dt``, ...), lets the push magnitudes of the next :data:`PUSH_BLOCK`
+        ``(step + k) * dt``, ...), lets the push forces of the next :data:`PUSH_BLOCK`
         steps be computed at once: the same bits as one at a time.
         """
         if self._push_on:
             # = force_at(t), fewer numpy calls, same bits (tests/test_robots.py)
-            f = self._force
-            mag = self._mags.get(t)
-            if mag is None:
+            f = self._forces_ahead.get(t)  # the (N, 3) forces of t, if made with a block
+            if f is None:
                 if schedule is None:
                     mag = self.amplitude * sin_cos(self.frequency * t + self.phase)[0]
-                else:
+                    f = self._force
+                    np.multiply(mag[:, None], self._dir_xy, out=f[:, :2])
+                else:  # the forces of the next PUSH_BLOCK steps at once: the same products
                     step, k, dt = schedule
                     times = (step + k * np.arange(PUSH_BLOCK)) * dt  # as t = step * dt
                     mags = self.amplitude * sin_cos(self.frequency * times[:, None]
                                                     + self.phase)[0]
-                    self._mags = dict(zip(times.tolist(), mags, strict=True))
-                    mag = self._mags[t]
-            np.multiply(mag[:, None], self._dir_xy, out=f[:, :2])
-            data.xfrc_applied[self.chassis_body, :3] = f
+                    forces = np.zeros((PUSH_BLOCK, self.n, 3))
+                    np.multiply(mags[:, :, None], self._dir_xy, out=forces[:, :, :2])
+                    self._forces_ahead = dict(zip(times.tolist(), forces, strict=True))
+                    f = self._forces_ahead[t]
+            # = data.xfrc_applied[chassis_body, :3] = f, by flat index (a cheaper scatter)
+            np.put(data.xfrc_applied, self._xfrc_flat, f)
         self.write_friction(data)
 
     def write_friction(self, data) -> None:
         """Set each wheel's friction from the map at its centre's x, y (``data.xpos``)."""
-        self.model.geom_friction[self.wheel_geom, 0] = self.terrain.friction_at(
-            data.xpos[self.wheel_body, :2]
-        )
+        # = geom_friction[wheel_geom, 0] = friction_at(xpos[wheel_body, :2]), by flat index
+        xy = data.xpos.take(self._xy_flat)
+        if self._flat is not None:  # a few wheels: in Python floats
+            mu = self._flat(xy.tolist())
+        else:
+            mu = self.terrain.friction_at(xy.reshape(-1, 2))
+        np.put(self.model.geom_friction, self._friction_flat, mu)
 
     def wheel_friction(self) -> np.ndarray:
         """(N, 2) current wheel friction coefficients [left, right]."""
