@@ -62,8 +62,18 @@ def _cmd_check(args) -> int:
               + ("certified" if ok else "NOT certified"))
     ok, failed = certificate(checks, chosen)
     how = "[check] reading" if "reading" in data.get("check", {}) else "the default"
+    other = "printed" if chosen == "proof" else "proof"
+    print(f"lines marked [{other}] belong to the {other} reading, which this certificate does "
+          "not use: they are reported and may fail")
     print(f"certificate: the {chosen} reading ({how}): "
           + ("certified" if ok else "NOT certified, by " + "; ".join(c.label for c in failed)))
+    if data.get("plant") == "robots":
+        from scenarios.robots import engineering_additions
+
+        print("outside the theorems (engineering additions; summary.json's "
+              "certificate.engineering says how often each was active):")
+        for line in engineering_additions(sc):
+            print(f"  - {line}")
     note = leader_note(sc.system.A)
     if note:
         print(f"note: {note}")
@@ -116,10 +126,19 @@ def _cmd_claims(args) -> int:
     outs = [Path(args.out) / stem if len(names) > 1 else Path(args.out) for stem in stems]
     for out in outs:  # every folder before the first run
         check_out_dir(out)
-    for name, out in zip(names, outs, strict=True):
-        run_claims(name, seeds=args.seeds, periods=args.periods, zoh_periods=args.zoh_periods,
-                   hold=args.hold, seconds=args.seconds, tolerance=args.tolerance,
-                   workers=args.workers, out=out)
+    verdicts = {}
+    for name, stem, out in zip(names, stems, outs, strict=True):
+        verdicts[stem] = run_claims(name, seeds=args.seeds, periods=args.periods,
+                                    zoh_periods=args.zoh_periods, hold=args.hold,
+                                    seconds=args.seconds, tolerance=args.tolerance,
+                                    workers=args.workers, out=out)
+    if len(names) > 1:  # the scenarios side by side (e.g. certified against transport)
+        from experiments.claims import comparison
+
+        holds = {k: (v[0]["hold"] if v else "-") for k, v in verdicts.items()}
+        text = comparison(verdicts, holds, args.tolerance)
+        (Path(args.out) / "comparison.md").write_text(text)
+        print(text)
     return 0
 
 

@@ -139,6 +139,7 @@ class RunResult:
     radio: dict | None = None               # the links over the run (robots.radio_link);
     #                                         None: no radio, every configured link up
     payloads: list | None = None            # PayloadOutcome per payload, when several
+    certificate: dict | None = None         # robots.certificate.certificate_summary
 
     def summary(self) -> dict:
         """The content of ``summary.json`` (pass it through :func:`scenarios.json_safe`)."""

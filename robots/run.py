@@ -227,6 +227,9 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
             for d, tl in zip(dists.tolist(), tilts.tolist(), strict=True)]
         # the team's payload outcome: every payload delivered, the worst tilt and distance
         dist, tilt = float(dists.max()), float(np.max(tilts))
+    from .certificate import certificate_summary
+
+    cert = certificate_summary(sc, arr, loop)
     return RunResult(
         scenario=sc.name,
         source=sc.raw.get("_source"),
@@ -270,6 +273,7 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         digest=digest,
         versions=run_versions(),
         radio=None if loop.links is None else _radio_summary(loop, log, sc.ctrl_dt),
+        certificate=cert,
     )
 
 
@@ -327,7 +331,8 @@ class RobotRun:
         from .figures import save_run_figures
 
         arr = {k: v for k, v in self.log.items()
-               if k not in ("event_times", "event_robot", "slots", "goal")}
+               if k not in ("event_times", "event_robot", "slots", "goal")
+               and not k.startswith("imu_")}
         if not arr:
             return []
         out = Path(out)
@@ -335,13 +340,19 @@ class RobotRun:
         sc = self.scenario
         terrain = sc.plant_config.scene.terrain
         res = self.result
-        return save_run_figures(arr, self.instants, out, terrain.patches, terrain.base_friction,
-                                push_peaks(sc.plant_config.push, sc.n, float(arr["t"][-1])),
-                                dwell=float(res.trigger_parameters.get("dwell", 0.0)),
-                                ctrl_dt=res.ctrl_dt,
-                                dwell_delayed=[r.dwell_delayed for r in res.robots],
-                                dwell_delayed_share=[r.dwell_delayed_share for r in res.robots],
-                                team_delayed_share=res.team.dwell_delayed_share)
+        extra = []
+        if res.certificate is not None and res.certificate.get("bound_m") is not None:
+            from .certificate import save_certificate_figure
+
+            save_certificate_figure(arr, res.certificate, out / "certificate.png")
+            extra.append(out / "certificate.png")
+        return extra + save_run_figures(
+            arr, self.instants, out, terrain.patches, terrain.base_friction,
+            push_peaks(sc.plant_config.push, sc.n, float(arr["t"][-1])),
+            dwell=float(res.trigger_parameters.get("dwell", 0.0)), ctrl_dt=res.ctrl_dt,
+            dwell_delayed=[r.dwell_delayed for r in res.robots],
+            dwell_delayed_share=[r.dwell_delayed_share for r in res.robots],
+            team_delayed_share=res.team.dwell_delayed_share)
 
 
 def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=None,
@@ -352,9 +363,13 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     A run that diverges or stops (a robot on its back, the payload down) returns what it
     computed, with ``stopped`` saying why; Ctrl-C and SIGTERM too, with ``interrupt`` set.
     """
+    from .certificate import require_certificate
+
+    require_certificate(sc)
     trigger = sc.mechanism if trigger is None else trigger
     wall0 = time.perf_counter()
     plant, loop = build(sc, trigger)
+    imu_log = []
     n_steps = int(round(sc.seconds / sc.ctrl_dt))
     writer = None
     if video_dir is not None:
@@ -384,6 +399,8 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
             if several:
                 pay_xy.append(plant.payloads_xy())
                 pay_tilt.append(plant.payloads_tilt_deg())
+            if plant.imu_reading is not None:
+                imu_log.append(plant.imu_reading)
             if step.stopped is not None:
                 stopped = step.stopped
                 break
@@ -412,6 +429,9 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     if several and pay_xy:
         log["payloads_xy"] = np.array(pay_xy)  # (K, P, 2) [m]
         log["payloads_tilt_deg"] = np.array(pay_tilt)  # (K, P) [deg]
+    if imu_log:  # the IMU's output beside its truth, per step (the sample before t)
+        for key in imu_log[0]:
+            log[f"imu_{key}"] = np.array([r[key] for r in imu_log[:len(arr.get("t", []))]])
     result = summarize(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log),
                        log=log)
     return RobotRun(sc, result, log, instants, interrupt)
