@@ -1,9 +1,15 @@
 """Communication graph of the followers and the leader's pinning gains.
 
-The followers form an undirected weighted graph with adjacency ``a_ij`` and Laplacian
-``L = diag(sum_j a_ij) - [a_ij]``; the leader is pinned to follower i with gain
-``gamma_i >= 0`` (``Gamma = diag(gamma)``). The paper requires the graph to be connected and
-at least one follower to be pinned, so that ``L + Gamma`` is positive definite.
+The followers form a weighted graph with adjacency ``a_ij``, the weight with which follower
+i hears follower j, and Laplacian ``L = diag(sum_j a_ij) - [a_ij]`` (row i over the followers
+i hears: the in-degree Laplacian); the leader is pinned to follower i with gain
+``gamma_i >= 0`` (``Gamma = diag(gamma)``). The paper's graphs are undirected
+(``a_ij = a_ji``), connected, with at least one follower pinned, so that ``L + Gamma`` is
+positive definite. A directed graph (``directed=True``) must have a spanning tree rooted at
+the leader: the leader reaches every follower through the pins and the directed links
+(:func:`reachable_from_leader`). Either requirement can be lifted for a graph that a
+switching schedule visits for a while (``rooted=False``): then the graph may leave followers
+out of the leader's reach, and says so (:attr:`Graph.unreachable`).
 """
 
 from __future__ import annotations
@@ -36,17 +42,63 @@ GRAPH_KINDS = {"ring": ring_edges, "path": path_edges, "complete": complete_edge
 """Named graph shapes: name -> function of N giving the edge list."""
 
 
+def _as_bool_pair(adjacency, pinned) -> tuple[np.ndarray, np.ndarray]:
+    """``(adjacency (N, N) bool, pinned (N,) bool)``, shapes checked."""
+    adj = np.asarray(adjacency)
+    pin = np.asarray(pinned).reshape(-1)
+    if adj.ndim != 2 or adj.shape[0] != adj.shape[1]:
+        raise BadShape(f"adjacency must be a square (N, N) matrix, got shape {adj.shape}")
+    if pin.shape != (adj.shape[0],):
+        raise BadShape(f"pinned must have shape ({adj.shape[0]},), got {pin.shape}")
+    return adj != 0, pin != 0
+
+
+def reachable_from_leader(adjacency, pinned) -> np.ndarray:
+    """(N,) bool: which followers the leader reaches.
+
+    Follower i is reached when it is pinned or when it hears a reached follower: the leader's
+    information flows along the pins and then along the links, from the sender j to the
+    receiver i of every ``adjacency[i, j]``.
+
+    Args:
+        adjacency: (N, N) bool (or weights, nonzero meaning a link), ``adjacency[i, j]``:
+            i hears j. Symmetric for an undirected graph.
+        pinned: (N,) bool (or gains, nonzero meaning pinned): who hears the leader.
+    """
+    adj, reached = _as_bool_pair(adjacency, pinned)
+    reached = reached.copy()
+    while True:  # at most N rounds: each adds a follower or stops
+        grown = reached | (adj & reached[None, :]).any(axis=1)
+        if np.array_equal(grown, reached):
+            return reached
+        reached = grown
+
+
+def has_rooted_spanning_tree(adjacency, pinned) -> bool:
+    """Whether the graph with the leader has a spanning tree rooted at the leader, i.e. the
+    leader reaches every follower (:func:`reachable_from_leader`; same arguments)."""
+    return bool(reachable_from_leader(adjacency, pinned).all())
+
+
 @dataclass(frozen=True)
 class Graph:
     """A validated follower graph.
 
     Attributes:
-        adjacency: (N, N) symmetric non-negative weights with a zero diagonal.
-        pinning: (N,) non-negative pinning gains ``gamma_i``, at least one positive.
+        adjacency: (N, N) non-negative weights with a zero diagonal, ``adjacency[i, j]`` the
+            weight with which i hears j; symmetric unless ``directed``.
+        pinning: (N,) non-negative pinning gains ``gamma_i``.
+        directed: the links may be one-way.
+        rooted: the graph was required to have a spanning tree rooted at the leader (an
+            undirected graph: connected with a follower pinned; a directed one: the leader
+            reaches every follower). False only for a graph a switching schedule is allowed to
+            visit with followers out of the leader's reach (:attr:`unreachable` lists them).
     """
 
     adjacency: np.ndarray
     pinning: np.ndarray
+    directed: bool = False
+    rooted: bool = True
 
     def __post_init__(self):
         adj = np.array(self.adjacency, dtype=float)
@@ -58,11 +110,14 @@ class Graph:
             raise BadValue("the graph needs at least one follower, got N = 0")
         if not np.all(np.isfinite(adj)):
             raise BadValue("adjacency has a non-finite weight")
-        if not np.allclose(adj, adj.T, atol=1e-12):
+        if not isinstance(self.directed, bool) or not isinstance(self.rooted, bool):
+            raise BadValue(f"directed and rooted must be true or false, got "
+                           f"{self.directed!r}, {self.rooted!r}")
+        if not self.directed and not np.allclose(adj, adj.T, atol=1e-12):
             i, j = np.argwhere(~np.isclose(adj, adj.T, atol=1e-12))[0]
             raise BadValue(
                 f"the graph must be undirected: a[{i},{j}] = {adj[i, j]} but "
-                f"a[{j},{i}] = {adj[j, i]}"
+                f"a[{j},{i}] = {adj[j, i]} (a directed graph says directed = true)"
             )
         if np.any(adj < 0):
             i, j = np.argwhere(adj < 0)[0]
@@ -74,17 +129,8 @@ class Graph:
             raise BadShape(f"pinning must have shape ({n},) for {n} followers, got {pin.shape}")
         if not np.all(np.isfinite(pin)) or np.any(pin < 0):
             raise BadValue(f"pinning gains must be finite and >= 0, got {pin.tolist()}")
-        if not np.any(pin > 0):
-            raise BadGraph(
-                "no follower is pinned to the leader: at least one pinning gain gamma_i must be "
-                "> 0"
-            )
-        comps = connected_components(adj)
-        if len(comps) > 1:
-            raise BadGraph(
-                f"the follower graph is not connected: components {comps} "
-                "(followers numbered from 0)"
-            )
+        if self.rooted:
+            _require_rooted(adj, pin, self.directed)
         adj.setflags(write=False)
         pin.setflags(write=False)
         object.__setattr__(self, "adjacency", adj)
@@ -92,8 +138,10 @@ class Graph:
 
     # -- constructors --------------------------------------------------------------------
     @classmethod
-    def from_laplacian(cls, laplacian, pinning) -> Graph:
-        """From a Laplacian ``L`` (rows sum to zero, off-diagonal <= 0)."""
+    def from_laplacian(cls, laplacian, pinning, directed: bool = False,
+                       rooted: bool = True) -> Graph:
+        """From a Laplacian ``L`` (rows sum to zero, off-diagonal <= 0; row i over the
+        followers i hears)."""
         lap = np.array(laplacian, dtype=float)
         if lap.ndim != 2 or lap.shape[0] != lap.shape[1]:
             raise BadShape(f"laplacian must be a square (N, N) matrix, got shape {lap.shape}")
@@ -103,11 +151,13 @@ class Graph:
             raise BadValue(f"laplacian row {i} sums to {rows[i]}, not 0")
         adj = -lap.copy()
         np.fill_diagonal(adj, 0.0)
-        return cls(adj, pinning)
+        return cls(adj, pinning, directed, rooted)
 
     @classmethod
-    def from_edges(cls, n: int, edges, pinning, weights=None) -> Graph:
-        """From an undirected edge list ``[(i, j), ...]`` over followers ``0..n-1``."""
+    def from_edges(cls, n: int, edges, pinning, weights=None, directed: bool = False,
+                   rooted: bool = True) -> Graph:
+        """From an edge list ``[(i, j), ...]`` over followers ``0..n-1``: undirected (i and j
+        hear each other) or, with ``directed``, j hears i."""
         adj = np.zeros((n, n))
         weights = [1.0] * len(edges) if weights is None else list(weights)
         if len(weights) != len(edges):
@@ -117,8 +167,10 @@ class Graph:
                 raise BadValue(f"edge ({i}, {j}) names a follower outside 0..{n - 1}")
             if i == j:
                 raise BadValue(f"edge ({i}, {j}) is a self-loop")
-            adj[i, j] = adj[j, i] = float(w)
-        return cls(adj, pinning)
+            adj[j, i] = float(w)
+            if not directed:
+                adj[i, j] = float(w)
+        return cls(adj, pinning, directed, rooted)
 
     @classmethod
     def ring(cls, n: int, pinned=(0,), weight: float = 1.0, gamma: float = 1.0) -> Graph:
@@ -147,8 +199,44 @@ class Graph:
         return self.laplacian + np.diag(self.pinning)
 
     def neighbours(self, i: int) -> np.ndarray:
-        """Indices j with ``a_ij > 0``."""
+        """Indices j with ``a_ij > 0``: the followers i hears."""
         return np.flatnonzero(self.adjacency[i] > 0)
+
+    def receivers(self, j: int) -> np.ndarray:
+        """Indices i with ``a_ij > 0``: the followers that hear j (its neighbours when the
+        graph is undirected)."""
+        return np.flatnonzero(self.adjacency[:, j] > 0)
+
+    @property
+    def unreachable(self) -> list[int]:
+        """The followers the leader does not reach (empty for a rooted graph)."""
+        return np.flatnonzero(~reachable_from_leader(self.adjacency, self.pinning)).tolist()
+
+
+def _require_rooted(adj: np.ndarray, pin: np.ndarray, directed: bool) -> None:
+    """Raise :class:`BadGraph` unless the leader reaches every follower: for an undirected
+    graph, at least one follower pinned and the graph connected; for a directed one, naming
+    the followers the leader cannot reach."""
+    if not np.any(pin > 0):
+        raise BadGraph(
+            "no follower is pinned to the leader: at least one pinning gain gamma_i must be "
+            "> 0"
+        )
+    if not directed:
+        comps = connected_components(adj)
+        if len(comps) > 1:
+            raise BadGraph(
+                f"the follower graph is not connected: components {comps} "
+                "(followers numbered from 0)"
+            )
+        return
+    lost = np.flatnonzero(~reachable_from_leader(adj, pin)).tolist()
+    if lost:
+        raise BadGraph(
+            f"the directed graph has no spanning tree rooted at the leader: it cannot reach "
+            f"followers {lost} (numbered from 0) through the pinned followers "
+            f"{np.flatnonzero(pin > 0).tolist()} and the links (an edge [i, j] means j hears i)"
+        )
 
 
 def connected_components(adjacency: np.ndarray) -> list[list[int]]:

@@ -61,7 +61,7 @@ class Network:
         self.instants: list[list[float]] = [[0.0] for _ in range(n)]
         self._received = np.zeros((n, n), dtype=int)
         self.t = 0.0
-        self._neighbours = [graph.neighbours(j) for j in range(n)]
+        self._receivers = [graph.receivers(j) for j in range(n)]  # who hears sender j
         if self.channel_config.ideal:
             self._channel = None
             self._views = None
@@ -142,7 +142,7 @@ class Network:
                 continue  # a failed radio: nothing goes on air
             self.counts[j] += 1
             self.instants[j].append(t)
-            rx = self._neighbours[j]
+            rx = self._receivers[j]
             if not rx.size:
                 continue
             ok, arrival = ch.deliveries(j, rx, t)

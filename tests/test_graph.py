@@ -157,3 +157,87 @@ def test_nan_weight():
 def test_empty_graph():
     with pytest.raises(ConfigError, match="at least one follower"):
         Graph(np.zeros((0, 0)), [])
+
+
+# -- directed graphs and the leader's reach ---------------------------------------------------
+def _plain_reach(adj, pinned):
+    """Breadth-first search from the leader, one follower at a time (the plain reference)."""
+    n = len(pinned)
+    reached = [bool(p) for p in pinned]
+    queue = [i for i in range(n) if reached[i]]
+    while queue:
+        j = queue.pop(0)
+        for i in range(n):
+            if adj[i][j] and not reached[i]:  # i hears j
+                reached[i] = True
+                queue.append(i)
+    return reached
+
+
+def test_reachable_from_leader_against_a_plain_search():
+    from controllers.graph import has_rooted_spanning_tree, reachable_from_leader
+
+    rng = np.random.default_rng(4)
+    seen = {True: 0, False: 0}
+    for _ in range(300):
+        n = int(rng.integers(1, 9))
+        adj = rng.random((n, n)) < rng.uniform(0.05, 0.5)
+        np.fill_diagonal(adj, False)
+        pinned = rng.random(n) < 0.25
+        want = _plain_reach(adj, pinned)
+        got = reachable_from_leader(adj, pinned)
+        assert got.dtype == bool and got.shape == (n,)
+        assert got.tolist() == want
+        assert has_rooted_spanning_tree(adj, pinned) == all(want)
+        seen[all(want)] += 1
+    assert min(seen.values()) > 20  # both answers exercised
+
+
+def test_reachable_follows_the_direction_of_the_links():
+    from controllers.graph import has_rooted_spanning_tree, reachable_from_leader
+
+    hears = np.zeros((3, 3), bool)
+    hears[1, 0] = hears[2, 1] = True  # 1 hears 0, 2 hears 1
+    assert reachable_from_leader(hears, [True, False, False]).tolist() == [True, True, True]
+    # the leader pinned at the end of the chain reaches only that follower
+    assert reachable_from_leader(hears, [False, False, True]).tolist() == [False, False, True]
+    assert not has_rooted_spanning_tree(hears, [False, False, True])
+    assert not has_rooted_spanning_tree(hears, [False, False, False])
+    with pytest.raises(ConfigError, match="shape"):
+        reachable_from_leader(hears, [True, False])
+
+
+def test_directed_edges_mean_j_hears_i():
+    g = Graph.from_edges(3, [(0, 1), (1, 2)], [1.0, 0.0, 0.0], directed=True)
+    assert g.directed and g.unreachable == []
+    np.testing.assert_array_equal(g.adjacency, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    # the in-degree Laplacian: row i over the followers i hears, rows sum to zero
+    np.testing.assert_array_equal(g.laplacian, [[0, 0, 0], [-1, 1, 0], [0, -1, 1]])
+    np.testing.assert_array_equal(g.neighbours(1), [0])
+    np.testing.assert_array_equal(g.receivers(1), [2])
+    # an asymmetric adjacency is a directed graph only when it says so
+    with pytest.raises(ConfigError, match="directed = true"):
+        Graph(g.adjacency, g.pinning)
+    same = Graph(g.adjacency, g.pinning, directed=True)
+    np.testing.assert_array_equal(same.h_matrix, g.h_matrix)
+    lap = Graph.from_laplacian(g.laplacian, g.pinning, directed=True)
+    np.testing.assert_array_equal(lap.adjacency, g.adjacency)
+
+
+def test_directed_graph_without_a_rooted_tree_names_the_unreachable():
+    from controllers.errors import BadGraph
+
+    # 0 -> 1 -> 2 and 3 -> 2, leader pinned at 0: 3 only speaks, nobody reaches it
+    with pytest.raises(BadGraph, match=r"cannot reach followers \[3\]"):
+        Graph.from_edges(4, [(0, 1), (1, 2), (3, 2)], [1.0, 0, 0, 0], directed=True)
+    # pinned at the wrong end: 0 and 1 unreachable
+    with pytest.raises(BadGraph, match=r"cannot reach followers \[0, 1\]"):
+        Graph.from_edges(3, [(0, 1), (1, 2)], [0, 0, 1.0], directed=True)
+    with pytest.raises(BadGraph, match="no follower is pinned"):
+        Graph.from_edges(3, [(0, 1), (1, 2)], [0, 0, 0], directed=True)
+    # a graph a schedule visits for a while may leave followers out, and says which
+    g = Graph.from_edges(4, [(0, 1), (1, 2), (3, 2)], [1.0, 0, 0, 0], directed=True,
+                         rooted=False)
+    assert g.unreachable == [3]
+    u = Graph.from_edges(4, [(0, 1), (2, 3)], [1.0, 0, 0, 0], rooted=False)
+    assert u.unreachable == [2, 3]
