@@ -12,11 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .consensus import ConsensusLaw
-from .errors import BadShape
+from .errors import BadShape, BadValue
 from .gains import CouplingGains
 from .graph import Graph
 from .hold import make_hold
 from .observer import ObserverGains
+from .schedule import Schedule
 from .system import LinearSystem, as_matrix
 
 
@@ -30,6 +31,13 @@ class ContinuousLoop:
     ``hold`` is what a broadcast stands for until the next one (:mod:`controllers.hold`):
     ``"zoh"``, the paper's (3.15), ``"model"``, ``expm(A (t - t_k)) xhat_j(t_k)``, or
     ``"closed"``, which also predicts the sender's return to its pull point.
+
+    ``schedule`` (:class:`controllers.schedule.Schedule`, or None for a fixed graph) switches
+    the law's graph at its times; ``graph`` is then its first graph. Every agent holds the
+    last broadcast of every other (the ideal channel), so a newly heard neighbour's held
+    value is its true last broadcast. The closed hold is refused with a schedule: its pull
+    point is computed from the sender's neighbourhood at the broadcast, which a switch
+    changes (the robot runs' switching decides what it does then).
     """
 
     system: LinearSystem
@@ -45,6 +53,7 @@ class ContinuousLoop:
     Dhat_init: np.ndarray
     compensate: bool = True
     hold: str = "zoh"
+    schedule: Schedule | None = None
 
     def __post_init__(self):
         n, s = self.graph.n, self.system
@@ -60,13 +69,28 @@ class ContinuousLoop:
             raise BadShape(f"{self.coupling.n} coupling gains for {n} followers")
         # an unknown name: UnknownName naming the valid holds
         make_hold(self.hold, s.A, self.graph, self.coupling)
+        sch = self.schedule
+        if sch is not None:
+            if sch.graphs[0] is not self.graph:
+                raise BadValue(f"{sch.key}: the loop's graph must be the schedule's first")
+            if self.hold == "closed":
+                raise BadValue(f"{sch.key}: the closed hold cannot follow a switching "
+                               "schedule (its pull point is the sender's neighbourhood at "
+                               "the broadcast, which a switch changes); valid: zoh, model")
 
     @property
     def n(self) -> int:
         return self.graph.n
 
-    def law(self) -> ConsensusLaw:
-        return ConsensusLaw(self.system, self.graph, self.coupling, self.compensate)
+    @property
+    def graphs(self) -> tuple[Graph, ...]:
+        """The graphs the loop uses: the schedule's, or the one graph."""
+        return (self.graph,) if self.schedule is None else self.schedule.graphs
+
+    def law(self, graph: Graph | None = None) -> ConsensusLaw:
+        """The law (3.15) on ``graph`` (None: :attr:`graph`, the first)."""
+        return ConsensusLaw(self.system, self.graph if graph is None else graph,
+                            self.coupling, self.compensate)
 
 
 @dataclass

@@ -8,10 +8,16 @@ is located with Brent's method (``xtol`` 1e-10 s), the firing agents publish the
 (under the model and closed holds the held values are state, so the margins see them move
 between events),
 and a new solver starts from the event (the right-hand side jumps there), through scipy's
-public constructor only. The default solver is ``Radau`` (implicit, L-stable): the paper
-example is stiff because the adaptive law's gain grows with ``|dhat|^2`` while the
-disturbances grow like ``exp(0.8 t)`` (docs/paper.md, reading 5). The plain reference is
-:func:`controllers.reference.simulate_reference`.
+public constructor only. Under a switching schedule (:class:`controllers.schedule.Schedule`)
+each solver is bounded by the next switch time, so no step crosses one: the run integrates
+up to the switch, puts the next graph in force, lets every agent whose margin is not positive
+under it broadcast there, and restarts.
+
+The default solver is ``Radau`` (implicit, L-stable): the paper example is stiff because the
+adaptive law's gain grows with ``|dhat|^2`` while the disturbances grow like ``exp(0.8 t)``
+(docs/paper.md, reading 5). The plain reference is
+:func:`controllers.reference.simulate_reference` (a fixed graph) and, under a schedule,
+``simulate_switching_reference`` in tests/reference_impl.py.
 
 A run stops with :class:`~controllers.errors.SimulationDiverged`, naming the time and the
 agent, when the state becomes non-finite or the solver fails; the exception's ``partial``
@@ -75,15 +81,22 @@ def simulate(
     frac = np.linspace(0.0, 1.0, probes + 2)[1:]
     solver = None
     kw = {"jac": lp.jac} if method in ("Radau", "BDF", "LSODA") else {}
+    # the law's graph switches at these times (a schedule): each is the end of a segment the
+    # solver may not step across; the last segment ends at t_end
+    bounds = [*(() if loop.schedule is None else loop.schedule.switches_before(t_end)), t_end]
+    switches = 0
     while True:
-        # a new solver from every event, through scipy's public API. The right-hand side
-        # jumps there, so the old step history says nothing about the new one: the solver
-        # picks its first step from the new f by its own rule. (Measured against rtol 1e-12
-        # runs, seeds 1, 2, 3, 5, 7: the same event-time and state errors as reusing the last
-        # step or continuing the old solver in place, all within noise of the tolerance.)
+        # a new solver from every event and every switch, through scipy's public API. The
+        # right-hand side jumps there, so the old step history says nothing about the new one:
+        # the solver picks its first step from the new f by its own rule. (Measured against
+        # rtol 1e-12 runs, seeds 1, 2, 3, 5, 7: the same event-time and state errors as reusing
+        # the last step or continuing the old solver in place, all within noise of the
+        # tolerance.)
         if solver is not None:
             nfev += solver.nfev
-        solver = cls(lp.rhs, t, y, t_end, rtol=rtol, atol=atol, **kw)
+        t_bound = bounds[lp.segment]
+        at_switch = t_bound < t_end  # the segment ends at a switch, not at t_end
+        solver = cls(lp.rhs, t, y, t_bound, rtol=rtol, atol=atol, **kw)
         event = False
         while solver.status == "running":
             try:
@@ -120,14 +133,32 @@ def simulate(
                     event = True
                     restarts += 1
                     break
-            rec.take(lp, t_new, sol)
-        if not event or t >= t_end:
+            # a grid time at a switch is recorded after the switch (and its broadcasts)
+            rec.take(lp, t_new, sol, inclusive=not (at_switch and t_new >= t_bound))
+        if event and t < t_bound:
+            continue
+        if not event:
+            t, y = t_bound, solver.y
+        if not at_switch:
             break
+        # the switch: the next graph is in force from t_bound on; an agent whose margin is
+        # not positive under it broadcasts at once (the margins that read z jump)
+        lp.use_graph(lp.segment + 1)
+        switches += 1
+        if not lp.continuous:
+            fire = lp.margins(t, y, last) <= 0.0
+            if fire.any():
+                y = lp.broadcast(y, fire)
+                last = np.where(fire, t, last)
+                for i in np.flatnonzero(fire):
+                    rec.events[i].append(float(t))
+        rec.take(lp, t, constant(y))
     nfev += solver.nfev
     if rec.next < len(rec.grid):  # the last grid point when the loop ended on an event
         rec.take(lp, t_end, constant(y))
     stats = {"method": method, "steps": steps, "nfev": nfev, "restarts": restarts,
-             "wall_s": _time.perf_counter() - wall, "rtol": rtol, "atol": atol}
+             "switches": switches, "wall_s": _time.perf_counter() - wall, "rtol": rtol,
+             "atol": atol}
     return rec.finish(lp, stats)
 
 

@@ -64,8 +64,12 @@ class FlatLoop:
         self._closed = hold if self.closes else None
         self.layout = FlatLayout(n, s.n1, s.m, trigger.n_state, held=self.moves,
                                  pulls=self.closes)
-        self.law = loop.law()
         self.held = loop.xhat_init.copy()
+        # one law per graph of the schedule (one for a fixed graph); use_graph picks one
+        self._laws = [loop.law(g) for g in loop.graphs]
+        self._times = None if loop.schedule is None else np.array(loop.schedule.times)
+        self.segment = 0
+        self.law = self._laws[0]
         self._build_linear()
 
     def initial(self) -> np.ndarray:
@@ -159,9 +163,23 @@ class FlatLoop:
             rr = np.repeat(r[:, :, None], width, axis=2)
             cc = np.repeat(c[:, None, :], s.m * s.m, axis=1)
             self._j_Dh[name] = (rr.ravel(), cc.ravel())
-        self.H = lp.graph.h_matrix
-        self.gamma = lp.graph.pinning[:, None]
+        self.use_graph(0)
+
+    def use_graph(self, k: int) -> None:
+        """Put entry ``k`` of the loop's schedule (0 for a fixed graph) in force: the law's
+        graph, ``H = L + Gamma`` and the pinning gains; the state is untouched."""
+        self.segment = k
+        self.law = self._laws[k]
+        graph = self.law.graph
+        self.H = graph.h_matrix
+        self.gamma = graph.pinning[:, None]
         self.set_held(self.held)
+
+    def law_at(self, t: float):
+        """The law in force at ``t`` [s] (a switch time has the new graph's)."""
+        if self._times is None:
+            return self._laws[0]
+        return self._laws[int(np.searchsorted(self._times, t, side="right")) - 1]
 
     def set_held(self, held: np.ndarray) -> None:
         """Publish new broadcast estimates under the zero-order hold (between events they are
@@ -223,7 +241,7 @@ class FlatLoop:
         k = self.law.gains(t)
         ix, ix0, ixh = sl["x"][0], sl["x0"][0], sl["xhat"][0]
         idh = sl["dhat"][0]
-        du_dx0 = np.kron((k * lp.graph.pinning)[:, None], np.eye(n1))  # (N n1, n1)
+        du_dx0 = np.kron((k * self.gamma[:, 0])[:, None], np.eye(n1))  # (N n1, n1)
         J[ix, ix0] += du_dx0
         J[ixh, ix0] += du_dx0
         if self.continuous or self.moves:  # the held values are state: live xhat, or h

@@ -57,9 +57,9 @@ class Recorder:
         ts = self.grid[:n_done]
         parts = {nm: ys[:, sl].reshape((len(ts), *shape))
                  for nm, (sl, shape) in loop.layout.slices.items()}
-        law = loop.law
-        u = np.array([law(t, h, x0, dh) for t, h, x0, dh in zip(ts, held, parts["x0"],
-                                                                parts["dhat"], strict=True)])
+        u = np.array([loop.law_at(t)(t, h, x0, dh)
+                      for t, h, x0, dh in zip(ts, held, parts["x0"], parts["dhat"],
+                                              strict=True)])
         u = u.reshape(held.shape)
         return Trajectory(
             mechanism=loop.trigger.name, t=ts, x=parts["x"], x0=parts["x0"], d=parts["d"],

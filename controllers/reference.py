@@ -27,6 +27,10 @@ def simulate_reference(
     the step (each trial a partial RK4 step from the step's start) to 1e-12 s; the loop
     then steps to the event, broadcasts, and finishes the step to the grid.
     """
+    if loop.schedule is not None:
+        raise BadValue(f"{loop.schedule.key}: the fixed-step reference runs a fixed graph; a "
+                       "switching schedule runs on controllers.events.simulate (its plain "
+                       "reference is in tests/reference_impl.py)")
     wall = _time.perf_counter()
     lp = FlatLoop(loop, trigger)
     rec = Recorder(loop.n, t_end, dt_out)

@@ -13,7 +13,10 @@ The references, and the fast path each one checks:
 - :func:`law_input`, :func:`agent_input`: :meth:`controllers.consensus.ConsensusLaw.__call__`;
 - :func:`cancellation`: :meth:`controllers.consensus.ConsensusLaw.cancellation`;
 - :func:`dynamic_step_state`: :meth:`controllers.triggers.DynamicTrigger.step_state`;
-- :func:`flat_loop_rhs`: :meth:`controllers.flat_loop.FlatLoop.rhs`.
+- :func:`flat_loop_rhs`: :meth:`controllers.flat_loop.FlatLoop.rhs`;
+- :func:`simulate_switching_reference`: :func:`controllers.events.simulate` under a switching
+  schedule (plain RK4 on :func:`flat_loop_rhs`, one fixed-graph loop per interval);
+- :func:`agent_input` on a directed graph: the law's sum over the followers agent i hears.
 
 :func:`plain_loop` builds a sampled loop whose observer, law and trigger step are these
 references (the small subclasses :class:`PlainObserver`, :class:`PlainLaw` and
@@ -269,3 +272,98 @@ def flat_loop_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
         out[sl["h"][0]] += (kq[:, None] * (r - held)).ravel()
         out[sl["r"][0]] = (r @ s.A.T).ravel()
     return out
+
+
+# -- the continuous loop under a switching schedule -------------------------------------------
+def _plain_broadcast(flat, y: np.ndarray, fire: np.ndarray) -> np.ndarray:
+    """Agents ``fire (N,)`` publish their estimates: under the zero-order hold the constants
+    ``flat.held`` change, under the model hold the held values ``h`` in the state are reset."""
+    xhat = flat.layout.view(y, "xhat")
+    if flat.moves:
+        y = y.copy()
+        flat.layout.view(y, "h")[fire] = xhat[fire]
+        return y
+    flat.set_held(np.where(fire[:, None], xhat, flat.held))
+    return y
+
+
+def simulate_switching_reference(loop, trigger: Trigger, t_end: float, h: float = 1e-4,
+                                 dt_out: float = 1e-3):
+    """Plain reference of :func:`controllers.events.simulate` under ``loop.schedule``:
+    fixed-step classical RK4 on :func:`flat_loop_rhs`, each graph's interval run as a loop of
+    its own on that fixed graph (``loop`` with the graph and no schedule), from the state and
+    the held values the previous interval ended in. Steps of ``h`` land on every switch time
+    (each a multiple of ``h``); at a switch every agent whose margin under the new graph is
+    not positive broadcasts. An event inside a step is located by bisection to 1e-12 s.
+
+    Returns ``(t (K,), states (K, size), events)``: the flat state on the ``dt_out`` grid
+    (the state after the switches and broadcasts at a grid time) and each agent's broadcast
+    times (the first 0). Zero-order and model holds only (as the schedule allows).
+    """
+    from controllers.flat_loop import FlatLoop
+
+    sch = loop.schedule
+    per = int(round(dt_out / h))
+    nsteps = int(round(t_end / h))
+    switch_steps = {}
+    for k, ts in enumerate(sch.times[1:], start=1):
+        step = int(round(ts / h))
+        if abs(step * h - ts) > 1e-12:
+            raise ValueError(f"switch time {ts} is not a multiple of h = {h}")
+        if ts < t_end:
+            switch_steps[step] = k
+
+    def segment(k, held):
+        flat = FlatLoop(dataclasses.replace(loop, graph=sch.graphs[k], schedule=None), trigger)
+        flat.set_held(held)
+        return flat
+
+    flat = segment(0, loop.xhat_init.copy())
+    y = flat.initial()
+    last = np.zeros(loop.n)
+    events = [[0.0] for _ in range(loop.n)]
+    ts_out, ys_out = [0.0], [y.copy()]
+
+    def rhs(t, state):
+        return flat_loop_rhs(flat, t, state)
+
+    def margins(t, state):
+        return flat.margins(t, state, last)
+
+    for k in range(nsteps):
+        if k in switch_steps:  # the next graph from t = k h on
+            flat = segment(switch_steps[k], flat.held)
+            t = k * h
+            fire = margins(t, y) <= 0.0
+            if fire.any():
+                y = _plain_broadcast(flat, y, fire)
+                last = np.where(fire, t, last)
+                for i in np.flatnonzero(fire):
+                    events[i].append(t)
+            if k % per == 0:
+                ys_out[-1] = y.copy()  # the grid time at the switch: after it
+        t0, t1 = k * h, (k + 1) * h
+        ta, ya = t0, y
+        while True:
+            yb = rk4_step(rhs, ta, ya, t1 - ta)
+            if not np.any(margins(t1, yb) <= 0.0):
+                break
+            lo, hi = ta, t1
+            while hi - lo > 1e-12:
+                mid = 0.5 * (lo + hi)
+                if np.any(margins(mid, rk4_step(rhs, ta, ya, mid - ta)) <= 0.0):
+                    hi = mid
+                else:
+                    lo = mid
+            ya = rk4_step(rhs, ta, ya, hi - ta)
+            fire = margins(hi, ya) <= 0.0
+            ya = _plain_broadcast(flat, ya, fire)
+            last = np.where(fire, hi, last)
+            for i in np.flatnonzero(fire):
+                events[i].append(hi)
+            ta = hi
+        y = yb
+        if (k + 1) % per == 0:
+            ts_out.append(t1)
+            ys_out.append(y.copy())
+    return np.array(ts_out), np.array(ys_out), [np.array(e) for e in events]
