@@ -37,6 +37,15 @@ docs/theorems.md derives each line below from the paper's proofs; in short:
 Every check is answered *certified* or *not certified* with its margin (positive when the
 inequality holds, by how much). A failed search is reported, never forced to pass.
 :func:`certificate` says whether every line of one reading holds.
+
+What the theorems cover (docs/paper.md, "Switching and directed graphs"): they are proved
+for a fixed undirected graph. On a directed graph the lines that involve the graph are
+evaluated on ``L + Gamma`` as it is (the proof's algebra does not use its symmetry) but
+answered *not covered*, never certified: no published result we know covers this law with its
+observer on a directed graph. Under a switching schedule of undirected graphs
+(:func:`check_schedule`) the Lyapunov function of Theorem 3 does not depend on the graph, so
+the conditions are evaluated for each graph the run visits and certified jointly only if each
+holds, with every robot holding its neighbours' true last broadcasts.
 """
 
 from __future__ import annotations
@@ -51,6 +60,7 @@ from .errors import BadValue, UnknownName
 from .gains import CouplingGains
 from .graph import Graph
 from .observer import ObserverGains
+from .schedule import Schedule
 from .system import LinearSystem
 from .triggers import DynamicTrigger, Trigger
 
@@ -68,16 +78,20 @@ MAX_VERTICES = 2**14
 class Check:
     """One condition: ``certified`` when it holds (``margin > 0``, and for the printed
     Theorem 1 lines also ``||H_i|| >= 1``); ``detail`` says what was found; ``reading`` is
-    ``"printed"``, ``"proof"`` or ``""`` (a line both readings share)."""
+    ``"printed"``, ``"proof"`` or ``""`` (a line both readings share).
+
+    ``covered`` False: a line outside what the theorems cover (a directed graph): never
+    certified, whatever its margin, and shown as *not covered*."""
 
     name: str
     certified: bool
     margin: float
     detail: str = ""
     reading: str = ""
+    covered: bool = True
 
     def __post_init__(self):
-        object.__setattr__(self, "certified", bool(self.certified))
+        object.__setattr__(self, "certified", bool(self.certified) and bool(self.covered))
         object.__setattr__(self, "margin", float(self.margin))
 
     @property
@@ -86,7 +100,8 @@ class Check:
         return f"[{self.reading}] {self.name}" if self.reading else self.name
 
     def line(self) -> str:
-        tag = "certified    " if self.certified else "NOT certified"
+        tag = ("not covered  " if not self.covered else
+               "certified    " if self.certified else "NOT certified")
         return f"{tag}  margin {self.margin:+.4g}  {self.label}" + (
             f"  ({self.detail})" if self.detail else ""
         )
@@ -100,6 +115,11 @@ def certificate(checks: list[Check], reading: str) -> tuple[bool, list[Check]]:
                           f"{', '.join(READINGS)}", name=reading, valid=READINGS)
     failed = [c for c in checks if c.reading in ("", reading) and not c.certified]
     return not failed, failed
+
+
+def uncovered(checks: list[Check]) -> list[Check]:
+    """The lines outside what the theorems cover (:attr:`Check.covered` False)."""
+    return [c for c in checks if not c.covered]
 
 
 def _lmax_sym(M: np.ndarray) -> float:
@@ -396,9 +416,6 @@ def _proof_theorem3(system, hmat, box, f_proof, trigger) -> list[Check]:
     alone and jointly."""
     dyn = isinstance(trigger, DynamicTrigger)
     name = "Theorem 3 (3.27) matrix, every K in the gains' box"
-    if not np.allclose(hmat, hmat.T, atol=1e-12):
-        return [Check(name, False, -np.inf, "L + Gamma is not symmetric: the reading needs an "
-                      "undirected graph", "proof")]
     S0 = system.A + system.A.T
     E1E1 = system.E1 @ system.E1.T
     nv = len(box_vertices(box))
@@ -424,6 +441,65 @@ def _proof_theorem3(system, hmat, box, f_proof, trigger) -> list[Check]:
     return out + _joint(margins, f_proof, both, trigger, "proof")
 
 
+#: Why a directed graph is answered *not covered* (docs/paper.md, "Switching and directed
+#: graphs").
+DIRECTED_NOTE = (
+    "not covered: Theorems 3 and 4 are proved for undirected graphs, and no published result "
+    "we know covers this law with its adaptive observer on a directed graph (the directed and "
+    "switching results of Garcia, Cao, Wang, Casbeer, arXiv:1502.03500; Nowzari, Cortes, "
+    "arXiv:1407.7921; Berneburg, Nowzari, arXiv:1903.04734 treat other laws); the Theorem 3 "
+    "lines are evaluated on L + Gamma as it is, with (L + Gamma)(L + Gamma)^T in (3.27), as "
+    "information only")
+
+
+def _graph_lines(system, graph: Graph, coupling: CouplingGains, t_end: float, trigger,
+                 f_printed, unit, f_proof, label: str = "") -> tuple[list, list]:
+    """Theorem 3's lines for one graph, printed and proof reading; on a directed graph every
+    one is *not covered*; ``label`` is appended to each name (which graph of a schedule)."""
+    hmat = graph.h_matrix
+    printed = _printed_theorem3(system, hmat, coupling.bound(t_end), f_printed, unit, trigger)
+    proof = _proof_theorem3(system, hmat, coupling.ranges(t_end), f_proof, trigger)
+
+    def mark(c: Check) -> Check:
+        name = f"{c.name}{label}"
+        if not graph.directed:
+            return Check(name, c.certified, c.margin, c.detail, c.reading)
+        held = "holds" if c.margin > 0 else "fails"
+        return Check(name, False, c.margin, f"{c.detail}; the inequality {held} as evaluated",
+                     c.reading, covered=False)
+
+    return [mark(c) for c in printed], [mark(c) for c in proof]
+
+
+def _shared_lines(trigger) -> list[Check]:
+    """The trigger's constraints, alpha > 0 and the dwell line (graph-free)."""
+    checks = []
+    if isinstance(trigger, DynamicTrigger):
+        for text, holds, margin in trigger.constraints():
+            checks.append(Check(f"constraint under (3.16): {text}", bool(holds), float(margin)))
+        a, forcing = trigger.alpha, trigger.r2 - trigger.r3
+        checks.append(Check(
+            "alpha > 0: the bound (3.28) is finite", a > 0 or forcing <= 0,
+            a if forcing > 0 else np.inf,
+            f"(3.27) leaves (r2 - r3) e^(-alpha t) = {forcing:.4g} e^(-{a:g} t), and (3.28) "
+            "integrates it to (r2 - r3) / alpha"))
+    if trigger is not None and trigger.dwell > 0:
+        # the theorems use |eps_i| kept below the rule's threshold at all times; a dwell lets
+        # it exceed the threshold for up to `dwell` seconds, so no verdict above covers it
+        checks.append(Check(
+            "dwell (minimum inter-event time)", False, -trigger.dwell,
+            f"dwell = {trigger.dwell:g} s gates the rule: outside Theorems 3-4, which keep "
+            f"|eps_i| under the threshold at all times; it does exclude Zeno behaviour "
+            f"(at most one broadcast per agent per {trigger.dwell:g} s)"))
+    return checks
+
+
+def _first_lines(system, gains, coupling, d, t_end, h1):
+    kmin = coupling.min_value(t_end)
+    first = Check("k_i(t) >= 0 on [0, T] (3.15)", kmin >= 0, kmin, f"min k_i(t) = {kmin:.4g}")
+    return first, _theorem1_checks(system, gains, d, h1)
+
+
 def check_all(
     system: LinearSystem,
     graph: Graph,
@@ -444,31 +520,89 @@ def check_all(
             trigger with a dwell adds the uncertified dwell line.
         h1: (N, n1, n1) committed ``H_i1`` (``[check] H1``, what ``detc design`` prints):
             the proof reading evaluates these instead of searching.
+
+    On a directed graph the Theorem 3 lines are *not covered* and a last line says why.
     """
-    kmin = coupling.min_value(t_end)
-    checks = [Check("k_i(t) >= 0 on [0, T] (3.15)", kmin >= 0, kmin,
-                    f"min k_i(t) = {kmin:.4g}")]
-    printed1, proof1, f_printed, f_proof, unit = _theorem1_checks(system, gains, d, h1)
-    hmat = graph.h_matrix
-    checks += printed1
-    checks += _printed_theorem3(system, hmat, coupling.bound(t_end), f_printed, unit, trigger)
-    checks += proof1
-    checks += _proof_theorem3(system, hmat, coupling.ranges(t_end), f_proof, trigger)
-    if isinstance(trigger, DynamicTrigger):
-        for text, holds, margin in trigger.constraints():
-            checks.append(Check(f"constraint under (3.16): {text}", bool(holds), float(margin)))
-        a, forcing = trigger.alpha, trigger.r2 - trigger.r3
-        checks.append(Check(
-            "alpha > 0: the bound (3.28) is finite", a > 0 or forcing <= 0,
-            a if forcing > 0 else np.inf,
-            f"(3.27) leaves (r2 - r3) e^(-alpha t) = {forcing:.4g} e^(-{a:g} t), and (3.28) "
-            "integrates it to (r2 - r3) / alpha"))
-    if trigger is not None and trigger.dwell > 0:
-        # the theorems use |eps_i| kept below the rule's threshold at all times; a dwell lets
-        # it exceed the threshold for up to `dwell` seconds, so no verdict above covers it
-        checks.append(Check(
-            "dwell (minimum inter-event time)", False, -trigger.dwell,
-            f"dwell = {trigger.dwell:g} s gates the rule: outside Theorems 3-4, which keep "
-            f"|eps_i| under the threshold at all times; it does exclude Zeno behaviour "
-            f"(at most one broadcast per agent per {trigger.dwell:g} s)"))
+    first, (printed1, proof1, f_printed, f_proof, unit) = _first_lines(
+        system, gains, coupling, d, t_end, h1)
+    printed3, proof3 = _graph_lines(system, graph, coupling, t_end, trigger, f_printed, unit,
+                                    f_proof)
+    checks = [first, *printed1, *printed3, *proof1, *proof3, *_shared_lines(trigger)]
+    if graph.directed:
+        checks.append(Check("the graph is directed", False, -np.inf, DIRECTED_NOTE,
+                            covered=False))
     return checks
+
+
+def check_schedule(
+    system: LinearSystem,
+    schedule: Schedule,
+    gains: ObserverGains,
+    coupling: CouplingGains,
+    d: float,
+    t_end: float,
+    trigger: Trigger | None = None,
+    h1: np.ndarray | None = None,
+) -> list[Check]:
+    """The conditions under a switching schedule (arguments as :func:`check_all`).
+
+    Theorem 1 is graph-free: its lines once. Theorem 3's lines for each graph the run on
+    ``[0, t_end]`` visits (named ``graph k, t = a..b s``), and per reading one line
+    "Theorem 3 under the schedule" certified only if every graph's joint line is. The
+    argument (docs/paper.md, "Switching and directed graphs"): ``V1`` of (3.24) does not
+    depend on the graph and is continuous at a switch, so the bound of (3.27) on each interval
+    integrates to (3.28) across switches, where every robot holds its neighbours' true last
+    broadcasts (the ideal channel). A directed graph in the schedule is *not covered*.
+    """
+    first, (printed1, proof1, f_printed, f_proof, unit) = _first_lines(
+        system, gains, coupling, d, t_end, h1)
+    facts = schedule.facts(t_end)
+    ends = [*schedule.times[1:], t_end]
+    printed, proof, directed = [], [], False
+    for k in facts["visited"]:
+        g = schedule.graphs[k]
+        t0, t1 = schedule.times[k], min(ends[k], t_end)
+        lost = g.unreachable
+        label = f", graph {k} (t = {t0:g}..{t1:g} s" + (
+            f"; followers {lost} out of the leader's reach: (3.27) can hold only through A's "
+            "own decay)" if lost else ")")
+        p3, q3 = _graph_lines(system, g, coupling, t_end, trigger, f_printed, unit, f_proof,
+                              label)
+        printed += p3
+        proof += q3
+        directed = directed or g.directed
+    checks = [first, *printed1, *printed, *_schedule_line(printed, "printed", directed),
+              *proof1, *proof, *_schedule_line(proof, "proof", directed),
+              *_shared_lines(trigger)]
+    if directed:
+        checks.append(Check("a graph of the schedule is directed", False, -np.inf,
+                            DIRECTED_NOTE, covered=False))
+    return checks
+
+
+def _schedule_line(lines: list[Check], reading: str, directed: bool) -> list[Check]:
+    """"Theorem 3 under the schedule": every visited graph's joint line holds."""
+    joint = [c for c in lines if c.name.startswith("Theorem 3, jointly")]
+    margin = min(c.margin for c in joint)
+    holds = all(c.margin > 0 and (c.certified or not c.covered) for c in joint)
+    return [Check("Theorem 3 under the schedule, every graph jointly", holds and not directed,
+                  margin, f"{len(joint)} graphs; V1 of (3.24) does not depend on the graph: "
+                  "the bound of each interval integrates to (3.28) across the switches, every "
+                  "robot holding its neighbours' true last broadcasts", reading,
+                  covered=not directed)]
+
+
+def schedule_facts(schedule: Schedule, t_end: float) -> list[str]:
+    """The facts of the graphs a run on ``[0, t_end]`` [s] visits, one sentence each."""
+    f = schedule.facts(t_end)
+    sw = ", ".join(f"{t:g}" for t in f["switches"]) or "none"
+    out = [f"{len(f['visited'])} graphs over [0, {t_end:g}] s, switches at {sw} s",
+           "shortest time between switches: " + (
+               f"{f['shortest_between_switches']:g} s" if f["switches"] else "no switch"),
+           f"share of time with a spanning tree rooted at the leader: "
+           f"{100 * f['rooted_share']:.4g} %"]
+    out += [f"from {a:g} to {b:g} s the leader does not reach followers {lost}"
+            for a, b, lost in f["unrooted"]]
+    if f["directed"]:
+        out.append("a visited graph is directed: not covered")
+    return out

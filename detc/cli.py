@@ -39,7 +39,7 @@ def _cmd_paper(args) -> int:
 
 def _cmd_check(args) -> int:
     import scenarios
-    from controllers.conditions import certificate, leader_note
+    from controllers.conditions import certificate, leader_note, schedule_facts, uncovered
     from scenarios.check import check_h1, check_reading
 
     data = scenarios.load(args.scenario)
@@ -62,8 +62,20 @@ def _cmd_check(args) -> int:
               + ("certified" if ok else "NOT certified"))
     ok, failed = certificate(checks, chosen)
     how = "[check] reading" if "reading" in data.get("check", {}) else "the default"
-    print(f"certificate: the {chosen} reading ({how}): "
-          + ("certified" if ok else "NOT certified, by " + "; ".join(c.label for c in failed)))
+    outside = uncovered(checks)
+    if outside:  # a directed graph: never certified (docs/paper.md, switching and directed)
+        print(f"certificate: the {chosen} reading ({how}): not covered ({outside[-1].name}: "
+              "the theorems are proved for undirected graphs)")
+    else:
+        print(f"certificate: the {chosen} reading ({how}): "
+              + ("certified" if ok else "NOT certified, by "
+                 + "; ".join(c.label for c in failed)))
+    schedule = getattr(sc, "schedule", None)
+    if schedule is not None:
+        t_end = sc.run.t_end
+        print("the graphs the run visits:")
+        for line in schedule_facts(schedule, t_end):
+            print(f"  {line}")
     note = leader_note(sc.system.A)
     if note:
         print(f"note: {note}")

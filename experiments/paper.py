@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.conditions import check_all
+from controllers.conditions import check_all, check_schedule
 from controllers.continuous_loop import Trajectory
 from controllers.errors import BadValue
 from controllers.events import simulate
@@ -75,6 +75,9 @@ def condition_report(sc: LinearScenario, h1=None):
     """The paper's conditions for a scenario (see :mod:`controllers.conditions`); ``h1``: the
     committed ``H_i1`` of ``[check] H1``, if any."""
     d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
+    if sc.schedule is not None:  # each graph the run visits (docs/paper.md, switching)
+        return check_schedule(sc.system, sc.schedule, sc.observer, sc.coupling, d,
+                              sc.run.t_end, sc.trigger("dynamic"), h1=h1)
     return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end,
                      sc.trigger("dynamic"), h1=h1)
 

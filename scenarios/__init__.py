@@ -29,7 +29,8 @@ def builtin_names() -> list[str]:
 
 
 #: Per table, keys that choose one thing in alternative ways (see :func:`merged`).
-ALTERNATIVES = {"leader": ("a", "A", "omega")}
+ALTERNATIVES = {"leader": ("a", "A", "omega"),
+                "graph": ("laplacian", "adjacency", "edges", "schedule")}
 
 
 def merged(base: dict, over: dict) -> dict:

@@ -12,6 +12,7 @@ from controllers.events import SOLVERS
 from controllers.gains import CouplingGains
 from controllers.graph import Graph
 from controllers.observer import ObserverGains
+from controllers.schedule import Schedule
 from controllers.system import LinearSystem, per_agent
 from controllers.triggers import Trigger, make_trigger
 
@@ -28,14 +29,35 @@ SYSTEM = Section("system", "The agents' model (3.1)-(3.2), the same for every fo
     Key("E1", REQUIRED, "", "n1 x m"),
     Key("E2", REQUIRED, "", "n2 x m"),
 ))
-GRAPH = Section("graph", "The followers' undirected graph; give one of laplacian, adjacency "
-                "or edges (with n).", (
-    Key("laplacian", None, "", "N x N Laplacian L"),
-    Key("adjacency", None, "", "N x N weighted adjacency a_ij"),
-    Key("edges", None, "", "[[i, j], ...] (0-based), with n"),
+GRAPH = Section("graph", "The followers' graph; give one of laplacian, adjacency or edges "
+                "(with n), or a switching schedule.", (
+    Key("laplacian", None, "", "N x N Laplacian L (row i over the followers i hears)"),
+    Key("adjacency", None, "", "N x N weighted adjacency a_ij: the weight with which i hears j"),
+    Key("edges", None, "", "[[i, j], ...] (0-based), with n: i and j hear each other (directed: "
+        "j hears i)"),
     Key("weights", None, "", "one weight per edge (absent: 1)"),
     Key("n", None, "", "number of followers, with edges"),
-    Key("pinning", REQUIRED, "", "gamma_i, one per follower (>= 0, at least one > 0)"),
+    Key("pinning", REQUIRED, "", "gamma_i, one per follower (>= 0, at least one > 0); with a "
+        "schedule, the entries' default"),
+    Key("directed", False, "", "true: links may be one-way (a_ij need not equal a_ji); the "
+        "leader must reach every follower through the pins and the links"),
+    Key("schedule", None, "", "a switching sequence instead of one graph: a list of "
+        "[graph.schedule] entries (below), the first at t = 0, times strictly increasing"),
+))
+SCHEDULE = Section("graph.schedule", "One entry of a switching schedule: the graph in force "
+                   "from t until the next entry's t (the continuous simulator restarts there); "
+                   "one of laplacian, adjacency or edges ([graph] n for edges).", (
+    Key("t", REQUIRED, "s", "when this graph comes into force: 0 for the first, then strictly "
+        "increasing"),
+    Key("laplacian", None, "", "as in [graph]"),
+    Key("adjacency", None, "", "as in [graph]"),
+    Key("edges", None, "", "as in [graph]"),
+    Key("weights", None, "", "as in [graph]"),
+    Key("pinning", None, "", "gamma_i; absent: [graph] pinning"),
+    Key("directed", None, "", "absent: [graph] directed"),
+    Key("rooted", True, "", "false: this graph may leave followers out of the leader's reach "
+        "(`detc check` names them and the share of time with a rooted spanning tree); true: "
+        "refused unless the leader reaches every follower"),
 ))
 OBSERVER = Section("observer", "The observer gains (3.4)-(3.5): one per follower, or one for "
                    "all.", (
@@ -68,7 +90,7 @@ RUN = Section("run", "Integration.", (
 ))
 
 #: Every table of a linear scenario (besides [trigger.NAME] and [network]).
-SECTIONS = (SYSTEM, GRAPH, OBSERVER, DISTURBANCE, COUPLING, INITIAL, RUN, CHECK)
+SECTIONS = (SYSTEM, GRAPH, SCHEDULE, OBSERVER, DISTURBANCE, COUPLING, INITIAL, RUN, CHECK)
 
 
 @dataclass(frozen=True)
@@ -87,7 +109,8 @@ class RunSettings:
 class LinearScenario:
     """A validated linear scenario; :meth:`closed_loop` draws the initial state from a seed.
 
-    ``hold`` is the ``[network]`` table's hold (:mod:`controllers.hold`, default ``"zoh"``).
+    ``hold`` is the ``[network]`` table's hold (:mod:`controllers.hold`, default ``"zoh"``);
+    ``schedule`` the ``[graph] schedule`` (None: the one graph; else ``graph`` is its first).
     """
 
     name: str
@@ -102,6 +125,7 @@ class LinearScenario:
     compensate: bool
     raw: dict
     hold: str = "zoh"
+    schedule: Schedule | None = None
 
     @property
     def n(self) -> int:
@@ -124,7 +148,7 @@ class LinearScenario:
             dhat_init=np.full((n, s.m), self.initial["dhat"]),
             Dhat_init=np.full((n, s.m, s.m), self.initial["Dhat"]),
             compensate=self.compensate if compensate is None else compensate,
-            hold=self.hold if hold is None else hold,
+            hold=self.hold if hold is None else hold, schedule=self.schedule,
         )
 
     def trigger(self, name: str, **overrides) -> Trigger:
@@ -157,18 +181,7 @@ def _parse(data: dict) -> LinearScenario:
     sysd = data.get("system", {})
     check_keys(sysd, SYSTEM, "system")
     system = LinearSystem.from_values(sysd["A"], sysd["C"], sysd["E1"], sysd["E2"])
-    g = data.get("graph", {})
-    check_keys(g, GRAPH, "graph")
-    if "laplacian" in g:
-        graph = Graph.from_laplacian(g["laplacian"], g["pinning"])
-    elif "adjacency" in g:
-        graph = Graph(np.array(g["adjacency"], float), g["pinning"])
-    elif "edges" in g:
-        if "n" not in g:
-            raise MissingKey("[graph] edges needs n, the number of followers")
-        graph = Graph.from_edges(int(g["n"]), g["edges"], g["pinning"], g.get("weights"))
-    else:
-        raise MissingKey("[graph] needs one of laplacian, adjacency or edges (with n)")
+    graph, schedule = _graph_table(data.get("graph", {}))
     n = graph.n
     ob = data.get("observer", {})
     check_keys(ob, OBSERVER, "observer")
@@ -212,11 +225,81 @@ def _parse(data: dict) -> LinearScenario:
     net = data.get("network", {})
     check_keys(net, ("hold",), "network")  # the continuous simulator's channel is ideal
     hold, _ = network_table(net, n, run.seed)
+    if schedule is not None and hold == "closed":
+        raise BadValue("[network] hold = \"closed\" cannot follow a [graph] schedule (its pull "
+                       "point is the sender's neighbourhood at the broadcast, which a switch "
+                       "changes); valid with a schedule: zoh, model")
     return LinearScenario(
         name=str(data.get("name", "linear")), system=system, graph=graph, observer=observer,
         coupling=coupling, D=D, initial=initial, triggers=triggers, run=run,
         compensate=bool(COUPLING.get(co, "compensate")), raw=data, hold=hold,
+        schedule=schedule,
     )
+
+
+def _flag(table: dict, key: str, where: str, default: bool) -> bool:
+    value = table.get(key, default)
+    if not isinstance(value, bool):
+        raise BadValue(f"[{where}] {key} must be true or false, got {value!r}")
+    return value
+
+
+def _one_graph(g: dict, where: str, n, pinning, directed: bool, rooted: bool) -> Graph:
+    """The graph of a table with one of laplacian, adjacency or edges (with ``n``)."""
+    given = [k for k in ("laplacian", "adjacency", "edges") if k in g]
+    if len(given) > 1:
+        raise BadValue(f"[{where}] gives {' and '.join(given)}: give one of laplacian, "
+                       "adjacency or edges")
+    if "laplacian" in g:
+        return Graph.from_laplacian(g["laplacian"], pinning, directed, rooted)
+    if "adjacency" in g:
+        return Graph(np.array(g["adjacency"], float), pinning, directed, rooted)
+    if "edges" in g:
+        if n is None:
+            raise MissingKey(f"[{where}] edges needs [graph] n, the number of followers")
+        edges = g["edges"]
+        if not isinstance(edges, list) or not all(
+                isinstance(e, list) and len(e) == 2
+                and all(isinstance(i, int) and not isinstance(i, bool) for i in e)
+                for e in edges):
+            raise BadValue(f"[{where}] edges must be [[i, j], ...] of follower indices, got "
+                           f"{edges!r}")
+        return Graph.from_edges(int(n), [tuple(e) for e in edges], pinning, g.get("weights"),
+                                directed, rooted)
+    raise MissingKey(f"[{where}] needs one of laplacian, adjacency or edges (with n)")
+
+
+def _graph_table(g: dict) -> tuple[Graph, Schedule | None]:
+    """``[graph]``: the one graph, or a switching schedule's first graph and the schedule."""
+    check_keys(g, GRAPH, "graph")
+    directed = _flag(g, "directed", "graph", GRAPH.default("directed"))
+    n = g.get("n")
+    if "schedule" not in g:
+        return _one_graph(g, "graph", n, g["pinning"], directed, True), None
+    given = [k for k in ("laplacian", "adjacency", "edges", "weights") if k in g]
+    if given:
+        raise BadValue(f"[graph] gives schedule and {', '.join(given)}: with a schedule each "
+                       "entry gives its graph")
+    entries = g["schedule"]
+    if not isinstance(entries, list) or not entries or not all(
+            isinstance(e, dict) for e in entries):
+        raise BadValue("[graph] schedule must be a non-empty list of tables "
+                       "[{t = 0, edges = ..., ...}, ...]")
+    times, graphs = [], []
+    for k, entry in enumerate(entries):
+        where = f"graph.schedule entry {k}"
+        check_keys(entry, SCHEDULE, where)
+        times.append(number(entry, "t", where))
+        try:
+            graphs.append(_one_graph(
+                entry, where, n, entry.get("pinning", g["pinning"]),
+                _flag(entry, "directed", where, directed),
+                _flag(entry, "rooted", where, SCHEDULE.default("rooted"))))
+        except ConfigError as exc:
+            if str(exc).startswith(f"[{where}]"):
+                raise
+            raise type(exc)(f"[{where}] (t = {times[-1]:g}): {exc}") from None
+    return graphs[0], Schedule(tuple(times), tuple(graphs), key="[graph] schedule")
 
 
 def load_linear_scenario(name_or_path) -> LinearScenario:

@@ -61,8 +61,11 @@ def _from(cls, section: str, fields: dict[str, tuple[str, str]]) -> Section:
 
 TEAM = Section("team", "The robots and who talks to whom.", (
     Key("robots", 4, "", f"team size N, 1..{MAX_ROBOTS}"),
-    Key("graph", "ring", "", "ring | path | complete, or a list of undirected edges "
-        "[[i, j], ...] of robot indices"),
+    Key("graph", "ring", "", "ring | path | complete, or a list of edges [[i, j], ...] of robot "
+        "indices (i and j hear each other; directed: j hears i)"),
+    Key("directed", False, "", "true: every edge is one-way, j hears i (ring: 0 -> 1 -> ... -> "
+        "N-1 -> 0, path: 0 -> 1 -> ..., complete: i -> j for i < j); the leader must reach "
+        "every robot through the pinned robots and the links"),
     Key("pinned", [0, 2], "", "robots that hear the (virtual) leader"),
     Key("pinning_gain", 1.0, "-", "gamma_i of a pinned robot, > 0"),
     Key("slots", "auto", "m", "\"auto\" or [[x, y], ...]: each robot's offset under the payload"),
@@ -204,6 +207,9 @@ def _graph(team: dict, n: int, resized: bool = False) -> Graph:
     """The team's graph. ``resized``: the robot count was overridden (``--robots``); pinned
     robots that no longer exist are dropped then (robot 0 is pinned if none is left)."""
     kind = TEAM.get(team, "graph")
+    directed = TEAM.get(team, "directed")
+    if not isinstance(directed, bool):
+        raise BadValue(f"[team] directed must be true or false, got {directed!r}")
     pinned = TEAM.get(team, "pinned")
     if not isinstance(pinned, list) or not all(isinstance(p, int) for p in pinned):
         raise BadValue(f"[team] pinned must be a list of robot indices, got {pinned!r}")
@@ -221,11 +227,19 @@ def _graph(team: dict, n: int, resized: bool = False) -> Graph:
                    for e in kind):
             raise BadValue(f"[team] graph as a list must be edges [[i, j], ...] of robot "
                            f"indices, got {kind!r}")
-        return Graph.from_edges(n, [tuple(e) for e in kind], gamma)
+        return _team_graph(n, [tuple(e) for e in kind], gamma, directed)
     if not isinstance(kind, str) or kind not in GRAPH_KINDS:
         raise UnknownName(f"[team] graph {kind!r} is unknown; valid: {', '.join(GRAPH_KINDS)}, "
                           "or a list of edges [[i, j], ...]", name=kind, valid=GRAPH_KINDS)
-    return Graph.from_edges(n, GRAPH_KINDS[kind](n), gamma)
+    return _team_graph(n, GRAPH_KINDS[kind](n), gamma, directed)
+
+
+def _team_graph(n: int, edges, gamma: np.ndarray, directed: bool) -> Graph:
+    """The graph of ``[team]``, its refusals naming the table."""
+    try:
+        return Graph.from_edges(n, edges, gamma, directed=directed)
+    except ConfigError as exc:
+        raise type(exc)(f"[team] graph{' (directed)' if directed else ''}: {exc}") from None
 
 
 #: The 90-degree rotation J: ``A = omega J`` turns the leader counter-clockwise for omega > 0.

@@ -11,6 +11,7 @@ The references, and the fast path each one checks:
   matrix exponential in tests/test_observer.py), on which observer_step and flat_loop_rhs build;
 - :func:`observer_step`: :meth:`controllers.observer.Observer.step_inplace`;
 - :func:`law_input`, :func:`agent_input`: :meth:`controllers.consensus.ConsensusLaw.__call__`;
+- :func:`agent_input_views`: :meth:`controllers.consensus.ConsensusLaw.with_views`;
 - :func:`cancellation`: :meth:`controllers.consensus.ConsensusLaw.cancellation`;
 - :func:`dynamic_step_state`: :meth:`controllers.triggers.DynamicTrigger.step_state`;
 - :func:`flat_loop_rhs`: :meth:`controllers.flat_loop.FlatLoop.rhs`;
@@ -165,6 +166,40 @@ class PlainLaw(ConsensusLaw):
         raise NotImplementedError("the plain law covers the ideal channel only")
 
 
+def agent_input_views(law: ConsensusLaw, i: int, t: float, own: np.ndarray, views: np.ndarray,
+                      x0: np.ndarray, dhat_i: np.ndarray) -> np.ndarray:
+    """(n1,) agent i's input when it holds its own copies ``views[i, j]`` (N, N, n1) of the
+    followers it hears (``a_ij != 0``, a loop over them) and its own held value ``own[i]``."""
+    a = law.graph.adjacency[i]
+    acc = np.zeros(own.shape[1])
+    for j in range(law.graph.n):
+        if a[j] != 0.0:
+            acc += a[j] * (views[i, j] - own[i])
+    acc += law.graph.pinning[i] * (x0 - own[i])
+    u = law.gains(t)[i] * acc
+    if law.compensate:
+        u = u - cancellation(law, dhat_i[None, :])[0]
+    return u
+
+
+class PerAgentLaw(ConsensusLaw):
+    """A :class:`~controllers.consensus.ConsensusLaw` evaluated one agent at a time
+    (:func:`agent_input`, :func:`agent_input_views`): each agent sums over the followers it
+    hears, which on a directed graph differ from those that hear it."""
+
+    @classmethod
+    def like(cls, law: ConsensusLaw) -> PerAgentLaw:
+        return cls(law.system, law.graph, law.gains, law.compensate, law.compensation_limit)
+
+    def __call__(self, t, held, x0, dhat):
+        return np.array([agent_input(self, i, t, held, x0, dhat[i])
+                         for i in range(self.graph.n)])
+
+    def with_views(self, t, own, views, x0, dhat):
+        return np.array([agent_input_views(self, i, t, own, views, x0, dhat[i])
+                         for i in range(self.graph.n)])
+
+
 # -- the dynamic trigger -------------------------------------------------------------------
 def dynamic_step_state(trigger: DynamicTrigger, t: float, dt: float, state: np.ndarray,
                        eps_sq: np.ndarray) -> np.ndarray:
@@ -204,15 +239,18 @@ def plain_trigger(trigger: Trigger) -> Trigger:
 
 
 # -- the sampled loop on the references -------------------------------------------------------
-def plain_loop(loop: SampledLoop) -> SampledLoop:
+def plain_loop(loop: SampledLoop, per_agent: bool = False) -> SampledLoop:
     """A new sampled loop like ``loop`` (not yet stepped) whose observer, law and trigger step
     are the plain references; it drives ``loop``'s plant (so step one of the two only), with
-    its own leader, and the same period, substeps, hold and channel."""
+    its own leader, and the same period, substeps, hold and channel. ``per_agent``: the law is
+    :class:`PerAgentLaw` (one agent at a time, also over a lossy channel's copies), else
+    :class:`PlainLaw`."""
     if loop.k:
         raise ValueError("plain_loop needs a loop that has not been stepped")
     leader = Leader(loop.leader.A, loop.leader.x0_init)
+    law = (PerAgentLaw if per_agent else PlainLaw).like(loop.law)
     return SampledLoop(loop.plant, PlainObserver.like(loop.observer),
-                       plain_trigger(loop.trigger), PlainLaw.like(loop.law), leader,
+                       plain_trigger(loop.trigger), law, leader,
                        loop.ctrl_dt, loop.observer_substeps, hold=loop.network.hold,
                        channel=loop.network.channel_config)
 

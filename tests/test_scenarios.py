@@ -103,8 +103,8 @@ def test_invalid_toml(tmp_path):
         (lambda d: d["run"].update(tend=1.0),
          r"unknown key 'tend' in \[run\]; valid keys: atol, dt_out, method, rtol, seed, t_end"),
         (lambda d: d["graph"].update(lapalcian=[]),
-         r"unknown key 'lapalcian' in \[graph\]; valid keys: adjacency, edges, laplacian, n, "
-         r"pinning, weights"),
+         r"unknown key 'lapalcian' in \[graph\]; valid keys: adjacency, directed, edges, "
+         r"laplacian, n, pinning, schedule, weights"),
         (lambda d: d["system"].pop("C"), r"\[system\] is missing the key 'C'"),
     ],
 )
