@@ -102,6 +102,8 @@ class Check:
     def line(self) -> str:
         tag = ("not covered  " if not self.covered else
                "certified    " if self.certified else "NOT certified")
+        if not self.covered and not np.isfinite(self.margin):  # a line of scope, no margin
+            return f"{tag}  {self.label}" + (f"  ({self.detail})" if self.detail else "")
         return f"{tag}  margin {self.margin:+.4g}  {self.label}" + (
             f"  ({self.detail})" if self.detail else ""
         )

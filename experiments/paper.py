@@ -296,7 +296,18 @@ def _summary(sc: LinearScenario, seed: int, hold: str, mechanisms: dict, curves:
         "mechanisms": mechanisms,
         "curves": curves,
         "conditions": _conditions(checks),
+        # the graphs a switching schedule visits (None for the one fixed graph)
+        "schedule": None if sc.schedule is None else _schedule_summary(sc),
     }
+
+
+def _schedule_summary(sc: LinearScenario) -> dict:
+    """The switch times and the facts of the graphs the run visits
+    (:meth:`controllers.schedule.Schedule.facts`)."""
+    facts = sc.schedule.facts(sc.run.t_end)
+    return {"times": list(sc.schedule.times), **facts,
+            "unrooted": [{"from": a, "to": b, "unreachable": lost}
+                         for a, b, lost in facts["unrooted"]]}
 
 
 def _save_figures(out: Path, sc: LinearScenario, dyn: Trajectory, matched: tuple,
@@ -320,7 +331,7 @@ def _write_summary(out: Path, summary: dict) -> None:
 
 def _conditions(checks) -> list[dict]:
     return [{"name": c.name, "reading": c.reading, "certified": c.certified, "margin": c.margin,
-             "detail": c.detail} for c in checks]
+             "detail": c.detail, "covered": c.covered} for c in checks]
 
 
 def save_trajectories(runs: dict[str, Trajectory], out: Path) -> None:

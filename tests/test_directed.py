@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -234,6 +235,12 @@ def test_linear_reader_reads_a_schedule():
     preset = scenarios.linear.load_linear_scenario("paper_switching")
     assert preset.schedule.times == (0.0, 2.5, 5.0, 6.0)
     assert preset.schedule.facts(preset.run.t_end)["rooted_share"] == pytest.approx(0.9)
+    from experiments.paper import _schedule_summary
+
+    summary = _schedule_summary(preset)  # what detc paper writes to summary.json
+    assert summary["times"] == [0.0, 2.5, 5.0, 6.0]
+    assert summary["unrooted"] == [{"from": 5.0, "to": 6.0, "unreachable": [1, 4]}]
+    assert summary["shortest_between_switches"] == 1.0
 
 
 @pytest.mark.parametrize("entries, error, match", [
@@ -270,3 +277,103 @@ def test_schedule_and_a_graph_at_once_and_the_closed_hold_are_refused():
         parse_linear(data)
     with pytest.raises(ConfigError, match="closed hold cannot follow"):
         parse_linear(_schedule_data([{"t": 0, "edges": RING}])).continuous_loop(hold="closed")
+
+
+# -- what detc check says -------------------------------------------------------------------
+#: Three of the paper's followers with constant gains k_i = 0.5 (one vertex of the gains' box:
+#: the check is cheap), as a variant of the preset.
+THREE = """
+extends = "paper"
+name = "three"
+[observer]
+G1 = [1.2191, 0.0269, 0.0172]
+G2 = [1.1819, 1.1721, 0.7539]
+P = [0.5609, 0.0897, 0.2531]
+[disturbance]
+D = [0.803, 0.912, 0.7943]
+[coupling]
+k = [0.5, 0.5, 0.5]
+[run]
+t_end = 3.0
+[graph]
+n = 3
+pinning = [1, 0, 0]
+"""
+
+
+def test_detc_check_on_a_schedule_with_a_directed_and_an_unrooted_graph(tmp_path, capsys):
+    """Theorem 3's lines per graph; the directed graph's are 'not covered', never certified,
+    and so is the certificate; the facts of the graphs visited are printed."""
+    from detc.cli import main
+
+    path = tmp_path / "sw.toml"
+    path.write_text(THREE + """schedule = [
+  { t = 0, edges = [[0, 1], [1, 2]] },
+  { t = 1, edges = [[0, 1], [1, 2], [2, 0]], directed = true, pinning = [0, 0, 1] },
+  { t = 2, edges = [[1, 2]], rooted = false },
+]
+""")
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    directed = [ln for ln in lines if "graph 1 (t = 1..2 s)" in ln]
+    assert len(directed) == 8  # (3.22), (3.23), joint, r1 + 1/c2 < r4, in both readings
+    assert all(ln.strip().startswith("not covered") for ln in directed)
+    assert all("as evaluated" in ln for ln in directed)
+    undirected = [ln for ln in lines if "graph 0 (t = 0..1 s)" in ln]
+    assert len(undirected) == 8
+    assert any(ln.strip().startswith("certified") for ln in undirected)
+    assert "graph 2 (t = 2..3 s; followers [1, 2] out of the leader's reach" in out
+    assert re.search(r"\n  not covered +a graph of the schedule is directed  \(not covered:", out)
+    assert "certificate: the proof reading (the default): not covered" in out
+    for fact in ("3 graphs over [0, 3] s, switches at 1, 2 s",
+                 "shortest time between switches: 1 s",
+                 "share of time with a spanning tree rooted at the leader: 66.67 %",
+                 "from 2 to 3 s the leader does not reach followers [1, 2]",
+                 "a visited graph is directed: not covered"):
+        assert fact in out, fact
+
+
+def test_a_directed_graph_is_never_certified(tmp_path, capsys):
+    from detc.cli import main
+
+    path = tmp_path / "dir.toml"
+    path.write_text(THREE.replace("pinning = [1, 0, 0]", "pinning = [1, 0, 0]\n"
+                                  "edges = [[0, 1], [1, 2], [2, 0]]\ndirected = true"))
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    theorem3 = [ln for ln in out.splitlines() if "] Theorem 3" in ln]
+    assert len(theorem3) == 6 and all(ln.strip().startswith("not covered") for ln in theorem3)
+    assert "certified" not in " ".join(theorem3).replace("NOT certified", "")
+    assert re.search(r"\n  not covered +the graph is directed  \(not covered:", out)
+    assert "no published result" in out and "arXiv:1502.03500" in out
+    assert "certificate: the proof reading (the default): not covered" in out
+
+
+def test_a_schedule_is_certified_only_if_every_graph_is(tmp_path):
+    from controllers.conditions import check_all, check_schedule
+    from controllers.schedule import Schedule
+
+    path = tmp_path / "three.toml"
+    path.write_text(THREE + "edges = [[0, 1], [1, 2]]\n")
+    sc = parse_linear(scenarios.load(path))
+    d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
+    # k |L + Gamma| far beyond what A = -12 absorbs
+    strong = Graph.from_edges(3, [(0, 1), (1, 2)], [1, 0, 0], [60.0, 60.0])
+    rest = (sc.observer, sc.coupling, d, 3.0, sc.trigger("dynamic"))
+    good = check_schedule(sc.system, Schedule((0.0, 2.0), (sc.graph, sc.graph)), *rest)
+    mixed = check_schedule(sc.system, Schedule((0.0, 2.0), (sc.graph, strong)), *rest)
+    alone = check_all(sc.system, strong, *rest)
+
+    def line(checks, name, reading="proof"):
+        return next(c for c in checks if c.name.startswith(name) and c.reading == reading)
+
+    assert not line(alone, "Theorem 3, jointly").certified  # the strong graph fails alone
+    assert line(good, "Theorem 3, jointly, graph 1").certified
+    assert line(good, "Theorem 3 under the schedule").certified
+    assert line(mixed, "Theorem 3, jointly, graph 0").certified
+    assert not line(mixed, "Theorem 3, jointly, graph 1").certified
+    assert not line(mixed, "Theorem 3 under the schedule").certified
+    # the joint line's margin is the worst graph's
+    assert line(mixed, "Theorem 3 under the schedule").margin == pytest.approx(
+        line(mixed, "Theorem 3, jointly, graph 1").margin)
