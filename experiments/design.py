@@ -256,6 +256,12 @@ def problem_of(scenario: str, sensors: str = "default", gain: float | None = Non
             system = sc.system
             d_default = max(w, w0)
         trig = sc.trigger("dynamic") if "dynamic" in sc.triggers else None
+    if sc.graph.directed or getattr(sc, "schedule", None) is not None:
+        what = "a switching schedule" if getattr(sc, "schedule", None) else "a directed graph"
+        raise BadValue(f"scenario {data.get('name')!r} has {what}: the design certifies the "
+                       "paper's conditions for one undirected graph (a directed graph is not "
+                       "covered; a design for every graph of a schedule at once is not "
+                       "implemented: `detc check` evaluates each graph)")
     coupling = sc.coupling if gain is None else CouplingGains([float(gain)] * sc.graph.n)
     dd = d_default if d is None else float(d)
     if not (math.isfinite(dd) and dd >= 0):

@@ -107,7 +107,8 @@ class Decor:
     Args:
         model: the MjModel (for the tyre geom ids).
         tyre_geoms: (N, 2) geom ids of the left and right tyres.
-        adjacency: (N, N) graph weights; a_ij > 0: j hears i's broadcasts.
+        adjacency: (N, N) graph weights; a_ij > 0: i hears j's broadcasts (the hearers of
+            j are column j; the same as row j for an undirected graph).
         ground_z: callable (K, 2) -> (K,) terrain height [m] (markers sit on the ground).
         labels: (text, (x, y)) pairs written on the ground (e.g. the patches).
         arrow_z: height of the arrows above the ground under the robot [m].
@@ -123,7 +124,7 @@ class Decor:
         self.rgba = robot_rgba(self.n)
         self._slot_rgba = self.rgba.copy()
         self._slot_rgba[:, 3] = 0.6  # the formation slots: the robot's colour, translucent
-        self._hearers = [np.flatnonzero(self.adjacency[i] > 0) for i in range(self.n)]
+        self._hearers = [np.flatnonzero(self.adjacency[:, j] > 0) for j in range(self.n)]
         self._tyre_slot = {int(g): (i, s) for i, row in enumerate(self.tyre_geoms)
                            for s, g in enumerate(row)}
         lab = list(labels)

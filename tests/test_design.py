@@ -133,3 +133,16 @@ def test_design_refuses_bad_options():
         design(problem_of("paper", gain=0.3), margin=0.0)
     with pytest.raises(BadValue, match="imu"):
         problem_of("paper", sensors="imu")
+
+
+def test_design_refuses_a_directed_graph_and_a_schedule(tmp_path):
+    from controllers.errors import BadValue
+    from experiments.design import problem_of
+
+    with pytest.raises(BadValue, match="has a switching schedule: the design certifies"):
+        problem_of("paper_switching")
+    path = tmp_path / "directed.toml"
+    path.write_text('extends = "paper"\n[graph]\nn = 5\ndirected = true\n'
+                    "edges = [[0, 2], [2, 1], [1, 4], [4, 3], [3, 2]]\n")
+    with pytest.raises(BadValue, match="has a directed graph: .*not covered"):
+        problem_of(str(path))
