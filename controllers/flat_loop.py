@@ -46,6 +46,8 @@ class FlatLoop:
         moves: the held values ``h`` are state (model and closed holds).
         closes: the pull points ``r`` are state too (closed hold).
         held: (N, n1) the broadcast values under the zero-order hold (constants of the ODE).
+        segment: the entry of the loop's switching schedule in force (0 without one);
+            :meth:`use_graph` switches, the simulator calls it at each switch time.
     """
 
     def __init__(self, loop: ContinuousLoop, trigger: Trigger):
