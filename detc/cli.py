@@ -24,6 +24,8 @@ from .out import check_out_dir
 #: exit statuses: bad input, a diverged run, a robot run that stopped early (it has said why
 #: and where its partial results are), a missing dependency; interrupted: 128 + the signal
 EXIT_CONFIG, EXIT_DIVERGED, EXIT_STOPPED, EXIT_DEPENDENCY = 2, 3, 4, 5
+#: `detc check`: the certificate's reading does not certify the scenario (or does not cover it)
+EXIT_NOT_CERTIFIED = 1
 
 
 def _cmd_paper(args) -> int:
@@ -39,7 +41,7 @@ def _cmd_paper(args) -> int:
 
 def _cmd_check(args) -> int:
     import scenarios
-    from controllers.conditions import certificate, leader_note
+    from controllers.conditions import certificate, leader_note, schedule_facts, uncovered
     from scenarios.check import check_h1, check_reading
 
     data = scenarios.load(args.scenario)
@@ -65,8 +67,14 @@ def _cmd_check(args) -> int:
     other = "printed" if chosen == "proof" else "proof"
     print(f"lines marked [{other}] belong to the {other} reading, which this certificate does "
           "not use: they are reported and may fail")
-    print(f"certificate: the {chosen} reading ({how}): "
-          + ("certified" if ok else "NOT certified, by " + "; ".join(c.label for c in failed)))
+    outside = uncovered(checks)
+    if outside:  # a directed graph: never certified (docs/paper.md, switching and directed)
+        print(f"certificate: the {chosen} reading ({how}): not covered ({outside[-1].name}: "
+              "the theorems are proved for undirected graphs)")
+    else:
+        print(f"certificate: the {chosen} reading ({how}): "
+              + ("certified" if ok else "NOT certified, by "
+                 + "; ".join(c.label for c in failed)))
     if data.get("plant") == "robots":
         from scenarios.robots import engineering_additions
 
@@ -74,10 +82,16 @@ def _cmd_check(args) -> int:
               "certificate.engineering says how often each was active):")
         for line in engineering_additions(sc):
             print(f"  - {line}")
+    schedule = getattr(sc, "schedule", None)
+    if schedule is not None:
+        t_end = sc.run.t_end
+        print("the graphs the run visits:")
+        for line in schedule_facts(schedule, t_end):
+            print(f"  {line}")
     note = leader_note(sc.system.A)
     if note:
         print(f"note: {note}")
-    return 0
+    return 0 if ok and not outside else EXIT_NOT_CERTIFIED
 
 
 def _cmd_bench(args) -> int:
@@ -159,7 +173,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: the scenario's, zoh")
     q.set_defaults(func=_cmd_paper)
 
-    q = sub.add_parser("check", help="check the paper's conditions for a scenario")
+    q = sub.add_parser("check", help="check the paper's conditions for a scenario",
+                       description="Evaluate the paper's conditions for a scenario in both "
+                       "readings and say which certifies it; exit status 0 when the "
+                       "certificate's reading certifies every line, 1 when it does not (or "
+                       "when the theorems do not cover the scenario, e.g. a directed graph).")
     q.add_argument("scenario", nargs="?", default="paper")
     q.set_defaults(func=_cmd_check)
 

@@ -11,13 +11,17 @@ The references, and the fast path each one checks:
   matrix exponential in tests/test_observer.py), on which observer_step and flat_loop_rhs build;
 - :func:`observer_step`: :meth:`controllers.observer.Observer.step_inplace`;
 - :func:`law_input`, :func:`agent_input`: :meth:`controllers.consensus.ConsensusLaw.__call__`;
+- :func:`agent_input_views`: :meth:`controllers.consensus.ConsensusLaw.with_views`;
 - :func:`cancellation`: :meth:`controllers.consensus.ConsensusLaw.cancellation`;
 - :func:`dynamic_step_state`: :meth:`controllers.triggers.DynamicTrigger.step_state`;
 - :func:`sampled_check`: :meth:`controllers.triggers.Trigger.check_inplace` (its quiet-instant
   path, bit for bit);
 - :func:`packed_observer_step`: :meth:`controllers.observer.Observer.step_inplace` term by
   term in Python floats (its evaluation, bit for bit);
-- :func:`flat_loop_rhs`: :meth:`controllers.flat_loop.FlatLoop.rhs`.
+- :func:`flat_loop_rhs`: :meth:`controllers.flat_loop.FlatLoop.rhs`;
+- :func:`simulate_switching_reference`: :func:`controllers.events.simulate` under a switching
+  schedule (plain RK4 on :func:`flat_loop_rhs`, one fixed-graph loop per interval);
+- :func:`agent_input` on a directed graph: the law's sum over the followers agent i hears.
 
 :func:`plain_loop` builds a sampled loop whose observer, law and trigger step are these
 references (the small subclasses :class:`PlainObserver`, :class:`PlainLaw` and
@@ -219,6 +223,40 @@ class PlainLaw(ConsensusLaw):
         raise NotImplementedError("the plain law covers the ideal channel only")
 
 
+def agent_input_views(law: ConsensusLaw, i: int, t: float, own: np.ndarray, views: np.ndarray,
+                      x0: np.ndarray, dhat_i: np.ndarray) -> np.ndarray:
+    """(n1,) agent i's input when it holds its own copies ``views[i, j]`` (N, N, n1) of the
+    followers it hears (``a_ij != 0``, a loop over them) and its own held value ``own[i]``."""
+    a = law.graph.adjacency[i]
+    acc = np.zeros(own.shape[1])
+    for j in range(law.graph.n):
+        if a[j] != 0.0:
+            acc += a[j] * (views[i, j] - own[i])
+    acc += law.graph.pinning[i] * (x0 - own[i])
+    u = law.gains(t)[i] * acc
+    if law.compensate:
+        u = u - cancellation(law, dhat_i[None, :])[0]
+    return u
+
+
+class PerAgentLaw(ConsensusLaw):
+    """A :class:`~controllers.consensus.ConsensusLaw` evaluated one agent at a time
+    (:func:`agent_input`, :func:`agent_input_views`): each agent sums over the followers it
+    hears, which on a directed graph differ from those that hear it."""
+
+    @classmethod
+    def like(cls, law: ConsensusLaw) -> PerAgentLaw:
+        return cls(law.system, law.graph, law.gains, law.compensate, law.compensation_limit)
+
+    def __call__(self, t, held, x0, dhat):
+        return np.array([agent_input(self, i, t, held, x0, dhat[i])
+                         for i in range(self.graph.n)])
+
+    def with_views(self, t, own, views, x0, dhat):
+        return np.array([agent_input_views(self, i, t, own, views, x0, dhat[i])
+                         for i in range(self.graph.n)])
+
+
 # -- the dynamic trigger -------------------------------------------------------------------
 def dynamic_step_state(trigger: DynamicTrigger, t: float, dt: float, state: np.ndarray,
                        eps_sq: np.ndarray) -> np.ndarray:
@@ -300,15 +338,18 @@ def plain_trigger(trigger: Trigger) -> Trigger:
 
 
 # -- the sampled loop on the references -------------------------------------------------------
-def plain_loop(loop: SampledLoop) -> SampledLoop:
+def plain_loop(loop: SampledLoop, per_agent: bool = False) -> SampledLoop:
     """A new sampled loop like ``loop`` (not yet stepped) whose observer, law and trigger step
     are the plain references; it drives ``loop``'s plant (so step one of the two only), with
-    its own leader, and the same period, substeps, hold and channel."""
+    its own leader, and the same period, substeps, hold and channel. ``per_agent``: the law is
+    :class:`PerAgentLaw` (one agent at a time, also over a lossy channel's copies), else
+    :class:`PlainLaw`."""
     if loop.k:
         raise ValueError("plain_loop needs a loop that has not been stepped")
     leader = Leader(loop.leader.A, loop.leader.x0_init)
+    law = (PerAgentLaw if per_agent else PlainLaw).like(loop.law)
     return SampledLoop(loop.plant, PlainObserver.like(loop.observer),
-                       plain_trigger(loop.trigger), PlainLaw.like(loop.law), leader,
+                       plain_trigger(loop.trigger), law, leader,
                        loop.ctrl_dt, loop.observer_substeps, hold=loop.network.hold,
                        channel=loop.network.channel_config)
 
@@ -398,3 +439,96 @@ def reachable_plain(hears: np.ndarray, pinned: np.ndarray) -> np.ndarray:
             if not reached[i] and any(hears[i, j] and reached[j] for j in range(n)):
                 reached[i] = changed = True
     return np.array(reached)
+# -- the continuous loop under a switching schedule -------------------------------------------
+def _plain_broadcast(flat, y: np.ndarray, fire: np.ndarray) -> np.ndarray:
+    """Agents ``fire (N,)`` publish their estimates: under the zero-order hold the constants
+    ``flat.held`` change, under the model hold the held values ``h`` in the state are reset."""
+    xhat = flat.layout.view(y, "xhat")
+    if flat.moves:
+        y = y.copy()
+        flat.layout.view(y, "h")[fire] = xhat[fire]
+        return y
+    flat.set_held(np.where(fire[:, None], xhat, flat.held))
+    return y
+
+
+def simulate_switching_reference(loop, trigger: Trigger, t_end: float, h: float = 1e-4,
+                                 dt_out: float = 1e-3):
+    """Plain reference of :func:`controllers.events.simulate` under ``loop.schedule``:
+    fixed-step classical RK4 on :func:`flat_loop_rhs`, each graph's interval run as a loop of
+    its own on that fixed graph (``loop`` with the graph and no schedule), from the state and
+    the held values the previous interval ended in. Steps of ``h`` land on every switch time
+    (each a multiple of ``h``); at a switch every agent whose margin under the new graph is
+    not positive broadcasts. An event inside a step is located by bisection to 1e-12 s.
+
+    Returns ``(t (K,), states (K, size), events)``: the flat state on the ``dt_out`` grid
+    (the state after the switches and broadcasts at a grid time) and each agent's broadcast
+    times (the first 0). Zero-order and model holds only (as the schedule allows).
+    """
+    from controllers.flat_loop import FlatLoop
+
+    sch = loop.schedule
+    per = int(round(dt_out / h))
+    nsteps = int(round(t_end / h))
+    switch_steps = {}
+    for k, ts in enumerate(sch.times[1:], start=1):
+        step = int(round(ts / h))
+        if abs(step * h - ts) > 1e-12:
+            raise ValueError(f"switch time {ts} is not a multiple of h = {h}")
+        if ts < t_end:
+            switch_steps[step] = k
+
+    def segment(k, held):
+        flat = FlatLoop(dataclasses.replace(loop, graph=sch.graphs[k], schedule=None), trigger)
+        flat.set_held(held)
+        return flat
+
+    flat = segment(0, loop.xhat_init.copy())
+    y = flat.initial()
+    last = np.zeros(loop.n)
+    events = [[0.0] for _ in range(loop.n)]
+    ts_out, ys_out = [0.0], [y.copy()]
+
+    def rhs(t, state):
+        return flat_loop_rhs(flat, t, state)
+
+    def margins(t, state):
+        return flat.margins(t, state, last)
+
+    for k in range(nsteps):
+        if k in switch_steps:  # the next graph from t = k h on
+            flat = segment(switch_steps[k], flat.held)
+            t = k * h
+            fire = margins(t, y) <= 0.0
+            if fire.any():
+                y = _plain_broadcast(flat, y, fire)
+                last = np.where(fire, t, last)
+                for i in np.flatnonzero(fire):
+                    events[i].append(t)
+            if k % per == 0:
+                ys_out[-1] = y.copy()  # the grid time at the switch: after it
+        t0, t1 = k * h, (k + 1) * h
+        ta, ya = t0, y
+        while True:
+            yb = rk4_step(rhs, ta, ya, t1 - ta)
+            if not np.any(margins(t1, yb) <= 0.0):
+                break
+            lo, hi = ta, t1
+            while hi - lo > 1e-12:
+                mid = 0.5 * (lo + hi)
+                if np.any(margins(mid, rk4_step(rhs, ta, ya, mid - ta)) <= 0.0):
+                    hi = mid
+                else:
+                    lo = mid
+            ya = rk4_step(rhs, ta, ya, hi - ta)
+            fire = margins(hi, ya) <= 0.0
+            ya = _plain_broadcast(flat, ya, fire)
+            last = np.where(fire, hi, last)
+            for i in np.flatnonzero(fire):
+                events[i].append(hi)
+            ta = hi
+        y = yb
+        if (k + 1) % per == 0:
+            ts_out.append(t1)
+            ys_out.append(y.copy())
+    return np.array(ts_out), np.array(ys_out), [np.array(e) for e in events]

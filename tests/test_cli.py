@@ -45,7 +45,7 @@ def test_a_missing_dependency_names_itself_and_the_install_command(tmp_path):
     assert "needs the Python package 'mujoco'" in r.stderr
     assert "tools/setup.sh" in r.stderr and "Traceback" not in r.stderr
     # the commands that do not need it still work
-    assert _detc("check", "paper", env_extra=env).returncode == 0
+    assert _detc("check", "paper", env_extra=env).returncode == 1  # a report: not certified
 
 
 def test_a_broken_dependency_names_itself(tmp_path):

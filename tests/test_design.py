@@ -63,7 +63,7 @@ def test_committed_design_is_certified_by_numpy_alone(tmp_path):
 def test_check_prints_both_readings_for_the_presets():
     for name in ("paper", "transport"):
         r = _detc("check", name)
-        assert r.returncode == 0, r.stderr
+        assert r.returncode == 1, r.stderr  # a report whose certificate fails: exit 1
         assert "[printed] Theorem 1 (3.8), follower 1" in r.stdout
         assert "[proof] Theorem 3 (3.27) matrix, every K in the gains' box" in r.stdout
         assert "printed reading: " in r.stdout and "proof reading: " in r.stdout
@@ -72,7 +72,8 @@ def test_check_prints_both_readings_for_the_presets():
 
 def test_check_reading_key(tmp_path):
     r = _detc("check", str(_variant(tmp_path, '[check]\nreading = "printed"\n')))
-    assert r.returncode == 0 and "certificate: the printed reading ([check] reading)" in r.stdout
+    assert r.returncode in (0, 1) and "certificate: the printed reading ([check] reading)" in r.stdout
+    assert r.returncode == (0 if "([check] reading): certified" in r.stdout else 1)
     r = _detc("check", str(_variant(tmp_path, '[check]\nreading = "loose"\n')))
     assert r.returncode == 2 and "[check] reading = 'loose' is not a reading" in r.stderr
     r = _detc("check", str(_variant(tmp_path, "[check]\nH1 = [[1.0, 2.0]]\n")))
@@ -82,7 +83,7 @@ def test_check_reading_key(tmp_path):
 def test_a_committed_h_that_is_not_positive_is_not_certified(tmp_path):
     body = PAPER_DESIGN.replace("H1 = 3.0950579", "H1 = 0.01")
     r = _detc("check", str(_variant(tmp_path, body)))
-    assert r.returncode == 0
+    assert r.returncode == 1
     assert "the committed H_i has eigenvalue" in r.stdout
     assert "certificate: the proof reading ([check] reading): NOT certified" in r.stdout
 
@@ -133,3 +134,16 @@ def test_design_refuses_bad_options():
         design(problem_of("paper", gain=0.3), margin=0.0)
     with pytest.raises(BadValue, match="imu"):
         problem_of("paper", sensors="imu")
+
+
+def test_design_refuses_a_directed_graph_and_a_schedule(tmp_path):
+    from controllers.errors import BadValue
+    from experiments.design import problem_of
+
+    with pytest.raises(BadValue, match="has a switching schedule: the design certifies"):
+        problem_of("paper_switching")
+    path = tmp_path / "directed.toml"
+    path.write_text('extends = "paper"\n[graph]\nn = 5\ndirected = true\n'
+                    "edges = [[0, 2], [2, 1], [1, 4], [4, 3], [3, 2]]\n")
+    with pytest.raises(BadValue, match="has a directed graph: .*not covered"):
+        problem_of(str(path))
