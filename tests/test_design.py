@@ -72,7 +72,7 @@ def test_check_prints_both_readings_for_the_presets():
 
 def test_check_reading_key(tmp_path):
     r = _detc("check", str(_variant(tmp_path, '[check]\nreading = "printed"\n')))
-    assert r.returncode in (0, 1) and "certificate: the printed reading ([check] reading)" in r.stdout
+    assert "certificate: the printed reading ([check] reading)" in r.stdout
     assert r.returncode == (0 if "([check] reading): certified" in r.stdout else 1)
     r = _detc("check", str(_variant(tmp_path, '[check]\nreading = "loose"\n')))
     assert r.returncode == 2 and "[check] reading = 'loose' is not a reading" in r.stderr
