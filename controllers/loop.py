@@ -239,17 +239,7 @@ class SampledLoop:
             u = self.law(t, held, x0, obs.dhat)
         else:
             u = self.law.with_views(t, held, net.views, x0, obs.dhat)
-        # views: every observer step makes a new state array, so these keep their values
-        xhat, dhat, Dhat = obs.xhat, obs.dhat, obs.Dhat
-        held_copy = held.copy()
-        self.plant.apply(u)
-        # an actuator that saturates realises less than u; the agent knows its own actuator,
-        # so its observer is fed what was applied (anti-windup): otherwise the deficit looks
-        # like a disturbance, gets compensated, and saturates the actuator further.
-        u_obs = self.plant.applied_input() if self.plant.saturates else u
-        record = StepRecord(t=t, y=y, xhat=xhat, dhat=dhat, Dhat=Dhat, held=held_copy, u=u,
-                            x0=x0, fire=fire, trigger_state=state, u_applied=u_obs)
-        return self._finish(record, y, u_obs)
+        return self._apply(y, held, u, x0, fire, state)
 
     def _step_links(self) -> StepRecord:
         """:meth:`step` on the links the radio decides now (a SwitchingNetwork)."""
@@ -275,12 +265,22 @@ class SampledLoop:
         net.count_forced(fire)
         net.broadcast_inplace(t, fire, obs.xhat, x0)
         u = self.law.with_weights(t, held, net.views, x0, obs.dhat, net.weights, net.pins)
+        return self._apply(y, held, u, x0, fire, state)
+
+    def _apply(self, y, held, u, x0, fire, state) -> StepRecord:
+        """The period's input goes to the plant, the step's record is made, and the period
+        ends (:meth:`_finish`); shared by both steps."""
+        obs = self.observer
+        # views: every observer step makes a new state array, so these keep their values
         xhat, dhat, Dhat = obs.xhat, obs.dhat, obs.Dhat
         held_copy = held.copy()
         self.plant.apply(u)
+        # an actuator that saturates realises less than u; the agent knows its own actuator,
+        # so its observer is fed what was applied (anti-windup): otherwise the deficit looks
+        # like a disturbance, gets compensated, and saturates the actuator further.
         u_obs = self.plant.applied_input() if self.plant.saturates else u
-        record = StepRecord(t=t, y=y, xhat=xhat, dhat=dhat, Dhat=Dhat, held=held_copy, u=u,
-                            x0=x0, fire=fire, trigger_state=state, u_applied=u_obs)
+        record = StepRecord(t=self.t, y=y, xhat=xhat, dhat=dhat, Dhat=Dhat, held=held_copy,
+                            u=u, x0=x0, fire=fire, trigger_state=state, u_applied=u_obs)
         return self._finish(record, y, u_obs)
 
     def _finish(self, record: StepRecord, y: np.ndarray, u_obs: np.ndarray) -> StepRecord:

@@ -28,6 +28,16 @@ from .graph import Graph
 from .hold import Hold, ZeroOrderHold
 
 
+def min_inter_event_times(instants) -> np.ndarray:
+    """(N,) shortest time [s] between two of each agent's send times ``instants[i]`` (inf with
+    fewer than two)."""
+    out = np.full(len(instants), np.inf)
+    for i, ts in enumerate(instants):
+        if len(ts) > 1:
+            out[i] = float(np.min(np.diff(ts)))
+    return out
+
+
 class Network:
     """Last broadcast estimates of N followers, held and (maybe imperfectly) delivered.
 
@@ -203,8 +213,4 @@ class Network:
 
     def min_inter_event_times(self) -> np.ndarray:
         """(N,) shortest time between two broadcasts of each agent (inf with fewer than two)."""
-        out = np.full(self.graph.n, np.inf)
-        for i, ts in enumerate(self.instants):
-            if len(ts) > 1:
-                out[i] = float(np.min(np.diff(ts)))
-        return out
+        return min_inter_event_times(self.instants)

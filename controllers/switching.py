@@ -42,6 +42,7 @@ from .channel import Channel, ChannelConfig
 from .errors import BadShape, BadValue
 from .graph import Graph
 from .hold import Hold, ZeroOrderHold
+from .network import min_inter_event_times
 from .portable import exp
 from .radio import Links, Radio
 
@@ -315,8 +316,4 @@ class SwitchingNetwork:
 
     def min_inter_event_times(self) -> np.ndarray:
         """(N,) shortest time between two broadcasts of each agent (inf with fewer than two)."""
-        out = np.full(self.graph.n, np.inf)
-        for i, ts in enumerate(self.instants):
-            if len(ts) > 1:
-                out[i] = float(np.min(np.diff(ts)))
-        return out
+        return min_inter_event_times(self.instants)

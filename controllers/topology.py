@@ -23,32 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import BadShape, BadValue
-
-
-def _reachable_from_leader(adjacency: np.ndarray, pinned: np.ndarray) -> np.ndarray:
-    """(N,) bool: who the leader's information reaches (see the module docstring).
-
-    Args:
-        adjacency: (N, N) bool, ``adjacency[i, j]``: i hears j.
-        pinned: (N,) bool, i hears the leader.
-
-    The same semantics as ``controllers.graph.reachable_from_leader`` (built on another
-    branch); this private copy keeps the radio independent of it until the two merge.
-    """
-    adj = np.asarray(adjacency, dtype=bool)
-    seen = np.array(pinned, dtype=bool).reshape(-1)
-    frontier = seen.copy()
-    while frontier.any():
-        # every i that hears some newly reached j and is not reached yet
-        new = adj[:, frontier].any(axis=1) & ~seen
-        seen |= new
-        frontier = new
-    return seen
-
-
-def _has_rooted_spanning_tree(adjacency: np.ndarray, pinned: np.ndarray) -> bool:
-    """True when the leader reaches every agent (a spanning tree rooted at the leader)."""
-    return bool(_reachable_from_leader(adjacency, pinned).all())
+from .graph import has_rooted_spanning_tree, reachable_from_leader
 
 
 @dataclass(frozen=True)
@@ -127,8 +102,8 @@ class Topology:
 
     def reachable_from_leader(self) -> np.ndarray:
         """(N,) bool: who the leader's information reaches now."""
-        return _reachable_from_leader(self.hears, self.pinned)
+        return reachable_from_leader(self.hears, self.pinned)
 
     def has_rooted_spanning_tree(self) -> bool:
         """True when the leader reaches every robot now."""
-        return _has_rooted_spanning_tree(self.hears, self.pinned)
+        return has_rooted_spanning_tree(self.hears, self.pinned)
