@@ -3,7 +3,9 @@
 The page has, per study: the figures of :mod:`experiments.sweep_figures`; a table *who wins
 where*; a table of the means over seeds per amplitude and trigger variant; the runs that
 failed or stopped, with their messages; when some robot run had an imperfect network, the
-section of :mod:`experiments.network_figures` (``network.png`` and its tables).
+section of :mod:`experiments.network_figures` (``network.png`` and its tables); when some
+study swept the radio's range, the section of :mod:`experiments.radio_figures` (per range
+study ``radio_STUDY.png``, the smallest range that delivers on every seed, its table).
 
 Who wins (fewest messages at equal error). At each amplitude the reference error ``e*`` is
 the error of the dynamic rule (the first dynamic variant of the study); without a dynamic
@@ -27,6 +29,7 @@ from pathlib import Path
 from controllers.errors import BadValue
 
 from .network_figures import has_network_axes, network_figure, network_section
+from .radio_figures import radio_section, range_studies
 from .sweep import read_results
 from .sweep_figures import (
     LABELS,
@@ -146,6 +149,10 @@ def _means_table(rows: list[dict], plant: str) -> list[str]:
         head.append("frequency")
     if len({r.get("friction") for r in rows}) > 1:
         head.append("friction")
+    if len({r.get("range") for r in rows}) > 1:
+        head.append("range [m]")
+    if len({r.get("line_of_sight") for r in rows}) > 1:
+        head.append("line of sight")
     head += ["variant", "runs", "transmissions /agent/s (min-max)", "RMS consensus error",
              LABELS[second], "min gap [s]"]
     if extra:
@@ -155,10 +162,11 @@ def _means_table(rows: list[dict], plant: str) -> list[str]:
     order = {v: k for k, v in enumerate(variant_order(rows))}
     groups = defaultdict(list)
     for r in rows:
-        groups[(r.get("amplitude"), r.get("frequency"), r.get("friction"), r["variant"])].append(r)
+        groups[(r.get("amplitude"), r.get("frequency"), r.get("friction"), r.get("range"),
+                r.get("line_of_sight"), r["variant"])].append(r)
 
     def key(k):
-        return tuple(-1 if x is None else x for x in k[:3]) + (order.get(k[3], 99),)
+        return tuple(-1 if x is None else x for x in k[:5]) + (order.get(k[5], 99),)
 
     for k in sorted(groups, key=key):
         rs = groups[k]
@@ -172,7 +180,11 @@ def _means_table(rows: list[dict], plant: str) -> list[str]:
             cells.append(_f(k[1]))
         if "friction" in head:
             cells.append(_f(k[2]))
-        cells += [f"`{k[3]}`", str(len(rs)),
+        if "range [m]" in head:
+            cells.append("none" if k[3] is None or k[3] == math.inf else _f(k[3]))
+        if "line of sight" in head:
+            cells.append({True: "on", False: "off"}.get(k[4], "-"))
+        cells += [f"`{k[5]}`", str(len(rs)),
                   "-" if tx is None else f"{_f(tx['mean'])} ({_f(tx['min'])}-{_f(tx['max'])})",
                   "-" if ce is None else _f(ce["mean"]),
                   "-" if se is None else _f(se["mean"]),
@@ -202,11 +214,22 @@ def _problems(rows: list[dict], limit: int = 12) -> list[str]:
 
 def _grid_line(sr: list[dict]) -> str:
     parts = []
-    for key in ("amplitude", "frequency", "friction", "seed", "hold", "loss", "delay"):
+    for key in ("amplitude", "frequency", "friction", "seed", "hold", "loss", "delay", "range",
+                "line_of_sight"):
         vals = sorted({r.get(key) for r in sr if r.get(key) is not None})
         if vals:
-            parts.append(f"{key} {', '.join(v if isinstance(v, str) else _f(v) for v in vals)}")
+            parts.append(f"{key} {', '.join(_grid_value(v) for v in vals)}")
     return "; ".join(parts)
+
+
+def _grid_value(v) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, bool):
+        return "on" if v else "off"
+    if v == math.inf:
+        return "inf (no limit)"
+    return _f(v)
 
 
 def write_report(out: Path | str) -> Path:
@@ -238,6 +261,7 @@ def write_report(out: Path | str) -> Path:
         "",
     ]
     studies = {s["name"]: s for s in manifest.get("studies", [])}
+    ranged = set(range_studies(all_rows))
     for study in sorted({r["study"] for r in rows}):
         sr = [r for r in rows if r["study"] == study]
         plant = sr[0]["plant"]
@@ -263,11 +287,16 @@ def write_report(out: Path | str) -> Path:
         lines.append("")
         for p in figs.get(study, []):
             lines += [f"![{p.stem}]({p.name})", ""]
+        if origin in ranged:
+            lines.append("Who wins and the Pareto figure pool every range and line-of-sight "
+                         "setting of this study; the radio section below keeps them apart.")
+            lines.append("")
         lines += ["### Who wins where", ""] + _who_wins_table(sr, plant) + [""]
         lines += ["### Means over seeds", ""] + _means_table(sr, plant) + [""]
         lines += ["### Runs that did not finish", ""] + _problems(sr) + [""]
     if has_network_axes(all_rows):
         lines += network_section(all_rows, network_figure(all_rows, out / "network.png"))
+    lines += radio_section(all_rows, out)
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -9,8 +9,11 @@ newest row of a run id wins, see :func:`read_results`). ``status`` is ``ok``; ``
 the run ended early for a physical reason (a robot run's :class:`robots.run.RunStopped`, a
 diverged integration), with the metrics so far; ``failed`` when it raised, with the error in
 ``message``. The radio's columns (``hold``, ``loss``, ``delay`` [s], ``jitter`` [s], ``burst``,
-``fail_robot``, ``fail_time`` [s], ``range`` [m]) are the values a robot run used, the
-scenario's where the grid does not set them. Empty cells are values that do not apply (e.g.
+``fail_robot``, ``fail_time`` [s], ``range`` [m], ``line_of_sight``) are the values a robot
+run used, the scenario's where the grid does not set them (``range`` empty or ``inf``: no range
+limit; ``line_of_sight`` empty: the scenario has no radio). The ``radio_*`` metrics are those of
+summary.json's ``radio`` (:data:`experiments.sweep.tasks.RADIO_METRICS`), empty for a run
+without a radio (every configured link up), never zero for it. Empty cells are values that do not apply (e.g.
 payload columns of the paper plant,
 transmissions under continuous communication), or, for a parameter, the scenario's own value
 (``friction`` when the patches keep their kinds' frictions, a trigger parameter not swept; the
@@ -33,7 +36,7 @@ TRIGGER_PARAM_COLUMNS = tuple(dict.fromkeys(p for m in TRIGGER_NAMES for p in tr
 PARAM_COLUMNS = ("run_id", "study", "plant", "scenario", "scenario_digest", "seconds",
                  "dt_out", "robots", "amplitude", "frequency", "friction", "seed",
                  "hold", "loss", "delay", "jitter", "burst", "fail_robot", "fail_time", "range",
-                 "mechanism", "variant", *TRIGGER_PARAM_COLUMNS)
+                 "line_of_sight", "mechanism", "variant", *TRIGGER_PARAM_COLUMNS)
 METRIC_COLUMNS = (
     "status", "message",
     "transmissions_total",                  # broadcasts after t = 0, all agents
@@ -46,6 +49,13 @@ METRIC_COLUMNS = (
     "copies_sent",                          # robots: broadcasts x receivers put on air
     "copies_delivered",                     # robots: of those, delivered (lost ones not)
     "payload_delivered", "payload_max_tilt_deg", "payload_distance_to_goal_m",
+    # robots with a radio (empty without one): links that switched, directed links up on
+    # average, share of time and longest stretch [s] with / without a spanning tree rooted at
+    # the leader, time no robot heard the leader [s], copies lost by cause, broadcasts the
+    # link rules forced (link-up and neighbourhood changes)
+    "radio_switches", "radio_links_mean", "radio_rooted_share", "radio_longest_unrooted_s",
+    "radio_leader_unreachable_s", "radio_copies_lost_range", "radio_copies_lost_sight",
+    "radio_copies_lost_channel", "radio_broadcasts_forced",
     "seconds_simulated", "wall_time_s", "trigger_parameters", "worker", "finished_at",
 )
 COLUMNS = PARAM_COLUMNS + METRIC_COLUMNS

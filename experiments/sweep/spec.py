@@ -33,7 +33,9 @@ One study at top level::
     burst = [1.0]                  # robots only: mean length of a lost run [packets], >= 1
     fail_robot = [1]               # robots only: the follower whose radio fails ...
     fail_time = [8.0]              # ... and when [s] (both or neither)
-    range = [2.0, 3.4]             # robots only: every robot's radio range [m] ([network] range)
+    range = [2.0, 3.4, inf]        # robots only: every robot's radio range [m] ([network]
+                                   # range); inf: no range limit (the key removed)
+    line_of_sight = [true, false]  # robots only: [network] line_of_sight (rocks cut links)
 
     [[mechanisms]]                 # at least one; each parameter may be a number or a list
     name = "dynamic"               # dynamic | static | relative | periodic | continuous
@@ -56,7 +58,11 @@ What the parameters mean. Paper plant: the disturbance is the exosystem ``d_i' =
 with ``D_i`` scalar, so it has no frequency to sweep; *amplitude* multiplies the seeded initial
 disturbance ``d_i(0)`` (so every ``d_i(t)``). Robots: *amplitude* and *frequency* are those of
 the sinusoidal side pushes of every robot, *friction* replaces the friction of every patch of
-the scenario (mud, ice), and the *seed* draws the terrain's bumps.
+the scenario (mud, ice), and the *seed* draws the terrain's bumps. *range* and
+*line_of_sight* are the switching radio's (docs/holds-and-radio.md, "Switching links"):
+``range = inf`` with ``line_of_sight = false`` (on a scenario without a base station or path
+loss) turns the radio off, every configured link always up: the *perfect radio*, the
+reference of a range study.
 
 Results go to ``DIR/results.csv`` (see :mod:`experiments.sweep.results`); the runs are
 :mod:`experiments.sweep.tasks`, executed by :mod:`experiments.sweep.run`.
@@ -77,6 +83,7 @@ from controllers.triggers import TRIGGER_NAMES, trigger_params
 
 from .tasks import (
     NETWORK_PARAMS,
+    UNLIMITED_RANGE,
     grid_params,
     robot_scenario_data,
     study_tasks,
@@ -104,6 +111,8 @@ GRID_CHECKS = {"amplitude": {"nonneg": True}, "frequency": {"nonneg": True},
                "loss": {"nonneg": True}, "delay": {"nonneg": True}, "jitter": {"nonneg": True},
                "burst": {"positive": True}, "fail_robot": {"integer": True, "nonneg": True},
                "fail_time": {"nonneg": True}, "range": {"positive": True}}
+#: the true-or-false axes
+FLAG_AXES = ("line_of_sight",)
 
 
 @dataclass(frozen=True)
@@ -196,6 +205,24 @@ def _hold_name(value, where: str) -> str:
 def _holds(value, where: str) -> list[str]:
     """A hold name or a non-empty list of them (:data:`controllers.hold.HOLD_NAMES`)."""
     return _axis(value, where, _hold_name, hint="of " + ", ".join(HOLD_NAMES))
+
+
+def _flag_value(value, where: str) -> bool:
+    """``true`` or ``false``."""
+    if not isinstance(value, bool):
+        raise BadValue(f"{where} = {value!r} is not valid; valid values: true, false")
+    return value
+
+
+def _range_value(value, where: str) -> float:
+    """A range [m]: a finite number > 0, or ``inf`` (:data:`UNLIMITED_RANGE`: no limit)."""
+    if isinstance(value, float) and value == UNLIMITED_RANGE:
+        return value
+    try:
+        return scenarios.check_number(value, where, **GRID_CHECKS["range"])
+    except BadValue as exc:
+        raise BadValue(f"{exc}; a range is a number > 0 [m], or inf for no range "
+                       "limit") from None
 
 
 def _check_radio(grid: dict, study: str) -> None:
@@ -313,7 +340,9 @@ def _robot_settings(raw: dict, data: dict, name: str) -> _Settings:
                 "hold": sc.hold, "loss": ch.loss, "delay": ch.latency, "jitter": ch.jitter,
                 "burst": ch.burst, "fail_robot": ch.fail_robot, "fail_time": ch.fail_time,
                 # one range for all (a list per robot is the scenario's, not an axis value)
-                "range": sc.radio.range if isinstance(sc.radio.range, float) else None}
+                "range": sc.radio.range if isinstance(sc.radio.range, float) else None,
+                # empty for a scenario without a radio (nothing to switch on or off)
+                "line_of_sight": sc.radio.line_of_sight if sc.radio.active else None}
     return _Settings(seconds, options, defaults)
 
 
@@ -343,6 +372,10 @@ def _parse_grid(grid_raw, plant: str, defaults: dict, name: str) -> dict:
             grid[key] = [defaults[key]]
         elif key == "hold":
             grid[key] = _holds(grid_raw[key], where)
+        elif key in FLAG_AXES:
+            grid[key] = _axis(grid_raw[key], where, _flag_value, hint="of true, false")
+        elif key == "range":
+            grid[key] = _axis(grid_raw[key], where, _range_value, hint="range")
         else:
             grid[key] = _values(grid_raw[key], where, **GRID_CHECKS[key])
     if plant == "robots":

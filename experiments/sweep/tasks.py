@@ -47,7 +47,11 @@ def task_cost(task: dict) -> float:
 #: the run parameters that the radio's grid keys set, and the ``[network]`` keys they write
 NETWORK_PARAMS = {"hold": "hold", "loss": "loss", "delay": "latency", "jitter": "jitter",
                   "burst": "burst", "fail_robot": "fail_robot", "fail_time": "fail_time",
-                  "range": "range"}
+                  "range": "range", "line_of_sight": "line_of_sight"}
+#: the ``range`` value that means "no range limit": the run's ``[network]`` loses its ``range``
+#: key (every sender unlimited; with ``line_of_sight = false`` and no base station or path loss,
+#: the radio is off and every configured link is up: the perfect radio)
+UNLIMITED_RANGE = float("inf")
 
 
 def grid_params(g: dict) -> dict:
@@ -196,9 +200,9 @@ def _run_linear(task: dict) -> dict:
 
 def robot_scenario_data(data: dict, p: dict) -> dict:
     """A copy of a robot scenario table with a run's amplitude, frequency, friction, seed,
-    radio (``[network]``: hold, loss, latency, jitter, burst, failure, range) and trigger
-    parameters
-    written in."""
+    radio (``[network]``: hold, loss, latency, jitter, burst, failure, range, line of sight) and
+    trigger parameters written in; a ``range`` of :data:`UNLIMITED_RANGE` removes the
+    scenario's range (no range limit)."""
     data = copy.deepcopy(data)
     push = data.setdefault("push", {})
     if p.get("amplitude") is not None:
@@ -213,6 +217,8 @@ def robot_scenario_data(data: dict, p: dict) -> dict:
     net = {key: p[col] for col, key in NETWORK_PARAMS.items() if p.get(col) is not None}
     if net:
         data["network"] = {**data.get("network", {}), **net}
+        if net.get("range") == UNLIMITED_RANGE:
+            del data["network"]["range"]
     trig = data.setdefault("trigger", {})
     trig[p["mechanism"]] = {**trig.get(p["mechanism"], {}), **_trigger_overrides(p)}
     trig["mechanism"] = p["mechanism"]
@@ -234,6 +240,19 @@ ROBOT_METRICS = {
     "payload_max_tilt_deg": "max_tilt_deg",
     "payload_distance_to_goal_m": "final_distance_to_goal_m",
     "seconds_simulated": "seconds_simulated",
+}
+#: the sweep's radio columns of a robot run and the keys of summary.json's ``radio``
+#: (:func:`robots.radio_link.radio_summary`) they are taken from; empty without a radio
+RADIO_METRICS = {
+    "radio_switches": "switches",
+    "radio_links_mean": "links_mean",
+    "radio_rooted_share": "rooted_share",
+    "radio_longest_unrooted_s": "longest_unrooted_s",
+    "radio_leader_unreachable_s": "leader_unreachable_s",
+    "radio_copies_lost_range": "copies_lost_range",
+    "radio_copies_lost_sight": "copies_lost_sight",
+    "radio_copies_lost_channel": "copies_lost_channel",
+    "radio_broadcasts_forced": ("broadcasts_forced_link_up", "broadcasts_forced_change"),
 }
 
 
@@ -261,6 +280,22 @@ def robot_metrics(result: RunResult) -> dict:
     m = result.row()
     out = {col: m[key] for col, key in ROBOT_METRICS.items()}
     out["trigger_parameters"] = json.dumps(m["trigger_parameters"])
+    out.update(radio_metrics(result.radio))
+    return out
+
+
+def radio_metrics(radio: dict | None) -> dict:
+    """The radio columns (:data:`RADIO_METRICS`) from summary.json's ``radio``: every one None
+    for a run without a radio (``radio`` None), or one that never stepped (no ``switches``)."""
+    has = radio is not None and "switches" in radio
+    out = {}
+    for col, key in RADIO_METRICS.items():
+        if not has:
+            out[col] = None
+        elif isinstance(key, tuple):
+            out[col] = sum(radio[k] for k in key)
+        else:
+            out[col] = radio[key]
     return out
 
 
