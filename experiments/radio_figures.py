@@ -193,7 +193,8 @@ def radio_figure(rows: list[dict], study: str, path: Path) -> Path | None:
                 continue
             ax.plot(p[:, 0] + shift, p[:, 1], **st)
             if role != "other" and metric != "delivered_share":
-                ax.errorbar(p[:, 0] + shift, p[:, 1], yerr=[p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]],
+                yerr = np.maximum(0.0, [p[:, 1] - p[:, 2], p[:, 3] - p[:, 1]])  # rounding
+                ax.errorbar(p[:, 0] + shift, p[:, 1], yerr=yerr,
                             fmt="none", ecolor=st["color"], elinewidth=1.0, capsize=2.5,
                             zorder=st["zorder"])
             if len(f) and metric == "rms_consensus_error":
@@ -245,7 +246,7 @@ def radio_figure(rows: list[dict], study: str, path: Path) -> Path | None:
     scen = sr[0].get("scenario")
     top = title(fig, "What does a shorter radio range cost in messages, accuracy and delivery, "
                 "with and without line of sight?",
-                f"`{scen}`, study {study}: {seeds_text(sr)}, bars min-max over seeds; blue: "
+                f"{scen}, study {study}: {seeds_text(sr)}, bars min-max over seeds; blue: "
                 f"the scenario's rule; vermilion: its best rival (of the other variants, the "
                 f"most runs delivered, then the smallest error); solid: line of sight on, "
                 f"dashed: off; dotted: the same variant on the perfect radio"

@@ -17,7 +17,7 @@ from detc.cli import main
 from experiments.record import SECTION_NAMES, SECTIONS, Job, Section, run_results, select
 from experiments.record import stamp as st
 from experiments.record.pages import read_meta
-from experiments.record.sections import Cost, _demote, _rebase, default_run
+from experiments.record.sections import Context, Cost, _demote, _rebase, default_run
 
 
 def _fake(calls: list, folder, ctx, fail: bool = False, expect: str | None = None):
@@ -248,3 +248,57 @@ def test_a_jobs_own_report_is_shown_with_its_links_beside_the_page():
     assert _demote(_rebase(text, "sweep")) == (
         "## Sweep report\n\n![a](sweep/a.png) [csv](sweep/results.csv) "
         "[x](https://x.org/y)\n```\n# no\n```")
+
+
+TINY_RADIO = """
+name = "tiny-radio"
+[[study]]
+name = "range"
+plant = "robots"
+scenario = "transport"
+seconds = 0.2
+[study.grid]
+seeds = [0]
+range = [0.3, 2.0]
+line_of_sight = [true]
+[[study.mechanisms]]
+name = "periodic"
+period = [0.1]
+[[study]]
+name = "perfect"
+plant = "robots"
+scenario = "transport"
+seconds = 0.2
+[study.grid]
+seeds = [0]
+range = [inf]
+line_of_sight = [false]
+[[study.mechanisms]]
+name = "periodic"
+period = [0.1]
+"""
+
+
+def test_the_radio_section_runs_the_radio_sweep_and_shows_its_radio_report(tmp_path):
+    """`radio` sits beside `sweep` and `network`, runs `detc sweep radio --report` (left out
+    by --quick: a smaller grid could not name the smallest range over seeds 0-11), and its
+    page is the sweep's report with the radio section (here on a tiny file in its place)."""
+    names = list(SECTION_NAMES)
+    assert names.index("sweep") < names.index("network") < names.index("radio")
+    radio = SECTIONS[names.index("radio")]
+    assert radio.full.command == "detc sweep radio --report"
+    assert radio.full.make.keywords == {"name": "radio"} and radio.resumes
+    assert radio.quick is None and "radio" not in [s.name for s in select(None, True)]
+    assert radio.cost.how.startswith(("measured", "estimated")) and radio.cost.full_s > 0
+    path = tmp_path / "radio.toml"
+    path.write_text(TINY_RADIO)
+    folder = tmp_path / "radio"
+    folder.mkdir()
+    body, where = radio.full.make.func(folder, Context(workers=0), name=str(path))
+    assert where == "in this process"
+    assert "`detc sweep " + str(path) + "`: 3 runs" in body
+    assert "### The radio: range and line of sight" in body  # demoted one level
+    assert "![radio_range](radio/radio_range.png)" in body
+    assert (folder / "radio_range.png").exists() and (folder / "results.csv").exists()
+    assert "| perfect radio | - | `periodic(period=0.1)` | 1 |" in body
+    assert "With `periodic(period=0.1)` and line of sight on, over 1 seed (0)" in body

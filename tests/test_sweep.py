@@ -556,3 +556,144 @@ def test_a_study_with_both_holds_is_reported_per_hold():
     assert rows[0]["study"] == "transport"  # the rows given are not changed
     # a split row remembers the sweep file's study (the report counts its runs by it)
     assert [r.get("sweep_study") for r in split_holds(rows)] == ["transport", "transport", None]
+
+
+def test_a_line_of_sight_axis_expands_and_reaches_the_scenario(tmp_path):
+    """line_of_sight = [true, false] is two runs, each with its [network] line_of_sight; with
+    range = inf the scenario's range is removed (no limit), and the radio is off when nothing
+    else can cut a link."""
+    (st,) = sw.parse_sweep(tomllib.loads(NET.format(
+        grid="range = [2.0, inf]\nline_of_sight = [true, false]"))).studies
+    assert st.grid["line_of_sight"] == [True, False] and st.n_runs == 4
+    from scenarios.robots import parse
+
+    seen = {}
+    for task in sw_tasks.study_tasks(st, None):
+        p = task["params"]
+        data = sw_tasks.robot_scenario_data(task["scenario_data"], p)
+        radio = parse(data, seed=0).radio
+        seen[(p["range"], p["line_of_sight"])] = radio
+        assert radio.line_of_sight is p["line_of_sight"]
+        if p["range"] == float("inf"):
+            assert "range" not in data["network"] and radio.range is None
+        else:
+            assert data["network"]["range"] == 2.0 == radio.range
+    assert not seen[(float("inf"), False)].active  # the perfect radio
+    assert seen[(float("inf"), True)].active and seen[(2.0, False)].active
+    assert len({t["params"]["run_id"] for t in sw_tasks.study_tasks(st, None)}) == 4
+    # a scenario without a radio leaves the column empty (nothing to switch)
+    (plain,) = sw.parse_sweep(tomllib.loads(NET.format(grid=""))).studies
+    assert plain.grid["line_of_sight"] == [None]
+    # the convoy's own: line of sight on
+    (convoy,) = sw.parse_sweep(tomllib.loads(NET.replace('"transport"', '"convoy"').format(
+        grid=""))).studies
+    assert convoy.grid["line_of_sight"] == [True] and convoy.grid["range"] == [3.4]
+
+
+BAD_RADIO = [
+    ("not a flag", 'line_of_sight = ["yes"]', BadValue,
+     "grid.line_of_sight[0] = 'yes' is not valid; valid values: true, false"),
+    ("a number", "line_of_sight = [1]", BadValue, "valid values: true, false"),
+    ("twice", "line_of_sight = [true, true]", BadValue, "grid.line_of_sight repeats"),
+    ("empty", "line_of_sight = []", BadValue, "give at least one of true, false"),
+    ("-inf", "range = [-inf]", BadValue, "grid.range[0] must be finite"),
+    ("nan", "range = [nan]", BadValue, "or inf for no range limit"),
+    ("zero", "range = [0.0, inf]", BadValue, "grid.range[0] must be > 0"),
+]
+
+
+@pytest.mark.parametrize(("grid", "kind", "expect"), [b[1:] for b in BAD_RADIO],
+                         ids=[b[0] for b in BAD_RADIO])
+def test_bad_radio_axes_are_refused_naming_the_valid_values(grid, kind, expect):
+    with pytest.raises(ConfigError) as exc:
+        sw.parse_sweep(tomllib.loads(NET.format(grid=grid)))
+    _assert_refusal(exc.value, kind, expect)
+
+
+def test_the_radio_columns_are_filled_for_a_radio_run_and_empty_otherwise(tmp_path):
+    """A 0.3 m range (4 robots 0.7 m apart) loses every copy to range: the radio columns say
+    so; the unlimited radio has no radio, and its cells are empty, not zero."""
+    path = tmp_path / "radio.toml"
+    path.write_text(NET.format(grid="range = [0.3, inf]"))
+    out = tmp_path / "out"
+    sw.run_sweep(path, out, workers=0, progress=False, log=lambda *a: None)
+    rows = {r["range"]: r for r in sw.read_results(out)}
+    radio, none = rows[0.3], rows[float("inf")]
+    assert radio["status"] == none["status"] == "ok"
+    assert radio["radio_copies_lost_range"] == radio["copies_sent"] > 0
+    assert radio["radio_copies_lost_sight"] == 0 and radio["radio_copies_lost_channel"] == 0
+    assert radio["radio_links_mean"] == 0.0 and radio["radio_switches"] == 0
+    assert radio["radio_rooted_share"] == 0.0  # the leader's pin alone reaches no one else
+    assert radio["radio_longest_unrooted_s"] == pytest.approx(0.4, abs=0.021)
+    radio_cols = [c for c in sw.METRIC_COLUMNS if c.startswith("radio_")]
+    assert len(radio_cols) == len(sw_tasks.RADIO_METRICS) >= 9
+    assert all(radio[c] is not None for c in radio_cols)
+    assert all(none[c] is None for c in radio_cols)
+    assert none["copies_delivered"] == none["copies_sent"] > 0
+    with open(out / "results.csv", newline="") as fh:
+        cells = {r["range"]: r for r in csv.DictReader(fh)}
+    assert cells["inf"]["line_of_sight"] == "" and all(cells["inf"][c] == "" for c in radio_cols)
+    assert cells["0.3"]["radio_switches"] == "0"
+
+
+def _radio_rows(delivered: dict, study="smallest", variant="dynamic", los=True,
+                radio=True) -> list[dict]:
+    """Hand-made rows of a range study: ``delivered[range] = set of seeds that delivered``
+    (seeds 0-2); ``radio = False``: no radio (its columns empty)."""
+    rows = []
+    for x, ok in delivered.items():
+        for seed in (0, 1, 2):
+            p = {c: None for c in sw.COLUMNS}
+            p.update(study=study, plant="robots", scenario="convoy", seconds=35.0, seed=seed,
+                     hold="closed", range=x, line_of_sight=los, mechanism=variant.split("(")[0],
+                     variant=variant, status="ok", transmissions_total=100 + seed,
+                     transmissions_per_agent_per_second=0.4, rms_consensus_error=0.05,
+                     payload_delivered=seed in ok, payload_distance_to_goal_m=0.1)
+            if radio:
+                p.update(radio_switches=10, radio_rooted_share=0.9)
+            p["run_id"] = sw_tasks.run_id(p)
+            rows.append(p)
+    return rows
+
+
+def test_the_smallest_range_sentence_is_made_from_the_rows(tmp_path):
+    from experiments.radio_figures import smallest_delivering, smallest_range_sentence
+
+    every = {0, 1, 2}
+    rows = _radio_rows({1.0: {0}, 1.5: every, 2.0: {1, 2}, 2.5: every, 3.0: every})
+    s = smallest_delivering(rows)[("dynamic", True)]
+    assert s["smallest"] == 1.5 and s["from"] == 2.5 and s["failed"] == {1.0: [1, 2], 2.0: [0]}
+    sentence = smallest_range_sentence(rows, "dynamic", True)
+    assert sentence.startswith("With `dynamic` and line of sight on, over 3 seeds (0-2)")
+    assert ("the smallest range at which every payload was delivered on every seed is 2.5 m, "
+            "and every larger range of the grid delivered too; at 2 m, seed 0 did not deliver "
+            "(though every seed delivered at 1.5 m, below that failure).") in sentence
+    assert "is 1 m, the smallest of the grid" in smallest_range_sentence(
+        _radio_rows({1.0: every, 2.0: every}), "dynamic", True)
+    assert "even the largest range did not deliver" in smallest_range_sentence(
+        _radio_rows({1.0: every, 2.0: {0, 1}}), "dynamic", True)
+    assert smallest_range_sentence(rows, "dynamic", False) is None
+    # through the report: the sentence, the table and the figure, from results.csv
+    out = tmp_path / "out"
+    out.mkdir()
+    with sw.ResultsWriter(out) as w:
+        for r in rows + _radio_rows({float("inf"): every}, study="perfect", los=False,
+                                    radio=False):
+            w.append(r)
+    text = write_report(out).read_text()
+    assert "## The radio: range and line of sight" in text and sentence in text
+    assert (out / "radio_smallest.png").stat().st_size > 10_000
+    assert "| perfect radio | - | `dynamic` | 3 |" in text
+    assert "| 2 | on | `dynamic` | 3 | 101 | 0.05 | 2/3 |" in text
+    assert "radio_perfect.png" not in text  # one range only: not a range study
+
+
+def test_the_radio_sweep_is_built_in_and_bounded():
+    sweep = sw.load_sweep("radio")
+    studies = {s.name: s for s in sweep.studies}
+    assert set(studies) == {"range", "perfect", "smallest"} and sweep.n_runs == 216
+    assert studies["range"].grid["line_of_sight"] == [True, False]
+    assert studies["perfect"].grid["range"] == [float("inf")]
+    assert studies["smallest"].grid["seeds"] == list(range(12))
+    ids = [t["params"]["run_id"] for t in sweep.tasks()]
+    assert len(set(ids)) == len(ids)  # no run in two studies (it would be one row)

@@ -398,6 +398,10 @@ def _claims_section(scenario: str, quick: bool, seed_s: float, runs: str) -> Sec
 
 
 DEFAULT_RUN = Job("detc run transport --no-video", default_run)
+#: the radio study (216 convoy runs of 35 s): ``--quick`` leaves it out, a smaller grid would
+#: not show the smallest range that delivers on seeds 0-11
+RADIO_COST_S = 1020
+RADIO_COST_HOW = "estimated: its 216 runs of 35 s at 9.4 s each, measured in one process, over 2"
 PAPER = Job("detc paper", paper)
 
 SECTIONS: tuple[Section, ...] = (
@@ -433,6 +437,13 @@ SECTIONS: tuple[Section, ...] = (
             "delay and a failed radio, per hold",
             Job("detc sweep network --report", partial(sweep, name="network")), None,
             Cost(1660, "estimated: 4 x the 415 s measured for its 132 runs of seed 0"),
+            resumes=True),
+    Section("radio", "The radio study",
+            "the switching radio on `convoy` (`detc sweep radio`): messages, error and delivery "
+            "against the range with line of sight on and off, per rule, the perfect radio, "
+            "the smallest range that delivers on seeds 0-11",
+            Job("detc sweep radio --report", partial(sweep, name="radio")), None,
+            Cost(RADIO_COST_S, RADIO_COST_HOW),
             resumes=True),
     Section("bench-transport", "Benchmark: transport",
             "`detc bench transport`: the closed loop against bare physics for 4-64 robots, "

@@ -13,9 +13,9 @@ diverged integration), with the metrics so far; ``failed`` when it raised, with 
 run used, the scenario's where the grid does not set them (``range`` empty or ``inf``: no range
 limit; ``line_of_sight`` empty: the scenario has no radio). The ``radio_*`` metrics are those of
 summary.json's ``radio`` (:data:`experiments.sweep.tasks.RADIO_METRICS`), empty for a run
-without a radio (every configured link up), never zero for it. Empty cells are values that do not apply (e.g.
-payload columns of the paper plant,
-transmissions under continuous communication), or, for a parameter, the scenario's own value
+without a radio (every configured link up), never zero for it. Empty cells are values that
+do not apply (e.g. payload columns of the paper plant, transmissions under continuous
+communication), or, for a parameter, the scenario's own value
 (``friction`` when the patches keep their kinds' frictions, a trigger parameter not swept; the
 values used are in ``trigger_parameters``). ``wall_time_s`` is the whole run (with the paper
 plant's reference run, when it is not cached); ``worker`` is ``HOST:PID``.
