@@ -279,10 +279,10 @@ def test_cli_bad_sweep_prints_error_and_exits_2(tmp_path, capsys):
     assert err.startswith("error: unknown key 'amplitud'") and err.count("\n") == 1
     assert "valid keys: amplitude, hold, seeds" in err
     assert main(["sweep", "no-such-sweep"]) == 2
-    assert "built-in sweeps are full, network, quick" in capsys.readouterr().err
+    assert "built-in sweeps are full, network, quick, radio" in capsys.readouterr().err
     with pytest.raises(UnknownName) as exc:
         sw.load_sweep("no-such-sweep")
-    assert exc.value.valid == ("full", "network", "quick")
+    assert exc.value.valid == ("full", "network", "quick", "radio")
 
 
 def test_cli_finds_the_builtin_quick_sweep(capsys):
