@@ -319,8 +319,10 @@ def smallest_range_sentence(rows: list[dict], variant: str, los: bool) -> str | 
         return (text + f"{_m(ranges[0])}, the smallest of the grid (every range delivered on "
                 "every seed: the grid does not reach a range at which delivery fails).")
     below = max(x for x in ranges if x < s["from"])
-    text += (f"{_m(s['from'])}, and every larger range of the grid delivered too; at "
-             f"{_m(below)}, {_seed_list(failed[below])} did not deliver")
+    above = ("the largest of the grid" if s["from"] == ranges[-1]
+             else "and every larger range of the grid delivered too")
+    text += (f"{_m(s['from'])}, {above}; at {_m(below)}, {_seed_list(failed[below])} did not "
+             "deliver")
     lower_ok = [x for x in ranges if x < below and x not in failed]
     if lower_ok:
         text += (f" (though every seed delivered at {', '.join(_m(x) for x in lower_ok)}, "

@@ -668,6 +668,8 @@ def test_the_smallest_range_sentence_is_made_from_the_rows(tmp_path):
     assert ("the smallest range at which every payload was delivered on every seed is 2.5 m, "
             "and every larger range of the grid delivered too; at 2 m, seed 0 did not deliver "
             "(though every seed delivered at 1.5 m, below that failure).") in sentence
+    assert smallest_range_sentence(_radio_rows({1.0: {0}, 2.0: every}), "dynamic", True).endswith(
+        "is 2 m, the largest of the grid; at 1 m, seeds 1-2 did not deliver.")
     assert "is 1 m, the smallest of the grid" in smallest_range_sentence(
         _radio_rows({1.0: every, 2.0: every}), "dynamic", True)
     assert "even the largest range did not deliver" in smallest_range_sentence(
@@ -691,7 +693,7 @@ def test_the_smallest_range_sentence_is_made_from_the_rows(tmp_path):
 def test_the_radio_sweep_is_built_in_and_bounded():
     sweep = sw.load_sweep("radio")
     studies = {s.name: s for s in sweep.studies}
-    assert set(studies) == {"range", "perfect", "smallest"} and sweep.n_runs == 216
+    assert set(studies) == {"range", "perfect", "smallest"} and sweep.n_runs == 240
     assert studies["range"].grid["line_of_sight"] == [True, False]
     assert studies["perfect"].grid["range"] == [float("inf")]
     assert studies["smallest"].grid["seeds"] == list(range(12))

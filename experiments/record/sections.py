@@ -398,10 +398,11 @@ def _claims_section(scenario: str, quick: bool, seed_s: float, runs: str) -> Sec
 
 
 DEFAULT_RUN = Job("detc run transport --no-video", default_run)
-#: the radio study (216 convoy runs of 35 s): ``--quick`` leaves it out, a smaller grid would
+#: the radio study (240 convoy runs of 35 s): ``--quick`` leaves it out, a smaller grid would
 #: not show the smallest range that delivers on seeds 0-11
-RADIO_COST_S = 1020
-RADIO_COST_HOW = "estimated: its 216 runs of 35 s at 9.4 s each, measured in one process, over 2"
+RADIO_COST_S = 1070
+RADIO_COST_HOW = ("estimated: the 2144 s measured for its 240 runs of 35 s in one process "
+                  "(8.9 s a run, the machine shared), over 2 processes")
 PAPER = Job("detc paper", paper)
 
 SECTIONS: tuple[Section, ...] = (
