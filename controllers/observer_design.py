@@ -176,3 +176,55 @@ def rk4_pole_limit(h: float) -> float:
     """The fastest real pole [1/s] whose error the observer's RK4 step ``h`` [s] still damps:
     RK4's stability interval on the negative real axis ends at ``-2.785 / h``."""
     return -RK4_REAL_STABILITY / h
+
+
+def error_matrix(system: LinearSystem, D0: np.ndarray, G1: np.ndarray, G2: np.ndarray
+                 ) -> np.ndarray:
+    """(n1 + m, n1 + m) the observer's error dynamics ``[x~; d~]' = F [x~; d~]`` for one agent
+    with its exosystem estimate at the nominal ``D0`` (m, m), gains ``G1 (n1, n2)``,
+    ``G2 (m, n2)``: ``F = [[A - G1 C, E1 - G1 E2], [-G2 C, D0 - G2 E2]]``. This is the
+    observer's linearisation at the start of a run (the adaptive law moves ``Dhat`` from
+    there)."""
+    top = np.hstack([system.A - G1 @ system.C, system.E1 - G1 @ system.E2])
+    bottom = np.hstack([-G2 @ system.C, D0 - G2 @ system.E2])
+    return np.vstack([top, bottom])
+
+
+def rk4_growth(F: np.ndarray, h: float) -> tuple[float, complex]:
+    """The largest ``|R(h lambda)|`` over the eigenvalues ``lambda`` of ``F``, with RK4's
+    amplification ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``, and that eigenvalue [1/s]: one RK4
+    step of ``h`` [s] multiplies that error mode by it (above 1: the computed error grows)."""
+    lam = np.linalg.eigvals(np.asarray(F, dtype=float))
+    z = h * lam
+    R = np.abs(1 + z + z * z / 2 + z ** 3 / 6 + z ** 4 / 24)
+    k = int(np.argmax(R))
+    return float(R[k]), complex(lam[k])
+
+
+def check_given_gains(system: LinearSystem, D0: np.ndarray, gains: ObserverGains, h: float,
+                      where: str = "[observer] G1, G2") -> None:
+    """BadValue naming ``where`` and the agent unless, for every agent, the error dynamics of
+    :func:`error_matrix` are stable (every eigenvalue's real part < 0) and the observer's RK4
+    step ``h`` [s] keeps them so (:func:`rk4_growth` < 1).
+
+    Gains from pole placement are checked by their poles (:func:`rk4_pole_limit`); gains given
+    as numbers (what ``detc design`` prints, or a user's own) are checked here, at the
+    exosystem estimate a run starts from. (The eigenvalues come from LAPACK; a verdict
+    depends on the machine only for a growth within rounding of 1.)
+    """
+    for i in range(gains.G1.shape[0]):
+        F = error_matrix(system, D0, gains.G1[i], gains.G2[i])
+        lam = np.linalg.eigvals(F)
+        worst = complex(lam[int(np.argmax(lam.real))])
+        agent = f" (agent {i})" if gains.G1.shape[0] > 1 else ""
+        if not worst.real < 0.0:
+            raise BadValue(
+                f"{where}{agent}: the observer's error does not decay: its error dynamics at "
+                f"the nominal exosystem have the eigenvalue {worst:.4g} (real part >= 0); "
+                "give gains that make it stable (`detc design SCENARIO` finds some)")
+        growth, lam_k = rk4_growth(F, h)
+        if not growth < 1.0:
+            raise BadValue(
+                f"{where}{agent}: the observer's RK4 step of {h:g} s (ctrl_dt / substeps) "
+                f"cannot follow the error mode {lam_k:.4g} 1/s (one step multiplies it by "
+                f"{growth:.4g} >= 1): give more [observer] substeps or slower gains")

@@ -27,7 +27,12 @@ from controllers.gains import PORTABLE_FUNCTIONS, CouplingGains
 from controllers.graph import GRAPH_KINDS, Graph
 from controllers.hold import make_hold
 from controllers.observer import ObserverGains
-from controllers.observer_design import design_observer, nominal_exosystem, rk4_pole_limit
+from controllers.observer_design import (
+    check_given_gains,
+    design_observer,
+    nominal_exosystem,
+    rk4_pole_limit,
+)
 from controllers.radio import LINK_UP_RULES, PathLoss, RadioConfig
 from controllers.system import LinearSystem, per_agent
 from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
@@ -156,7 +161,8 @@ OBSERVER = Section("observer", "The adaptive observer (3.4)-(3.5): by pole place
         "six distinct negative poles of the nominal error dynamics (output velocity)"),
     Key("G1", None, "", "n1 x n2 (2 x 4, or 2 x 6 with the IMU), one for all or one per "
         "robot: instead of poles and adaptation"),
-    Key("G2", None, "", "m x n2 (4 x 4 or 4 x 6), with G1"),
+    Key("G2", None, "", "m x n2 (4 x 4 or 4 x 6), with G1; G1 and G2 must make the error "
+        "dynamics at D0 stable, also under the RK4 step ctrl_dt / substeps (checked)"),
     Key("P", None, "", "m x n2, the adaptive law's gain, with G1"),
     Key("nominal_frequency", 0.5, "rad/s", "the prior exosystem D0 = Dhat(0): a harmonic "
         "oscillator per axis"),
@@ -543,7 +549,9 @@ def _observer(ob: dict, system: LinearSystem, n: int, ctrl_dt: float):
     substeps = number(ob, "substeps", "observer", OBSERVER.default("substeps"), integer=True,
                       positive=True)
     if any(k in ob for k in ("G1", "G2", "P")):
-        return _given_gains(ob, system, n), D0, substeps
+        gains = _given_gains(ob, system, n)
+        check_given_gains(system, D0, gains, ctrl_dt / substeps)
+        return gains, D0, substeps
     if system.n2 != 4:
         raise BadValue("[observer] output = \"imu\" needs the gains G1, G2, P (pole placement "
                        "is for the velocity output): `detc design SCENARIO --sensors imu` "

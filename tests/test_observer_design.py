@@ -131,3 +131,65 @@ def test_the_reader_refuses_poles_faster_than_the_observer_step_can_follow():
                                         "substeps": 4}})
     with pytest.raises(BadValue, match=r"nominal_frequency = 0 cannot be placed"):
         parse_robots({**base, "observer": {"nominal_frequency": 0.0}})
+
+
+def test_error_matrix_is_the_observer_error_of_a_simulated_step():
+    """error_matrix is what the observer's error obeys: one Euler step of the plant and of the
+    observer (zero input, exosystem at D0) moves [x~; d~] by h F [x~; d~] exactly."""
+    from controllers.observer_design import error_matrix
+    from models.paper_form import imu_matrices
+
+    rng = np.random.default_rng(3)
+    system = imu_matrices(-0.2 * np.eye(2), 0.5)
+    D0 = nominal_exosystem(0.5)
+    G1, G2 = rng.normal(size=(2, 6)), rng.normal(size=(4, 6))
+    x, d, xh, dh = rng.normal(size=2), rng.normal(size=4), rng.normal(size=2), rng.normal(size=4)
+    h = 1e-3
+    y = system.C @ x + system.E2 @ d
+    yt = y - system.C @ xh - system.E2 @ dh
+    x1, d1 = x + h * (system.A @ x + system.E1 @ d), d + h * (D0 @ d)
+    xh1 = xh + h * (system.A @ xh + system.E1 @ dh + G1 @ yt)
+    dh1 = dh + h * (D0 @ dh + G2 @ yt)
+    e0, e1 = np.concatenate([x - xh, d - dh]), np.concatenate([x1 - xh1, d1 - dh1])
+    F = error_matrix(system, D0, G1, G2)
+    np.testing.assert_allclose(e1, e0 + h * F @ e0, rtol=0, atol=1e-12)
+
+
+def test_rk4_growth_is_the_amplification_of_a_scalar_rk4_step():
+    from controllers.integrate import rk4_step
+    from controllers.observer_design import rk4_growth
+
+    for lam, h in ((-3.0, 0.01), (-300.0, 0.01), (-1.0 + 5.0j, 0.2)):
+        F = np.array([[lam.real, -lam.imag], [lam.imag, lam.real]]) if isinstance(lam, complex) \
+            else np.array([[lam]])
+        got, worst = rk4_growth(F, h)
+        y1 = rk4_step(lambda t, y, F=F: F @ y, 0.0, np.eye(F.shape[0])[0], h)
+        assert got == pytest.approx(np.linalg.norm(y1), rel=1e-12)
+        assert abs(worst.real - np.real(lam)) < 1e-9
+
+
+@pytest.mark.parametrize("scale, words", [
+    (0.0, "does not decay"),  # no correction: the exosystem's modes stay on the axis
+    # stable, but far beyond RK4's interval
+    (300.0, r"RK4 step of 0.01 s \(ctrl_dt / substeps\) cannot follow"),
+])
+def test_given_gains_the_observer_cannot_run_are_refused_before_the_run(scale, words):
+    from scenarios import load
+
+    data = load("certified")
+    for k in ("G1", "G2"):
+        data["observer"][k] = (scale * np.array(data["observer"][k])).tolist()
+    with pytest.raises(BadValue, match=words):
+        parse_robots(data)
+
+
+def test_the_committed_certified_gains_pass_the_rk4_check_with_room():
+    from controllers.observer_design import error_matrix, rk4_growth
+    from scenarios.robots import load_robot_scenario
+
+    sc = load_robot_scenario("certified")
+    h = sc.ctrl_dt / sc.observer_substeps
+    for i in range(sc.observer.G1.shape[0]):
+        F = error_matrix(sc.system, nominal_exosystem(0.5), sc.observer.G1[i], sc.observer.G2[i])
+        assert np.max(np.linalg.eigvals(F).real) < -1.0
+        assert rk4_growth(F, h)[0] < 0.99
