@@ -319,7 +319,8 @@ def _save_figures(out: Path, sc: LinearScenario, dyn: Trajectory, matched: tuple
     fixed_thr = sc.trigger("static").threshold
     figs = paper_figures(dyn, [(static, f"|eps_i|^2 >= {thr:.3g} (matched)"),
                                (fixed, f"|eps_i|^2 >= {fixed_thr:.3g} (scenario's fixed)")],
-                         sc.D, curves)
+                         sc.D, curves,
+                         None if sc.schedule is None else _schedule_summary(sc))
     return [p.name for p in save_figures(figs, out)]
 
 
@@ -387,7 +388,8 @@ def _write_interrupted(out: Path, sc: LinearScenario, seed: int, jobs: list,
             for i, tr in finished.items() if jobs[i][3]] + [
             _curve("dynamic", None, None, tr, cont, jobs[i][4])
             for i, tr in finished.items() if jobs[i][2] == "dynamic"]
-        figs = paper_figures(dyn, statics, sc.D, curve)
+        figs = paper_figures(dyn, statics, sc.D, curve,
+                             None if sc.schedule is None else _schedule_summary(sc))
         summary["figures"] = [p.name for p in save_figures(figs, out)]
     if runs:
         save_trajectories(runs, out)

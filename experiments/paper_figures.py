@@ -49,8 +49,28 @@ def _agents(ax, t, values, ylabel, title, log=False):
     ax.legend(fontsize=8, ncol=2)
 
 
-def _two_panel(t, values, ylabel, title):
+def _mark_switches(ax, switching: dict | None) -> None:
+    """Draw a graph switching sequence on a time axis: a dotted grey line at each switch and
+    a grey band over each stretch in which the leader does not reach every follower (with the
+    followers it misses, numbered from 1 as in the legends). ``switching`` is the run
+    summary's ``schedule`` (``switches``: times [s]; ``unrooted``: dicts ``from``, ``to`` [s],
+    ``unreachable``: 0-based followers), or None (one fixed graph: nothing drawn)."""
+    if not switching:
+        return
+    for k, ts in enumerate(switching["switches"]):
+        ax.axvline(ts, color="0.45", ls=":", lw=1.0, zorder=0,
+                   label="graph switch" if k == 0 else None)
+    for k, span in enumerate(switching["unrooted"]):
+        a, b, lost = span["from"], span["to"], span["unreachable"]
+        who = ", ".join(str(i + 1) for i in lost)
+        ax.axvspan(a, b, color="0.85", zorder=0,
+                   label=f"no path from the leader to {who}" if k == 0 else None)
+
+
+def _two_panel(t, values, ylabel, title, switching=None):
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    for ax in (a, b):
+        _mark_switches(ax, switching)
     _agents(a, t, values, ylabel, "linear scale")
     _agents(b, t, values, f"|{ylabel}|", "magnitude, log scale", log=True)
     fig.suptitle(title, fontsize=11.5, fontweight="bold")
@@ -58,7 +78,8 @@ def _two_panel(t, values, ylabel, title):
     return fig
 
 
-def _raster(ax, traj: Trajectory, title: str):
+def _raster(ax, traj: Trajectory, title: str, switching=None):
+    _mark_switches(ax, switching)
     for i, ev in enumerate(traj.events):
         ax.vlines(ev, i + 0.6, i + 1.4, color=f"C{i}", lw=1.2)
         ax.text(traj.t[-1] * 1.01, i + 1, f"{len(ev) - 1}", va="center", fontsize=8)
@@ -68,11 +89,18 @@ def _raster(ax, traj: Trajectory, title: str):
     ax.set_xlim(-0.02 * traj.t[-1], traj.t[-1] * 1.06)
     ax.set_title(title)
     ax.grid(alpha=0.3, axis="x")
+    if switching:  # below the axis: the raster fills the panel up to the counts
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=2,
+                  frameon=False)
 
 
 def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true: np.ndarray,
-                  curve: list[dict] | None = None) -> dict[str, plt.Figure]:
+                  curve: list[dict] | None = None, switching: dict | None = None
+                  ) -> dict[str, plt.Figure]:
     """Build the figures; keys are file stems (``fig2_state_estimation_error`` ...).
+
+    ``switching``: the facts of a graph switching sequence (the summary's ``schedule``), drawn
+    on every figure over time (:func:`_mark_switches`); None for the one fixed graph.
 
     ``statics`` lists the static-rule runs for figure 8, one panel each, with their labels
     (none: no figure 8). ``curve`` holds the trade-off points (``mechanism``, ``hold``,
@@ -83,11 +111,12 @@ def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true
     figs = {}
     figs["fig2_state_estimation_error"] = _two_panel(
         t, dyn.state_error, "x_i - xhat_i",
-        "Fig. 2: do the observers' state errors x_i - xhat_i vanish?")
+        "Fig. 2: do the observers' state errors x_i - xhat_i vanish?", switching)
     figs["fig3_disturbance_estimation_error"] = _two_panel(
         t, dyn.disturbance_error, "d_i - dhat_i",
-        "Fig. 3: do the disturbance-estimate errors d_i - dhat_i vanish?")
+        "Fig. 3: do the disturbance-estimate errors d_i - dhat_i vanish?", switching)
     fig, ax = plt.subplots(figsize=(7, 4))
+    _mark_switches(ax, switching)
     _agents(ax, t, dyn.Dhat, "Dhat_i(t)",
             "Fig. 4: does each adaptive estimate Dhat_i(t) reach the true D_i (dashed)?")
     for i in range(D_true.shape[0]):
@@ -97,8 +126,9 @@ def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true
     figs["fig4_Dhat"] = fig
     figs["fig5_consensus_error"] = _two_panel(
         t, dyn.consensus_error, "x_i - x_0",
-        "Fig. 5: do the followers reach consensus with the leader, x_i - x_0 -> 0?")
+        "Fig. 5: do the followers reach consensus with the leader, x_i - x_0 -> 0?", switching)
     fig, ax = plt.subplots(figsize=(7, 4))
+    _mark_switches(ax, switching)
     _agents(ax, t, dyn.trigger_state, "eta_i(t)",
             "Fig. 6: do the dynamic variables eta_i(t) stay positive?", log=True)
     fig.tight_layout()
@@ -106,7 +136,7 @@ def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true
     fig, ax = plt.subplots(figsize=(8, 3.2))
     _raster(ax, dyn, f"Fig. 7: when does each follower broadcast under the dynamic rule "
                      f"(3.16)?\n{int(dyn.counts.sum())} broadcasts after t = 0 (counts at "
-                     "right)")
+                     "right)", switching)
     fig.tight_layout()
     figs["fig7_triggers_dynamic"] = fig
     if statics:
@@ -114,7 +144,8 @@ def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true
                                  squeeze=False)
         for ax, (tr, label) in zip(axes[:, 0], statics, strict=True):
             _raster(ax, tr, f"Fig. 8: when does each follower broadcast under the static "
-                            f"rule {label}?\n{int(tr.counts.sum())} broadcasts after t = 0")
+                            f"rule {label}?\n{int(tr.counts.sum())} broadcasts after t = 0",
+                    switching)
         fig.tight_layout()
         figs["fig8_triggers_static"] = fig
     if curve:

@@ -119,3 +119,42 @@ def test_a_switch_changes_the_run_and_a_schedule_of_one_graph_does_not(paper):
     np.testing.assert_allclose(other.x[: k + 1], plain.x[: k + 1], rtol=0, atol=1e-6)
     assert np.max(np.abs(other.x[-1] - plain.x[-1])) > 1e-3
 
+
+
+def test_the_paper_figures_mark_every_switch_and_each_stretch_the_leader_misses(paper):
+    """Under a schedule every figure over time draws a line at each switch inside the run and
+    a band over each stretch without a rooted spanning tree (named by its followers); for the
+    one fixed graph none of it."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon, Rectangle
+
+    from experiments.paper import _schedule_summary
+    from experiments.paper_figures import paper_figures
+    from scenarios.linear import load_linear_scenario
+
+    sc = load_linear_scenario("paper_switching")
+    facts = _schedule_summary(sc)  # over the scenario's 10 s; the figures' run is shorter
+    dyn = simulate(sc.continuous_loop(), sc.trigger("dynamic"), 0.2, dt_out=1e-2)
+    timed = ("fig2_state_estimation_error", "fig3_disturbance_estimation_error", "fig4_Dhat",
+             "fig5_consensus_error", "fig6_eta", "fig7_triggers_dynamic")
+    for switching in (facts, None):
+        figs = paper_figures(dyn, [], np.zeros((sc.n, 1, 1)), None, switching)
+        try:
+            for name in timed:
+                for ax in figs[name].axes:
+                    xs = sorted(float(line.get_xdata()[0]) for line in ax.get_lines()
+                                if line.get_label() == "graph switch"
+                                or (line.get_linestyle() == ":" and line.get_color() == "0.45"))
+                    bands = [p for p in ax.patches if isinstance(p, (Polygon, Rectangle))
+                             and p.get_facecolor()[:3] == plt.matplotlib.colors.to_rgb("0.85")]
+                    if switching is None:
+                        assert xs == [] and bands == [], name
+                    else:
+                        assert xs == [2.5, 5.0, 6.0], (name, xs)
+                        assert len(bands) == 1, name
+            if switching is not None:
+                labels = figs["fig7_triggers_dynamic"].axes[0].get_legend_handles_labels()[1]
+                assert "no path from the leader to 2, 5" in labels, labels
+        finally:
+            for f in figs.values():
+                plt.close(f)
