@@ -160,9 +160,23 @@ class ConsensusLaw:
 
     def with_weights(self, t: float, own: np.ndarray, views: np.ndarray, x0: np.ndarray,
                      dhat: np.ndarray, weights: np.ndarray, pins: np.ndarray) -> np.ndarray:
-        """(N, n1) inputs on the graph in force (:func:`disagreement_weighted`): each agent
-        sums over the neighbours it hears now, with ``weights`` (N, N) and ``pins`` (N,)."""
-        u = self.gains(t)[:, None] * disagreement_weighted(weights, pins, own, views, x0)
+        """(N, n1) inputs on the graph in force: each agent sums over the neighbours it hears
+        now, with ``weights`` (N, N) ``[receiver, sender]`` and ``pins`` (N,).
+
+        The disagreement of :func:`disagreement_weighted`, evaluated as :meth:`__call__`
+        evaluates it on the fixed graph: ``z_i = sum_j Lw[i, j] V[i, j] + p_i x0`` over
+        j = 0, 1, ... in order, with ``Lw = W - diag(W 1 + p)`` and ``V[i, j]`` what i holds of
+        j (``own_i`` for j = i). So when every configured link is up and every copy is its
+        sender's held value, the input is the fixed graph's, bit for bit: the perfect radio
+        and the radio that happens to hear everyone are the same run.
+        """
+        n = own.shape[0]
+        lap = weights - np.diag(weights.sum(axis=1) + pins)
+        V = np.moveaxis(views, 1, 0).copy()  # V[j, i]: what receiver i holds of sender j
+        V[np.arange(n), np.arange(n)] = own
+        z = np.add.reduce(np.ascontiguousarray(lap.T)[:, :, None] * V, axis=0)
+        z += pins[:, None] * x0
+        u = self.gains(t)[:, None] * z
         if self.compensate:
             u -= self.cancellation(dhat)
         return u

@@ -252,7 +252,8 @@ class ClosedLoopHold(ModelHold):
         s = np.add.reduce(w.T[:, :, None] * np.moveaxis(views[idx], 1, 0), axis=0)
         s += pins[idx, None] * np.asarray(x0, dtype=float)[None, :]
         q = w.sum(axis=1) + pins[idx]
-        r = s / np.where(q > 0, q, 1.0)[:, None]
+        # times 1 / q_i, as :meth:`pull` does: the fixed graph's bits when every link is up
+        r = s * np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)[:, None]
         alone = q <= 0
         if alone.any():
             r[alone] = own[idx][alone]

@@ -309,3 +309,33 @@ def test_packet_errors_are_drawn_from_the_seed(transport_data):
         lost.append((run.result.radio["copies_lost_channel"], run.result.digest))
     assert lost[0] == lost[1] and lost[0][0] > 0
     assert lost[2][1] != lost[0][1]  # the same world, other draws: another run
+
+
+def test_a_radio_that_hears_everyone_is_the_perfect_radio_bit_for_bit():
+    """The convoy with every robot in range and nothing cutting a link (range 4.5 m, line of
+    sight off: all 56 links up at every step) runs on the switching network, the convoy
+    without a radio on the fixed one: the two are the same run to the last bit (the weighted
+    law, the trigger's disagreement and the closed hold's pull points are evaluated in the
+    fixed graph's order), so the perfect-radio reference of the radio study is the radio's
+    own limit and not a run that differs by rounding."""
+    from controllers.switching import SwitchingNetwork
+    from robots.run import build
+
+    def loop_of(**network):
+        d = scenarios.load("convoy")
+        d["network"] = {**d["network"], "line_of_sight": False, **network}
+        if network.get("range") is None:
+            d["network"].pop("range")
+        return build(parse(d, seconds=2.0))[1]
+
+    fixed, radio = loop_of(), loop_of(range=4.5)
+    assert isinstance(radio.network, SwitchingNetwork)
+    assert not isinstance(fixed.network, SwitchingNetwork)
+    fired = 0
+    for _ in range(60):  # 1.2 s: the t = 0 broadcast, the dwell's first releases
+        a, b = fixed.step(), radio.step()
+        fired += int(a.fire.sum())
+        for field in ("fire", "u", "held", "xhat", "dhat", "y", "trigger_state"):
+            assert np.array_equal(getattr(a, field), getattr(b, field)), (a.t, field)
+    assert fired > 8  # broadcasts after the first instant's happened and were compared
+    assert np.array_equal(fixed.plant.data.qpos, radio.plant.data.qpos)
