@@ -138,6 +138,8 @@ class ImuConfig:
         w0: the observer's nominal gust frequency [rad/s] (``[observer] nominal_frequency``),
             which scales the disturbance's second state ``f' / w0``: the plant's ``E2``
             (:func:`models.paper_form.imu_matrices`) uses it, nothing else.
+        bias_gain: the attitude filter's integral gain on the gyro's offset [1/s^2], >= 0
+            (0: the offset is the calibration's alone; robots.imu).
     """
 
     sensors: tuple[str, ...] = IMU_SENSORS
@@ -149,6 +151,7 @@ class ImuConfig:
     attitude_time_constant: float = 2.0
     calibration: float = 0.5
     w0: float = 0.5
+    bias_gain: float = 0.0
 
     def __post_init__(self):
         names = (self.sensors,) if isinstance(self.sensors, str) else tuple(self.sensors)
@@ -169,6 +172,9 @@ class ImuConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise BadValue(f"ImuConfig.{name} must be finite and >= 0, got {v!r}")
+        v = self.bias_gain
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise BadValue(f"ImuConfig.bias_gain must be finite and >= 0, got {v!r}")
         for name in ("attitude_time_constant", "calibration", "w0"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

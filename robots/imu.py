@@ -26,6 +26,14 @@ Per physics step of length ``h``, for every robot (body-frame vectors, (N, 3)):
   filter takes the part of the acceleration slower than ``1 / tau`` for gravity: 64 % of a
   0.6 rad/s gust at ``tau = 2 s``). Its error against MuJoCo's true orientation is logged
   (:attr:`Imu.attitude_error`);
+- the gyro's offset tracked by the pull (an integral term, as in Mahony's filter): with
+  ``k_b = bias_gain`` [1/s^2], ``w_cal <- w_cal - h k_b (r / |r|) x up``, the rotation rate
+  that turns ``up`` towards the accelerometer's direction integrated into the offset. The
+  calibration at rest cannot tell the gyro's offset from the chassis's own rotation across
+  the gravity direction while the robots creep in yaw on a slope (up to 0.005 rad/s, the
+  size of the ICM-42688-P's offset); a steady offset error ``b`` holds ``up`` off by about
+  ``b tau`` (0.3 degrees, 0.05 m/s^2 of gravity, at ``b = 0.003 rad/s``, ``tau = 2 s``),
+  which the integral removes (docs/theorems.md, "The IMU");
 - the world-horizontal acceleration: the heading direction in the body frame is the body x
   axis made horizontal, ``e = normalize(x - (x . up) up)``, its left ``l = up x e``, so the
   acceleration along the heading and to its left are ``e . a_b`` and ``l . a_b``, turned to
@@ -104,6 +112,7 @@ class Imu:
         self._sd_acc = config.accel_noise_density / np.sqrt(self.h)
         self._sd_gyr = config.gyro_noise_density / np.sqrt(self.h)
         self._gain = self.h / config.attitude_time_constant
+        self._bias_gain = self.h * config.bias_gain
         self._w_cal = np.zeros((n, 3))
         self.up = np.tile([0.0, 0.0, 1.0], (n, 1))
         self._dv = np.zeros((n, 2))
@@ -162,7 +171,10 @@ class Imu:
         if aid is not None:
             fwd, lft = c * aid[:, 0] + sn * aid[:, 1], c * aid[:, 1] - sn * aid[:, 0]
             ref = s - fwd[:, None] * e - lft[:, None] * left
-        self.up = _unit(up + self._gain * (_unit(ref) - up))
+        ref = _unit(ref)
+        if self._bias_gain and w is not None:  # the gyro's offset, integrated from the pull
+            self._w_cal -= self._bias_gain * _cross(ref, up)
+        self.up = _unit(up + self._gain * (ref - up))
         true_up = xm[:, 6:9]  # the world z axis in the body frame: R^T e_z
         cr = _cross(self.up, true_up)
         self.attitude_error = np.maximum(self.attitude_error, np.sqrt(_dot(cr, cr)))

@@ -147,6 +147,8 @@ IMU = _from(ImuConfig, "imu", {
                   "calibrated at rest across gravity"),
     "attitude_time_constant": ("s", "the complementary filter's tau, > 0"),
     "calibration": ("s", "the settle's last seconds averaged at rest, > 0, <= 1 (the settle)"),
+    "bias_gain": ("1/s^2", "the filter's integral gain on the gyro's offset, >= 0 (0: the "
+                  "calibration's offset alone)"),
 })
 OBSERVER = Section("observer", "The adaptive observer (3.4)-(3.5): by pole placement, or "
                    "the gains G1, G2, P given (what `detc design` prints).", (
