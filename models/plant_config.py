@@ -104,6 +104,8 @@ STANDARD_GRAVITY = 9.80665
 MUJOCO_SENSORS = tuple(n[len("mjSENS_"):].lower() for n in mujoco.mjtSensor.__members__)
 #: The MuJoCo sensors an IMU is made of: the accelerometer (required) and the gyro.
 IMU_SENSORS = ("accelerometer", "gyro")
+#: How the attitude filter is aided against the chassis's motion (robots.imu).
+ATTITUDE_AIDS = ("acceleration", "increment")
 
 
 @dataclass(frozen=True)
@@ -140,6 +142,10 @@ class ImuConfig:
             (:func:`models.paper_form.imu_matrices`) uses it, nothing else.
         bias_gain: the attitude filter's integral gain on the gyro's offset [1/s^2], >= 0
             (0: the offset is the calibration's alone; robots.imu).
+        attitude_aid: what the filter's pull compares, from :data:`ATTITUDE_AIDS`:
+            ``acceleration``, every physics step the accelerometer's direction less the last
+            sample's acceleration from the measured velocity; ``increment``, once per sample
+            the IMU's delta-velocity against the measured velocity's change (robots.imu).
     """
 
     sensors: tuple[str, ...] = IMU_SENSORS
@@ -152,6 +158,7 @@ class ImuConfig:
     calibration: float = 0.5
     w0: float = 0.5
     bias_gain: float = 0.0
+    attitude_aid: str = "acceleration"
 
     def __post_init__(self):
         names = (self.sensors,) if isinstance(self.sensors, str) else tuple(self.sensors)
@@ -172,6 +179,10 @@ class ImuConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise BadValue(f"ImuConfig.{name} must be finite and >= 0, got {v!r}")
+        if self.attitude_aid not in ATTITUDE_AIDS:
+            raise UnknownName(f"ImuConfig.attitude_aid: {self.attitude_aid!r}; valid: "
+                              f"{', '.join(ATTITUDE_AIDS)}", name=self.attitude_aid,
+                              valid=ATTITUDE_AIDS)
         v = self.bias_gain
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise BadValue(f"ImuConfig.bias_gain must be finite and >= 0, got {v!r}")

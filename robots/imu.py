@@ -116,6 +116,9 @@ class Imu:
         self._w_cal = np.zeros((n, 3))
         self.up = np.tile([0.0, 0.0, 1.0], (n, 1))
         self._dv = np.zeros((n, 2))
+        self._increment = config.attitude_aid == "increment"
+        self._dv_last = None  # (N, 2) the last sample's delta-velocity (the increment aid)
+        self._heading = np.tile([1.0, 0.0], (n, 1))  # (N, 2) cos, sin of the last step's yaw
         self.attitude_error = np.zeros(n)
 
     def readings(self, data) -> tuple[np.ndarray, np.ndarray | None]:
@@ -139,6 +142,7 @@ class Imu:
             w = np.mean([w for _, w in samples], axis=0)
             self._w_cal = w - _dot(w, up)[:, None] * up
         self._dv[:] = 0.0
+        self._dv_last = None
 
     def step(self, data, aid: np.ndarray | None = None) -> None:
         """One physics step: read, remove gravity, add ``h a`` to the sample's delta-velocity,
@@ -166,6 +170,11 @@ class Imu:
         ah, al = _dot(e, a_b), _dot(left, a_b)
         self._dv[:, 0] += self.h * (c * ah - sn * al)
         self._dv[:, 1] += self.h * (sn * ah + c * al)
+        if self._increment:  # the pull comes once per sample, from correct()
+            self._heading = np.stack([c, sn], axis=1)
+            self.up = up
+            self._track(true_up=xm[:, 6:9])
+            return
         # pull towards the accelerometer's direction, the known acceleration taken out
         ref = s
         if aid is not None:
@@ -175,14 +184,39 @@ class Imu:
         if self._bias_gain and w is not None:  # the gyro's offset, integrated from the pull
             self._w_cal -= self._bias_gain * _cross(ref, up)
         self.up = _unit(up + self._gain * (ref - up))
-        true_up = xm[:, 6:9]  # the world z axis in the body frame: R^T e_z
+        self._track(true_up=xm[:, 6:9])  # the world z axis in the body frame: R^T e_z
+
+    def _track(self, true_up: np.ndarray) -> None:
+        """The sample's largest angle between the estimate and MuJoCo's gravity direction."""
         cr = _cross(self.up, true_up)
         self.attitude_error = np.maximum(self.attitude_error, np.sqrt(_dot(cr, cr)))
+
+    def correct(self, dv_measured: np.ndarray, T: float) -> None:
+        """The increment aid (``attitude_aid = "increment"``): the pull from the last sample's
+        delta-velocities. Over a sample of length ``T`` the IMU's gravity-free delta-velocity
+        less the measured velocity's change is the gravity the estimate leaves in,
+        ``g T (up_true - up)`` in the world's horizontal, whatever the chassis's motion (its
+        vibration is in both, aligned); so ``up`` moves by ``T / tau`` of that tilt towards
+        the truth, and the gyro's offset by ``T k_b`` of its rotation."""
+        if not self._increment or self._dv_last is None:
+            return
+        d = (self._dv_last - dv_measured) / (self.gravity * T)  # (N, 2) world-horizontal tilt
+        c, sn = self._heading[:, 0], self._heading[:, 1]
+        up = self.up
+        e = _unit(np.stack([1.0 - up[:, 0] * up[:, 0], -up[:, 0] * up[:, 1],
+                            -up[:, 0] * up[:, 2]], axis=1))
+        left = _cross(up, e)
+        fwd, lft = c * d[:, 0] + sn * d[:, 1], c * d[:, 1] - sn * d[:, 0]
+        tilt = fwd[:, None] * e + lft[:, None] * left  # up_true - up, in the body frame
+        if self.config.bias_gain and self._gyr is not None:
+            self._w_cal -= (T * self.config.bias_gain) * _cross(tilt, up)
+        self.up = _unit(up + (T / self.config.attitude_time_constant) * tilt)
 
     def take(self) -> np.ndarray:
         """(N, 2) the world-horizontal delta-velocity [m/s] since the last call, which
         starts the next sample (and the next sample's attitude error)."""
         dv = self._dv.copy()
+        self._dv_last = dv
         self._dv[:] = 0.0
         self._last_error = self.attitude_error.copy()
         self.attitude_error = np.zeros(self.n)

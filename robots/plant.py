@@ -291,6 +291,7 @@ class RobotPlant(Plant):
             y3_true = (self._dv_true - self._AT(p_true - self._p_true_prev) - self._du) / h
             acc, acc_true = self._dv / h, self._dv_true / h
             self._aid = (v - self._v_prev) / h
+            self.imu.correct(v - self._v_prev, h)  # (only with [imu] attitude_aid = "increment")
         self._p_prev, self._p_true_prev, self._v_prev = p.copy(), p_true.copy(), v.copy()
         self._y3 = y3
         self.imu_reading = {"y3": y3, "y3_true": y3_true, "acc": acc, "acc_true": acc_true,

@@ -37,6 +37,7 @@ from models.config import PayloadSpec
 from models.paper_form import imu_matrices, paper_matrices
 from models.plant_config import (
     DEFAULT_LEADER_RATE,
+    ATTITUDE_AIDS,
     IMU_SENSORS,
     DriveConfig,
     ImuConfig,
@@ -147,6 +148,9 @@ IMU = _from(ImuConfig, "imu", {
                   "calibrated at rest across gravity"),
     "attitude_time_constant": ("s", "the complementary filter's tau, > 0"),
     "calibration": ("s", "the settle's last seconds averaged at rest, > 0, <= 1 (the settle)"),
+    "attitude_aid": ("", "the attitude filter's pull: " + " | ".join(ATTITUDE_AIDS) + " (the "
+                     "accelerometer's direction less the measured acceleration, per step | the "
+                     "delta-velocity against the measured velocity's change, per sample)"),
     "bias_gain": ("1/s^2", "the filter's integral gain on the gyro's offset, >= 0 (0: the "
                   "calibration's offset alone)"),
 })
