@@ -36,8 +36,8 @@ from models.cameras import CAMERAS, DEFAULT_CAMERA
 from models.config import PayloadSpec
 from models.paper_form import imu_matrices, paper_matrices
 from models.plant_config import (
-    DEFAULT_LEADER_RATE,
     ATTITUDE_AIDS,
+    DEFAULT_LEADER_RATE,
     IMU_SENSORS,
     DriveConfig,
     ImuConfig,
