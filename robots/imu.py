@@ -26,14 +26,24 @@ Per physics step of length ``h``, for every robot (body-frame vectors, (N, 3)):
   filter takes the part of the acceleration slower than ``1 / tau`` for gravity: 64 % of a
   0.6 rad/s gust at ``tau = 2 s``). Its error against MuJoCo's true orientation is logged
   (:attr:`Imu.attitude_error`);
+- or, with ``attitude_aid = "increment"``, no pull per physics step: once per control
+  sample (:meth:`Imu.correct`, called by the plant when it measures), the IMU's gravity-free
+  delta-velocity over the sample less the measured velocity's change over the same sample is
+  ``g T (up_true - up)`` in the world's horizontal (the gravity the estimate leaves in), so
+  ``up <- normalize(up + (T / tau) tilt)`` with ``tilt`` that difference over ``g T`` turned
+  into the body frame. The chassis's motion is in both increments over the same window, so
+  its vibration (on slush or bumps, 1-2 m/s^2 RMS at tens of Hz) cancels, where the
+  per-step aid, the last sample's acceleration, cannot follow it: that pull's error, low-passed
+  at ``1 / tau``, left a slowly wandering tilt of up to 1 degree (0.17 m/s^2) in the episodes;
 - the gyro's offset tracked by the pull (an integral term, as in Mahony's filter): with
-  ``k_b = bias_gain`` [1/s^2], ``w_cal <- w_cal - h k_b (r / |r|) x up``, the rotation rate
-  that turns ``up`` towards the accelerometer's direction integrated into the offset. The
-  calibration at rest cannot tell the gyro's offset from the chassis's own rotation across
-  the gravity direction while the robots creep in yaw on a slope (up to 0.005 rad/s, the
-  size of the ICM-42688-P's offset); a steady offset error ``b`` holds ``up`` off by about
-  ``b tau`` (0.3 degrees, 0.05 m/s^2 of gravity, at ``b = 0.003 rad/s``, ``tau = 2 s``),
-  which the integral removes (docs/theorems.md, "The IMU");
+  ``k_b = bias_gain`` [1/s^2], ``w_cal <- w_cal - h k_b (r / |r|) x up`` per step (or
+  ``- T k_b tilt x up`` per sample), the rotation rate that turns ``up`` towards the
+  accelerometer's direction integrated into the offset. The calibration at rest cannot tell
+  the gyro's offset from the chassis's own rotation across the gravity direction while the
+  robots creep in yaw on a slope (up to 0.005 rad/s, the size of the ICM-42688-P's offset); a
+  steady offset error ``b`` holds ``up`` off by about ``b tau`` (0.3 degrees, 0.05 m/s^2 of
+  gravity, at ``b = 0.003 rad/s``, ``tau = 2 s``), which the integral removes
+  (docs/theorems.md, "The IMU");
 - the world-horizontal acceleration: the heading direction in the body frame is the body x
   axis made horizontal, ``e = normalize(x - (x . up) up)``, its left ``l = up x e``, so the
   acceleration along the heading and to its left are ``e . a_b`` and ``l . a_b``, turned to

@@ -84,6 +84,37 @@ def test_imu_with_the_datasheet_noise_stays_within_its_stated_accuracy():
     assert max(float(r["attitude_error"].max()) for r in rs) < np.radians(5.0)
 
 
+def test_the_increment_aid_turns_the_gravity_estimate_by_the_tilt_the_delta_velocities_show():
+    """Over a sample of length T, an estimate tilted from the truth by a small angle leaves
+    g T (up_true - up) of gravity, horizontal, in the IMU's delta-velocity beyond the measured
+    velocity's change: ``correct`` moves ``up`` by T / tau of that tilt towards the truth (to
+    second order in the angle) and, with the gyro, the offset by T k_b times its rotation."""
+    plant = _plant(**QUIET, attitude_aid="increment", attitude_time_constant=0.5, bias_gain=1.0)
+    imu = plant.imu
+    n, T, g = plant.n_agents, 0.02, imu.gravity
+    imu._heading = np.tile([np.cos(0.7), np.sin(0.7)], (n, 1))  # a heading of 0.7 rad
+    up_true = np.tile([0.0, 0.0, 1.0], (n, 1))
+    delta = 0.01  # [rad]: the estimate tilted about the body y axis, towards body -x
+    imu.up = np.tile([-np.sin(delta), 0.0, np.cos(delta)], (n, 1))
+    up0, w0 = imu.up.copy(), imu._w_cal.copy()
+    tilt_body = up_true - up0  # ~ (+delta, 0, 0): along the heading
+    # the tilt along the heading, in the world: (cos 0.7, sin 0.7) delta
+    dv_meas = np.tile([0.3, -0.1], (n, 1))
+    imu._dv_last = dv_meas + g * T * delta * np.array([np.cos(0.7), np.sin(0.7)])
+    imu.correct(dv_meas, T)
+    moved = imu.up - up0
+    np.testing.assert_allclose(moved, (T / 0.5) * tilt_body, atol=0.05 * (T / 0.5) * delta)
+    # the offset moves by T k_b (tilt x up), here about the body y axis
+    np.testing.assert_allclose(imu._w_cal - w0, -T * 1.0 * np.cross(tilt_body, up0),
+                               atol=0.05 * T * delta)
+    # the other aid leaves the pull to the physics steps: correct() does nothing
+    other = _plant(**QUIET).imu
+    up1 = other.up.copy()
+    other._dv_last = imu._dv_last
+    other.correct(dv_meas, T)
+    np.testing.assert_array_equal(other.up, up1)
+
+
 def test_transport_has_no_imu():
     sc = load_robot_scenario("transport")
     assert sc.plant_config.imu is None and sc.system.n2 == 4
@@ -103,6 +134,8 @@ def test_the_certified_preset_reads_the_committed_design():
     ({"imu": {"accel_noise_density": -1.0}}, BadValue, "accel_noise_density"),
     ({"imu": {"gyro_bias": float("nan")}}, BadValue, "gyro_bias"),
     ({"imu": {"calibration": 2.0}}, BadValue, "calibration"),
+    ({"imu": {"attitude_aid": "magnetometer"}}, UnknownName, "attitude_aid.*increment"),
+    ({"imu": {"bias_gain": -0.5}}, BadValue, "bias_gain"),
     ({"observer": {"G1": [[1.0, 0.0], [0.0, 1.0]]}}, BadShape, "G1"),
     ({"observer": {"poles": [-1.0, -2.0, -3.0, -4.0, -5.0, -6.0]}}, BadValue, "poles"),
 ])
@@ -179,6 +212,15 @@ def test_a_certified_rollout_stays_under_its_bound_after_the_transient(tmp_path)
     eng = cert["engineering"]
     assert 0 <= eng["saturated_share"] <= 1 and 0 <= eng["compensation_capped_share"] <= 1
     assert {"imu_y3", "imu_y3_true", "imu_acc", "imu_acc_true"} <= set(run.log)
+    # no gravity left in the output: the attitude filter's error, averaged over 2 s windows
+    # after the transient, stays within 0.02 m/s^2 per robot and axis (measured 0.009; the
+    # acceleration aid at tau = 2 s without the offset's integral, the previous filter, left
+    # 0.03-0.05 on this seed and 0.1 on seed 1, which the observers read as a disturbance)
+    t, err = run.log["t"], run.log["imu_acc"] - run.log["imu_acc_true"]
+    for a in (2.0, 4.0):
+        window = (t >= a) & (t < a + 2.0)
+        assert np.abs(err[window].mean(axis=0)).max() < 0.02, a
+    assert np.sqrt(np.mean(err[t >= 2.0] ** 2)) < 0.015  # measured 0.008 (previous: 0.021)
     run.save(tmp_path)
     assert (tmp_path / "certificate.png").stat().st_size > 0
 
