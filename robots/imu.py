@@ -26,6 +26,24 @@ Per physics step of length ``h``, for every robot (body-frame vectors, (N, 3)):
   filter takes the part of the acceleration slower than ``1 / tau`` for gravity: 64 % of a
   0.6 rad/s gust at ``tau = 2 s``). Its error against MuJoCo's true orientation is logged
   (:attr:`Imu.attitude_error`);
+- or, with ``attitude_aid = "increment"``, no pull per physics step: once per control
+  sample (:meth:`Imu.correct`, called by the plant when it measures), the IMU's gravity-free
+  delta-velocity over the sample less the measured velocity's change over the same sample is
+  ``g T (up_true - up)`` in the world's horizontal (the gravity the estimate leaves in), so
+  ``up <- normalize(up + (T / tau) tilt)`` with ``tilt`` that difference over ``g T`` turned
+  into the body frame. The chassis's motion is in both increments over the same window, so
+  its vibration (on slush or bumps, 1-2 m/s^2 RMS at tens of Hz) cancels, where the
+  per-step aid, the last sample's acceleration, cannot follow it: that pull's error, low-passed
+  at ``1 / tau``, left a slowly wandering tilt of up to 1 degree (0.17 m/s^2) in the episodes;
+- the gyro's offset tracked by the pull (an integral term, as in Mahony's filter): with
+  ``k_b = bias_gain`` [1/s^2], ``w_cal <- w_cal - h k_b (r / |r|) x up`` per step (or
+  ``- T k_b tilt x up`` per sample), the rotation rate that turns ``up`` towards the
+  accelerometer's direction integrated into the offset. The calibration at rest cannot tell
+  the gyro's offset from the chassis's own rotation across the gravity direction while the
+  robots creep in yaw on a slope (up to 0.005 rad/s, the size of the ICM-42688-P's offset); a
+  steady offset error ``b`` holds ``up`` off by about ``b tau`` (0.3 degrees, 0.05 m/s^2 of
+  gravity, at ``b = 0.003 rad/s``, ``tau = 2 s``), which the integral removes
+  (docs/theorems.md, "The IMU");
 - the world-horizontal acceleration: the heading direction in the body frame is the body x
   axis made horizontal, ``e = normalize(x - (x . up) up)``, its left ``l = up x e``, so the
   acceleration along the heading and to its left are ``e . a_b`` and ``l . a_b``, turned to
@@ -104,9 +122,13 @@ class Imu:
         self._sd_acc = config.accel_noise_density / np.sqrt(self.h)
         self._sd_gyr = config.gyro_noise_density / np.sqrt(self.h)
         self._gain = self.h / config.attitude_time_constant
+        self._bias_gain = self.h * config.bias_gain
         self._w_cal = np.zeros((n, 3))
         self.up = np.tile([0.0, 0.0, 1.0], (n, 1))
         self._dv = np.zeros((n, 2))
+        self._increment = config.attitude_aid == "increment"
+        self._dv_last = None  # (N, 2) the last sample's delta-velocity (the increment aid)
+        self._heading = np.tile([1.0, 0.0], (n, 1))  # (N, 2) cos, sin of the last step's yaw
         self.attitude_error = np.zeros(n)
 
     def readings(self, data) -> tuple[np.ndarray, np.ndarray | None]:
@@ -130,6 +152,7 @@ class Imu:
             w = np.mean([w for _, w in samples], axis=0)
             self._w_cal = w - _dot(w, up)[:, None] * up
         self._dv[:] = 0.0
+        self._dv_last = None
 
     def step(self, data, aid: np.ndarray | None = None) -> None:
         """One physics step: read, remove gravity, add ``h a`` to the sample's delta-velocity,
@@ -157,20 +180,53 @@ class Imu:
         ah, al = _dot(e, a_b), _dot(left, a_b)
         self._dv[:, 0] += self.h * (c * ah - sn * al)
         self._dv[:, 1] += self.h * (sn * ah + c * al)
+        if self._increment:  # the pull comes once per sample, from correct()
+            self._heading = np.stack([c, sn], axis=1)
+            self.up = up
+            self._track(true_up=xm[:, 6:9])
+            return
         # pull towards the accelerometer's direction, the known acceleration taken out
         ref = s
         if aid is not None:
             fwd, lft = c * aid[:, 0] + sn * aid[:, 1], c * aid[:, 1] - sn * aid[:, 0]
             ref = s - fwd[:, None] * e - lft[:, None] * left
-        self.up = _unit(up + self._gain * (_unit(ref) - up))
-        true_up = xm[:, 6:9]  # the world z axis in the body frame: R^T e_z
+        ref = _unit(ref)
+        if self._bias_gain and w is not None:  # the gyro's offset, integrated from the pull
+            self._w_cal -= self._bias_gain * _cross(ref, up)
+        self.up = _unit(up + self._gain * (ref - up))
+        self._track(true_up=xm[:, 6:9])  # the world z axis in the body frame: R^T e_z
+
+    def _track(self, true_up: np.ndarray) -> None:
+        """The sample's largest angle between the estimate and MuJoCo's gravity direction."""
         cr = _cross(self.up, true_up)
         self.attitude_error = np.maximum(self.attitude_error, np.sqrt(_dot(cr, cr)))
+
+    def correct(self, dv_measured: np.ndarray, T: float) -> None:
+        """The increment aid (``attitude_aid = "increment"``): the pull from the last sample's
+        delta-velocities. Over a sample of length ``T`` the IMU's gravity-free delta-velocity
+        less the measured velocity's change is the gravity the estimate leaves in,
+        ``g T (up_true - up)`` in the world's horizontal, whatever the chassis's motion (its
+        vibration is in both, aligned); so ``up`` moves by ``T / tau`` of that tilt towards
+        the truth, and the gyro's offset by ``T k_b`` of its rotation."""
+        if not self._increment or self._dv_last is None:
+            return
+        d = (self._dv_last - dv_measured) / (self.gravity * T)  # (N, 2) world-horizontal tilt
+        c, sn = self._heading[:, 0], self._heading[:, 1]
+        up = self.up
+        e = _unit(np.stack([1.0 - up[:, 0] * up[:, 0], -up[:, 0] * up[:, 1],
+                            -up[:, 0] * up[:, 2]], axis=1))
+        left = _cross(up, e)
+        fwd, lft = c * d[:, 0] + sn * d[:, 1], c * d[:, 1] - sn * d[:, 0]
+        tilt = fwd[:, None] * e + lft[:, None] * left  # up_true - up, in the body frame
+        if self.config.bias_gain and self._gyr is not None:
+            self._w_cal -= (T * self.config.bias_gain) * _cross(tilt, up)
+        self.up = _unit(up + (T / self.config.attitude_time_constant) * tilt)
 
     def take(self) -> np.ndarray:
         """(N, 2) the world-horizontal delta-velocity [m/s] since the last call, which
         starts the next sample (and the next sample's attitude error)."""
         dv = self._dv.copy()
+        self._dv_last = dv
         self._dv[:] = 0.0
         self._last_error = self.attitude_error.copy()
         self.attitude_error = np.zeros(self.n)
