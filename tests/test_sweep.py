@@ -505,14 +505,6 @@ BAD_NET = [
 ]
 
 
-@pytest.mark.parametrize(("grid", "kind", "expect"), [b[1:] for b in BAD_NET],
-                         ids=[b[0] for b in BAD_NET])
-def test_bad_network_axes_are_refused_before_any_run(grid, kind, expect):
-    with pytest.raises(ConfigError) as exc:
-        sw.parse_sweep(tomllib.loads(NET.format(grid=grid)))
-    _assert_refusal(exc.value, kind, expect)
-
-
 def test_radio_axes_on_the_paper_plant_are_refused():
     text = "plant = 'linear'\n[grid]\nloss = [0.2]\n[[mechanisms]]\nname = 'dynamic'\n"
     with pytest.raises(UnknownKey, match="grid.loss: the radio axes .* robot plant only") as exc:
@@ -602,12 +594,15 @@ BAD_RADIO = [
 ]
 
 
-@pytest.mark.parametrize(("grid", "kind", "expect"), [b[1:] for b in BAD_RADIO],
-                         ids=[b[0] for b in BAD_RADIO])
-def test_bad_radio_axes_are_refused_naming_the_valid_values(grid, kind, expect):
+@pytest.mark.parametrize(("grid", "kind", "expect"), [b[1:] for b in BAD_NET + BAD_RADIO],
+                         ids=[b[0] for b in BAD_NET + BAD_RADIO])
+def test_bad_network_and_radio_axes_are_refused_before_any_run(grid, kind, expect):
+    """Each refused naming the key, and the valid values where there is a list of them."""
     with pytest.raises(ConfigError) as exc:
         sw.parse_sweep(tomllib.loads(NET.format(grid=grid)))
     _assert_refusal(exc.value, kind, expect)
+
+
 
 
 def test_the_radio_columns_are_filled_for_a_radio_run_and_empty_otherwise(tmp_path):
