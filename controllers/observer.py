@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import jit
 from .portable import mat
 from .system import LinearSystem, as_matrix, per_agent
 
@@ -98,16 +99,18 @@ class Observer:
         self._shared = M.ndim == 2
         self._MT = np.ascontiguousarray(M.T if self._shared else np.swapaxes(M, 1, 2))
         self._buffers = None
+        self._finite = jit.kernel("all_finite")
 
     # -- state -------------------------------------------------------------------------------
     def __getstate__(self) -> dict:
         # the buffers and the estimate views are views of each other: rebuilt, not copied
         return {k: v for k, v in self.__dict__.items()
-                if k not in ("_buffers", "_xhat", "_dhat", "_Dhat")}
+                if k not in ("_buffers", "_xhat", "_dhat", "_Dhat", "_finite")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._buffers = None
+        self._finite = jit.kernel("all_finite")  # (this process's compiled kernel)
         self._adopt(self._sT)
 
     def set_state(self, xhat: np.ndarray, dhat: np.ndarray, Dhat: np.ndarray) -> None:
@@ -154,6 +157,8 @@ class Observer:
 
     def all_finite(self) -> bool:
         """True while every estimate is finite (one check over the packed state)."""
+        if self._finite is not None:
+            return self._finite(self._sT)
         return np.count_nonzero(np.isfinite(self._sT)) == self._sT.size  # (no reduction)
 
     @property
@@ -193,6 +198,10 @@ class Observer:
             "incr": np.zeros((S, n)), "WK": np.empty((4, A, n)),
         }
         b["incra"] = b["incr"][:A]
+        # the compiled step (controllers/jit.py): the same operations on the same buffers
+        b["jit"] = jit.kernel("observer_rk4")
+        b["ia"], b["ib"] = np.ascontiguousarray(a_idx), np.ascontiguousarray(b_idx)
+        b["w4"] = np.array([1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0])
         b["GA"], b["GB"], b["Tflat"] = b["G"][: R * A], b["G"][R * A :], b["T"].reshape(R * A, n)
         return b
 
@@ -217,6 +226,15 @@ class Observer:
             b["stages"] = [((b["coef"] * a).reshape(RS, -1), Ka[i])
                            for i, a in enumerate((0.5 * h, 0.5 * h, h, h / 6))]
             b["prev"] = (None, K4[0], K4[1], K4[2])
+            b["coef4"] = np.stack([c.reshape(b["coef"].shape) for c, _ in b["stages"]])
+        if b["jit"] is not None:
+            b["Ey"][...] = y
+            b["Eu"][...] = u
+            out = np.empty_like(self._sT)
+            b["jit"](self._sT, b["E"], b["ia"], b["ib"], b["coef4"], b["w4"],
+                     substeps, out, b["K4"])
+            self._adopt(out)
+            return
         E, Es, G, T, ab = b["E"], b["Es"], b["G"], b["T"], b["ab"]
         GA, GB, Tflat = b["GA"], b["GB"], b["Tflat"]
         W4, K4a, WK, incr, incra = b["W4"], b["K4a"], b["WK"], b["incr"], b["incra"]

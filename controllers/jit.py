@@ -1,0 +1,140 @@
+"""Compiled kernels of the control step (numba), and the switch that turns them off.
+
+A team of 4 to 8 robots has arrays of 4 to 90 numbers, so the control step's numpy code
+spends its time in the dispatch of each numpy call (about a microsecond each, whatever the
+size), not in arithmetic (docs/performance.md). The kernels here are the same operations,
+in the same order, on the same IEEE doubles as the numpy code they stand in for, written as
+loops that numba compiles once per machine (cached in ``__pycache__``). Bit for bit:
+
+- every product and sum is one IEEE operation in the numpy code's order (sums over terms
+  left to right, from the first term, as ``np.add.reduce`` over a leading axis does);
+- numba is called without ``fastmath``, so LLVM may neither fuse a product into a sum nor
+  reorder a sum (no ``contract``, no ``reassoc``), on any CPU; vectorising a loop over the
+  agents keeps each agent's operations;
+- no kernel calls a transcendental function (``exp``, ``sin``, ...): those stay in numpy or
+  Python, whose results are the published ones.
+
+Each kernel is a plain Python function below, so it also runs uncompiled (the tests call it
+so, against the numpy path, and against the compiled one). :func:`kernel` gives the
+compiled function, or None when compiled kernels are off: ``DETC_JIT=0`` in the
+environment, or numba not importable. Every caller keeps its numpy path for None, so a run
+is the same bits with or without them (``tests/test_jit.py``).
+
+numba is imported on the first :func:`kernel` call (about 0.3 s), never by ``import detc``;
+compiling a kernel takes a second or two the first time on a machine, then it is read from
+the cache.
+"""
+
+from __future__ import annotations
+
+import os
+
+ENV = "DETC_JIT"
+_compiled: dict = {}
+_numba = None  # the module, False when it cannot be imported
+
+
+def enabled() -> bool:
+    """True when compiled kernels are used: ``DETC_JIT`` is not ``0`` (or ``off``, ``false``,
+    ``no``) and numba can be imported."""
+    global _numba
+    if os.environ.get(ENV, "1").strip().lower() in ("0", "off", "false", "no"):
+        return False
+    if _numba is None:
+        try:
+            import numba
+        except ImportError:
+            _numba = False
+        else:
+            _numba = numba
+    return _numba is not False
+
+
+def compiled(func):
+    """``func`` compiled by numba (once per process; the machine code is cached on disk), or
+    None when compiled kernels are off (:func:`enabled`). ``func`` is a plain Python function
+    of arrays and numbers, written with loops, that numba can compile in nopython mode."""
+    if not enabled():
+        return None
+    key = (func.__module__, func.__qualname__)
+    if key not in _compiled:
+        _compiled[key] = _numba.njit(cache=True, nogil=True)(func)
+    return _compiled[key]
+
+
+def kernel(name: str):
+    """:func:`compiled` of the kernel ``name`` of this module, or None when compiled kernels
+    are off."""
+    func = _KERNELS.get(name)
+    if func is None:
+        raise KeyError(f"no kernel {name!r}; the kernels: {sorted(_KERNELS)}")
+    return compiled(func)
+
+
+# -- the observer ---------------------------------------------------------------------------
+
+
+def observer_rk4(s, E, ia, ib, coef, W4, substeps, out, K):
+    """``substeps`` RK4 steps of the packed observer, as :meth:`Observer.step_inplace`.
+
+    Args:
+        s: (S, N) the packed state ``[xhat, dhat, vec(Dhat)]``, agents along the columns.
+        E: (S + n2 + n1 + 1, N) the features' buffer ``[stage state, y, u, 1]``, with ``y``,
+            ``u`` and the row of ones already written; its first S rows are overwritten.
+        ia, ib: (R, A) int, the rows of ``E`` of both factors of each of the R terms of the
+            first A entries of the derivative.
+        coef: (4, R, A, N) each stage's coefficients, already times its step
+            (``h/2, h/2, h, h/6``).
+        W4: (4,) the weights of the scaled stages in the increment (1/3, 2/3, 1/3, 1).
+        substeps: the RK4 steps.
+        out: (S, N) where the new state is written (may not be ``s``).
+        K: (4, S, N) scratch for the stages; its rows A.. must be zero (they stay zero).
+
+    Per entry the derivative is ``sum_r (coef_r * E[ia_r]) * E[ib_r]`` from r = 0, the
+    stage state ``s + K[stage - 1]`` over all S rows (``+ 0`` on the rows not computed, as
+    the numpy code adds its zero rows), the increment ``((W0 K0 + W1 K1) + W2 K2) + W3 K3``
+    and the new state ``s + increment`` (``+ 0`` past A).
+    """
+    S, n = s.shape
+    R, A = ia.shape
+    out[:, :] = s
+    for _ in range(substeps):
+        for st in range(4):
+            if st == 0:
+                for r in range(S):
+                    for c in range(n):
+                        E[r, c] = out[r, c]
+            else:
+                for r in range(S):
+                    for c in range(n):
+                        E[r, c] = out[r, c] + K[st - 1, r, c]
+            for a in range(A):
+                for c in range(n):
+                    acc = (coef[st, 0, a, c] * E[ia[0, a], c]) * E[ib[0, a], c]
+                    for q in range(1, R):
+                        acc += (coef[st, q, a, c] * E[ia[q, a], c]) * E[ib[q, a], c]
+                    K[st, a, c] = acc
+        for r in range(S):
+            for c in range(n):
+                if r < A:
+                    inc = (((W4[0] * K[0, r, c] + W4[1] * K[1, r, c]) + W4[2] * K[2, r, c])
+                           + W4[3] * K[3, r, c])
+                else:
+                    inc = 0.0
+                out[r, c] = out[r, c] + inc
+    return out
+
+
+def all_finite(a):
+    """True when every entry of the 2-D array ``a`` is finite."""
+    for r in range(a.shape[0]):
+        for c in range(a.shape[1]):
+            v = a[r, c]
+            if not (v - v == 0.0):  # inf - inf and nan - nan are nan
+                return False
+    return True
+
+
+_KERNELS = {f.__name__: f for f in (observer_rk4, all_finite)}
+
+__all__ = ["ENV", "compiled", "enabled", "kernel"]
