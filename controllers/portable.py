@@ -132,6 +132,18 @@ class SmallMatrix:
         return out
 
 
+    def term_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The nonzero terms of each output column as arrays, for a compiled kernel that
+        evaluates :meth:`rows`: ``idx`` (P, T) int and ``coef`` (P, T) the terms ``x[idx] *
+        coef`` in order, ``count`` (P,) how many of the T are used (0: the column is +0)."""
+        T = max(1, max((len(c) for c in self.cols), default=1))
+        P = len(self.cols)
+        idx, coef = np.zeros((P, T), dtype=np.int64), np.zeros((P, T))
+        for j, terms in enumerate(self.cols):
+            for q, (k, c) in enumerate(terms):
+                idx[j, q], coef[j, q] = k, c
+        return idx, coef, np.array([len(c) for c in self.cols], dtype=np.int64)
+
     def rows(self, rows: list) -> list:
         """``x @ M`` for ``x`` given as rows of Python floats (a list of K-lists): each output
         entry the sum of its nonzero terms from the first, an empty column +0, so the same

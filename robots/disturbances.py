@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from controllers import jit
 from controllers.errors import BadValue
 from controllers.portable import sin_cos
 from models.plant_config import PushConfig
@@ -84,6 +85,21 @@ class Disturbances:
         self._flat = (getattr(terrain, "friction_at_flat", None)
                       if len(self.wheel_body) <= SMALL_QUERY else None)
         self._forces_ahead: dict[float, np.ndarray] = {}  # (N, 3) push forces of steps ahead
+        # the per-step writes compiled (controllers/jit.py), for a map of patches: one call
+        # for the pushes and the frictions (None: the numpy and Python-float paths above)
+        self._jit = None
+        tests = getattr(terrain, "_patch_tests", None)
+        kern = jit.compiled(write_kernel) if tests is not None else None
+        if kern is not None:
+            circle = np.array([r2 is not None for _, r2, _, _ in tests], dtype=bool)
+            cols = [np.array(v, dtype=float).reshape(len(tests)) for v in (
+                [c[0] for c, _, _, _ in tests], [c[1] for c, _, _, _ in tests],
+                [0.0 if r2 is None else r2 for _, r2, _, _ in tests],
+                [0.0 if h is None else h[0] for _, _, h, _ in tests],
+                [0.0 if h is None else h[1] for _, _, h, _ in tests],
+                [f for _, _, _, f in tests])]
+            self._jit = (kern, (self.wheel_body, self.wheel_geom, circle, *cols,
+                                float(terrain.config.base_friction), self.chassis_body))
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
                  t: float = 0.0) -> None:
@@ -140,9 +156,21 @@ class Disturbances:
                     np.multiply(mags[:, :, None], self._dir_xy, out=forces[:, :, :2])
                     self._forces_ahead = dict(zip(times.tolist(), forces, strict=True))
                     f = self._forces_ahead[t]
+            if self._jit is not None:
+                self._write_compiled(data, f, True)
+                return
             # = data.xfrc_applied[chassis_body, :3] = f, by flat index (a cheaper scatter)
             np.put(data.xfrc_applied, self._xfrc_flat, f)
+        elif self._jit is not None:
+            self._write_compiled(data, self._force, False)
+            return
         self.write_friction(data)
+
+    def _write_compiled(self, data, f: np.ndarray, push: bool) -> None:
+        """The pushes ``f`` (N, 3) (when ``push``) and the frictions by :func:`write_kernel`."""
+        kern, (wb, wg, circle, cx, cy, r2, hx, hy, mu, base, chassis) = self._jit
+        kern(data.xpos, wb, self.model.geom_friction, wg, circle, cx, cy, r2, hx, hy, mu,
+             base, data.xfrc_applied, chassis, f, push)
 
     def write_friction(self, data) -> None:
         """Set each wheel's friction from the map at its centre's x, y (``data.xpos``)."""
@@ -196,3 +224,29 @@ def patch_under(wheel_friction: np.ndarray, frictions, base_friction: float) -> 
     for k, fk in enumerate(frictions):
         out[np.abs(f - fk) <= 1e-9] = k
     return out
+
+
+def write_kernel(xpos, wheel_body, geom_friction, wheel_geom, circle, cx, cy, r2, hx, hy, mu_p,
+                 base, xfrc, chassis, f, push):
+    """:meth:`Disturbances.write` compiled (controllers/jit.py): ``xfrc[chassis[i], :3] =
+    f[i]`` when ``push``, and each wheel's ``geom_friction[wheel_geom[w], 0]`` the map at
+    ``xpos[wheel_body[w], :2]``: the base friction, overwritten by every patch that contains
+    the point, in order (a circle: ``dx dx + dy dy <= r2``; a rectangle: ``|dx| <= hx`` and
+    ``|dy| <= hy``), the comparisons of ``SmoothTerrain._friction_small``.
+
+    Args: the patches as (P,) arrays ``circle`` (bool), ``cx, cy, r2, hx, hy, mu_p``."""
+    if push:
+        for i in range(chassis.shape[0]):
+            for k in range(3):
+                xfrc[chassis[i], k] = f[i, k]
+    for w in range(wheel_geom.shape[0]):
+        x, y = xpos[wheel_body[w], 0], xpos[wheel_body[w], 1]
+        mu = base
+        for q in range(cx.shape[0]):
+            dx, dy = x - cx[q], y - cy[q]
+            if circle[q]:
+                if dx * dx + dy * dy <= r2[q]:
+                    mu = mu_p[q]
+            elif abs(dx) <= hx[q] and abs(dy) <= hy[q]:
+                mu = mu_p[q]
+        geom_friction[wheel_geom[w], 0] = mu

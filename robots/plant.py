@@ -35,6 +35,7 @@ import math
 import mujoco
 import numpy as np
 
+from controllers import jit
 from controllers.errors import BadShape, BadValue
 from controllers.loop import Plant
 from controllers.portable import SmallMatrix, acos_scalar
@@ -132,6 +133,9 @@ class RobotPlant(Plant):
         if self._small:
             self._offset_rows = self._offset.tolist()
             self._R = _body_to_wheels(self.drive).tolist()
+        # the small path compiled (controllers/jit.py; None when off): the same arithmetic
+        # on arrays, one call to read the sensors and one to command the wheels
+        self._jit = self._compiled_small() if self._small else None
         self._u = np.zeros((n, 2))
         self._u_rows = self._u.tolist()  # the small path's copy of _u
         self._v_cmd = np.zeros((n, 2))
@@ -180,6 +184,19 @@ class RobotPlant(Plant):
                                         for k in range(len(planks))])
         self._payload_targets = [self.goal + np.asarray(pl.offset) for pl in planks]
         self._terrain_geom = m.geom("terrain").id
+
+    def _compiled_small(self):
+        """``(measure, apply, their constant arguments)`` of the compiled small path, or None
+        when compiled kernels are off."""
+        measure, apply = (jit.compiled(f) for f in (small_team.measure_kernel,
+                                                     small_team.apply_kernel))
+        if measure is None or apply is None:
+            return None
+        at_idx, at_coef, at_cnt = self._AT.term_arrays()
+        consts = (self.sensors._ipq, self.sensors._iv, np.ascontiguousarray(self._offset),
+                  at_idx, at_coef, at_cnt, np.array(self._R, dtype=float),
+                  float(self.drive.max_wheel_speed))
+        return measure, apply, consts
 
     def _apply_drive_overrides(self, dc: DriveConfig) -> None:
         m, a = self.model, self._act_flat
@@ -258,7 +275,14 @@ class RobotPlant(Plant):
         """``(step, p, v, heading)`` of this step's measurement (Sensors.measure), made once
         per step; on the small path lists of rows, with ``x = p - c - g`` as a fifth."""
         if self._meas is None or self._meas[0] != self._step:
-            if self._small:
+            if self._jit is not None:
+                n, (ipq, iv, offset) = self.n_agents, self._jit[2][:3]
+                p, v, th, x = (np.empty((n, 2)) for _ in range(4))
+                y = np.empty((n, 4))
+                self._jit[0](self.data.qpos, self.data.qvel, ipq, iv, offset,
+                             np.asarray(self._u_rows), p, v, th, x, y)
+                self._meas = (self._step, p, v, th, x, y)
+            elif self._small:
                 d, sn = self.data, self.sensors
                 pq = d.qpos.take(sn._ipq).tolist()
                 p = [row[:2] for row in pq]
@@ -309,6 +333,15 @@ class RobotPlant(Plant):
             (N, n2): x_i = p_i - c_i - g [m] and v_i - u_i [m/s] (u_i the last input applied),
             and with the IMU (n2 = 6) the third output [m/s^2].
         """
+        if self._jit is not None:
+            fresh = self._meas is None or self._meas[0] != self._step
+            m = self._measurement()
+            if fresh:  # y made with this step's reading, from the input held now
+                return m[5]
+            y = np.empty((self.n_agents, 4))  # (asked again: from the input held now)
+            y[:, :2] = m[4]
+            np.subtract(m[2], self._u_rows, out=y[:, 2:])
+            return y
         if self._small:
             m = self._measurement()
             return np.array([[x0, x1, v0 - u0, v1 - u1] for (x0, x1), (v0, v1), (u0, u1) in
@@ -331,6 +364,9 @@ class RobotPlant(Plant):
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n_agents, 2):
             raise BadShape(f"u must have shape ({self.n_agents}, 2), got {u.shape}")
+        if self._jit is not None:
+            self._apply_compiled(u)
+            return
         if self._small:
             rows = u.tolist()
             bad = [i for i, (a, b) in enumerate(rows)
@@ -373,6 +409,20 @@ class RobotPlant(Plant):
         self._v_cmd, self._saturated = v_cmd, sat
         self._u_rows = small_team.applied_rows(v_cmd, ax, w, peak, sat)
 
+    def _apply_compiled(self, u: np.ndarray) -> None:
+        """:meth:`_apply_small` by the compiled kernel (robots.small_team.apply_kernel): the
+        commanded velocity, flags and realised input as arrays (new each call: records keep
+        them), the wheel speeds straight into ``ctrl``."""
+        m = self._measurement()
+        _, _, _, at_idx, at_coef, at_cnt, R, vmax = self._jit[2]
+        n = self.n_agents
+        v_cmd, applied, sat = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, dtype=bool)
+        if self._jit[1](m[4], np.ascontiguousarray(u), m[3], at_idx, at_coef, at_cnt, R, vmax,
+                        self._wheel_ctrl, v_cmd, sat, applied):
+            bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
+            raise BadValue(f"u is not finite for robots {bad.tolist()}")
+        self._v_cmd, self._saturated, self._u_rows = v_cmd, sat, applied
+
     def applied_input(self) -> np.ndarray:
         """(N, 2) the paper input the wheels realise after saturation [m/s].
 
@@ -381,7 +431,7 @@ class RobotPlant(Plant):
         actuator, so the control loop feeds this to its observer (anti-windup), and
         ``measure`` reports ``v - u_applied``.
         """
-        return np.array(self._u_rows) if self._small else self._u.copy()
+        return np.array(self._u_rows) if self._small else self._u.copy()  # (a copy)
 
     def advance(self, dt: float | None = None) -> None:
         """Simulate dt seconds (default ctrl_dt) with the held input.

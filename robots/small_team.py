@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 #: The largest team whose per-step plant arithmetic runs in Python floats.
 SMALL_TEAM = 16
 
@@ -82,3 +84,85 @@ def applied_rows(v_cmd: list, ax: list, w: list, peak: list, sat: list) -> list:
         scale = _np_maximum(abs(wl), abs(wr)) / _np_maximum(pk, 1e-300) if over else 1.0
         out.append([scale * a - b for a, b in zip(vr, ar, strict=True)])
     return out
+
+
+# -- the same arithmetic as compiled kernels (controllers/jit.py) -----------------------------
+# Arrays instead of lists, one call per step instead of a Python loop per robot: the same
+# IEEE operations in the same order as the functions above (tests/test_robots.py).
+
+
+def measure_kernel(qpos, qvel, ipq, iv, offset, u, p, v, heading, x, y):
+    """What ``RobotPlant.measure`` reads on the small path, into the (N, 2) arrays ``p``,
+    ``v``, ``heading``, ``x`` and the (N, 4) ``y``: positions ``qpos[ipq[:, :2]]``, the
+    heading of :func:`headings` from ``qpos[ipq[:, 2:6]]`` (x, w, y, z of the quaternion),
+    ``x = p - offset``, velocities ``qvel[iv]`` and ``y = [x, v - u]``."""
+    for i in range(ipq.shape[0]):
+        px, py = qpos[ipq[i, 0]], qpos[ipq[i, 1]]
+        qx, qw, qy, qz = qpos[ipq[i, 2]], qpos[ipq[i, 3]], qpos[ipq[i, 4]], qpos[ipq[i, 5]]
+        s = (qx * qy + qw * qz) * 2.0
+        c = 1.0 - (qy * qy + qz * qz) * 2.0
+        r = math.sqrt(c * c + s * s)
+        if r == 0.0:
+            heading[i, 0], heading[i, 1] = 1.0, 0.0
+        else:
+            heading[i, 0], heading[i, 1] = c / r, s / r
+        p[i, 0], p[i, 1] = px, py
+        x0, x1 = px - offset[i, 0], py - offset[i, 1]
+        x[i, 0], x[i, 1] = x0, x1
+        v0, v1 = qvel[iv[i, 0]], qvel[iv[i, 1]]
+        v[i, 0], v[i, 1] = v0, v1
+        y[i, 0], y[i, 1], y[i, 2], y[i, 3] = x0, x1, v0 - u[i, 0], v1 - u[i, 1]
+
+
+def apply_kernel(x, u, heading, at_idx, at_coef, at_cnt, R, max_speed, w, v_cmd, sat, applied):
+    """``RobotPlant.apply`` on the small path: ``A x`` (the nonzero terms of ``A^T`` per
+    output column from the first, ``SmallMatrix.rows``; ``at_idx``, ``at_coef`` (2, T) and
+    ``at_cnt`` (2,); no other shape of A), ``v_cmd = A x + u``, the wheel speeds and their saturation of
+    :func:`wheel_commands` into ``w`` (N, 2) (MuJoCo's ``ctrl``), the flags into ``sat`` and
+    the realised input of :func:`applied_rows` into ``applied``.
+
+    Returns the number of robots whose ``u`` is not finite; then nothing is written (the
+    caller refuses the input)."""
+    n = x.shape[0]
+    bad = 0
+    for i in range(n):
+        if not (math.isfinite(u[i, 0]) and math.isfinite(u[i, 1])):
+            bad += 1
+    if bad:
+        return bad
+    r00, r01, r10, r11 = R[0, 0], R[0, 1], R[1, 0], R[1, 1]
+    ax = np.empty(2)
+    for i in range(n):
+        for j in range(2):
+            cnt = at_cnt[j]
+            if cnt == 0:
+                ax[j] = 0.0
+            else:
+                acc = x[i, at_idx[j, 0]] * at_coef[j, 0]
+                for q in range(1, cnt):
+                    acc = acc + x[i, at_idx[j, q]] * at_coef[j, q]
+                ax[j] = acc
+        vx, vy = ax[0] + u[i, 0], ax[1] + u[i, 1]
+        v_cmd[i, 0], v_cmd[i, 1] = vx, vy
+        c, s = heading[i, 0], heading[i, 1]
+        fwd = vx * c + vy * s
+        side = vy * c - vx * s
+        wl = fwd * r00 + side * r10
+        wr = fwd * r01 + side * r11
+        # _np_maximum written out (a kernel calls no Python function)
+        a, b = abs(wl), abs(wr)
+        peak = (a if a != a else b) if (a != a or b != b) else (b if b > a else a)
+        over = peak > max_speed
+        if over:
+            tiny = peak if peak != peak or peak >= 1e-300 else 1e-300  # max(peak, 1e-300)
+            f = max_speed / tiny
+            wl, wr = wl * f, wr * f
+            a, b = abs(wl), abs(wr)
+            top = (a if a != a else b) if (a != a or b != b) else (b if b > a else a)
+            scale = top / tiny
+            applied[i, 0], applied[i, 1] = scale * vx - ax[0], scale * vy - ax[1]
+        else:
+            applied[i, 0], applied[i, 1] = vx - ax[0], vy - ax[1]
+        w[i, 0], w[i, 1] = wl, wr
+        sat[i] = over
+    return 0
