@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from . import jit
 from .errors import BadShape, UnknownName
 from .portable import SmallMatrix, exp, expm, mat_t
 
@@ -128,6 +129,7 @@ class ModelHold(Hold):
         self.A = A
         self._cache: dict[float, np.ndarray] = {}
         self._cache_t: dict[float, SmallMatrix] = {}
+        self._last_t = None  # (tau, transition_t(tau)) of the last call
 
     def transition(self, tau: float) -> np.ndarray:
         """(n1, n1) ``expm(A tau)``, cached per ``tau`` (rounded to 1e-12 s)."""
@@ -144,12 +146,16 @@ class ModelHold(Hold):
         """``expm(A tau)^T`` as the map ``values (..., n1) -> values @ expm(A tau)^T``
         (kernel-independent products, :class:`controllers.portable.SmallMatrix`), cached per
         ``tau`` as :meth:`transition` is."""
+        last = self._last_t
+        if last is not None and last[0] == tau:  # the control loop's every step: one compare
+            return last[1]
         key = round(float(tau), 12)
         phi_t = self._cache_t.get(key)
         if phi_t is None:
             if len(self._cache_t) > 4096:
                 self._cache_t.clear()
             phi_t = self._cache_t[key] = SmallMatrix(self.transition(tau).T)
+        self._last_t = (tau, phi_t)
         return phi_t
 
     def propagate(self, values: np.ndarray, tau: float) -> np.ndarray:
@@ -186,6 +192,7 @@ class ClosedLoopHold(ModelHold):
         # an agent that hears nobody (q = 0) has no consensus input: its pull is its own value
         self._inv_q = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)
         self._decay_cache: dict[float, np.ndarray] = {}  # constant gains: decay per tau
+        self._last_decay = None  # (tau, decay) of the last call, constant gains only
         self._full = None  # (decay, phi_t, shape, decay and phi's diagonal at that shape)
 
     def pull(self, own: np.ndarray, views: np.ndarray | None, x0: np.ndarray,
@@ -215,6 +222,9 @@ class ClosedLoopHold(ModelHold):
     def decay(self, t: float, tau: float) -> np.ndarray:
         """(N,) ``exp(-q_i int_t^{t+tau} k_i(s) ds)``: what is left of ``h_i - r_i`` after
         ``tau`` [s] from time ``t`` [s] (Gauss-Legendre for time-varying gains)."""
+        last = self._last_decay
+        if last is not None and last[0] == tau:  # constant gains, the loop's step again
+            return last[1]
         k = self.gains.constant
         if k is not None:  # the same every step: cached per tau (read-only)
             f = self._decay_cache.get(float(tau))
@@ -223,6 +233,7 @@ class ClosedLoopHold(ModelHold):
                     self._decay_cache.clear()
                 f = self._decay_cache[float(tau)] = exp(-self.q * (k * tau))
                 f.setflags(write=False)
+            self._last_decay = (tau, f)
             return f
         integral = tau * sum(w * self.gains(t + x * tau) for x, w in zip(_GL_X, _GL_W,
                                                                           strict=True))
@@ -278,6 +289,13 @@ class ClosedLoopHold(ModelHold):
         caller has it already (one evaluation of the gains for several arrays)."""
         f = self.decay(t, tau) if decay is None else decay
         phi_t = self.transition_t(tau)
+        if values.ndim == 2:
+            kern = self.__dict__.get("_pair_kernel", False)
+            if kern is False:
+                kern = self._pair_kernel = jit.compiled(pair_kernel)
+            if kern is not None:
+                kern(values, pull, f, *phi_t.term_arrays())
+                return
         # = _carried, in place: expm(A tau) (r + f (h - r)) and expm(A tau) r
         tmp = np.subtract(values, pull)
         full = self._full
@@ -335,3 +353,32 @@ def make_hold(name: str, A: np.ndarray | None = None, graph: Graph | None = None
                           "graph and coupling gains; valid without them: \"zoh\", \"model\"",
                           name, ("zoh", "model"))
     return ClosedLoopHold(A, graph, gains)
+
+
+def pair_kernel(values, pull, f, idx, coef, cnt):
+    """:meth:`ClosedLoopHold.propagate_pair_inplace` of ``values`` and ``pull`` (N, n1)
+    compiled (controllers/jit.py): per sender i, ``tmp = (h_i - r_i) f_i + r_i``, then
+    ``h_i = tmp @ Phi^T`` and ``r_i = r_i @ Phi^T``, each output entry the sum of the nonzero
+    terms of ``Phi^T``'s column from the first (``SmallMatrix.term_arrays``: ``idx``, ``coef``
+    (n1, T), ``cnt`` (n1,)), the products of the numpy path in its order."""
+    n, m = values.shape
+    tmp = np.empty(m)
+    new_pull = np.empty(m)
+    for i in range(n):
+        for k in range(m):
+            tmp[k] = (values[i, k] - pull[i, k]) * f[i] + pull[i, k]
+        for j in range(m):
+            c = cnt[j]
+            if c == 0:
+                values[i, j] = 0.0
+                new_pull[j] = 0.0
+                continue
+            a = tmp[idx[j, 0]] * coef[j, 0]
+            b = pull[i, idx[j, 0]] * coef[j, 0]
+            for q in range(1, c):
+                a += tmp[idx[j, q]] * coef[j, q]
+                b += pull[i, idx[j, q]] * coef[j, q]
+            values[i, j] = a
+            new_pull[j] = b
+        for j in range(m):
+            pull[i, j] = new_pull[j]

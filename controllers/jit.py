@@ -74,13 +74,14 @@ def kernel(name: str):
 # -- the observer ---------------------------------------------------------------------------
 
 
-def observer_rk4(s, E, ia, ib, coef, W4, substeps, out, K):
+def observer_rk4(s, y, u, E, ia, ib, coef, W4, substeps, out, K):
     """``substeps`` RK4 steps of the packed observer, as :meth:`Observer.step_inplace`.
 
     Args:
         s: (S, N) the packed state ``[xhat, dhat, vec(Dhat)]``, agents along the columns.
-        E: (S + n2 + n1 + 1, N) the features' buffer ``[stage state, y, u, 1]``, with ``y``,
-            ``u`` and the row of ones already written; its first S rows are overwritten.
+        y, u: (N, n2) and (N, n1), the held measurement and input.
+        E: (S + n2 + n1 + 1, N) the features' buffer ``[stage state, y, u, 1]``, whose last
+            row is ones; ``y`` and ``u`` are written into it, its first S rows overwritten.
         ia, ib: (R, A) int, the rows of ``E`` of both factors of each of the R terms of the
             first A entries of the derivative.
         coef: (4, R, A, N) each stage's coefficients, already times its step
@@ -97,6 +98,12 @@ def observer_rk4(s, E, ia, ib, coef, W4, substeps, out, K):
     """
     S, n = s.shape
     R, A = ia.shape
+    n2, n1 = y.shape[1], u.shape[1]
+    for c in range(n):
+        for k in range(n2):
+            E[S + k, c] = y[c, k]
+        for k in range(n1):
+            E[S + n2 + k, c] = u[c, k]
     out[:, :] = s
     for _ in range(substeps):
         for st in range(4):
@@ -108,12 +115,14 @@ def observer_rk4(s, E, ia, ib, coef, W4, substeps, out, K):
                 for r in range(S):
                     for c in range(n):
                         E[r, c] = out[r, c] + K[st - 1, r, c]
-            for a in range(A):
+            for a in range(A):  # each agent's sum in term order (agents innermost)
+                i0, j0 = ia[0, a], ib[0, a]
                 for c in range(n):
-                    acc = (coef[st, 0, a, c] * E[ia[0, a], c]) * E[ib[0, a], c]
-                    for q in range(1, R):
-                        acc += (coef[st, q, a, c] * E[ia[q, a], c]) * E[ib[q, a], c]
-                    K[st, a, c] = acc
+                    K[st, a, c] = (coef[st, 0, a, c] * E[i0, c]) * E[j0, c]
+                for q in range(1, R):
+                    iq, jq = ia[q, a], ib[q, a]
+                    for c in range(n):
+                        K[st, a, c] += (coef[st, q, a, c] * E[iq, c]) * E[jq, c]
         for r in range(S):
             for c in range(n):
                 if r < A:

@@ -27,6 +27,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from . import jit
 from .channel import ChannelConfig
 from .consensus import ConsensusLaw, disagreement, disagreement_views, disagreement_weighted
 from .errors import BadShape, BadValue, SimulationDiverged
@@ -47,6 +48,20 @@ def _row_sq(v: np.ndarray) -> np.ndarray:
     out = np.add(sq[:, 0], sq[:, 1])
     for k in range(2, sq.shape[1]):
         out += sq[:, k]
+    return out
+
+
+def diff_row_sq(a, b, out):
+    """``out[i] = |a_i - b_i|^2`` of (N, n) rows: :func:`_row_sq` of ``a - b`` (each
+    difference, its square, their sum column after column from the first), compiled by
+    :mod:`controllers.jit`."""
+    for i in range(a.shape[0]):
+        d = a[i, 0] - b[i, 0]
+        acc = d * d
+        for k in range(1, a.shape[1]):
+            d = a[i, k] - b[i, k]
+            acc = acc + d * d
+        out[i] = acc
     return out
 
 
@@ -212,6 +227,14 @@ class SampledLoop:
         self.t = 0.0
         self.k = 0
         self._zeros = np.zeros(n)
+        self._diff_row_sq = jit.compiled(diff_row_sq)  # None: numpy
+
+    def _eps_sq(self, xhat: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """(N,) ``|xhat_i - h_i|^2``: the error since the last broadcast, squared."""
+        kern = self._diff_row_sq
+        if kern is None or xhat.shape != held.shape:
+            return _row_sq(xhat - held)
+        return kern(xhat, held, np.empty(xhat.shape[0]))
 
     def step(self) -> StepRecord:
         """One control period; returns what happened at its start (arrays that later steps
@@ -223,7 +246,7 @@ class SampledLoop:
         obs, net = self.observer, self.network
         x0 = self.leader(t)
         held = net.held  # a read-only view: it shows the broadcasts below
-        eps = obs.xhat - held  # the agent knows what its neighbours hold of it
+        eps_sq = self._eps_sq(obs.xhat, held)  # the agent knows what its neighbours hold of it
         if self.trigger.uses_disagreement:
             z = (disagreement(self.law.graph, held, x0) if net.ideal
                  else disagreement_views(self.law.graph, held, net.views, x0))
@@ -233,7 +256,7 @@ class SampledLoop:
         state = self.trigger.state.copy()  # at t, before the check advances it to t + dt
         force = (None if self.heartbeat is None
                  else t - self.trigger.last >= self.heartbeat - 1e-9)
-        fire = self.trigger.check_inplace(t, _row_sq(eps), z_sq, dt, force)
+        fire = self.trigger.check_inplace(t, eps_sq, z_sq, dt, force)
         net.broadcast_inplace(t, fire, obs.xhat, x0)
         if net.ideal:
             u = self.law(t, held, x0, obs.dhat)
@@ -252,7 +275,7 @@ class SampledLoop:
         obs = self.observer
         x0 = self.leader(t)
         held = net.held
-        eps = obs.xhat - held
+        eps_sq = self._eps_sq(obs.xhat, held)
         if self.trigger.uses_disagreement:
             z_sq = _row_sq(disagreement_weighted(net.weights, net.pins, held, net.views, x0))
         else:
@@ -261,7 +284,7 @@ class SampledLoop:
         force = rule_force
         if self.heartbeat is not None:
             force = force | (t - self.trigger.last >= self.heartbeat - 1e-9)
-        fire = self.trigger.check_inplace(t, _row_sq(eps), z_sq, dt, force)
+        fire = self.trigger.check_inplace(t, eps_sq, z_sq, dt, force)
         net.count_forced(fire)
         net.broadcast_inplace(t, fire, obs.xhat, x0)
         u = self.law.with_weights(t, held, net.views, x0, obs.dhat, net.weights, net.pins)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import jit
+from .errors import BadShape
 from .portable import mat
 from .system import LinearSystem, as_matrix, per_agent
 
@@ -228,10 +229,14 @@ class Observer:
             b["prev"] = (None, K4[0], K4[1], K4[2])
             b["coef4"] = np.stack([c.reshape(b["coef"].shape) for c, _ in b["stages"]])
         if b["jit"] is not None:
-            b["Ey"][...] = y
-            b["Eu"][...] = u
+            # the kernel reads y and u unchecked: their shapes and type are checked here
+            if y.shape != b["Ey"].shape or u.shape != b["Eu"].shape:
+                raise BadShape(f"the observer step needs y {b['Ey'].shape} and u "
+                               f"{b['Eu'].shape}, got {y.shape} and {u.shape}")
+            if y.dtype != np.float64 or u.dtype != np.float64:
+                y, u = np.asarray(y, dtype=np.float64), np.asarray(u, dtype=np.float64)
             out = np.empty_like(self._sT)
-            b["jit"](self._sT, b["E"], b["ia"], b["ib"], b["coef4"], b["w4"],
+            b["jit"](self._sT, y, u, b["E"], b["ia"], b["ib"], b["coef4"], b["w4"],
                      substeps, out, b["K4"])
             self._adopt(out)
             return

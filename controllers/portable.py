@@ -135,7 +135,15 @@ class SmallMatrix:
     def term_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The nonzero terms of each output column as arrays, for a compiled kernel that
         evaluates :meth:`rows`: ``idx`` (P, T) int and ``coef`` (P, T) the terms ``x[idx] *
-        coef`` in order, ``count`` (P,) how many of the T are used (0: the column is +0)."""
+        coef`` in order, ``count`` (P,) how many of the T are used (0: the column is +0).
+        Made once (M is read-only). The sum of the terms from the first is :meth:`__call__`
+        of every kind: a diagonal's one product, a selection's ``x_k * 1 = x_k``."""
+        terms = self.__dict__.get("_term_arrays")
+        if terms is None:
+            terms = self._term_arrays = self._make_term_arrays()
+        return terms
+
+    def _make_term_arrays(self):
         T = max(1, max((len(c) for c in self.cols), default=1))
         P = len(self.cols)
         idx, coef = np.zeros((P, T), dtype=np.int64), np.zeros((P, T))

@@ -91,15 +91,13 @@ class Disturbances:
         tests = getattr(terrain, "_patch_tests", None)
         kern = jit.compiled(write_kernel) if tests is not None else None
         if kern is not None:
-            circle = np.array([r2 is not None for _, r2, _, _ in tests], dtype=bool)
-            cols = [np.array(v, dtype=float).reshape(len(tests)) for v in (
-                [c[0] for c, _, _, _ in tests], [c[1] for c, _, _, _ in tests],
-                [0.0 if r2 is None else r2 for _, r2, _, _ in tests],
-                [0.0 if h is None else h[0] for _, _, h, _ in tests],
-                [0.0 if h is None else h[1] for _, _, h, _ in tests],
-                [f for _, _, _, f in tests])]
-            self._jit = (kern, (self.wheel_body, self.wheel_geom, circle, *cols,
-                                float(terrain.config.base_friction), self.chassis_body))
+            patches = np.array([[c[0], c[1], 1.0 if r2 is not None else 0.0,
+                                 0.0 if r2 is None else r2, 0.0 if h is None else h[0],
+                                 0.0 if h is None else h[1], f] for c, r2, h, f in tests],
+                               dtype=float).reshape(len(tests), 7)
+            wheels = np.stack([self.wheel_body, self.wheel_geom]).astype(np.int64)
+            self._jit = [kern, None, None, wheels, self.chassis_body.astype(np.int64),
+                         patches, float(terrain.config.base_friction)]
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
                  t: float = 0.0) -> None:
@@ -167,10 +165,13 @@ class Disturbances:
         self.write_friction(data)
 
     def _write_compiled(self, data, f: np.ndarray, push: bool) -> None:
-        """The pushes ``f`` (N, 3) (when ``push``) and the frictions by :func:`write_kernel`."""
-        kern, (wb, wg, circle, cx, cy, r2, hx, hy, mu, base, chassis) = self._jit
-        kern(data.xpos, wb, self.model.geom_friction, wg, circle, cx, cy, r2, hx, hy, mu,
-             base, data.xfrc_applied, chassis, f, push)
+        """The pushes ``f`` (N, 3) (when ``push``) and the frictions by :func:`write_kernel`
+        (MuJoCo's arrays of ``data`` fetched once per data: a fetch makes a new array)."""
+        j = self._jit
+        if j[1] is not data:
+            j[1], j[2] = data, (data.xpos, self.model.geom_friction, data.xfrc_applied)
+        xpos, friction, xfrc = j[2]
+        j[0](xpos, friction, xfrc, j[3], j[4], j[5], j[6], f, push)
 
     def write_friction(self, data) -> None:
         """Set each wheel's friction from the map at its centre's x, y (``data.xpos``)."""
@@ -226,27 +227,29 @@ def patch_under(wheel_friction: np.ndarray, frictions, base_friction: float) -> 
     return out
 
 
-def write_kernel(xpos, wheel_body, geom_friction, wheel_geom, circle, cx, cy, r2, hx, hy, mu_p,
-                 base, xfrc, chassis, f, push):
+def write_kernel(xpos, geom_friction, xfrc, wheels, chassis, patches, base, f, push):
     """:meth:`Disturbances.write` compiled (controllers/jit.py): ``xfrc[chassis[i], :3] =
-    f[i]`` when ``push``, and each wheel's ``geom_friction[wheel_geom[w], 0]`` the map at
-    ``xpos[wheel_body[w], :2]``: the base friction, overwritten by every patch that contains
-    the point, in order (a circle: ``dx dx + dy dy <= r2``; a rectangle: ``|dx| <= hx`` and
-    ``|dy| <= hy``), the comparisons of ``SmoothTerrain._friction_small``.
+    f[i]`` when ``push``, and each wheel's ``geom_friction[wheels[1, w], 0]`` the map at
+    ``xpos[wheels[0, w], :2]``: ``base``, overwritten by every patch that contains the
+    point, in order (a circle: ``dx dx + dy dy <= r2``; a rectangle: ``|dx| <= hx`` and
+    ``|dy| <= hy``), the comparisons of ``Terrain._friction_small``.
 
-    Args: the patches as (P,) arrays ``circle`` (bool), ``cx, cy, r2, hx, hy, mu_p``."""
+    Args:
+        wheels: (2, K) int, each wheel's body and geom.
+        patches: (P, 7) per patch ``cx, cy, circle (1 or 0), r2, hx, hy, friction``.
+    """
     if push:
         for i in range(chassis.shape[0]):
             for k in range(3):
                 xfrc[chassis[i], k] = f[i, k]
-    for w in range(wheel_geom.shape[0]):
-        x, y = xpos[wheel_body[w], 0], xpos[wheel_body[w], 1]
+    for w in range(wheels.shape[1]):
+        x, y = xpos[wheels[0, w], 0], xpos[wheels[0, w], 1]
         mu = base
-        for q in range(cx.shape[0]):
-            dx, dy = x - cx[q], y - cy[q]
-            if circle[q]:
-                if dx * dx + dy * dy <= r2[q]:
-                    mu = mu_p[q]
-            elif abs(dx) <= hx[q] and abs(dy) <= hy[q]:
-                mu = mu_p[q]
-        geom_friction[wheel_geom[w], 0] = mu
+        for q in range(patches.shape[0]):
+            dx, dy = x - patches[q, 0], y - patches[q, 1]
+            if patches[q, 2] == 1.0:
+                if dx * dx + dy * dy <= patches[q, 3]:
+                    mu = patches[q, 6]
+            elif abs(dx) <= patches[q, 4] and abs(dy) <= patches[q, 5]:
+                mu = patches[q, 6]
+        geom_friction[wheels[1, w], 0] = mu

@@ -190,11 +190,12 @@ class RobotPlant(Plant):
         when compiled kernels are off."""
         measure, apply = (jit.compiled(f) for f in (small_team.measure_kernel,
                                                      small_team.apply_kernel))
-        if measure is None or apply is None:
+        if measure is None or apply is None or self.A.shape != (2, 2):
             return None
-        at_idx, at_coef, at_cnt = self._AT.term_arrays()
-        consts = (self.sensors._ipq, self.sensors._iv, np.ascontiguousarray(self._offset),
-                  at_idx, at_coef, at_cnt, np.array(self._R, dtype=float),
+        sn = self.sensors
+        idx = np.ascontiguousarray(np.hstack([sn._ipq, sn._iv]), dtype=np.int64)
+        consts = (self.data.qpos, self.data.qvel, idx, np.ascontiguousarray(self._offset),
+                  *self._AT.term_arrays(), np.array(self._R, dtype=float),
                   float(self.drive.max_wheel_speed))
         return measure, apply, consts
 
@@ -275,13 +276,12 @@ class RobotPlant(Plant):
         """``(step, p, v, heading)`` of this step's measurement (Sensors.measure), made once
         per step; on the small path lists of rows, with ``x = p - c - g`` as a fifth."""
         if self._meas is None or self._meas[0] != self._step:
-            if self._jit is not None:
-                n, (ipq, iv, offset) = self.n_agents, self._jit[2][:3]
-                p, v, th, x = (np.empty((n, 2)) for _ in range(4))
-                y = np.empty((n, 4))
-                self._jit[0](self.data.qpos, self.data.qvel, ipq, iv, offset,
-                             np.asarray(self._u_rows), p, v, th, x, y)
-                self._meas = (self._step, p, v, th, x, y)
+            if self._jit is not None:  # (step, p, v, heading, x, y) as views of one array
+                qpos, qvel, idx, offset = self._jit[2][:4]
+                out = np.empty((self.n_agents, 12))
+                self._jit[0](qpos, qvel, idx, offset, np.asarray(self._u_rows), out)
+                self._meas = (self._step, out[:, :2], out[:, 2:4], out[:, 4:6], out[:, 6:8],
+                              out[:, 8:], out)
             elif self._small:
                 d, sn = self.data, self.sensors
                 pq = d.qpos.take(sn._ipq).tolist()
@@ -414,14 +414,13 @@ class RobotPlant(Plant):
         commanded velocity, flags and realised input as arrays (new each call: records keep
         them), the wheel speeds straight into ``ctrl``."""
         m = self._measurement()
-        _, _, _, at_idx, at_coef, at_cnt, R, vmax = self._jit[2]
-        n = self.n_agents
-        v_cmd, applied, sat = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, dtype=bool)
-        if self._jit[1](m[4], np.ascontiguousarray(u), m[3], at_idx, at_coef, at_cnt, R, vmax,
-                        self._wheel_ctrl, v_cmd, sat, applied):
+        at_idx, at_coef, at_cnt, R, vmax = self._jit[2][4:]
+        out = np.empty((self.n_agents, 5))
+        if self._jit[1](m[6], np.ascontiguousarray(u), at_idx, at_coef, at_cnt, R, vmax,
+                        self._wheel_ctrl, out):
             bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
             raise BadValue(f"u is not finite for robots {bad.tolist()}")
-        self._v_cmd, self._saturated, self._u_rows = v_cmd, sat, applied
+        self._v_cmd, self._u_rows, self._saturated = out[:, :2], out[:, 2:4], out[:, 4] != 0.0
 
     def applied_input(self) -> np.ndarray:
         """(N, 2) the paper input the wheels realise after saturation [m/s].

@@ -91,39 +91,44 @@ def applied_rows(v_cmd: list, ax: list, w: list, peak: list, sat: list) -> list:
 # IEEE operations in the same order as the functions above (tests/test_robots.py).
 
 
-def measure_kernel(qpos, qvel, ipq, iv, offset, u, p, v, heading, x, y):
-    """What ``RobotPlant.measure`` reads on the small path, into the (N, 2) arrays ``p``,
-    ``v``, ``heading``, ``x`` and the (N, 4) ``y``: positions ``qpos[ipq[:, :2]]``, the
-    heading of :func:`headings` from ``qpos[ipq[:, 2:6]]`` (x, w, y, z of the quaternion),
-    ``x = p - offset``, velocities ``qvel[iv]`` and ``y = [x, v - u]``."""
-    for i in range(ipq.shape[0]):
-        px, py = qpos[ipq[i, 0]], qpos[ipq[i, 1]]
-        qx, qw, qy, qz = qpos[ipq[i, 2]], qpos[ipq[i, 3]], qpos[ipq[i, 4]], qpos[ipq[i, 5]]
+def measure_kernel(qpos, qvel, idx, offset, u, out):
+    """What ``RobotPlant.measure`` reads on the small path, into ``out`` (N, 12): columns
+    0-1 the positions ``p = qpos[idx[:, :2]]``, 2-3 the velocities ``v = qvel[idx[:, 8:]]``,
+    4-5 the heading of :func:`headings` from ``qpos[idx[:, 2:6]]`` (x, w, y, z of the
+    quaternion), 6-7 ``x = p - offset`` and 8-11 ``y = [x, v - u]``.
+
+    Args:
+        idx: (N, 10) int, the sensors' ``qpos`` indices (``Sensors._ipq``) then their
+            ``qvel`` indices (``Sensors._iv``)."""
+    for i in range(idx.shape[0]):
+        px, py = qpos[idx[i, 0]], qpos[idx[i, 1]]
+        qx, qw, qy, qz = qpos[idx[i, 2]], qpos[idx[i, 3]], qpos[idx[i, 4]], qpos[idx[i, 5]]
         s = (qx * qy + qw * qz) * 2.0
         c = 1.0 - (qy * qy + qz * qz) * 2.0
         r = math.sqrt(c * c + s * s)
         if r == 0.0:
-            heading[i, 0], heading[i, 1] = 1.0, 0.0
+            out[i, 4], out[i, 5] = 1.0, 0.0
         else:
-            heading[i, 0], heading[i, 1] = c / r, s / r
-        p[i, 0], p[i, 1] = px, py
+            out[i, 4], out[i, 5] = c / r, s / r
+        v0, v1 = qvel[idx[i, 8]], qvel[idx[i, 9]]
         x0, x1 = px - offset[i, 0], py - offset[i, 1]
-        x[i, 0], x[i, 1] = x0, x1
-        v0, v1 = qvel[iv[i, 0]], qvel[iv[i, 1]]
-        v[i, 0], v[i, 1] = v0, v1
-        y[i, 0], y[i, 1], y[i, 2], y[i, 3] = x0, x1, v0 - u[i, 0], v1 - u[i, 1]
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = px, py, v0, v1
+        out[i, 6], out[i, 7] = x0, x1
+        out[i, 8], out[i, 9], out[i, 10], out[i, 11] = x0, x1, v0 - u[i, 0], v1 - u[i, 1]
 
 
-def apply_kernel(x, u, heading, at_idx, at_coef, at_cnt, R, max_speed, w, v_cmd, sat, applied):
+def apply_kernel(meas, u, at_idx, at_coef, at_cnt, R, max_speed, w, out):
     """``RobotPlant.apply`` on the small path: ``A x`` (the nonzero terms of ``A^T`` per
     output column from the first, ``SmallMatrix.rows``; ``at_idx``, ``at_coef`` (2, T) and
-    ``at_cnt`` (2,); no other shape of A), ``v_cmd = A x + u``, the wheel speeds and their saturation of
-    :func:`wheel_commands` into ``w`` (N, 2) (MuJoCo's ``ctrl``), the flags into ``sat`` and
-    the realised input of :func:`applied_rows` into ``applied``.
+    ``at_cnt`` (2,); A is 2 x 2), ``v_cmd = A x + u``, the wheel speeds and their
+    saturation of :func:`wheel_commands` into ``w`` (N, 2) (MuJoCo's ``ctrl``), and into
+    ``out`` (N, 5): columns 0-1 ``v_cmd``, 2-3 the realised input of :func:`applied_rows`,
+    4 the saturation flag (1.0 or 0.0). ``meas`` is :func:`measure_kernel`'s ``out`` (the
+    heading in columns 4-5, ``x`` in 6-7).
 
     Returns the number of robots whose ``u`` is not finite; then nothing is written (the
     caller refuses the input)."""
-    n = x.shape[0]
+    n = meas.shape[0]
     bad = 0
     for i in range(n):
         if not (math.isfinite(u[i, 0]) and math.isfinite(u[i, 1])):
@@ -138,13 +143,13 @@ def apply_kernel(x, u, heading, at_idx, at_coef, at_cnt, R, max_speed, w, v_cmd,
             if cnt == 0:
                 ax[j] = 0.0
             else:
-                acc = x[i, at_idx[j, 0]] * at_coef[j, 0]
+                acc = meas[i, 6 + at_idx[j, 0]] * at_coef[j, 0]
                 for q in range(1, cnt):
-                    acc = acc + x[i, at_idx[j, q]] * at_coef[j, q]
+                    acc = acc + meas[i, 6 + at_idx[j, q]] * at_coef[j, q]
                 ax[j] = acc
         vx, vy = ax[0] + u[i, 0], ax[1] + u[i, 1]
-        v_cmd[i, 0], v_cmd[i, 1] = vx, vy
-        c, s = heading[i, 0], heading[i, 1]
+        out[i, 0], out[i, 1] = vx, vy
+        c, s = meas[i, 4], meas[i, 5]
         fwd = vx * c + vy * s
         side = vy * c - vx * s
         wl = fwd * r00 + side * r10
@@ -160,9 +165,9 @@ def apply_kernel(x, u, heading, at_idx, at_coef, at_cnt, R, max_speed, w, v_cmd,
             a, b = abs(wl), abs(wr)
             top = (a if a != a else b) if (a != a or b != b) else (b if b > a else a)
             scale = top / tiny
-            applied[i, 0], applied[i, 1] = scale * vx - ax[0], scale * vy - ax[1]
+            out[i, 2], out[i, 3] = scale * vx - ax[0], scale * vy - ax[1]
         else:
-            applied[i, 0], applied[i, 1] = vx - ax[0], vy - ax[1]
+            out[i, 2], out[i, 3] = vx - ax[0], vy - ax[1]
         w[i, 0], w[i, 1] = wl, wr
-        sat[i] = over
+        out[i, 4] = 1.0 if over else 0.0
     return 0
