@@ -27,6 +27,7 @@ the cache.
 
 from __future__ import annotations
 
+import math
 import os
 
 ENV = "DETC_JIT"
@@ -138,8 +139,7 @@ def all_finite(a):
     """True when every entry of the 2-D array ``a`` is finite."""
     for r in range(a.shape[0]):
         for c in range(a.shape[1]):
-            v = a[r, c]
-            if not (v - v == 0.0):  # inf - inf and nan - nan are nan
+            if not math.isfinite(a[r, c]):
                 return False
     return True
 

@@ -141,12 +141,13 @@ class Leader:
     def __init__(self, A: np.ndarray, x0_init: np.ndarray):
         self.A = np.asarray(A, dtype=float)
         self.x0_init = np.asarray(x0_init, dtype=float).reshape(self.A.shape[0])
-        self._last = (0.0, self.x0_init.tolist())  # (t, x0(t) as a list) of the last call
+        self._last = (0.0, self.x0_init.copy())  # (t, x0(t)) of the last call (never changed)
         self._step = (None, None)  # (dt, expm(A dt)) of the last forward step
         self._step_t = None  # x -> x @ expm(A dt)^T for that dt
+        self._row = jit.compiled(small_matrix_row)  # None: SmallMatrix.rows
 
     def __call__(self, t: float) -> np.ndarray:
-        """(n1,) leader state at time ``t`` [s].
+        """(n1,) leader state at time ``t`` [s] (a new array).
 
         A call at a later time than the previous one propagates by ``expm(A dt)``, cached for
         a repeated ``dt`` (the control loop's case), so a step costs a matrix-vector product.
@@ -154,18 +155,37 @@ class Leader:
         t_prev, x_prev = self._last
         dt = t - t_prev
         if dt == 0.0:
-            return np.array(x_prev)
+            return x_prev.copy()
         if dt > 0.0:
             if self._step[0] is None or abs(self._step[0] - dt) > 1e-12 * max(1.0, dt):
                 phi = expm(self.A * dt)
                 self._step = (dt, phi)
                 self._step_t = SmallMatrix(phi.T)
             # x_prev @ expm(A dt)^T in Python floats (SmallMatrix.rows: the same values)
-            x = self._step_t.rows([x_prev])[0]
+            if self._row is not None:
+                x = self._row(x_prev, *self._step_t.term_arrays(), np.empty(len(x_prev)))
+            else:
+                x = np.array(self._step_t.rows([x_prev.tolist()])[0])
         else:
-            x = mat(self.x0_init, expm(self.A * t).T).tolist()
+            x = np.array(mat(self.x0_init, expm(self.A * t).T).tolist())
         self._last = (t, x)
-        return np.array(x)
+        return x.copy()
+
+
+def small_matrix_row(x, idx, coef, cnt, out):
+    """``out = x @ M`` for one row ``x`` (K,), as :meth:`SmallMatrix.rows` evaluates it: per
+    output column the sum of its nonzero terms from the first (``SmallMatrix.term_arrays``),
+    +0 for a column without any; compiled by :mod:`controllers.jit`."""
+    for j in range(out.shape[0]):
+        c = cnt[j]
+        if c == 0:
+            out[j] = 0.0
+            continue
+        acc = x[idx[j, 0]] * coef[j, 0]
+        for q in range(1, c):
+            acc = acc + x[idx[j, q]] * coef[j, q]
+        out[j] = acc
+    return out
 
 
 class SampledLoop:

@@ -1,0 +1,264 @@
+"""The compiled kernels (controllers/jit.py) against the numpy and Python-float code they stand
+in for, bit for bit: each kernel as plain Python and compiled, and whole rollouts with the
+kernels on and off.
+
+Bit for bit means equal bytes (so the sign of a zero and a NaN's place count), not close.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers import jit
+from controllers.hold import ClosedLoopHold, pair_kernel
+from controllers.loop import Leader, _row_sq, diff_row_sq, small_matrix_row
+from controllers.portable import SmallMatrix
+from robots import small_team
+
+numba = pytest.importorskip("numba")
+
+
+def same(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def both(func):
+    """The kernel as plain Python and compiled."""
+    return [func, jit.compiled(func)]
+
+
+def test_the_switch_turns_every_kernel_off(monkeypatch):
+    monkeypatch.setenv(jit.ENV, "0")
+    assert not jit.enabled() and jit.compiled(diff_row_sq) is None
+    assert jit.kernel("observer_rk4") is None
+    monkeypatch.setenv(jit.ENV, "1")
+    assert jit.enabled() and jit.compiled(diff_row_sq) is jit.compiled(diff_row_sq)
+    with pytest.raises(KeyError, match="no kernel 'nope'; the kernels: "):
+        jit.kernel("nope")
+
+
+@pytest.mark.parametrize("n1", [1, 2, 3])
+def test_error_squares_are_the_row_sums_of_the_difference(n1):
+    rng = np.random.default_rng(n1)
+    a, b = rng.normal(size=(6, n1)), rng.normal(size=(6, n1))
+    a[0], b[0] = -0.0, 0.0  # a zero difference
+    a[1, 0] = np.nan
+    a = np.asfortranarray(a)  # the observer's xhat is a transposed view
+    want = _row_sq(a - b)
+    for f in both(diff_row_sq):
+        assert same(f(a, b, np.empty(6)), want)
+
+
+@pytest.mark.parametrize("M", [np.diag([-0.2, 0.5]), [[0.0, 1.0], [1.0, 0.0]],
+                               [[1.0, 0.0], [2.0, 0.0]], [[0.3, -1.0], [0.0, 2.5]]])
+def test_one_row_product_is_small_matrix_rows(M):
+    sm = SmallMatrix(M)
+    x = np.array([-0.0, 1.7]), np.array([3.0, -2.0])
+    for f in both(small_matrix_row):
+        for row in x:
+            want = np.array(sm.rows([row.tolist()])[0])
+            assert same(f(row, *sm.term_arrays(), np.empty(2)), want)
+
+
+def test_the_leader_is_the_same_with_and_without_kernels(monkeypatch):
+    A = np.array([[-0.2, 0.1], [0.0, -0.3]])
+    runs = []
+    for flag in ("1", "0"):
+        monkeypatch.setenv(jit.ENV, flag)
+        lead = Leader(A, [1.0, -2.0])
+        runs.append([lead(0.02 * k) for k in range(50)] + [lead(0.98), lead(0.5)])
+    for a, b in zip(*runs, strict=True):
+        assert same(a, b)
+
+
+def _graph_gains(n):
+    from controllers.gains import CouplingGains
+    from controllers.graph import Graph
+    adj = np.zeros((n, n))
+    for i in range(n):
+        adj[i, (i + 1) % n] = adj[(i + 1) % n, i] = 1.0
+    return Graph(adj, np.r_[1.0, np.zeros(n - 1)]), CouplingGains([1.5] * n)
+
+
+@pytest.mark.parametrize("A", [-0.2 * np.eye(2), [[0.0, 1.0], [0.0, 0.0]],
+                               [[-0.1, 0.4], [0.2, -0.3]]])
+def test_hold_pair_step_is_the_numpy_step(monkeypatch, A):
+    rng = np.random.default_rng(3)
+    graph, gains = _graph_gains(5)
+    values, pull = rng.normal(size=(5, 2)), rng.normal(size=(5, 2))
+    values[2] = pull[2] = -0.0
+    kernels = both(pair_kernel)
+    monkeypatch.setenv(jit.ENV, "0")
+    ref = ClosedLoopHold(np.asarray(A, float), graph, gains)
+    v0, p0 = values.copy(), pull.copy()
+    ref.propagate_pair_inplace(v0, p0, 0.0, 0.02)
+    phi_t = ref.transition_t(0.02)
+    for f in kernels:
+        v1, p1 = values.copy(), pull.copy()
+        f(v1, p1, ref.decay(0.0, 0.02), *phi_t.term_arrays())
+        assert same(v1, v0) and same(p1, p0)
+    monkeypatch.setenv(jit.ENV, "1")
+    hold = ClosedLoopHold(np.asarray(A, float), graph, gains)
+    v2, p2 = values.copy(), pull.copy()
+    hold.propagate_pair_inplace(v2, p2, 0.0, 0.02)
+    assert same(v2, v0) and same(p2, p0)
+
+
+def test_measure_and_apply_kernels_are_the_small_team_rows():
+    """The plant's compiled reading and command against robots.small_team's Python floats,
+    with a chassis straight up (no yaw), robots that saturate and robots that do not."""
+    rng = np.random.default_rng(5)
+    n = 6
+    q = rng.normal(size=(n, 4))
+    q /= np.sqrt((q * q).sum(1))[:, None]
+    q[2] = (0.5, 0.5, 0.5, -0.5)
+    qpos = np.concatenate([np.r_[rng.normal(size=3), qi] for qi in q])  # free joints
+    qvel = rng.normal(size=6 * n)
+    qa, va = 7 * np.arange(n), 6 * np.arange(n)
+    ipq = qa[:, None] + np.array([0, 1, 4, 3, 5, 6, 5, 6])
+    iv = va[:, None] + np.arange(2)
+    idx = np.hstack([ipq, iv]).astype(np.int64)
+    offset, u_prev = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    pq = qpos[ipq].tolist()
+    p = [row[:2] for row in pq]
+    x = [[a - c, b - d] for (a, b), (c, d) in zip(p, offset.tolist(), strict=True)]
+    heading = small_team.headings(pq)
+    v = qvel[iv].tolist()
+    y = [[*xr, vr[0] - ur[0], vr[1] - ur[1]] for xr, vr, ur in zip(x, v, u_prev.tolist(),
+                                                                  strict=True)]
+    AT = SmallMatrix(np.array([[-0.2, 0.05], [0.0, -0.2]]).T)
+    R = np.array([[10.0, 10.0], [-3.0, 3.0]])
+    u = rng.normal(size=(n, 2)) * 2.0
+    u[1] = (0.0, -0.0)
+    u[4:] *= 10.0  # these two saturate
+    ax = AT.rows(x)
+    v_cmd = [[a + b for a, b in zip(ar, ur, strict=True)] for ar, ur in zip(ax, u.tolist(),
+                                                                            strict=True)]
+    w, peak, sat = small_team.wheel_commands(v_cmd, heading, R.tolist(), 20.0)
+    applied = small_team.applied_rows(v_cmd, ax, w, peak, sat)
+    assert any(sat) and not all(sat)
+    for fm, fa in zip(both(small_team.measure_kernel), both(small_team.apply_kernel),
+                      strict=True):
+        out = np.empty((n, 12))
+        fm(qpos, qvel, idx, offset, u_prev, out)
+        assert same(out[:, :2], np.array(p)) and same(out[:, 2:4], np.array(v))
+        assert same(out[:, 4:6], np.array(heading)) and same(out[:, 6:8], np.array(x))
+        assert same(out[:, 8:], np.array(y))
+        wheels, res = np.empty((n, 2)), np.empty((n, 5))
+        assert fa(out, u, *AT.term_arrays(), R, 20.0, wheels, res) == 0
+        assert same(wheels, np.array(w)) and same(res[:, :2], np.array(v_cmd))
+        assert same(res[:, 2:4], np.array(applied)) and (res[:, 4] == 1.0).tolist() == sat
+        bad = u.copy()
+        bad[3, 1] = np.inf
+        bad[4, 0] = np.nan
+        wheels[:] = res[:] = 7.0
+        assert fa(out, bad, *AT.term_arrays(), R, 20.0, wheels, res) == 2
+        assert (wheels == 7.0).all() and (res == 7.0).all()  # nothing written
+
+
+def test_the_friction_and_push_kernel_writes_the_map_and_the_forces():
+    from models import Patch, TerrainConfig
+    from models.terrain import Terrain
+    from robots.disturbances import write_kernel
+
+    terrain = Terrain(TerrainConfig(base_friction=0.9, patches=(
+        Patch("mud", center=(0.0, 0.0), radius=0.5, friction=0.2),
+        Patch("ice", center=(0.4, 0.0), half_size=(0.3, 0.2), friction=0.5))),
+        seed=0, half_size=(2.0, 2.0))
+    rng = np.random.default_rng(2)
+    pts = np.r_[rng.uniform(-1, 1, size=(40, 2)), [[0.5, 0.0], [0.7, 0.2], [0.1, 0.2]]]
+    k = len(pts)
+    xpos = np.zeros((k + 3, 3))
+    xpos[3:, :2] = pts
+    wheels = np.stack([np.arange(3, k + 3), np.arange(k)[::-1]]).astype(np.int64)
+    patches = np.array([[c[0], c[1], 1.0 if r2 is not None else 0.0, r2 or 0.0,
+                         0.0 if h is None else h[0], 0.0 if h is None else h[1], f]
+                        for c, r2, h, f in terrain._patch_tests])
+    want = terrain.friction_at_reference(pts)
+    chassis = np.array([0, 2], dtype=np.int64)
+    forces = rng.normal(size=(2, 3))
+    for f in both(write_kernel):
+        fric, xfrc = np.full((k, 3), 5.0), np.zeros((3, 6))
+        f(xpos, fric, xfrc, wheels, chassis, patches, 0.9, forces, True)
+        assert same(fric[wheels[1], 0], want) and (fric[:, 1:] == 5.0).all()
+        assert same(xfrc[chassis, :3], forces) and (xfrc[1] == 0).all()
+        f(xpos, fric, xfrc, wheels, chassis, patches, 0.9, forces * 0 + 1, False)
+        assert same(xfrc[chassis, :3], forces)  # no push: the forces stay
+
+
+def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
+    from controllers.observer import Observer, ObserverGains
+    from controllers.system import LinearSystem
+
+    rng = np.random.default_rng(7)
+    n, n1, m = 3, 2, 2
+    sysm = LinearSystem(A=-0.2 * np.eye(2), C=np.vstack([np.eye(2), np.zeros((2, 2))]),
+                        E1=np.eye(2), E2=np.vstack([np.zeros((2, 2)), np.eye(2)]))
+    gains = ObserverGains.from_values(sysm, n, rng.normal(size=(n, n1, 4)) * 0.3,
+                                      rng.normal(size=(n, m, 4)) * 0.3,
+                                      np.r_[[np.zeros((m, 4))], rng.normal(size=(n - 1, m, 4))])
+    init = (rng.normal(size=(n, n1)), rng.normal(size=(n, m)), rng.normal(size=(n, m, m)))
+    inputs = [(rng.normal(size=(n, 4)), rng.normal(size=(n, n1))) for _ in range(6)]
+    states = []
+    for flag in ("0", "1"):
+        monkeypatch.setenv(jit.ENV, flag)
+        obs = Observer(sysm, gains, *init)
+        out = []
+        for k, (y, u) in enumerate(inputs):
+            obs.step_inplace(y, u, 0.02, 1 + k % 2)
+            out.append(obs._sT.copy())
+        assert obs.all_finite() and (obs._buffers["jit"] is None) == (flag == "0")
+        states.append(out)
+    for a, b in zip(*states, strict=True):
+        assert same(a, b)
+    # the plain kernel: one step by hand on the compiled observer's buffers
+    b = obs._buffers
+    y, u = rng.normal(size=(n, 4)), rng.normal(size=(n, n1))
+    want = []
+    for f in both(jit.observer_rk4):
+        out = np.empty_like(obs._sT)
+        f(obs._sT, y, u, b["E"].copy(), b["ia"], b["ib"], b["coef4"], b["w4"], 2, out,
+          b["K4"].copy())
+        want.append(out)
+    assert same(want[0], want[1])
+    with pytest.raises(Exception, match=r"needs y \(3, 4\) and u \(3, 2\)"):
+        obs.step_inplace(y[:, :3], u, 0.02, 2)
+
+
+def test_all_finite_sees_nan_and_inf_anywhere():
+    for f in both(jit.all_finite):
+        a = np.zeros((5, 3))
+        assert f(a)
+        for v in (np.nan, np.inf, -np.inf):
+            for pos in ((0, 0), (4, 2), (2, 1)):
+                b = a.copy()
+                b[pos] = v
+                assert not f(b)
+        assert f(np.full((2, 2), 1e308))
+
+
+@pytest.mark.parametrize("name, robots", [("transport", 3), ("transport", 5), ("station", 4)])
+def test_a_rollout_is_the_same_with_and_without_kernels(monkeypatch, name, robots):
+    """Every record of 60 control steps and the final physics state, kernels on and off."""
+    from robots.run import build
+    from scenarios.robots import load_robot_scenario
+
+    runs = []
+    for flag in ("0", "1"):
+        monkeypatch.setenv(jit.ENV, flag)
+        plant, loop = build(load_robot_scenario(name, robots=robots, seconds=2))
+        recs = [loop.step() for _ in range(60)]
+        runs.append((recs, plant.data.qpos.copy(), plant.ground_truth_disturbance(),
+                     plant.v_cmd, plant.saturated))
+    (ra, *fa), (rb, *fb) = runs
+    for a, b in zip(ra, rb, strict=True):
+        for field in ("y", "xhat", "dhat", "Dhat", "held", "u", "x0", "fire",
+                      "trigger_state", "u_applied"):
+            assert same(getattr(a, field), getattr(b, field)), (field, a.t)
+    for a, b in zip(fa, fb, strict=True):
+        assert same(a, b)
+    assert math.isfinite(float(np.sum(fa[0])))
