@@ -4,13 +4,13 @@ For N = 4, 8, 16, 32, 64 robots the same scene is stepped twice in one process: 
 closed loop (sensors, observer, trigger, network, law, drive, pushes, friction map) at the
 default rates, and bare ``mj_step`` replaying exactly the inputs the loop wrote, from the
 same state, interleaved with it; the ratio of their physics-step throughputs is the
-controller's cost. Each size is measured twice, in wall time and in this thread's CPU time
-(which other tenants of a shared machine do not disturb). Then N = 16 on a radio with line of
-sight against the same run without one (:func:`radio_rate`: what the rays cost). Then the
-software renderer's
-frame rate at 640x480 (plain scene), the frame rate of the run's video (decor, charts and
-encoding) at 640x480 and 1280x720, and the peak memory of a 20 s ``transport`` run with video in a
-subprocess.
+controller's cost. Each size is measured three times: in wall time, in this thread's CPU time
+(which other tenants of a shared machine do not disturb), and in wall time with the compiled
+kernels off (``controllers/jit.py``: the same numbers from the numpy code). Then N = 16 on a
+radio with line of sight against the same run without one (:func:`radio_rate`: what the rays
+cost). Then the software renderer's frame rate at 640x480 (plain scene), the frame rate of
+the run's video (decor, charts and encoding) at 640x480 and 1280x720, and the peak memory of
+a 20 s ``transport`` run with video in a subprocess.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import time
 
 import mujoco
 
+from controllers import jit
 from robots.run import build
 from scenarios.robots import load_robot_scenario
 
@@ -37,9 +38,11 @@ def closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10,
     and data, from the same initial state, replays those inputs with bare ``mj_step``, so both
     do the same physics (same contacts) and the difference is the cost of our control stack.
     The two are interleaved, ``chunk`` control periods at a time, so that a shared machine's
-    speed changes hit both alike. ``clock`` is wall time by default; ``time.thread_time``
-    (this thread's CPU time) leaves out what other tenants take. If ``states`` is a list, the
-    final ``qpos`` of the loop and of the replay are appended to it (they must be equal).
+    speed changes hit both alike; the first chunk is not timed (it loads the compiled
+    kernels, a one-off of the process, and warms both copies up). ``clock`` is wall time by
+    default; ``time.thread_time`` (this thread's CPU time) leaves out what other tenants
+    take. If ``states`` is a list, the final ``qpos`` of the loop and of the replay are
+    appended to it (they must be equal).
     """
     plant, loop = build(sc)
     m, d = plant.model, plant.data
@@ -50,11 +53,14 @@ def closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10,
     n = int(round(sc.seconds / loop.ctrl_dt))
     spent = bare_spent = 0.0
     pending = []
+    timed = 0  # control periods timed: all but the first chunk, which warms both sides up
     for start in range(0, n, chunk):
+        warm = start == 0 and n > chunk  # (the compiled kernels load on their first call)
+        loop_s = 0.0
         for _ in range(min(chunk, n - start)):
             t0 = clock()
             loop.step()
-            spent += clock() - t0
+            loop_s += clock() - t0
             # the copies for the replay are not timed
             pending.append((d.ctrl.copy(), d.xfrc_applied.copy(), m.geom_friction.copy()))
         t0 = clock()
@@ -63,11 +69,14 @@ def closed_then_replayed(sc, clock=time.perf_counter, chunk: int = 10,
             d2.xfrc_applied[:] = xfrc
             m2.geom_friction[:] = fric
             mujoco.mj_step(m2, d2, nstep=k)
-        bare_spent += clock() - t0
+        if not warm:
+            bare_spent += clock() - t0
+            spent += loop_s
+            timed += len(pending)
         pending.clear()
     if states is not None:
         states += [d.qpos.copy(), d2.qpos.copy()]
-    return n * k / spent, n * k / bare_spent
+    return timed * k / spent, timed * k / bare_spent
 
 
 def decor_frame_rate(resolution: str, frames: int = 60) -> tuple[float, float]:
@@ -135,19 +144,24 @@ def radio_rate(n: int = 16, seconds: float = 4.0, clock=time.thread_time,
 
 def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -> dict:
     out = {"sizes": {}}
+    log(f"compiled kernels (controllers/jit.py): {'on' if jit.enabled() else 'off'}; "
+        "the last column is the wall-time ratio with them off, in the same run")
     log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} "
-        f"{'loop x real time':>17} {'ratio, CPU time':>16}")
+        f"{'loop x real time':>17} {'ratio, CPU time':>16} {'kernels off':>12}")
     for n in sizes:
         sc = load_robot_scenario("transport", robots=n, seconds=seconds)
         closed, bare = closed_then_replayed(sc)
         cpu_closed, cpu_bare = closed_then_replayed(sc, clock=time.thread_time)
+        with jit.turned_off():
+            off_closed, off_bare = closed_then_replayed(sc)
         rt = closed * sc.plant_config.scene.sim_dt
         out["sizes"][n] = {"bare_steps_per_s": bare, "loop_steps_per_s": closed,
                            "ratio": closed / bare, "real_time_factor": rt,
                            "ratio_cpu_time": cpu_closed / cpu_bare,
-                           "real_time_factor_cpu_time": cpu_closed * sc.plant_config.scene.sim_dt}
+                           "real_time_factor_cpu_time": cpu_closed * sc.plant_config.scene.sim_dt,
+                           "ratio_kernels_off": off_closed / off_bare}
         log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {closed / bare:>7.2f} {rt:>17.2f} "
-            f"{cpu_closed / cpu_bare:>16.2f}")
+            f"{cpu_closed / cpu_bare:>16.2f} {off_closed / off_bare:>12.2f}")
     radio = radio_rate(16, seconds)
     out["radio_N16"] = radio
     r, p = radio["radio"], radio["plain"]

@@ -27,6 +27,7 @@ the cache.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 
@@ -49,6 +50,22 @@ def enabled() -> bool:
         else:
             _numba = numba
     return _numba is not False
+
+
+@contextlib.contextmanager
+def turned_off():
+    """Within the block compiled kernels are off (``DETC_JIT=0``) for what is built and run
+    there; the setting before is restored after it. (A kernel is fetched when its object is
+    made or first used, so an object made inside keeps its numpy path afterwards.)"""
+    before = os.environ.get(ENV)
+    os.environ[ENV] = "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(ENV, None)
+        else:
+            os.environ[ENV] = before
 
 
 def compiled(func):
@@ -146,4 +163,4 @@ def all_finite(a):
 
 _KERNELS = {f.__name__: f for f in (observer_rk4, all_finite)}
 
-__all__ = ["ENV", "compiled", "enabled", "kernel"]
+__all__ = ["ENV", "compiled", "enabled", "kernel", "turned_off"]

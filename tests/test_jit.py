@@ -39,6 +39,13 @@ def test_the_switch_turns_every_kernel_off(monkeypatch):
     assert jit.enabled() and jit.compiled(diff_row_sq) is jit.compiled(diff_row_sq)
     with pytest.raises(KeyError, match="no kernel 'nope'; the kernels: "):
         jit.kernel("nope")
+    with jit.turned_off():
+        assert not jit.enabled()
+    assert jit.enabled()
+    monkeypatch.delenv(jit.ENV)
+    with pytest.raises(RuntimeError), jit.turned_off():
+        raise RuntimeError
+    assert jit.ENV not in __import__("os").environ and jit.enabled()
 
 
 @pytest.mark.parametrize("n1", [1, 2, 3])
