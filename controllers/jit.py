@@ -113,6 +113,9 @@ def observer_rk4(s, y, u, E, ia, ib, coef, W4, substeps, out, K):
     stage state ``s + K[stage - 1]`` over all S rows (``+ 0`` on the rows not computed, as
     the numpy code adds its zero rows), the increment ``((W0 K0 + W1 K1) + W2 K2) + W3 K3``
     and the new state ``s + increment`` (``+ 0`` past A).
+
+    Returns:
+        True when every entry of the new state is finite.
     """
     S, n = s.shape
     R, A = ia.shape
@@ -149,7 +152,11 @@ def observer_rk4(s, y, u, E, ia, ib, coef, W4, substeps, out, K):
                 else:
                     inc = 0.0
                 out[r, c] = out[r, c] + inc
-    return out
+    for r in range(S):  # whether every estimate is still finite (Observer.all_finite)
+        for c in range(n):
+            if not math.isfinite(out[r, c]):
+                return False
+    return True
 
 
 def all_finite(a):

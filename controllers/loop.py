@@ -330,10 +330,10 @@ class SampledLoop:
         """The period's end: the observers, the plant and the holds move on."""
         t, dt = self.t, self.ctrl_dt
         obs, net = self.observer, self.network
-        obs.step_inplace(y, u_obs, dt, self.observer_substeps)
+        finite = obs.step_inplace(y, u_obs, dt, self.observer_substeps)
         self.plant.advance(dt)
         net.advance_inplace(dt)  # the holds move on; delayed copies that have arrived land
-        if not obs.all_finite():
+        if not (obs.all_finite() if finite is None else finite):
             bad = np.flatnonzero(~np.isfinite(obs.xhat).all(1) | ~np.isfinite(obs.dhat).all(1))
             agent = int(bad[0]) if len(bad) else None
             raise SimulationDiverged(

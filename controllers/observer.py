@@ -206,8 +206,12 @@ class Observer:
         b["GA"], b["GB"], b["Tflat"] = b["G"][: R * A], b["G"][R * A :], b["T"].reshape(R * A, n)
         return b
 
-    def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> None:
+    def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float,
+                     substeps: int = 1) -> bool | None:
         """Advance all estimates by ``dt`` [s] with ``y (N, n2)`` and ``u (N, n1)`` held.
+
+        Returns whether every new estimate is finite (:meth:`all_finite`) when the compiled
+        step knows it already, else None.
 
         Each RK4 stage's derivative, already multiplied by its step, is the packed map
         :func:`packed_rhs_matrix` written as a short sum per derivative entry of
@@ -236,10 +240,10 @@ class Observer:
             if y.dtype != np.float64 or u.dtype != np.float64:
                 y, u = np.asarray(y, dtype=np.float64), np.asarray(u, dtype=np.float64)
             out = np.empty_like(self._sT)
-            b["jit"](self._sT, y, u, b["E"], b["ia"], b["ib"], b["coef4"], b["w4"],
-                     substeps, out, b["K4"])
+            finite = b["jit"](self._sT, y, u, b["E"], b["ia"], b["ib"], b["coef4"], b["w4"],
+                              substeps, out, b["K4"])
             self._adopt(out)
-            return
+            return finite
         E, Es, G, T, ab = b["E"], b["Es"], b["G"], b["T"], b["ab"]
         GA, GB, Tflat = b["GA"], b["GB"], b["Tflat"]
         W4, K4a, WK, incr, incra = b["W4"], b["K4a"], b["WK"], b["incr"], b["incra"]

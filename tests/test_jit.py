@@ -234,6 +234,10 @@ def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
     assert same(want[0], want[1])
     with pytest.raises(Exception, match=r"needs y \(3, 4\) and u \(3, 2\)"):
         obs.step_inplace(y[:, :3], u, 0.02, 2)
+    # the compiled step says whether the new state is finite (the numpy step: None, ask)
+    assert obs.step_inplace(y, u, 0.02, 2) is True
+    y[1, 2] = np.nan
+    assert obs.step_inplace(y, u, 0.02, 2) is False and not obs.all_finite()
 
 
 def test_all_finite_sees_nan_and_inf_anywhere():

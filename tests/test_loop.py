@@ -3,6 +3,8 @@ continuous-time simulator, and its argument checks."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from reference_impl import plain_loop
@@ -131,10 +133,18 @@ def test_agent_count_mismatch_is_rejected(paper):
 def test_sampled_loop_divergence_names_the_agent(paper):
     D = paper.D.copy()
     D[3] = 5e3  # d_3 overflows within a few 10 ms periods (measured: at t = 0.03 s)
-    loop = _make(paper, paper.trigger("static"), 1e-2, D=D)
-    with pytest.warns(RuntimeWarning), pytest.raises(SimulationDiverged, match=r"agent 3") as ei:
-        _run(loop, 1.0)
-    assert ei.value.agent == 3 and 0 < ei.value.time < 1.0
+    times = []
+    for flag in ("1", "0"):  # the compiled observer step and numpy's (which warns)
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("DETC_JIT", flag)
+            loop = _make(paper, paper.trigger("static"), 1e-2, D=D)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                with pytest.raises(SimulationDiverged, match=r"agent 3") as ei:
+                    _run(loop, 1.0)
+        assert ei.value.agent == 3 and 0 < ei.value.time < 1.0
+        times.append(ei.value.time)
+    assert times[0] == times[1]  # the same instant either way
 
 
 def test_leader_is_exact(paper):
