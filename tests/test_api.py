@@ -23,9 +23,9 @@ def test_the_examples_of_docs_api_md_run_as_written():
     assert res.attempted >= 10 and res.failed == 0, res
 
 
-def test_importing_detc_loads_neither_numpy_nor_mujoco_nor_viser():
-    code = ("import sys, detc; print(sorted(m for m in ('numpy', 'mujoco', 'viser', 'scipy') "
-            "if m in sys.modules))")
+def test_importing_detc_loads_neither_numpy_nor_mujoco_nor_viser_nor_numba():
+    code = ("import sys, detc; print(sorted(m for m in "
+            "('numpy', 'mujoco', 'viser', 'scipy', 'numba') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True).stdout.strip()
     assert out == "[]"
