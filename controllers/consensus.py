@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from . import jit
 from .errors import BadShape, BadValue
 from .gains import CouplingGains
 from .graph import Graph
@@ -24,6 +25,10 @@ from .system import LinearSystem
 
 #: The largest team whose law is evaluated in Python floats (:meth:`ConsensusLaw._call_rows`).
 SMALL_LAW = 8
+#: The largest team whose weighted law (:meth:`ConsensusLaw.with_weights`) the compiled
+#: kernel evaluates: numpy's row sum of the weights is pairwise in blocks up to this length
+#: (its ``PW_BLOCKSIZE``), recursive past it (left to numpy).
+PAIRWISE_BLOCK = 128
 
 
 def disagreement(graph: Graph, held: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -72,6 +77,149 @@ def disagreement_weighted(weights: np.ndarray, pins: np.ndarray, own: np.ndarray
             + pins[:, None] * (x0[None, :] - own))
 
 
+def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, comp, dhat,
+               ptr, idx, coef, cap, lim):
+    """(N, n1) a new array: the law's input, as :meth:`ConsensusLaw.__call__` (``weighted``
+    False) or :meth:`ConsensusLaw.with_weights` (True) computes it, in one compiled call.
+
+    Args:
+        lap: (N, N) ``lap[i, j]`` (fixed: ``L = A - diag(A 1 + gamma)``, made once per graph);
+            weighted: the weights ``W [receiver, sender]``, C-ordered, N <= PAIRWISE_BLOCK.
+        pins: (N,) ``gamma_i`` (fixed) or the pins in force ``p_i`` (weighted).
+        own: (N, n1) the held values (fixed: ``held``; weighted: ``own``).
+        views: (N, N, n1) weighted: ``views[i, j]``, what i holds of j (unused when fixed).
+        x0: (n1,) the leader; gains: (N,) ``k_i`` (used when ``scale``).
+        scale: multiply by the gains (False: constant gains all 1, which the numpy code skips).
+        zero_start: each sum over j starts from numpy's reduction identity ``0.0 +`` (the
+            numpy paths: ``_call_arrays`` and ``with_weights``) rather than from its first
+            term (``_call_rows``, N <= SMALL_LAW): ``0.0 + (-0.0)`` is ``+0.0``.
+        comp: subtract the cancellation ``E1 dhat_i``; dhat: (N, m).
+        ptr, idx, coef: ``E1^T (K, P)`` as a :class:`SmallMatrix` keeps it: ``ptr (P + 2,)``
+            int, ``ptr[0] = K`` and output column c the sum of ``dhat[i, idx[t]] * coef[t]``
+            over ``t = ptr[c + 1] .. ptr[c + 2] - 1`` in order (its nonzero terms), an empty
+            column ``+0.0``; ``idx (T,)`` int, ``coef (T,)``.
+        cap, lim: cap each row's cancellation norm at ``lim`` (``compensation_limit``).
+
+    The same IEEE operations in the same order as the numpy/Python code (no FMA: numba
+    without fastmath):
+
+    - weighted only, ``Lw = W - diag(W 1 + p)``: numpy's ``W.sum(axis=1)`` on a C-ordered
+      row is ``0.0 + pairwise(row)`` (a sum from -0.0 for fewer than 8 terms; else 8
+      accumulators seeded with the first 8 terms, each adding every 8th term, combined
+      ``((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))``, then the remainder in order),
+      ``+ p_i``; off the diagonal ``w - 0.0`` (the zeros of ``np.diag``);
+    - ``z_ik = sum_j L[i, j] V[j, i, k]`` from j = 0 (``V`` the held value, or for
+      weighted ``views[i, j]`` with ``own_i`` at j = i), as ``np.add.reduce`` over the
+      leading axis adds its rows one after the other (from the identity 0.0) and
+      ``_call_rows`` from its first term; ``+ gamma_i x0_k``; times ``k_i`` (``z * k``
+      fixed as ``z *= kcol``, ``k * z`` weighted as ``gains(t)[:, None] * z``);
+    - :meth:`ConsensusLaw.cancellation` / ``_cancellation_rows``: each column the sum of its
+      nonzero terms (as ``SmallMatrix``: a diagonal's one product, a selection's ``x * 1``
+      which is ``x``); the cap: ``|c_i|^2 = c_i0 c_i0 + c_i1 c_i1 + ...`` in order,
+      ``sqrt`` (correctly rounded), and only when some row is over ``lim``, every row times
+      ``min(1, lim / max(|c_i|, 1e-300))`` with NaN in, NaN out (np.minimum/np.maximum);
+    - ``z - c``.
+
+    Raises ValueError for shapes other than these (the numpy code's broadcasting, or its
+    error, is left to it: the callers then run it).
+    """
+    n, n1 = own.shape
+    K, P = ptr[0], ptr.shape[0] - 2
+    if (n == 0 or lap.shape[0] != n or lap.shape[1] != n or pins.shape[0] != n
+            or x0.shape[0] != n1 or (scale and gains.shape[0] != n)
+            or (weighted and (views.shape[0] != n or views.shape[1] != n
+                              or views.shape[2] != n1))
+            or (comp and (dhat.shape[0] != n or dhat.shape[1] != K or P != n1))):
+        raise ValueError("law_kernel: shapes it does not take")
+    L = np.empty((n, n))
+    if weighted:
+        for i in range(n):
+            if n < 8:
+                s = -0.0
+                for j in range(n):
+                    s = s + lap[i, j]
+            else:
+                r0, r1, r2, r3 = lap[i, 0], lap[i, 1], lap[i, 2], lap[i, 3]
+                r4, r5, r6, r7 = lap[i, 4], lap[i, 5], lap[i, 6], lap[i, 7]
+                j = 8
+                stop = n - n % 8
+                while j < stop:
+                    r0 = r0 + lap[i, j]
+                    r1 = r1 + lap[i, j + 1]
+                    r2 = r2 + lap[i, j + 2]
+                    r3 = r3 + lap[i, j + 3]
+                    r4 = r4 + lap[i, j + 4]
+                    r5 = r5 + lap[i, j + 5]
+                    r6 = r6 + lap[i, j + 6]
+                    r7 = r7 + lap[i, j + 7]
+                    j += 8
+                s = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+                while j < n:
+                    s = s + lap[i, j]
+                    j += 1
+            d = (0.0 + s) + pins[i]
+            for j in range(n):
+                L[i, j] = lap[i, j] - (d if j == i else 0.0)
+    else:
+        for i in range(n):
+            for j in range(n):
+                L[i, j] = lap[i, j]
+    out = np.empty((n, n1))
+    for i in range(n):
+        for k in range(n1):
+            v = views[i, 0, k] if weighted and i != 0 else own[0, k]
+            acc = L[i, 0] * v
+            if zero_start:
+                acc = 0.0 + acc
+            for j in range(1, n):
+                v = views[i, j, k] if weighted and i != j else own[j, k]
+                acc = acc + L[i, j] * v
+            acc = acc + pins[i] * x0[k]
+            if scale:
+                acc = gains[i] * acc if weighted else acc * gains[i]
+            out[i, k] = acc
+    if not comp:
+        return out
+    c = np.empty((n, P))
+    for i in range(n):
+        for col in range(P):
+            a, b = ptr[col + 1], ptr[col + 2]
+            if a == b:
+                acc = 0.0
+            else:
+                acc = dhat[i, idx[a]] * coef[a]
+                for t in range(a + 1, b):
+                    acc = acc + dhat[i, idx[t]] * coef[t]
+            c[i, col] = acc
+    if cap:
+        norms = np.empty(n)
+        over = False
+        for i in range(n):
+            acc = c[i, 0] * c[i, 0]
+            for col in range(1, P):
+                acc = acc + c[i, col] * c[i, col]
+            nv = math.sqrt(acc)
+            norms[i] = nv
+            if nv > lim:
+                over = True
+        if over:
+            for i in range(n):
+                nv = norms[i]
+                f = lim / (nv if nv != nv or nv >= 1e-300 else 1e-300)
+                if not (f != f or f < 1.0):
+                    f = 1.0
+                for col in range(P):
+                    c[i, col] = c[i, col] * f
+    for i in range(n):
+        for k in range(n1):
+            out[i, k] = out[i, k] - c[i, k]
+    return out
+
+
+#: ``views`` of :func:`law_kernel` on the fixed graph (not read).
+_NO_VIEWS = np.zeros((1, 1, 1))
+
+
 class ConsensusLaw:
     """Vectorised (3.15).
 
@@ -96,6 +244,14 @@ class ConsensusLaw:
             raise BadShape(f"{gains.n} coupling gains for {graph.n} followers")
         self.system = system
         self._E1T = SmallMatrix(system.E1.T)  # dhat -> dhat @ E1^T
+        # its nonzero terms per output column, for the compiled law (law_kernel)
+        cols = self._E1T.cols
+        self._E1T_terms = (
+            np.array([self._E1T.M.shape[0]] + np.cumsum([0] + [len(c) for c in cols]).tolist(),
+                     dtype=np.int64),
+            np.array([k for c in cols for k, _ in c], dtype=np.int64),
+            np.array([v for c in cols for _, v in c], dtype=float))
+        self._kernel = jit.compiled(law_kernel)  # None: the numpy/Python paths
         self.graph = graph
         self._terms = None  # what __call__ precomputes from the graph and the gains
         self.gains = gains
@@ -103,6 +259,20 @@ class ConsensusLaw:
         if compensation_limit is not None and not compensation_limit > 0:
             raise BadValue(f"compensation_limit must be > 0 or None, got {compensation_limit}")
         self.compensation_limit = compensation_limit
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_kernel"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._kernel = jit.compiled(law_kernel)  # (this process's compiled kernel)
+
+    def _kernel_args(self, dhat: np.ndarray) -> tuple:
+        """The cancellation's arguments of :func:`law_kernel`:
+        ``(comp, dhat, ptr, idx, coef, cap, lim)``."""
+        lim = self.compensation_limit
+        return ((self.compensate, dhat) + self._E1T_terms
+                + ((False, 1.0) if lim is None else (True, float(lim))))
 
     def cancellation(self, dhat: np.ndarray) -> np.ndarray:
         """(N, n1) the term ``E1 dhat_i`` that the law subtracts (capped if configured)."""
@@ -127,7 +297,10 @@ class ConsensusLaw:
 
         The disagreement is computed as ``-(L + Gamma) held + gamma x0`` (one product with a
         matrix made once per graph): :func:`disagreement` up to rounding (checked against
-        the plain references in tests/reference_impl.py).
+        the plain references in tests/reference_impl.py). One call of the compiled
+        :func:`law_kernel` when compiled kernels are on (a new array each call, as the Python
+        paths give), else :meth:`_call_rows` (N <= SMALL_LAW) or :meth:`_call_arrays`; the
+        same bits either way (tests/test_consensus.py).
         """
         terms = self._terms
         if terms is None or terms[0] is not self.graph or terms[1] is not self.gains:
@@ -139,14 +312,27 @@ class ConsensusLaw:
             terms = self._terms = (
                 g, self.gains, lap, g.pinning[:, None], k is not None, kcol,
                 np.ascontiguousarray(lap.T[:, :, None]),  # (j, i, 1): lap[i, j]
-                (lap.tolist(), g.pinning.tolist(), None if kcol is None else k.tolist()))
+                (lap.tolist(), g.pinning.tolist(), None if kcol is None else k.tolist()),
+                # law_kernel's: lap, gamma, the constant gains (or a stand-in), scale
+                (np.ascontiguousarray(lap, dtype=float),
+                 np.ascontiguousarray(g.pinning, dtype=float),
+                 np.ascontiguousarray(k if kcol is not None else g.pinning, dtype=float),
+                 k is None or kcol is not None))
+        if self._kernel is not None:
+            lap_c, pin_c, k_c, scale = terms[8]
+            try:
+                return self._kernel(lap_c, False, pin_c, held, _NO_VIEWS, x0,
+                                    k_c if terms[4] else self.gains(t), scale,
+                                    self.graph.n > SMALL_LAW, *self._kernel_args(dhat))
+            except ValueError:  # shapes the kernel does not take: the Python paths decide
+                pass
         if self.graph.n <= SMALL_LAW:
             return self._call_rows(t, held, x0, dhat, terms)
         return self._call_arrays(t, held, x0, dhat, terms)
 
     def _call_arrays(self, t, held, x0, dhat, terms) -> np.ndarray:
         """:meth:`__call__` in numpy, for any team."""
-        _, _, lap, pin, constant, kcol, lap_t3, _ = terms
+        _, _, lap, pin, constant, kcol, lap_t3, *_ = terms
         # = mat_t(lap, held): the sum over j of lap[:, j] held[j] in order
         z = np.add.reduce(lap_t3 * held[:, None, :], axis=0)
         z += pin * x0
@@ -169,8 +355,20 @@ class ConsensusLaw:
         j (``own_i`` for j = i). So when every configured link is up and every copy is its
         sender's held value, the input is the fixed graph's, bit for bit: the perfect radio
         and the radio that happens to hear everyone are the same run.
+
+        With compiled kernels on, one call of :func:`law_kernel` (for C-ordered float64
+        weights of up to PAIRWISE_BLOCK followers, whose numpy row sum it reproduces): the
+        same bits as the numpy code below.
         """
         n = own.shape[0]
+        if (self._kernel is not None and n <= PAIRWISE_BLOCK and weights.flags.c_contiguous
+                and weights.dtype == np.float64):
+            # (numpy's row sum of a C-ordered float array is what law_kernel reproduces)
+            try:
+                return self._kernel(weights, True, pins, own, views, x0, self.gains(t), True,
+                                    True, *self._kernel_args(dhat))
+            except ValueError:  # shapes the kernel does not take: the numpy code decides
+                pass
         lap = weights - np.diag(weights.sum(axis=1) + pins)
         V = np.moveaxis(views, 1, 0).copy()  # V[j, i]: what receiver i holds of sender j
         V[np.arange(n), np.arange(n)] = own

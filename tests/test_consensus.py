@@ -262,3 +262,203 @@ def test_small_team_law_in_python_floats_is_the_array_law_bit_for_bit(gain, limi
                 small = law(t, held, x0, dhat)
                 arrays = law._call_arrays(t, held, x0, dhat, law._terms)
                 assert small.shape == arrays.shape and small.tobytes() == arrays.tobytes()
+
+
+# -- the compiled law (law_kernel) --------------------------------------------------------
+def _kernel_laws(system, graph, gains, compensate, limit):
+    """The same law three times: its numpy/Python paths (no kernel), law_kernel as a plain
+    Python function, and law_kernel compiled (None without numba)."""
+    from controllers import jit
+    from controllers.consensus import law_kernel
+
+    laws = []
+    for kernel in (None, law_kernel, "compiled"):
+        law = ConsensusLaw(system, graph, gains, compensate=compensate,
+                           compensation_limit=limit)
+        if kernel == "compiled":
+            numba = pytest.importorskip("numba")
+            kernel = jit.compiled(law_kernel) or numba.njit(law_kernel)
+        law._kernel = kernel
+        laws.append(law)
+    return laws
+
+
+def _kernel_system(rng, n1: int, m: int, kind: str) -> LinearSystem:
+    """A random system whose E1 (n1, m) is general (with zeros, and a zero row: an empty
+    column of E1^T), a diagonal or a selection."""
+    if kind == "diagonal":
+        E1 = np.diag(rng.uniform(0.5, 2.0, n1))
+        m = n1
+    elif kind == "selection":
+        E1 = np.zeros((n1, m))
+        for r in range(n1):
+            E1[r, rng.integers(0, m)] = 1.0
+    else:
+        E1 = rng.normal(size=(n1, m)) * (rng.random((n1, m)) < 0.7)
+        if n1 > 1:
+            E1[rng.integers(0, n1)] = 0.0
+    return LinearSystem.from_values(rng.normal(size=(n1, n1)), rng.normal(size=(1, n1)),
+                                    E1, rng.normal(size=(1, m)))
+
+
+def _kernel_graph(rng, n: int) -> Graph:
+    order = rng.permutation(n)
+    edges = [(int(order[k]), int(order[rng.integers(0, k)])) for k in range(1, n)]
+    for _ in range(int(rng.integers(0, n + 1))):
+        i, j = rng.choice(n, 2, replace=False) if n > 1 else (0, 0)
+        if i != j and (i, j) not in edges and (j, i) not in edges:
+            edges.append((int(i), int(j)))
+    pin = np.where(rng.random(n) < 0.4, rng.uniform(0.1, 3.0, n), 0.0)
+    pin[rng.integers(0, n)] = rng.uniform(0.1, 3.0)
+    w = rng.uniform(0.1, 2.0, len(edges)) * 10.0 ** rng.integers(-3, 4, len(edges))
+    return Graph.from_edges(n, edges, pin, w)
+
+
+def _kernel_inputs(rng, n: int, n1: int, m: int):
+    """held, x0, dhat: random values of mixed magnitudes with signed zeros, dhat rows of
+    small, large, zero, NaN and infinite values (the cap binds on some rows, not others)."""
+    held = rng.normal(size=(n, n1)) * 10.0 ** rng.integers(-6, 7, (n, n1))
+    held[rng.random((n, n1)) < 0.2] = 0.0
+    held[rng.random((n, n1)) < 0.2] = -0.0
+    x0 = rng.normal(size=n1)
+    x0[rng.random(n1) < 0.3] = -0.0
+    dhat = rng.normal(size=(n, m)) * rng.choice([0.0, 0.01, 1.0, 10.0, 1e6], n)[:, None]
+    special = rng.random(n)
+    dhat[special < 0.1] = np.nan
+    dhat[(special >= 0.1) & (special < 0.15), 0] = np.inf
+    dhat[(special >= 0.15) & (special < 0.25)] = -0.0
+    return held, x0, dhat
+
+
+def _same_bits(a, b):
+    assert a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 8, 9, 12, 20])
+@pytest.mark.parametrize("kind", ["general", "diagonal", "selection"])
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # inf * 0, lim / 1e-300
+@pytest.mark.parametrize("compiled", [False, True])
+def test_law_kernel_is_the_fixed_law_bit_for_bit(n, kind, compiled):
+    """__call__ through law_kernel (plain Python, then compiled) against today's paths
+    (_call_rows up to SMALL_LAW followers, _call_arrays above): the same bytes for constant
+    unit, constant mixed and time-varying gains, with and without compensation, with no cap
+    and caps that bind on no row, some rows, every row, with NaN and infinite rows, signed
+    zeros, and a fresh array every call."""
+    rng = np.random.default_rng(1000 * n + len(kind))
+    graph = _kernel_graph(rng, n)
+    system = _kernel_system(rng, int(rng.integers(1, 4)), int(rng.integers(1, 4)), kind)
+    n1, m = system.n1, system.m
+    mixed = [str(v) for v in rng.choice([0.0, -0.5, 0.7, 1.0, 3.0], n)]
+    varying = ["1 + sin(t)/4"] * n
+    varying[0] = "0.5*cos(2*t)"
+    for gains in (CouplingGains([1.0] * n), CouplingGains(mixed), CouplingGains(varying)):
+        for compensate in (True, False):
+            for limit in (None, 0.5, 1e-9, 1e12):
+                ref, plain, fast = _kernel_laws(system, graph, gains, compensate, limit)
+                law = fast if compiled else plain
+                for t in (0.0, 1.3, 7.1):
+                    held, x0, dhat = _kernel_inputs(rng, n, n1, m)
+                    want = ref(t, held, x0, dhat)
+                    got = law(t, held, x0, dhat)
+                    _same_bits(got, want)
+                    again = law(t, held, x0, dhat)
+                    _same_bits(again, want)
+                    assert not np.shares_memory(got, again)
+                # a read-only, non-contiguous held
+                held = np.asfortranarray(_kernel_inputs(rng, n, n1, m)[0])
+                held.setflags(write=False)
+                _same_bits(law(0.4, held, x0, dhat), ref(0.4, held, x0, dhat))
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_law_kernel_keeps_the_sign_of_zero_of_each_path(compiled):
+    """Where every term of agent 0's sum is -0.0, _call_rows (from its first term) gives
+    -0.0 and numpy's reduction (from its identity 0.0) +0.0: the kernel gives each path's."""
+    from controllers.consensus import SMALL_LAW
+
+    rng = np.random.default_rng(3)
+    for n in (4, SMALL_LAW + 3):
+        graph = Graph.ring(n, pinned=(1,))
+        system = _kernel_system(rng, 2, 2, "diagonal")
+        ref, plain, fast = _kernel_laws(system, graph, CouplingGains([1.0] * n), False, None)
+        law = fast if compiled else plain
+        held = np.full((n, 2), -0.0)
+        held[0] = 0.0  # lap[0, 0] < 0 times +0.0: -0.0; a_0j >= 0 times -0.0: -0.0
+        x0 = np.array([-0.0, -0.0])
+        want = ref(0.0, held, x0, np.zeros((n, 2)))
+        assert math.copysign(1.0, want[0, 0]) == (-1.0 if n <= SMALL_LAW else 1.0)
+        _same_bits(law(0.0, held, x0, np.zeros((n, 2))), want)
+
+
+@pytest.mark.parametrize("n", [1, 2, 4, 7, 8, 9, 15, 16, 17, 33, 128, 129])
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # inf * 0, lim / 1e-300
+@pytest.mark.parametrize("compiled", [False, True])
+def test_law_kernel_is_the_weighted_law_bit_for_bit(n, compiled):
+    """with_weights through law_kernel against its numpy code: numpy's pairwise row sum of
+    the weights (8 accumulators from 8 followers on), the views with each agent's own value,
+    gains, compensation and caps; the same bytes (past PAIRWISE_BLOCK the numpy code runs)."""
+    rng = np.random.default_rng(n)
+    graph = _kernel_graph(rng, n)
+    system = _kernel_system(rng, 2, 3, "general")
+    n1, m = system.n1, system.m
+    for gains in (CouplingGains([1.0] * n), CouplingGains(["1 + sin(t)/4"] * n)):
+        for compensate, limit in ((True, None), (True, 0.5), (False, None)):
+            ref, plain, fast = _kernel_laws(system, graph, gains, compensate, limit)
+            law = fast if compiled else plain
+            for t in (0.0, 2.2):
+                w = (rng.uniform(0, 2, (n, n)) * 10.0 ** rng.integers(-8, 9, (n, n))
+                     * (rng.random((n, n)) < 0.6))
+                np.fill_diagonal(w, 0.0)
+                if n > 2:
+                    w[1] = 0.0  # an agent that hears no one
+                pins = rng.uniform(0, 2, n) * (rng.random(n) < 0.5)
+                own, x0, dhat = _kernel_inputs(rng, n, n1, m)
+                views = rng.normal(size=(n, n, n1))
+                views[rng.random((n, n, n1)) < 0.2] = -0.0
+                want = ref.with_weights(t, own, views, x0, dhat, w, pins)
+                _same_bits(law.with_weights(t, own, views, x0, dhat, w, pins), want)
+                ro = views.copy()
+                ro.setflags(write=False)
+                _same_bits(law.with_weights(t, own, ro, x0, dhat, w, pins), want)
+
+
+def test_law_copies_without_its_kernel():
+    """The compiled kernel is left out of the state (pickle, deepcopy) and got again."""
+    import copy
+
+    rng, graph, system, gains = _random_setup(2)
+    law = ConsensusLaw(system, graph, gains, compensation_limit=0.5)
+    assert "_kernel" not in law.__getstate__()
+    other = copy.deepcopy(law)
+    assert (other._kernel is None) == (law._kernel is None)
+    held, x0 = rng.normal(size=(graph.n, system.n1)), rng.normal(size=system.n1)
+    dhat = rng.normal(size=(graph.n, system.m))
+    _same_bits(other(0.3, held, x0, dhat), law(0.3, held, x0, dhat))
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_law_kernel_leaves_other_shapes_to_the_python_paths(compiled):
+    """Inputs the kernel does not take (numpy broadcasting a one-column cancellation over
+    two columns, a leader of another size, too few agents) give what today's paths give:
+    the same bytes or the same error."""
+    rng = np.random.default_rng(7)
+    for n in (4, 11):
+        graph = _kernel_graph(rng, n)
+        system = _kernel_system(rng, 1, 2, "general")  # E1 (1, 2): a one-column cancellation
+        ref, plain, fast = _kernel_laws(system, graph, CouplingGains([0.7] * n), True, 0.5)
+        law = fast if compiled else plain
+        dhat = rng.normal(size=(n, 2))
+        for held, x0 in ((rng.normal(size=(n, 2)), rng.normal(size=2)),
+                         (rng.normal(size=(n, 1)), rng.normal(size=3)),
+                         (rng.normal(size=(n - 1, 1)), rng.normal(size=1))):
+            try:
+                want = ref(0.2, held, x0, dhat)
+            except Exception as e:  # noqa: BLE001 (whatever today's path raises)
+                with pytest.raises(type(e)):
+                    law(0.2, held, x0, dhat)
+            else:
+                _same_bits(law(0.2, held, x0, dhat), want)
+        w = rng.random((n, n))
+        own, views = rng.normal(size=(n, 2)), rng.normal(size=(n, n, 2))
+        _same_bits(law.with_weights(0.2, own, views, x0[:1].repeat(2), dhat, w, w[0]),
+                   ref.with_weights(0.2, own, views, x0[:1].repeat(2), dhat, w, w[0]))
