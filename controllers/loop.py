@@ -27,6 +27,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from . import jit
 from .channel import ChannelConfig
 from .consensus import ConsensusLaw, disagreement, disagreement_views, disagreement_weighted
 from .errors import BadShape, BadValue, SimulationDiverged
@@ -47,6 +48,20 @@ def _row_sq(v: np.ndarray) -> np.ndarray:
     out = np.add(sq[:, 0], sq[:, 1])
     for k in range(2, sq.shape[1]):
         out += sq[:, k]
+    return out
+
+
+def diff_row_sq(a, b, out):
+    """``out[i] = |a_i - b_i|^2`` of (N, n) rows: :func:`_row_sq` of ``a - b`` (each
+    difference, its square, their sum column after column from the first), compiled by
+    :mod:`controllers.jit`."""
+    for i in range(a.shape[0]):
+        d = a[i, 0] - b[i, 0]
+        acc = d * d
+        for k in range(1, a.shape[1]):
+            d = a[i, k] - b[i, k]
+            acc = acc + d * d
+        out[i] = acc
     return out
 
 
@@ -126,12 +141,13 @@ class Leader:
     def __init__(self, A: np.ndarray, x0_init: np.ndarray):
         self.A = np.asarray(A, dtype=float)
         self.x0_init = np.asarray(x0_init, dtype=float).reshape(self.A.shape[0])
-        self._last = (0.0, self.x0_init.tolist())  # (t, x0(t) as a list) of the last call
+        self._last = (0.0, self.x0_init.copy())  # (t, x0(t)) of the last call (never changed)
         self._step = (None, None)  # (dt, expm(A dt)) of the last forward step
         self._step_t = None  # x -> x @ expm(A dt)^T for that dt
+        self._row = jit.compiled(small_matrix_row)  # None: SmallMatrix.rows
 
     def __call__(self, t: float) -> np.ndarray:
-        """(n1,) leader state at time ``t`` [s].
+        """(n1,) leader state at time ``t`` [s] (a new array).
 
         A call at a later time than the previous one propagates by ``expm(A dt)``, cached for
         a repeated ``dt`` (the control loop's case), so a step costs a matrix-vector product.
@@ -139,18 +155,37 @@ class Leader:
         t_prev, x_prev = self._last
         dt = t - t_prev
         if dt == 0.0:
-            return np.array(x_prev)
+            return x_prev.copy()
         if dt > 0.0:
             if self._step[0] is None or abs(self._step[0] - dt) > 1e-12 * max(1.0, dt):
                 phi = expm(self.A * dt)
                 self._step = (dt, phi)
                 self._step_t = SmallMatrix(phi.T)
             # x_prev @ expm(A dt)^T in Python floats (SmallMatrix.rows: the same values)
-            x = self._step_t.rows([x_prev])[0]
+            if self._row is not None:
+                x = self._row(x_prev, *self._step_t.term_arrays(), np.empty(len(x_prev)))
+            else:
+                x = np.array(self._step_t.rows([x_prev.tolist()])[0])
         else:
-            x = mat(self.x0_init, expm(self.A * t).T).tolist()
+            x = np.array(mat(self.x0_init, expm(self.A * t).T).tolist())
         self._last = (t, x)
-        return np.array(x)
+        return x.copy()
+
+
+def small_matrix_row(x, idx, coef, cnt, out):
+    """``out = x @ M`` for one row ``x`` (K,), as :meth:`SmallMatrix.rows` evaluates it: per
+    output column the sum of its nonzero terms from the first (``SmallMatrix.term_arrays``),
+    +0 for a column without any; compiled by :mod:`controllers.jit`."""
+    for j in range(out.shape[0]):
+        c = cnt[j]
+        if c == 0:
+            out[j] = 0.0
+            continue
+        acc = x[idx[j, 0]] * coef[j, 0]
+        for q in range(1, c):
+            acc = acc + x[idx[j, q]] * coef[j, q]
+        out[j] = acc
+    return out
 
 
 class SampledLoop:
@@ -212,6 +247,14 @@ class SampledLoop:
         self.t = 0.0
         self.k = 0
         self._zeros = np.zeros(n)
+        self._diff_row_sq = jit.compiled(diff_row_sq)  # None: numpy
+
+    def _eps_sq(self, xhat: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """(N,) ``|xhat_i - h_i|^2``: the error since the last broadcast, squared."""
+        kern = self._diff_row_sq
+        if kern is None or xhat.shape != held.shape:
+            return _row_sq(xhat - held)
+        return kern(xhat, held, np.empty(xhat.shape[0]))
 
     def step(self) -> StepRecord:
         """One control period; returns what happened at its start (arrays that later steps
@@ -223,7 +266,7 @@ class SampledLoop:
         obs, net = self.observer, self.network
         x0 = self.leader(t)
         held = net.held  # a read-only view: it shows the broadcasts below
-        eps = obs.xhat - held  # the agent knows what its neighbours hold of it
+        eps_sq = self._eps_sq(obs.xhat, held)  # the agent knows what its neighbours hold of it
         if self.trigger.uses_disagreement:
             z = (disagreement(self.law.graph, held, x0) if net.ideal
                  else disagreement_views(self.law.graph, held, net.views, x0))
@@ -233,7 +276,7 @@ class SampledLoop:
         state = self.trigger.state.copy()  # at t, before the check advances it to t + dt
         force = (None if self.heartbeat is None
                  else t - self.trigger.last >= self.heartbeat - 1e-9)
-        fire = self.trigger.check_inplace(t, _row_sq(eps), z_sq, dt, force)
+        fire = self.trigger.check_inplace(t, eps_sq, z_sq, dt, force)
         net.broadcast_inplace(t, fire, obs.xhat, x0)
         if net.ideal:
             u = self.law(t, held, x0, obs.dhat)
@@ -252,7 +295,7 @@ class SampledLoop:
         obs = self.observer
         x0 = self.leader(t)
         held = net.held
-        eps = obs.xhat - held
+        eps_sq = self._eps_sq(obs.xhat, held)
         if self.trigger.uses_disagreement:
             z_sq = _row_sq(disagreement_weighted(net.weights, net.pins, held, net.views, x0))
         else:
@@ -261,7 +304,7 @@ class SampledLoop:
         force = rule_force
         if self.heartbeat is not None:
             force = force | (t - self.trigger.last >= self.heartbeat - 1e-9)
-        fire = self.trigger.check_inplace(t, _row_sq(eps), z_sq, dt, force)
+        fire = self.trigger.check_inplace(t, eps_sq, z_sq, dt, force)
         net.count_forced(fire)
         net.broadcast_inplace(t, fire, obs.xhat, x0)
         u = self.law.with_weights(t, held, net.views, x0, obs.dhat, net.weights, net.pins)

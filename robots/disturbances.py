@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from controllers import jit
 from controllers.errors import BadValue
 from controllers.portable import sin_cos
 from models.plant_config import PushConfig
@@ -84,6 +85,19 @@ class Disturbances:
         self._flat = (getattr(terrain, "friction_at_flat", None)
                       if len(self.wheel_body) <= SMALL_QUERY else None)
         self._forces_ahead: dict[float, np.ndarray] = {}  # (N, 3) push forces of steps ahead
+        # the per-step writes compiled (controllers/jit.py), for a map of patches: one call
+        # for the pushes and the frictions (None: the numpy and Python-float paths above)
+        self._jit = None
+        tests = getattr(terrain, "_patch_tests", None)
+        kern = jit.compiled(write_kernel) if tests is not None else None
+        if kern is not None:
+            patches = np.array([[c[0], c[1], 1.0 if r2 is not None else 0.0,
+                                 0.0 if r2 is None else r2, 0.0 if h is None else h[0],
+                                 0.0 if h is None else h[1], f] for c, r2, h, f in tests],
+                               dtype=float).reshape(len(tests), 7)
+            wheels = np.stack([self.wheel_body, self.wheel_geom]).astype(np.int64)
+            self._jit = [kern, None, None, wheels, self.chassis_body.astype(np.int64),
+                         patches, float(terrain.config.base_friction)]
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
                  t: float = 0.0) -> None:
@@ -140,9 +154,24 @@ class Disturbances:
                     np.multiply(mags[:, :, None], self._dir_xy, out=forces[:, :, :2])
                     self._forces_ahead = dict(zip(times.tolist(), forces, strict=True))
                     f = self._forces_ahead[t]
+            if self._jit is not None:
+                self._write_compiled(data, f, True)
+                return
             # = data.xfrc_applied[chassis_body, :3] = f, by flat index (a cheaper scatter)
             np.put(data.xfrc_applied, self._xfrc_flat, f)
+        elif self._jit is not None:
+            self._write_compiled(data, self._force, False)
+            return
         self.write_friction(data)
+
+    def _write_compiled(self, data, f: np.ndarray, push: bool) -> None:
+        """The pushes ``f`` (N, 3) (when ``push``) and the frictions by :func:`write_kernel`
+        (MuJoCo's arrays of ``data`` fetched once per data: a fetch makes a new array)."""
+        j = self._jit
+        if j[1] is not data:
+            j[1], j[2] = data, (data.xpos, self.model.geom_friction, data.xfrc_applied)
+        xpos, friction, xfrc = j[2]
+        j[0](xpos, friction, xfrc, j[3], j[4], j[5], j[6], f, push)
 
     def write_friction(self, data) -> None:
         """Set each wheel's friction from the map at its centre's x, y (``data.xpos``)."""
@@ -196,3 +225,31 @@ def patch_under(wheel_friction: np.ndarray, frictions, base_friction: float) -> 
     for k, fk in enumerate(frictions):
         out[np.abs(f - fk) <= 1e-9] = k
     return out
+
+
+def write_kernel(xpos, geom_friction, xfrc, wheels, chassis, patches, base, f, push):
+    """:meth:`Disturbances.write` compiled (controllers/jit.py): ``xfrc[chassis[i], :3] =
+    f[i]`` when ``push``, and each wheel's ``geom_friction[wheels[1, w], 0]`` the map at
+    ``xpos[wheels[0, w], :2]``: ``base``, overwritten by every patch that contains the
+    point, in order (a circle: ``dx dx + dy dy <= r2``; a rectangle: ``|dx| <= hx`` and
+    ``|dy| <= hy``), the comparisons of ``Terrain._friction_small``.
+
+    Args:
+        wheels: (2, K) int, each wheel's body and geom.
+        patches: (P, 7) per patch ``cx, cy, circle (1 or 0), r2, hx, hy, friction``.
+    """
+    if push:
+        for i in range(chassis.shape[0]):
+            for k in range(3):
+                xfrc[chassis[i], k] = f[i, k]
+    for w in range(wheels.shape[1]):
+        x, y = xpos[wheels[0, w], 0], xpos[wheels[0, w], 1]
+        mu = base
+        for q in range(patches.shape[0]):
+            dx, dy = x - patches[q, 0], y - patches[q, 1]
+            if patches[q, 2] == 1.0:
+                if dx * dx + dy * dy <= patches[q, 3]:
+                    mu = patches[q, 6]
+            elif abs(dx) <= patches[q, 4] and abs(dy) <= patches[q, 5]:
+                mu = patches[q, 6]
+        geom_friction[wheels[1, w], 0] = mu
