@@ -161,9 +161,11 @@ class Leader:
                 phi = expm(self.A * dt)
                 self._step = (dt, phi)
                 self._step_t = SmallMatrix(phi.T)
+                self._terms = self._step_t.term_arrays()
             # x_prev @ expm(A dt)^T in Python floats (SmallMatrix.rows: the same values)
             if self._row is not None:
-                x = self._row(x_prev, *self._step_t.term_arrays(), np.empty(len(x_prev)))
+                idx, coef, cnt = self._terms
+                x = self._row(x_prev, idx, coef, cnt, np.empty(len(x_prev)))
             else:
                 x = np.array(self._step_t.rows([x_prev.tolist()])[0])
         else:

@@ -420,7 +420,8 @@ class RobotPlant(Plant):
                         self._wheel_ctrl, out):
             bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
             raise BadValue(f"u is not finite for robots {bad.tolist()}")
-        self._v_cmd, self._u_rows, self._saturated = out[:, :2], out[:, 2:4], out[:, 4] != 0.0
+        # (the flags stay floats 1.0 / 0.0: `saturated` makes them bools when asked)
+        self._v_cmd, self._u_rows, self._saturated = out[:, :2], out[:, 2:4], out[:, 4]
 
     def applied_input(self) -> np.ndarray:
         """(N, 2) the paper input the wheels realise after saturation [m/s].
