@@ -59,6 +59,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import jit
 from .errors import BadShape, BadValue, ConfigError, UnknownKey, UnknownName
 from .portable import exp, exp_scalar
 
@@ -120,6 +121,9 @@ class Trigger:
     takes_dwell = True
     #: whether :meth:`rule_margin` reads ``since`` (the sampled rule passes None otherwise)
     reads_since = True
+    #: the compiled :meth:`check_inplace` of a rule that has one (:class:`DynamicTrigger`),
+    #: None for the others (and when compiled kernels are off: :mod:`controllers.jit`)
+    _jit = None
 
     def __post_init__(self):
         if int(self.n) < 1:
@@ -209,6 +213,10 @@ class Trigger:
             (N,) boolean mask of the agents that broadcast now. At t = 0 nobody fires here
             (the initial broadcast is implicit).
         """
+        if self._jit is not None:  # the dynamic rule's compiled check (same bits), if it runs
+            fire = self._compiled_check(t, eps_sq, dt, force)
+            if fire is not None:
+                return fire
         if self.continuous:
             fire = np.full(self.n, t > 0)
         else:
@@ -294,7 +302,57 @@ class DynamicTrigger(Trigger):
         self.xi, self.eta0 = xi, eta0
         self._dt_cache = None
         self._exp_memo = None  # (-alpha t, exp(-alpha t)) of the last sampling instant
+        self._jit = jit.compiled(dynamic_check)  # None when compiled kernels are off
         super().__post_init__()
+
+    def __getstate__(self) -> dict:
+        # the compiled kernel is this process's: not pickled (nor copied), got again
+        return {k: v for k, v in self.__dict__.items() if k != "_jit"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._jit = jit.compiled(dynamic_check)
+
+    def _compiled_check(self, t, eps_sq, dt, force) -> np.ndarray | None:
+        """:meth:`Trigger.check_inplace` in one call of the compiled :func:`dynamic_check`, for
+        a float ``t`` (the portable ``exp(-alpha t)``, :meth:`_exp_at`), float arrays of the
+        team's shapes and a rule whose margin, step and quiet instant are this class's; None
+        otherwise (the numpy path decides then). The same bits as the numpy path: the
+        returned (N,) mask, a new (N, 1) ``state``, ``last`` (a new array when someone
+        broadcast), ``fired``, ``dwell_delayed`` and ``_asked`` (in place) and ``_asked_any``.
+        """
+        ok = _COMPILES.get(type(self))
+        if ok is None:
+            ok = _COMPILES[type(self)] = _compiles(type(self))
+        n = self.n
+        if not (ok and isinstance(t, float) and type(eps_sq) is np.ndarray
+                and eps_sq.dtype is _F64 and self.state.dtype is _F64
+                and self.last.dtype is _F64):
+            return None
+        if force is None:
+            force = _NO_FORCE
+        elif not (type(force) is np.ndarray and force.dtype is _BOOL and force.shape == (n,)):
+            return None
+        packed = self._factors(dt)[6]
+        ex = self._exp_at(t)
+        dwell = self.dwell
+        fire = np.empty(n, dtype=bool)
+        eta = np.empty((n, 1))
+        # the scalars as the numpy path makes them (``r3 exp(-alpha t)`` and the dwell's
+        # tolerance in Python, of the parameters' own types), then as doubles: the value the
+        # numpy path subtracts from its float arrays
+        flags = self._jit(t, ex, float(self.r3 * ex), float(self.r2), float(self.r4),
+                          float(dwell), float(1e-9 * max(1.0, dwell)), n <= SMALL_RULE,
+                          self._asked_any, packed, self.state, eps_sq, self.last, self.fired,
+                          self.dwell_delayed, self._asked, force, fire, eta)
+        if flags < 0:  # shapes the kernel does not take: nothing was changed
+            return None
+        if dwell:
+            self._asked_any = bool(flags & 2)
+        if flags & 1:
+            self.last = np.where(fire, t, self.last)
+        self.state = eta
+        return fire
 
     def initial_state(self) -> np.ndarray:
         return self.eta0.reshape(-1, 1).copy()
@@ -324,7 +382,7 @@ class DynamicTrigger(Trigger):
                 or cls.step_state is not DynamicTrigger.step_state
                 or cls.rule_margin is not DynamicTrigger.rule_margin):
             return super()._quiet_instant(t, eps_sq, z_sq, dt)
-        _, _, _, _, _, rows = self._factors(dt)
+        rows = self._factors(dt)[5]
         xi, decay, phi_r1, psi0, r2_psi0 = rows
         e = self._exp_at(t)
         floor, r4 = self.r3 * e, self.r4
@@ -366,18 +424,20 @@ class DynamicTrigger(Trigger):
         return decay, (1.0 - decay) / xi, psi0
 
     def _factors(self, dt: float):
-        """``(key, decay, phi r1, psi0, r2 psi0, the same as lists with xi first)`` for the
-        step ``dt``, made once per ``dt`` and parameters (:meth:`_zoh_factors`); ``r2 psi0``
-        is the forcing when ``exp(-alpha t) = 1`` (alpha = 0: every step), as
-        ``psi0 * 1 = psi0`` exactly."""
+        """``(key, decay, phi r1, psi0, r2 psi0, the same as lists with xi first, the same as
+        one (5, N) array with xi first)`` for the step ``dt``, each (N,) but the last, made
+        once per ``dt`` and parameters (:meth:`_zoh_factors`); ``r2 psi0`` is the forcing
+        when ``exp(-alpha t) = 1`` (alpha = 0: every step), as ``psi0 * 1 = psi0`` exactly.
+        The (5, N) array is :func:`dynamic_check`'s ``packed``."""
         # the key holds xi's values, so an in-place change of xi (or a new array) is seen
         key = (dt, self.alpha, self.r1, self.r2, self.xi.tobytes())
         c = self._dt_cache
         if c is None or c[0] != key:
             decay, phi, psi0 = self._zoh_factors(dt)
             phi_r1, r2_psi0 = phi * self.r1, self.r2 * psi0
-            c = self._dt_cache = (key, decay, phi_r1, psi0, r2_psi0, tuple(
-                a.tolist() for a in (self.xi, decay, phi_r1, psi0, r2_psi0)))
+            rows = (self.xi, decay, phi_r1, psi0, r2_psi0)
+            c = self._dt_cache = (key, decay, phi_r1, psi0, r2_psi0,
+                                  tuple(a.tolist() for a in rows), np.array(rows, dtype=float))
         return c
 
     def step_state(self, t, dt, state, eps_sq):
@@ -387,7 +447,7 @@ class DynamicTrigger(Trigger):
         ``dt``; the result is the same, bit for bit, as the formula evaluated afresh (the
         tests' plain reference, tests/reference_impl.py).
         """
-        _, decay, phi_r1, psi0, r2_psi0, _ = self._factors(dt)
+        _, decay, phi_r1, psi0, r2_psi0, _, _ = self._factors(dt)
         e = self._exp_at(t)
         forcing = r2_psi0 if e == 1.0 else self.r2 * (psi0 * e)
         eta = decay * state[:, 0] + phi_r1 * eps_sq + forcing
@@ -427,6 +487,115 @@ class DynamicTrigger(Trigger):
         if c2 is not None:
             out.append(("r1 + 1/c2 < r4", r1 + 1.0 / c2 < r4, r4 - r1 - 1.0 / c2))
         return out
+
+
+_F64 = np.dtype(np.float64)
+_BOOL = np.dtype(np.bool_)
+_NO_FORCE = np.zeros(0, dtype=bool)  # no heartbeat, for the kernel (a length-0 mask)
+#: the dynamic rule's classes whose check compiles (:func:`_compiles`), by class
+_COMPILES: dict = {}
+
+
+def _compiles(cls) -> bool:
+    """Whether ``cls`` (a :class:`DynamicTrigger`) has the margin, the step and the quiet
+    instant that :func:`dynamic_check` reproduces: none of them overridden."""
+    return all(getattr(cls, m) is getattr(DynamicTrigger, m) for m in (
+        "rule_margin", "step_state", "_quiet_instant", "_gate", "_exp_at", "_factors",
+        "_zoh_factors", "_compiled_check"))
+
+
+def dynamic_check(t, ex, floor, r2, r4, dwell, tol, small, asked_any, packed, state, eps, last,
+                  fired, delayed, asked, force, fire, eta):
+    """The sampled dynamic rule at the instant ``t``: :meth:`Trigger.check_inplace` of a
+    :class:`DynamicTrigger` (quiet instant, full rule with the dwell, state step), per agent.
+
+    Args:
+        t: the sampling instant [s]; ``ex``: ``exp(-alpha t)`` (:meth:`DynamicTrigger._exp_at`).
+        floor: ``r3 ex``; r2, r4: the rule's constants; ``dwell`` [s] and ``tol``,
+            ``1e-9 max(1, dwell)``.
+        small: ``N <= SMALL_RULE`` (which quiet-instant test applies); ``asked_any``:
+            :attr:`Trigger._asked_any` before the check.
+        packed: (5, N) ``[xi, decay, phi r1, psi0, r2 psi0]`` (:meth:`DynamicTrigger._factors`).
+        state: (N, 1) ``eta`` at ``t``; eps: (N,) ``eps_sq``; last: (N,) the last broadcasts.
+        fired, delayed: (N,) int counts, asked: (N,) bool, updated in place.
+        force: (N,) bool heartbeat, or length 0 for none.
+        fire: (N,) bool, written: who broadcasts. eta: (N, 1), written: ``eta`` at ``t + dt``.
+
+    Returns:
+        -1 (and nothing written) when a shape is not the team's; else bit 0: someone
+        broadcast (the caller then sets ``last``), bit 1: some ``asked`` is left set.
+
+    The same bits as the numpy path, operation by operation: the margin
+    ``(xi eta - r3 ex) - e`` with ``e = eps`` when ``r4 == 1`` (the product left out) else
+    ``r4 eps``; the quiet instant (no heartbeat, no request left: for ``small`` teams every
+    margin ``> 0``, else Python's ``min`` over the list ``> 0``, which passes over a NaN after
+    the first entry): nobody fires, only the state moves. Otherwise the full rule:
+    ``gate = (dwell - (t - last)) - tol``; ``maximum(g, gate) <= 0`` is ``g <= 0 and
+    gate <= 0`` (False when either is NaN, as maximum's NaN compares False); the count
+    ``fire & asked & ~shut`` if ``t > 0`` before the heartbeat; ``asked = shut & (asked |
+    (g <= 0))``, the heartbeat, nobody at ``t <= 0``, ``asked &= ~fire``; no dwell (``dwell
+    == 0``, Python's falsy): ``g <= 0`` and ``asked`` untouched. The step
+    ``(decay eta + phi r1 q) + forcing``, ``q = +0.0`` for a broadcast (``np.where(fire,
+    0.0, eps)``) else ``eps``, ``forcing = r2 psi0`` if ``ex == 1`` else ``r2 (psi0 ex)``.
+    """
+    n = eps.shape[0]
+    has_force = force.shape[0] != 0
+    if (state.shape[0] != n or state.shape[1] != 1 or packed.shape[0] != 5
+            or packed.shape[1] != n or last.shape[0] != n or fired.shape[0] != n
+            or delayed.shape[0] != n or asked.shape[0] != n or fire.shape[0] != n
+            or eta.shape[0] != n or eta.shape[1] != 1 or (has_force and force.shape[0] != n)):
+        return -1
+    plain = r4 == 1.0
+    one = ex == 1.0
+    quiet = not has_force and not asked_any
+    if quiet:
+        low = 0.0
+        for i in range(n):
+            q = eps[i]
+            g = packed[0, i] * state[i, 0] - floor - (q if plain else r4 * q)
+            if small:
+                if not g > 0.0:
+                    quiet = False
+                    break
+            elif i == 0 or g < low:
+                low = g
+        if not small and not low > 0.0:
+            quiet = False
+    flags = 0
+    gated = dwell != 0.0
+    for i in range(n):
+        q = eps[i]
+        f = False
+        a = False
+        if not quiet:
+            g = packed[0, i] * state[i, 0] - floor - (q if plain else r4 * q)
+            if gated:
+                gate = dwell - (t - last[i]) - tol
+                f = g <= 0.0 and gate <= 0.0
+                shut = gate > 0
+                a = asked[i]
+                if t > 0 and f and a and not shut:
+                    delayed[i] += 1
+                a = shut and (a or g <= 0.0)
+            else:
+                f = g <= 0.0
+            if has_force and force[i]:
+                f = True
+            if t <= 0:
+                f = False
+            if gated:
+                a = a and not f
+                asked[i] = a
+                if a:
+                    flags |= 2
+            if f:
+                fired[i] += 1
+                flags |= 1
+                q = 0.0
+        fire[i] = f
+        forcing = packed[4, i] if one else r2 * (packed[3, i] * ex)
+        eta[i, 0] = packed[1, i] * state[i, 0] + packed[2, i] * q + forcing
+    return flags
 
 
 @dataclass

@@ -434,3 +434,138 @@ def test_exp_of_both_zeros_is_one():
     assert tr._exp_at(0.0) == tr._exp_at(3.0) == 1.0
     tr.alpha = 0.5
     assert tr._exp_at(3.0) == exp_scalar(-1.5)  # a new argument: computed afresh
+
+
+# -- the compiled check of the dynamic rule (controllers.triggers.dynamic_check) ----------------
+def _compiled_dynamic_check(monkeypatch):
+    """The numba-compiled dynamic_check (also when DETC_JIT=0 is set for the run)."""
+    pytest.importorskip("numba")
+    from controllers import jit
+    from controllers.triggers import dynamic_check
+
+    monkeypatch.setenv(jit.ENV, "1")
+    k = jit.compiled(dynamic_check)
+    assert k is not None
+    return k
+
+
+def _kernel_against_numpy(kernel, n, dwell, alpha, r4, seed):
+    """Drive a DynamicTrigger whose check is ``kernel`` and one on the numpy path (no kernel)
+    through the same instants; after every check the returned mask and every piece of the
+    rule's state must be the same bytes. The inputs: quiet instants, broadcasts, heartbeats,
+    t = 0 (twice), margins exactly zero, eps_sq of -0.0, +0.0 and NaN (first agent and
+    others, so both quiet-instant tests meet a NaN where they differ), a NaN state, and
+    dwell requests left set while ``_asked_any`` says none (the quiet instant then leaves
+    them, the full rule would not)."""
+    xi = np.random.default_rng(seed + 100).uniform(0.5, 3.0, n)
+    params = dict(xi=xi, r1=-0.7, r2=0.002, r3=-0.001, r4=r4, alpha=alpha, eta0=0.002)
+    fast, ref = (DynamicTrigger(n, **params, dwell=dwell) for _ in range(2))
+    fast._jit, ref._jit = kernel, None
+    rng = np.random.default_rng(seed)
+    dt = 0.01
+    paths = {"quiet": 0, "fire": 0}
+    p = math.log(0.5) / math.log(1.0 - 0.5 / n)  # each agent over 3e-3 with odds 1 / (2n)
+    for k in range(-1, 300):
+        t = max(k, 0) * dt
+        eps = rng.uniform(0.0, 1.0, n) ** p * 6e-3
+        roll = rng.uniform()
+        if roll < 0.08:  # a margin exactly zero: xi eta - r3 e - r4 eps == 0
+            i = int(rng.integers(n))
+            g0 = ref.xi[i] * ref.state[i, 0] - ref.r3 * ref._exp_at(t)
+            eps[i] = g0 if r4 == 1.0 else g0 / r4
+        elif roll < 0.16:
+            eps[rng.integers(n)] = np.nan
+        elif roll < 0.22:
+            eps[0] = np.nan
+        elif roll < 0.30:
+            eps[rng.uniform(size=n) < 0.5] = -0.0
+        elif roll < 0.36:
+            eps[:] = 0.0
+        force = (rng.uniform(size=n) < 0.2) if rng.uniform() < 0.15 else None
+        if k == 100:  # the clock back at 0 after broadcasts long ago, every request set
+            t, eps[:] = 0.0, 1.0
+            for tr in (fast, ref):
+                tr.last = np.full(n, -1.0)
+                if dwell:
+                    tr._asked, tr._asked_any = np.ones(n, bool), True
+        if k == 260:  # a NaN state for one agent from here on
+            for tr in (fast, ref):
+                tr.state = tr.state.copy()
+                tr.state[n // 2, 0] = np.nan
+        elif k < 260 and np.isnan(ref.state).any():  # a NaN eps_sq made a NaN eta: a new one
+            for tr in (fast, ref):
+                tr.state = np.where(np.isnan(tr.state), 0.0015, tr.state)
+        if dwell and rng.uniform() < 0.05 and not ref._asked_any:
+            stale = rng.uniform(size=n) < 0.3
+            for tr in (fast, ref):
+                tr._asked = stale.copy()
+        got = fast.check_inplace(t, eps.copy(), eps, dt, None if force is None else force.copy())
+        want = ref.check_inplace(t, eps.copy(), eps, dt, None if force is None else force.copy())
+        assert got.dtype == bool and got.shape == (n,)
+        assert got.tobytes() == want.tobytes(), k
+        assert fast.state.shape == (n, 1) and fast.state.dtype == np.float64
+        for attr in ("state", "last", "fired", "dwell_delayed", "_asked"):
+            assert getattr(fast, attr).tobytes() == getattr(ref, attr).tobytes(), (k, attr)
+        assert fast._asked_any == ref._asked_any, k
+        paths["fire" if want.any() else "quiet"] += 1
+    assert paths["quiet"] > 20 and paths["fire"] > 20  # both paths were taken
+    assert ref.fired.sum() > 0 and (not dwell or ref.dwell_delayed.sum() > 0)
+
+
+_KERNEL_CASES = [(n, dwell, alpha, r4) for n in (1, 4, 16, 17, 40) for dwell in (0.0, 0.05)
+                 for alpha, r4 in ((0.0, 1.0), (0.3, 0.8), (0.3, 1.0))]
+
+
+@pytest.mark.parametrize("n, dwell, alpha, r4", _KERNEL_CASES)
+def test_dynamic_check_plain_function_is_the_numpy_path_bit_for_bit(n, dwell, alpha, r4):
+    """dynamic_check uncompiled (a plain Python function) in place of the compiled one."""
+    from controllers.triggers import dynamic_check
+
+    _kernel_against_numpy(dynamic_check, n, dwell, alpha, r4, seed=n + int(100 * dwell))
+
+
+@pytest.mark.parametrize("n, dwell, alpha, r4", _KERNEL_CASES)
+def test_dynamic_check_compiled_is_the_numpy_path_bit_for_bit(n, dwell, alpha, r4,
+                                                               monkeypatch):
+    """dynamic_check compiled by numba (skipped without numba)."""
+    kernel = _compiled_dynamic_check(monkeypatch)
+    _kernel_against_numpy(kernel, n, dwell, alpha, r4, seed=n + int(100 * dwell))
+
+
+def test_dynamic_check_is_left_to_numpy_where_it_does_not_apply(monkeypatch):
+    """Subclasses with their own step, an int instant, other dtypes or shapes and a heartbeat
+    that is not a bool mask take the numpy path (dynamic_check is not called); the kernel is
+    not pickled (nor copied) and comes back with the object."""
+    import copy
+    import pickle
+
+    from reference_impl import PlainDynamicTrigger
+
+    from controllers import triggers
+
+    calls = []
+
+    def spy(*args):
+        calls.append(1)
+        return triggers.dynamic_check(*args)
+
+    eps = np.full(3, 1e-3)
+    plain = PlainDynamicTrigger(3)
+    plain._jit = spy
+    plain.check_inplace(0.5, eps, eps, 0.01)
+    tr = DynamicTrigger(3, dwell=0.05)
+    tr._jit = spy
+    tr.check_inplace(1, eps, eps, 0.01)  # an int instant: numpy's exp, as before
+    tr.check_inplace(0.5, eps.astype(np.float32), eps, 0.01)
+    with pytest.raises(TypeError):  # numpy's refusal, as before
+        bad = DynamicTrigger(3)
+        bad._jit = spy
+        bad.check_inplace(0.5, eps, eps, 0.01, np.ones(3, dtype=int))
+    tr.check_inplace(0.5, eps, eps, 0.01, np.ones(1, dtype=bool))  # a broadcast heartbeat
+    assert calls == []
+    tr.check_inplace(0.5, eps, eps, 0.01)
+    assert calls == [1]
+    monkeypatch.setenv("DETC_JIT", "0")
+    for other in (pickle.loads(pickle.dumps(tr)), copy.deepcopy(tr), copy.copy(tr)):
+        assert "_jit" not in other.__getstate__() and other._jit is None
+        assert other.state.tobytes() == tr.state.tobytes()
