@@ -201,7 +201,15 @@ class Observer:
         b["incra"] = b["incr"][:A]
         # the compiled step (controllers/jit.py): the same operations on the same buffers
         b["jit"] = jit.kernel("observer_rk4")
-        b["ia"], b["ib"] = np.ascontiguousarray(a_idx), np.ascontiguousarray(b_idx)
+        # its terms without the padding (a = b = the row of ones), entry after entry
+        one = S + n2 + n1
+        real = a_idx != one  # (R, A): the padding is each entry's trailing terms
+        cols = [np.flatnonzero(real[:, e]) for e in range(A)]
+        b["off"] = np.cumsum([0] + [len(q) for q in cols]).astype(np.int64)
+        b["ta"] = np.array([a_idx[q, e] for e in range(A) for q in cols[e]], dtype=np.int64)
+        b["tb"] = np.array([-1 if b_idx[q, e] == one else b_idx[q, e]
+                            for e in range(A) for q in cols[e]], dtype=np.int64)
+        b["terms"] = [(q, e) for e in range(A) for q in cols[e]]
         b["w4"] = np.array([1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0])
         b["GA"], b["GB"], b["Tflat"] = b["G"][: R * A], b["G"][R * A :], b["T"].reshape(R * A, n)
         return b
@@ -231,7 +239,11 @@ class Observer:
             b["stages"] = [((b["coef"] * a).reshape(RS, -1), Ka[i])
                            for i, a in enumerate((0.5 * h, 0.5 * h, h, h / 6))]
             b["prev"] = (None, K4[0], K4[1], K4[2])
-            b["coef4"] = np.stack([c.reshape(b["coef"].shape) for c, _ in b["stages"]])
+            q_e = tuple(np.array(v, dtype=np.int64).reshape(-1) for v in
+                        zip(*b["terms"], strict=True)) if b["terms"] else None
+            b["coef4"] = np.ascontiguousarray(np.stack([
+                c.reshape(b["coef"].shape)[q_e] if q_e else np.zeros((0, self.n))
+                for c, _ in b["stages"]]))
         if b["jit"] is not None:
             # the kernel reads y and u unchecked: their shapes and type are checked here
             if y.shape != b["Ey"].shape or u.shape != b["Eu"].shape:
@@ -240,8 +252,8 @@ class Observer:
             if y.dtype != np.float64 or u.dtype != np.float64:
                 y, u = np.asarray(y, dtype=np.float64), np.asarray(u, dtype=np.float64)
             out = np.empty_like(self._sT)
-            finite = b["jit"](self._sT, y, u, b["E"], b["ia"], b["ib"], b["coef4"], b["w4"],
-                              substeps, out, b["K4"])
+            finite = b["jit"](self._sT, y, u, b["E"], b["ta"], b["tb"], b["off"], b["coef4"],
+                              b["w4"], substeps, out, b["K4"])
             self._adopt(out)
             return finite
         E, Es, G, T, ab = b["E"], b["Es"], b["G"], b["T"], b["ab"]

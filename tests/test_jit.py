@@ -209,7 +209,11 @@ def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
                                       rng.normal(size=(n, m, 4)) * 0.3,
                                       np.r_[[np.zeros((m, 4))], rng.normal(size=(n - 1, m, 4))])
     init = (rng.normal(size=(n, n1)), rng.normal(size=(n, m)), rng.normal(size=(n, m, m)))
+    init[0][0], init[1][0], init[2][0] = -0.0, -0.0, -0.0  # agent 0: signed zeros (numpy's
+    # sums over the terms start from +0, so a sum of -0 terms is +0)
     inputs = [(rng.normal(size=(n, 4)), rng.normal(size=(n, n1))) for _ in range(6)]
+    for y, u in inputs[:3]:
+        y[0], u[0] = -0.0, -0.0
     states = []
     for flag in ("0", "1"):
         monkeypatch.setenv(jit.ENV, flag)
@@ -228,8 +232,8 @@ def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
     want = []
     for f in both(jit.observer_rk4):
         out = np.empty_like(obs._sT)
-        f(obs._sT, y, u, b["E"].copy(), b["ia"], b["ib"], b["coef4"], b["w4"], 2, out,
-          b["K4"].copy())
+        f(obs._sT, y, u, b["E"].copy(), b["ta"], b["tb"], b["off"], b["coef4"], b["w4"], 2,
+          out, b["K4"].copy())
         want.append(out)
     assert same(want[0], want[1])
     with pytest.raises(Exception, match=r"needs y \(3, 4\) and u \(3, 2\)"):
