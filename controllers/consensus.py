@@ -78,9 +78,11 @@ def disagreement_weighted(weights: np.ndarray, pins: np.ndarray, own: np.ndarray
 
 
 def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, comp, dhat,
-               ptr, idx, coef, cap, lim):
-    """(N, n1) a new array: the law's input, as :meth:`ConsensusLaw.__call__` (``weighted``
-    False) or :meth:`ConsensusLaw.with_weights` (True) computes it, in one compiled call.
+               ptr, idx, coef, cap, lim, out):
+    """Into ``out`` (N, n1) (a new array from the caller): the law's input, as
+    :meth:`ConsensusLaw.__call__` (``weighted`` False) or :meth:`ConsensusLaw.with_weights`
+    (True) computes it, in one compiled call. (Nothing is returned: a kernel that returns an
+    array pays for boxing it every call.)
 
     Args:
         lap: (N, N) ``lap[i, j]`` (fixed: ``L = A - diag(A 1 + gamma)``, made once per graph);
@@ -164,7 +166,6 @@ def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, co
         for i in range(n):
             for j in range(n):
                 L[i, j] = lap[i, j]
-    out = np.empty((n, n1))
     for i in range(n):
         for k in range(n1):
             v = views[i, 0, k] if weighted and i != 0 else own[0, k]
@@ -179,7 +180,7 @@ def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, co
                 acc = gains[i] * acc if weighted else acc * gains[i]
             out[i, k] = acc
     if not comp:
-        return out
+        return
     c = np.empty((n, P))
     for i in range(n):
         for col in range(P):
@@ -213,7 +214,7 @@ def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, co
     for i in range(n):
         for k in range(n1):
             out[i, k] = out[i, k] - c[i, k]
-    return out
+    return
 
 
 #: ``views`` of :func:`law_kernel` on the fixed graph (not read).
@@ -321,9 +322,11 @@ class ConsensusLaw:
         if self._kernel is not None:
             lap_c, pin_c, k_c, scale = terms[8]
             try:
-                return self._kernel(lap_c, False, pin_c, held, _NO_VIEWS, x0,
-                                    k_c if terms[4] else self.gains(t), scale,
-                                    self.graph.n > SMALL_LAW, *self._kernel_args(dhat))
+                out = np.empty(held.shape)
+                self._kernel(lap_c, False, pin_c, held, _NO_VIEWS, x0,
+                             k_c if terms[4] else self.gains(t), scale,
+                             self.graph.n > SMALL_LAW, *self._kernel_args(dhat), out)
+                return out
             except ValueError:  # shapes the kernel does not take: the Python paths decide
                 pass
         if self.graph.n <= SMALL_LAW:
@@ -365,8 +368,10 @@ class ConsensusLaw:
                 and weights.dtype == np.float64):
             # (numpy's row sum of a C-ordered float array is what law_kernel reproduces)
             try:
-                return self._kernel(weights, True, pins, own, views, x0, self.gains(t), True,
-                                    True, *self._kernel_args(dhat))
+                out = np.empty(own.shape)
+                self._kernel(weights, True, pins, own, views, x0, self.gains(t), True, True,
+                             *self._kernel_args(dhat), out)
+                return out
             except ValueError:  # shapes the kernel does not take: the numpy code decides
                 pass
         lap = weights - np.diag(weights.sum(axis=1) + pins)

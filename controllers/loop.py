@@ -62,7 +62,6 @@ def diff_row_sq(a, b, out):
             d = a[i, k] - b[i, k]
             acc = acc + d * d
         out[i] = acc
-    return out
 
 
 class Plant(ABC):
@@ -165,7 +164,8 @@ class Leader:
             # x_prev @ expm(A dt)^T in Python floats (SmallMatrix.rows: the same values)
             if self._row is not None:
                 idx, coef, cnt = self._terms
-                x = self._row(x_prev, idx, coef, cnt, np.empty(len(x_prev)))
+                x = np.empty(len(x_prev))
+                self._row(x_prev, idx, coef, cnt, x)
             else:
                 x = np.array(self._step_t.rows([x_prev.tolist()])[0])
         else:
@@ -187,7 +187,6 @@ def small_matrix_row(x, idx, coef, cnt, out):
         for q in range(1, c):
             acc = acc + x[idx[j, q]] * coef[j, q]
         out[j] = acc
-    return out
 
 
 class SampledLoop:
@@ -256,7 +255,9 @@ class SampledLoop:
         kern = self._diff_row_sq
         if kern is None or xhat.shape != held.shape:
             return _row_sq(xhat - held)
-        return kern(xhat, held, np.empty(xhat.shape[0]))
+        out = np.empty(xhat.shape[0])
+        kern(xhat, held, out)  # (a kernel that returns an array pays for boxing it)
+        return out
 
     def step(self) -> StepRecord:
         """One control period; returns what happened at its start (arrays that later steps

@@ -57,7 +57,9 @@ def test_error_squares_are_the_row_sums_of_the_difference(n1):
     a = np.asfortranarray(a)  # the observer's xhat is a transposed view
     want = _row_sq(a - b)
     for f in both(diff_row_sq):
-        assert same(f(a, b, np.empty(6)), want)
+        out = np.empty(6)
+        f(a, b, out)
+        assert same(out, want)
 
 
 @pytest.mark.parametrize("M", [np.diag([-0.2, 0.5]), [[0.0, 1.0], [1.0, 0.0]],
@@ -68,7 +70,9 @@ def test_one_row_product_is_small_matrix_rows(M):
     for f in both(small_matrix_row):
         for row in x:
             want = np.array(sm.rows([row.tolist()])[0])
-            assert same(f(row, *sm.term_arrays(), np.empty(2)), want)
+            out = np.empty(2)
+            f(row, *sm.term_arrays(), out)
+            assert same(out, want)
 
 
 def test_the_leader_is_the_same_with_and_without_kernels(monkeypatch):
