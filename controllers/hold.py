@@ -382,3 +382,33 @@ def pair_kernel(values, pull, f, idx, coef, cnt):
             new_pull[j] = b
         for j in range(m):
             pull[i, j] = new_pull[j]
+
+
+def broadcast_pull_kernel(fire, xhat, held, pull, adj, pinning, inv_q, q, x0):
+    """A broadcast on an ideal channel under the closed hold, compiled (controllers/jit.py):
+    every sender ``i`` (``fire[i]``) publishes ``held[i] = xhat[i]``; then each sender's pull
+    point from what everyone holds now, :meth:`ClosedLoopHold.pull` without views:
+    ``r_i = (sum_j a_ij h_j + gamma_i x0) / q_i`` (``portable.mat_t``'s sum over j from
+    j = 0, which is numpy's reduction over a leading axis from +0: the sum from the first
+    term ``+ 0``; then ``+ gamma_i x0``, times ``1 / q_i``), ``h_i`` itself where
+    ``q_i <= 0``.
+
+    Args:
+        fire: (N,) bool; xhat, held, pull: (N, n1); adj: (N, N); pinning, inv_q, q: (N,);
+        x0: (n1,).
+    """
+    n, n1 = held.shape
+    for i in range(n):
+        if fire[i]:
+            for k in range(n1):
+                held[i, k] = xhat[i, k]
+    for i in range(n):
+        if not fire[i]:
+            continue
+        for k in range(n1):
+            acc = adj[i, 0] * held[0, k]
+            for j in range(1, n):
+                acc = acc + adj[i, j] * held[j, k]
+            acc = acc + 0.0
+            r = (acc + pinning[i] * x0[k]) * inv_q[i]
+            pull[i, k] = held[i, k] if q[i] <= 0 else r

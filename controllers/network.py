@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import jit
 from .channel import Channel, ChannelConfig
 from .errors import BadShape, BadValue
 from .graph import Graph
-from .hold import Hold, ZeroOrderHold
+from .hold import ClosedLoopHold, Hold, ZeroOrderHold, broadcast_pull_kernel
 
 
 def min_inter_event_times(instants) -> np.ndarray:
@@ -133,8 +134,21 @@ class Network:
         imperfect channel each copy is lost, delayed or delivered now (a copy due by ``t``
         is delivered at once)."""
         fire = np.asarray(fire, dtype=bool).reshape(-1)
-        if True not in fire.tolist():  # nobody broadcasts (most instants): nothing changes
+        who = fire.tolist()
+        if True not in who:  # nobody broadcasts (most instants): nothing changes
             return
+        if self._channel is None and self._pull is not None and x0 is not None:
+            kern = self._broadcast_kernel()
+            if kern is not None:  # the ideal channel's broadcast in one compiled call
+                g, hold = self.hold.graph, self.hold
+                kern(fire, xhat, self._held, self._pull, g.adjacency, g.pinning, hold._inv_q,
+                     hold.q, np.asarray(x0, dtype=float))
+                t = float(t)
+                for i, sent in enumerate(who):
+                    if sent:
+                        self.counts[i] += 1
+                        self.instants[i].append(t)
+                return
         idx = fire.nonzero()[0]
         self._held[idx] = xhat[idx]
         if self._pull is not None and x0 is None:
@@ -174,6 +188,23 @@ class Network:
         for a, i, j in late:
             pull = None if self._pull is None else self._pull[j].copy()
             self._pending.append((a, t, i, j, xhat[j].copy(), pull))
+
+    def _broadcast_kernel(self):
+        """The compiled broadcast (:func:`controllers.hold.broadcast_pull_kernel`) when the
+        hold is the closed hold's own pull rule, the arrays are the kernel's and compiled
+        kernels are on; else None (the numpy path)."""
+        cached = self.__dict__.get("_bkern", False)
+        if cached is not False:
+            return cached
+        hold, kern = self.hold, None
+        if (type(hold).pull is ClosedLoopHold.pull and self._held.dtype == np.float64
+                and self._held.ndim == 2 and hold.graph.n == self._held.shape[0]):
+            kern = jit.compiled(broadcast_pull_kernel)
+        self._bkern = kern
+        return kern
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_bkern"}
 
     def advance_inplace(self, dt: float) -> None:
         """Carry every held value ``dt`` [s] on (the hold) and deliver the copies that have

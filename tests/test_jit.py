@@ -281,3 +281,43 @@ def test_a_rollout_is_the_same_with_and_without_kernels(monkeypatch, name, robot
     for a, b in zip(fa, fb, strict=True):
         assert same(a, b)
     assert math.isfinite(float(np.sum(fa[0])))
+
+
+def test_the_closed_holds_broadcast_is_the_numpy_broadcast(monkeypatch):
+    """Network.broadcast_inplace under the closed hold on an ideal channel, compiled and
+    not, over random instants (nobody, some, everybody firing; signed zeros; an agent that
+    nobody pulls, q = 0), then the holds' step: every held value, pull point and count."""
+    from controllers.gains import CouplingGains
+    from controllers.graph import Graph
+    from controllers.network import Network
+
+    n = 6
+    adj = np.zeros((n, n))
+    for i in range(n - 1):  # a path
+        adj[i, i + 1] = adj[i + 1, i] = 1.0
+    graph = Graph(adj, np.r_[1.0, 0.0, 0.5, np.zeros(n - 3)])
+    gains = CouplingGains([1.5] * n)
+    A = np.array([[-0.2, 0.1], [0.0, -0.3]])
+    rng = np.random.default_rng(9)
+    steps = [(rng.random(n) < p, rng.normal(size=(n, 2)), rng.normal(size=2))
+             for p in (0.0, 0.3, 1.0, 0.5, 0.2, 1.0)]
+    steps[3][1][[1, 2]] = -0.0
+    runs = []
+    for flag in ("0", "1"):
+        monkeypatch.setenv(jit.ENV, flag)
+        hold = ClosedLoopHold(A, graph, gains)
+        hold.q = hold.q.copy()
+        hold.q[5], hold._inv_q[5] = 0.0, 0.0  # as if nobody pulled agent 5 (its own value)
+        net = Network(graph, np.zeros((n, 2)), hold=hold, x0=np.array([0.3, -0.1]))
+        assert (net._broadcast_kernel() is None) == (flag == "0")
+        out = []
+        for k, (fire, xhat, x0) in enumerate(steps):
+            net.broadcast_inplace(0.02 * k, fire, xhat, x0)
+            out.append((net.held.copy(), net._pull.copy(), net.counts.copy()))
+            net.advance_inplace(0.02)
+        runs.append((out, [list(v) for v in net.instants]))
+    (a, ia), (b, ib) = runs
+    assert ia == ib
+    for x, y in zip(a, b, strict=True):
+        for u, v in zip(x, y, strict=True):
+            assert same(u, v)
