@@ -386,8 +386,8 @@ def _claims_job(scenario: str, seeds) -> Job:
 
 def _claims_section(scenario: str, quick: bool, seed_s: float, runs: str) -> Section:
     n = len(FULL_SEEDS)
-    how = (f"estimated: {n} x the {seed_s:.0f} s measured for seed 0 alone, 19 runs of "
-           f"{runs}")
+    how = (f"measured: the whole section took {n * seed_s:.0f} s on the development machine "
+           f"(2 cores; {n} seeds of 19 runs of {runs}), seed 0 alone about a quarter")
     return Section(
         f"claims-{scenario}", f"Claims: {scenario}",
         f"`detc claims {scenario}`: compensation on/off and the event rules against clocks of "
@@ -400,22 +400,21 @@ def _claims_section(scenario: str, quick: bool, seed_s: float, runs: str) -> Sec
 DEFAULT_RUN = Job("detc run transport --no-video", default_run)
 #: the radio study (240 convoy runs of 35 s): ``--quick`` leaves it out, a smaller grid would
 #: not show the smallest range that delivers on seeds 0-11
-RADIO_COST_S = 1070
-RADIO_COST_HOW = ("estimated: the 2144 s measured for its 240 runs of 35 s in one process "
-                  "(8.9 s a run, the machine shared), over 2 processes")
+RADIO_COST_S = 744
+RADIO_COST_HOW = "measured: the whole section, its 240 runs of 35 s over 2 processes"
 PAPER = Job("detc paper", paper)
 
 SECTIONS: tuple[Section, ...] = (
     Section("default-run", "The default run",
             "the 20 s default `detc run` (transport, seed 0): messages, RMS error, delivered, "
             "the trajectory digest, its figures",
-            DEFAULT_RUN, DEFAULT_RUN, Cost(10, "measured")),
+            DEFAULT_RUN, DEFAULT_RUN, Cost(8, "measured")),
     Section("paper", "The paper's example",
             "`detc paper`: the table, the matched comparison, the conditions, figures 5 and 9",
-            PAPER, PAPER, Cost(60, "measured")),
-    _claims_section("transport", True, 54, "20 s"),
-    _claims_section("station", False, 47, "20 s"),
-    _claims_section("loop", False, 154, "90 s"),
+            PAPER, PAPER, Cost(40, "measured")),
+    _claims_section("transport", True, 35, "20 s"),
+    _claims_section("station", False, 33, "20 s"),
+    _claims_section("loop", False, 147, "90 s"),
     Section("claims-certified", "Claims: certified against transport",
             "`detc claims certified transport --seeds 0..11`: the certified team against the "
             "default one: delivered, RMS error, messages against clocks of the same hold, "
@@ -423,21 +422,20 @@ SECTIONS: tuple[Section, ...] = (
             Job("detc claims certified transport --seeds 0 1 2 3 4 5 6 7 8 9 10 11",
                 claims_compared),
             None,
-            Cost(12 * 150, "estimated: 12 x the ~150 s of one seed's 30 runs of 20 s "
-                 "(19 of transport, 11 of certified) over 2 processes")),
+            Cost(605, "measured: the whole section, 12 seeds of 30 runs of 20 s (19 of "
+                 "transport, 11 of certified) over 2 processes")),
     Section("sweep", "The sweep",
             "`detc sweep` (the quick one under `--quick`, else the full one) and its report",
             Job("detc sweep full --report", partial(sweep, name="full")),
             Job("detc sweep quick --report", partial(sweep, name="quick")),
-            Cost(1520, "estimated: 1152 robot runs of 12 s at 2.0 s and 275 paper runs of T = 5 "
-                 "at 2.6 s, measured on 16 and 11 of them, over 2 processes; the quick sweep "
-                 "measured", quick_s=71),
+            Cost(1050, "measured: the whole full sweep (1152 robot runs of 12 s, 275 paper "
+                 "runs of T = 5) over 2 processes; the quick sweep measured", quick_s=71),
             resumes=True),
     Section("network", "The network study",
             "the loss and delay study (`detc sweep network`): messages and error against loss, "
             "delay and a failed radio, per hold",
             Job("detc sweep network --report", partial(sweep, name="network")), None,
-            Cost(1660, "estimated: 4 x the 415 s measured for its 132 runs of seed 0"),
+            Cost(475, "measured: the whole study, 528 runs of 20 s over 2 processes"),
             resumes=True),
     Section("radio", "The radio study",
             "the switching radio on `convoy` (`detc sweep radio`): messages, error and delivery "
@@ -449,7 +447,7 @@ SECTIONS: tuple[Section, ...] = (
     Section("bench-transport", "Benchmark: transport",
             "`detc bench transport`: the closed loop against bare physics for 4-64 robots, "
             "rendering, video, memory",
-            Job("detc bench transport", bench_transport), None, Cost(108, "measured"),
+            Job("detc bench transport", bench_transport), None, Cost(80, "measured"),
             bench=True),
     Section("bench-paper", "Benchmark: the paper's integrator",
             "`detc bench paper`: the event-locating integrator against plain RK4 (short "
@@ -457,7 +455,7 @@ SECTIONS: tuple[Section, ...] = (
             Job("detc bench paper", bench_paper),
             Job("detc bench paper --seconds 2 (integrators only)",
                 partial(bench_paper, seconds=2.0, whole_job=False)),
-            Cost(167, "measured", quick_s=16), bench=True),
+            Cost(100, "measured", quick_s=16), bench=True),
 )
 
 SECTION_NAMES = tuple(s.name for s in SECTIONS)
