@@ -4,19 +4,20 @@ For N = 4, 8, 16, 32, 64 robots the same scene is stepped twice in one process: 
 closed loop (sensors, observer, trigger, network, law, drive, pushes, friction map) at the
 default rates, and bare ``mj_step`` replaying exactly the inputs the loop wrote, from the
 same state, interleaved with it; the ratio of their physics-step throughputs is the
-controller's cost. Each size is measured three times: in wall time, in this thread's CPU time
-(which other tenants of a shared machine do not disturb), and in wall time with the compiled
-kernels off (``controllers/jit.py``: the same numbers from the numpy code). Then N = 16 on a
-radio with line of sight against the same run without one (:func:`radio_rate`: what the rays
-cost). Then the software renderer's frame rate at 640x480 (plain scene), the frame rate of
-the run's video (decor, charts and encoding) at 640x480 and 1280x720, and the peak memory of
-a 20 s ``transport`` run with video in a subprocess.
-"""
+controller's cost. Each size is measured in wall time, in this thread's CPU time (which other
+tenants of a shared machine do not disturb), and in wall time with the compiled kernels off
+(``controllers/jit.py``: the same numbers from the numpy code), three rounds of the three in
+turn, and each figure is the median of its rounds (the wall-time ratio's range beside it).
+Then N = 16 on a radio with line of sight against the same run without one
+(:func:`radio_rate`: what the rays cost). Then the software renderer's frame rate at 640x480
+(plain scene), the frame rate of the run's video (decor, charts and encoding) at 640x480 and
+1280x720, and the peak memory of a 20 s ``transport`` run with video in a subprocess."""
 
 from __future__ import annotations
 
 import copy
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -142,28 +143,56 @@ def radio_rate(n: int = 16, seconds: float = 4.0, clock=time.thread_time,
     return out
 
 
-def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print) -> dict:
-    out = {"sizes": {}}
+def bench_transport(sizes=(4, 8, 16, 32, 64), seconds: float = 4.0, log=print,
+                    repeats: int = 3) -> dict:
+    out = ratio_table(sizes, seconds, log, repeats)
+    radio = radio_rate(16, seconds)
+    out["radio_N16"] = radio
+    return _rest(out, radio, log)
+
+
+def ratio_table(sizes, seconds: float, log=print, repeats: int = 3) -> dict:
+    """The loop against bare physics per team size (module docstring): ``{"sizes": {N:
+    figures}, "repeats": repeats}``, each figure the median of ``repeats`` rounds."""
+    out = {"sizes": {}, "repeats": repeats}
     log(f"compiled kernels (controllers/jit.py): {'on' if jit.enabled() else 'off'}; "
         "the last column is the wall-time ratio with them off, in the same run")
-    log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} "
+    log(f"each figure the median of {repeats} measurements, taken in turn (the wall-time "
+        "ratio's smallest and largest in brackets): a shared machine's speed moves by tens of "
+        "percent from minute to minute")
+    log(f"{'N':>4} {'bare steps/s':>14} {'loop steps/s':>14} {'ratio':>7} {'(range)':>11} "
         f"{'loop x real time':>17} {'ratio, CPU time':>16} {'kernels off':>12}")
     for n in sizes:
         sc = load_robot_scenario("transport", robots=n, seconds=seconds)
-        closed, bare = closed_then_replayed(sc)
-        cpu_closed, cpu_bare = closed_then_replayed(sc, clock=time.thread_time)
-        with jit.turned_off():
-            off_closed, off_bare = closed_then_replayed(sc)
+        rounds = []
+        for _ in range(repeats):
+            closed, bare = closed_then_replayed(sc)
+            cpu_closed, cpu_bare = closed_then_replayed(sc, clock=time.thread_time)
+            with jit.turned_off():
+                off_closed, off_bare = closed_then_replayed(sc)
+            rounds.append((closed, bare, cpu_closed / cpu_bare, cpu_closed,
+                           off_closed / off_bare))
+        ratios = [r[0] / r[1] for r in rounds]
+        closed = statistics.median(r[0] for r in rounds)
+        bare = statistics.median(r[1] for r in rounds)
+        ratio = statistics.median(ratios)
+        cpu_ratio = statistics.median(r[2] for r in rounds)
+        off = statistics.median(r[4] for r in rounds)
         rt = closed * sc.plant_config.scene.sim_dt
         out["sizes"][n] = {"bare_steps_per_s": bare, "loop_steps_per_s": closed,
-                           "ratio": closed / bare, "real_time_factor": rt,
-                           "ratio_cpu_time": cpu_closed / cpu_bare,
-                           "real_time_factor_cpu_time": cpu_closed * sc.plant_config.scene.sim_dt,
-                           "ratio_kernels_off": off_closed / off_bare}
-        log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {closed / bare:>7.2f} {rt:>17.2f} "
-            f"{cpu_closed / cpu_bare:>16.2f} {off_closed / off_bare:>12.2f}")
-    radio = radio_rate(16, seconds)
-    out["radio_N16"] = radio
+                           "ratio": ratio, "ratio_min": min(ratios), "ratio_max": max(ratios),
+                           "real_time_factor": rt, "ratio_cpu_time": cpu_ratio,
+                           "real_time_factor_cpu_time": statistics.median(r[3] for r in rounds)
+                           * sc.plant_config.scene.sim_dt,
+                           "ratio_kernels_off": off}
+        span = f"({min(ratios):.2f}-{max(ratios):.2f})"
+        log(f"{n:>4} {bare:>14.0f} {closed:>14.0f} {ratio:>7.2f} {span:>11} {rt:>17.2f} "
+            f"{cpu_ratio:>16.2f} {off:>12.2f}")
+    return out
+
+
+def _rest(out: dict, radio: dict, log) -> dict:
+    """The radio's line, the rendering, the video and the memory of :func:`bench_transport`."""
     r, p = radio["radio"], radio["plain"]
     log(f"N = 16 on a radio (range 2 m, line of sight): {r['real_time_factor']:.2f} x real "
         f"time in CPU time ({p['real_time_factor']:.2f} without the radio); "

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from benchmarks.transport import closed_then_replayed, decor_frame_rate
+from benchmarks.transport import closed_then_replayed, decor_frame_rate, ratio_table
 from scenarios.robots import load_robot_scenario
 
 
@@ -20,6 +20,16 @@ def test_bench_measures_loop_and_bare_physics_on_both_clocks():
         loop_q, replay_q = states
         assert np.abs(loop_q[:2] - sc.plant_config.scene.start).max() > 0.05  # it moved
         np.testing.assert_array_equal(loop_q, replay_q)
+
+
+def test_the_ratio_table_prints_the_median_of_its_rounds_and_the_kernels_off():
+    lines = []
+    out = ratio_table((2,), 0.5, lines.append, repeats=2)
+    row = out["sizes"][2]
+    assert out["repeats"] == 2 and row["ratio_min"] <= row["ratio"] <= row["ratio_max"]
+    assert all(row[k] > 0 for k in ("ratio_cpu_time", "ratio_kernels_off", "real_time_factor"))
+    assert "median of 2" in lines[1] and lines[-1].split()[0] == "2"
+    assert f"{row['ratio_kernels_off']:.2f}" == lines[-1].split()[-1]
 
 
 def test_the_video_frame_rate_bench_renders_the_frames_it_counts():

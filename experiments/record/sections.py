@@ -447,7 +447,8 @@ SECTIONS: tuple[Section, ...] = (
     Section("bench-transport", "Benchmark: transport",
             "`detc bench transport`: the closed loop against bare physics for 4-64 robots, "
             "rendering, video, memory",
-            Job("detc bench transport", bench_transport), None, Cost(80, "measured"),
+            Job("detc bench transport", bench_transport), None,
+            Cost(240, "estimated: its ratio table three times, as it now takes three rounds"),
             bench=True),
     Section("bench-paper", "Benchmark: the paper's integrator",
             "`detc bench paper`: the event-locating integrator against plain RK4 (short "
