@@ -8,6 +8,7 @@ Bit for bit means equal bytes (so the sign of a zero and a NaN's place count), n
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -45,7 +46,7 @@ def test_the_switch_turns_every_kernel_off(monkeypatch):
     monkeypatch.delenv(jit.ENV)
     with pytest.raises(RuntimeError), jit.turned_off():
         raise RuntimeError
-    assert jit.ENV not in __import__("os").environ and jit.enabled()
+    assert jit.ENV not in os.environ and jit.enabled()
 
 
 @pytest.mark.parametrize("n1", [1, 2, 3])
