@@ -190,10 +190,19 @@ class ClosedLoopHold(ModelHold):
         q = graph.adjacency.sum(axis=1) + graph.pinning
         self.q = q
         # an agent that hears nobody (q = 0) has no consensus input: its pull is its own value
-        self._inv_q = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)
+        self._inv_q = _inverse(q)
         self._decay_cache: dict[float, np.ndarray] = {}  # constant gains: decay per tau
         self._last_decay = None  # (tau, decay) of the last call, constant gains only
         self._full = None  # (decay, phi_t, shape, decay and phi's diagonal at that shape)
+        self._pair_kernel = jit.compiled(pair_kernel)  # None: the numpy path
+
+    def __getstate__(self) -> dict:
+        # the compiled kernel is this process's: not pickled (nor copied), got again
+        return {k: v for k, v in self.__dict__.items() if k != "_pair_kernel"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._pair_kernel = jit.compiled(pair_kernel)
 
     def pull(self, own: np.ndarray, views: np.ndarray | None, x0: np.ndarray,
              idx: np.ndarray) -> np.ndarray:
@@ -264,7 +273,7 @@ class ClosedLoopHold(ModelHold):
         s += pins[idx, None] * np.asarray(x0, dtype=float)[None, :]
         q = w.sum(axis=1) + pins[idx]
         # times 1 / q_i, as :meth:`pull` does: the fixed graph's bits when every link is up
-        r = s * np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)[:, None]
+        r = s * _inverse(q)[:, None]
         alone = q <= 0
         if alone.any():
             r[alone] = own[idx][alone]
@@ -290,9 +299,7 @@ class ClosedLoopHold(ModelHold):
         f = self.decay(t, tau) if decay is None else decay
         phi_t = self.transition_t(tau)
         if values.ndim == 2:
-            kern = self.__dict__.get("_pair_kernel", False)
-            if kern is False:
-                kern = self._pair_kernel = jit.compiled(pair_kernel)
+            kern = self._pair_kernel
             if kern is not None:
                 kern(values, pull, f, *phi_t.term_arrays())
                 return
@@ -322,6 +329,11 @@ class ClosedLoopHold(ModelHold):
         """The closed form: ``(expm(A tau) [r + f (h - r)], expm(A tau) r)`` (new arrays)."""
         phi_t = self.transition_t(tau)
         return phi_t(pull + (values - pull) * f), phi_t(pull)
+
+
+def _inverse(q: np.ndarray) -> np.ndarray:
+    """``1 / q`` where ``q > 0``, else 0 (an agent nobody pulls has no pull to scale)."""
+    return np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), 0.0)
 
 
 def make_hold(name: str, A: np.ndarray | None = None, graph: Graph | None = None,

@@ -160,10 +160,9 @@ class Leader:
                 phi = expm(self.A * dt)
                 self._step = (dt, phi)
                 self._step_t = SmallMatrix(phi.T)
-                self._terms = self._step_t.term_arrays()
             # x_prev @ expm(A dt)^T in Python floats (SmallMatrix.rows: the same values)
             if self._row is not None:
-                idx, coef, cnt = self._terms
+                idx, coef, cnt = self._step_t.term_arrays()
                 x = np.empty(len(x_prev))
                 self._row(x_prev, idx, coef, cnt, x)
             else:

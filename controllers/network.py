@@ -89,6 +89,7 @@ class Network:
             self._pull = self.hold.pull(self._held, self._views, x0, everyone)
             if self._views is not None:
                 self._views_pull = np.broadcast_to(self._pull, self._views.shape).copy()
+        self._bkern = self._broadcast_kernel()  # None: the numpy path
 
     @property
     def ideal(self) -> bool:
@@ -138,16 +139,12 @@ class Network:
         if True not in who:  # nobody broadcasts (most instants): nothing changes
             return
         if self._channel is None and self._pull is not None and x0 is not None:
-            kern = self._broadcast_kernel()
+            kern = self._bkern
             if kern is not None:  # the ideal channel's broadcast in one compiled call
                 g, hold = self.hold.graph, self.hold
                 kern(fire, xhat, self._held, self._pull, g.adjacency, g.pinning, hold._inv_q,
                      hold.q, np.asarray(x0, dtype=float))
-                t = float(t)
-                for i, sent in enumerate(who):
-                    if sent:
-                        self.counts[i] += 1
-                        self.instants[i].append(t)
+                self._sent(float(t), [i for i, sent in enumerate(who) if sent])
                 return
         idx = fire.nonzero()[0]
         self._held[idx] = xhat[idx]
@@ -160,16 +157,13 @@ class Network:
                 # the pull point is where the law pulls the sender at this instant: from
                 # what it holds after this instant's broadcasts (those of its neighbours too)
                 self._pull[idx] = self.hold.pull(self._held, None, x0, idx)
-            self.counts[idx] += 1
-            for i in idx.tolist():
-                self.instants[i].append(t)
+            self._sent(t, idx.tolist())
             return
         now, late = [], []  # (receiver, sender) landing at t; (arrival, receiver, sender)
         for j in idx.tolist():
             if not ch.transmits(j, t):
                 continue  # a failed radio: nothing goes on air
-            self.counts[j] += 1
-            self.instants[j].append(t)
+            self._sent(t, (j,))
             rx = self._receivers[j]
             if not rx.size:
                 continue
@@ -189,22 +183,30 @@ class Network:
             pull = None if self._pull is None else self._pull[j].copy()
             self._pending.append((a, t, i, j, xhat[j].copy(), pull))
 
+    def _sent(self, t: float, senders) -> None:
+        """Count a transmission at ``t`` [s] by each agent of ``senders`` (ints)."""
+        for i in senders:
+            self.counts[i] += 1
+            self.instants[i].append(t)
+
     def _broadcast_kernel(self):
         """The compiled broadcast (:func:`controllers.hold.broadcast_pull_kernel`) when the
         hold is the closed hold's own pull rule, the arrays are the kernel's and compiled
         kernels are on; else None (the numpy path)."""
-        cached = self.__dict__.get("_bkern", False)
-        if cached is not False:
-            return cached
-        hold, kern = self.hold, None
-        if (type(hold).pull is ClosedLoopHold.pull and self._held.dtype == np.float64
-                and self._held.ndim == 2 and hold.graph.n == self._held.shape[0]):
-            kern = jit.compiled(broadcast_pull_kernel)
-        self._bkern = kern
-        return kern
+        hold = self.hold
+        if (hold.carries_pull and type(hold).pull is ClosedLoopHold.pull
+                and self._held.dtype == np.float64 and self._held.ndim == 2
+                and hold.graph.n == self._held.shape[0]):
+            return jit.compiled(broadcast_pull_kernel)
+        return None
 
     def __getstate__(self) -> dict:
+        # the compiled kernel is this process's: not pickled (nor copied), got again
         return {k: v for k, v in self.__dict__.items() if k != "_bkern"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bkern = self._broadcast_kernel()
 
     def advance_inplace(self, dt: float) -> None:
         """Carry every held value ``dt`` [s] on (the hold) and deliver the copies that have

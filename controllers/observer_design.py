@@ -194,7 +194,11 @@ def rk4_growth(F: np.ndarray, h: float) -> tuple[float, complex]:
     """The largest ``|R(h lambda)|`` over the eigenvalues ``lambda`` of ``F``, with RK4's
     amplification ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``, and that eigenvalue [1/s]: one RK4
     step of ``h`` [s] multiplies that error mode by it (above 1: the computed error grows)."""
-    lam = np.linalg.eigvals(np.asarray(F, dtype=float))
+    return _rk4_growth_of(np.linalg.eigvals(np.asarray(F, dtype=float)), h)
+
+
+def _rk4_growth_of(lam: np.ndarray, h: float) -> tuple[float, complex]:
+    """:func:`rk4_growth` of the eigenvalues ``lam`` (K,) [1/s]."""
     z = h * lam
     R = np.abs(1 + z + z * z / 2 + z ** 3 / 6 + z ** 4 / 24)
     k = int(np.argmax(R))
@@ -222,7 +226,7 @@ def check_given_gains(system: LinearSystem, D0: np.ndarray, gains: ObserverGains
                 f"{where}{agent}: the observer's error does not decay: its error dynamics at "
                 f"the nominal exosystem have the eigenvalue {worst:.4g} (real part >= 0); "
                 "give gains that make it stable (`detc design SCENARIO` finds some)")
-        growth, lam_k = rk4_growth(F, h)
+        growth, lam_k = _rk4_growth_of(lam, h)  # (the eigenvalues once)
         if not growth < 1.0:
             raise BadValue(
                 f"{where}{agent}: the observer's RK4 step of {h:g} s (ctrl_dt / substeps) "

@@ -6,6 +6,7 @@ command that needs it runs, and then by name (see :mod:`detc.deps`).
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from .args import seed_arg
@@ -73,8 +74,10 @@ def _cmd_run(args) -> int:
     sc = load_robot_scenario(args.scenario, **_overrides(args))
     try:
         r = run_robots(sc, args.out, video=not args.no_video, progress=not args.quiet)
-    except RunStopped:
-        return EXIT_STOPPED  # run_robots has said what happened and where the results are
+    except RunStopped as exc:
+        print(f"error: the run stopped: {exc} (logs and summary so far are in {args.out})",
+              file=sys.stderr)
+        return EXIT_STOPPED
     team, pay = r.team, r.payload
     print(f"{sc.name}: {sc.n} robots, trigger {r.trigger}, compensation "
           f"{'on' if r.compensation else 'off'}, {r.seconds_simulated:.1f} s simulated in "

@@ -13,6 +13,7 @@ still be told apart.
 from __future__ import annotations
 
 import textwrap
+from pathlib import Path
 
 import numpy as np
 
@@ -89,6 +90,22 @@ def title(fig, question: str, detail: str = "") -> float:
                  color="0.25")
         y -= (0.03 + 0.16 * len(d)) / height
     return y - 0.05 / height
+
+
+def legend_and_save(fig, handles: list, labels: list, ncol: int, top: float, path,
+                    base: float) -> Path:
+    """The figure's legend under the axes in ``ncol`` columns, the axes laid out between it
+    and the title's ``top`` (:func:`title`), ``base`` [in] of margin under the legend's rows
+    (0.22 in each), saved to ``path`` at 110 dpi and closed. Returns the path."""
+    import matplotlib.pyplot as plt
+
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8.5, frameon=False)
+    rows = (len(labels) + ncol - 1) // ncol
+    fig.tight_layout(rect=(0, (base + 0.22 * rows) / fig.get_size_inches()[1], 1, top))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plain_ticks(ax, axis: str = "y") -> None:

@@ -34,6 +34,7 @@ from .figure_style import (  # noqa: E402
     FAILURE_COLOUR,
     HOLD_STYLE,
     MUTED_COLOUR,
+    legend_and_save,
     plain_ticks,
     role_style,
     seeds_text,
@@ -214,20 +215,13 @@ def network_figure(rows: list[dict], path: Path) -> Path | None:
             labels.append(f"another line, {hold} hold")
     handles.append(Line2D([], [], ls="", marker="x", color=FAILURE_COLOUR, ms=8, mew=2))
     labels.append("some seed did not deliver the payload")
-    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8.5, frameon=False)
     top = title(fig, "Which rule and hold stay accurate when packets are lost or late?",
                 f"the transport's RMS consensus error (top) and the messages it costs "
                 f"(bottom); {seeds_text(rows)}, bars min-max over seeds; blue: the "
                 f"scenario's rule and hold; vermilion: its best rival (of the other lines, "
                 f"the fewest runs not delivered, then the smallest error under loss or "
                 f"delay); grey: the other {n_other} lines (mechanism x hold)")
-    n_legend_rows = (len(labels) + 2) // 3
-    fig.tight_layout(rect=(0, (0.15 + 0.22 * n_legend_rows) / fig.get_size_inches()[1], 1,
-                           top))
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return legend_and_save(fig, handles, labels, 3, top, path, base=0.15)
 
 
 def first_failures(rows: list[dict]) -> dict[tuple[str, str], dict]:

@@ -42,6 +42,7 @@ from .figure_style import (  # noqa: E402
     FAILURE_COLOUR,
     MUTED_COLOUR,
     _ranges,
+    legend_and_save,
     plain_ticks,
     role_style,
     seeds_text,
@@ -242,7 +243,6 @@ def radio_figure(rows: list[dict], study: str, path: Path) -> Path | None:
         labels.append("perfect radio (every configured link up)")
     handles.append(Line2D([], [], ls="", marker="x", color=FAILURE_COLOUR, ms=8, mew=2))
     labels.append("some seed did not deliver")
-    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8.5, frameon=False)
     scen = sr[0].get("scenario")
     top = title(fig, "What does a shorter radio range cost in messages, accuracy and delivery, "
                 "with and without line of sight?",
@@ -251,13 +251,7 @@ def radio_figure(rows: list[dict], study: str, path: Path) -> Path | None:
                 f"most runs delivered, then the smallest error); solid: line of sight on, "
                 f"dashed: off; dotted: the same variant on the perfect radio"
                 + (f" ({seeds_text(ref)})" if ref else " (not run)"))
-    n_legend_rows = (len(labels) + 3) // 4
-    fig.tight_layout(rect=(0, (0.12 + 0.22 * n_legend_rows) / fig.get_size_inches()[1], 1,
-                           top))
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return legend_and_save(fig, handles, labels, 4, top, path, base=0.12)
 
 
 def smallest_delivering(rows: list[dict]) -> dict[tuple[str, bool], dict]:

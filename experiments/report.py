@@ -8,7 +8,9 @@ study swept the radio's range, the section of :mod:`experiments.radio_figures` (
 study ``radio_STUDY.png``, the smallest range that delivers on every seed, its table).
 
 Who wins (fewest messages at equal error). At each amplitude the reference error ``e*`` is
-the error of the dynamic rule (the first dynamic variant of the study); without a dynamic
+the error of the dynamic rule: the scenario's own rule when it is a dynamic variant of the
+study, else the study's first dynamic variant in ``variant_order`` (by parameters; never the
+order the rows happen to be in, which is the order the workers finished); without a dynamic
 variant, the largest of the mechanisms' smallest errors. For each mechanism, its best
 variant is the one with the fewest transmissions among those whose mean error is at most
 ``e* (1 + TOLERANCE)``; the mechanism whose best variant sends the fewest messages wins, and
@@ -34,6 +36,7 @@ from .sweep import read_results
 from .sweep_figures import (
     LABELS,
     TX,
+    default_variant,
     error_metric,
     operating_points,
     pareto_front,
@@ -58,13 +61,17 @@ def _f(v, digits=3) -> str:
     return f"{v:.{max(digits - 1, 1)}e}"
 
 
-def winners(points: dict, tolerance: float = TOLERANCE) -> dict:
+def winners(points: dict, tolerance: float = TOLERANCE, reference: list[str] | None = None
+            ) -> dict:
     """Who wins at one amplitude.
 
     Args:
         points: ``{variant: (transmissions, error, mechanism, n)}`` (see
             :func:`experiments.sweep_figures.operating_points`).
         tolerance: relative slack on the reference error.
+        reference: the variants that may give ``e*``, in order of preference
+            (:func:`reference_order`); the first dynamic one present here gives it. None: the
+            dynamic variants by name (a fixed order, whatever the order of ``points``).
 
     Returns:
         ``{"reference": e*, "reference_variant": ..., "best": {mechanism: (variant, tx, err)
@@ -78,7 +85,9 @@ def winners(points: dict, tolerance: float = TOLERANCE) -> dict:
         return {"reference": None, "reference_variant": None, "best": {}, "winner": [],
                 "closest": {}}
     if "dynamic" in by_mech:
-        ref_v, _tx, ref = by_mech["dynamic"][0]
+        dyn = {v: err for v, _tx, err in by_mech["dynamic"]}
+        ref_v = next((v for v in reference or () if v in dyn), None) or min(dyn)
+        ref = dyn[ref_v]
     else:
         ref_v, ref = None, max(min(e for _v, _t, e in vs) for vs in by_mech.values())
     limit = ref * (1 + tolerance) + 1e-15
@@ -95,6 +104,26 @@ def winners(points: dict, tolerance: float = TOLERANCE) -> dict:
             "closest": closest}
 
 
+def reference_order(rows: list[dict]) -> list[str]:
+    """The variants of one study's rows in the order :func:`winners` looks for ``e*``: the
+    scenario's own rule first (:func:`experiments.sweep_figures.default_variant`), then
+    :func:`experiments.sweep_figures.variant_order`; the same for any order of the rows."""
+    default, is_default = default_variant(usable(rows))
+    order = variant_order(rows)
+    return [default] + [v for v in order if v != default] if is_default else order
+
+
+def _reference_words(rows: list[dict]) -> str:
+    """Which variant gives e* in the who-wins table, in words."""
+    mech = {r["variant"]: r["mechanism"] for r in rows}
+    ref = next((v for v in reference_order(rows) if mech.get(v) == "dynamic"), None)
+    if ref is None:
+        return "without a dynamic variant: the largest of the mechanisms' smallest errors"
+    what = ("the scenario's own rule" if default_variant(usable(rows)) == (ref, True)
+            else "the first dynamic variant")
+    return f"the error of `{ref}`, {what}, where it ran"
+
+
 def _who_wins_table(rows: list[dict], plant: str) -> list[str]:
     metric = error_metric(plant, rows)
     ops = operating_points(rows, metric)
@@ -105,15 +134,16 @@ def _who_wins_table(rows: list[dict], plant: str) -> list[str]:
     lines = [
         f"Error: {LABELS.get(metric, metric)}; each cell: the mechanism's variant with the "
         f"fewest transmissions per agent per second among those within "
-        f"{TOLERANCE:.0%} of the reference error e* (the dynamic rule's), as "
+        f"{TOLERANCE:.0%} of the reference error e* ({_reference_words(rows)}), as "
         f"`variant: messages @ error`; mechanisms within {TOLERANCE:.0%} of the fewest "
         "messages tie.",
         "",
         "| amplitude | e* | " + " | ".join(mechs) + " | winner | Pareto-optimal (all) |",
         "|---" * (len(mechs) + 4) + "|",
     ]
+    order = reference_order(rows)
     for amp in sorted(ops, key=lambda a: -1 if a is None else a):
-        w = winners(ops[amp])
+        w = winners(ops[amp], reference=order)
         cells = []
         for m in mechs:
             b = w["best"].get(m)

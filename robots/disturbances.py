@@ -96,8 +96,8 @@ class Disturbances:
                                  0.0 if h is None else h[1], f] for c, r2, h, f in tests],
                                dtype=float).reshape(len(tests), 7)
             wheels = np.stack([self.wheel_body, self.wheel_geom]).astype(np.int64)
-            self._jit = [kern, None, None, wheels, self.chassis_body.astype(np.int64),
-                         patches, float(terrain.config.base_friction)]
+            self._jit = _WriteKernel(kern, (wheels, self.chassis_body.astype(np.int64),
+                                            patches, float(terrain.config.base_friction)))
 
     def set_push(self, amplitude: float | None = None, frequency: float | None = None,
                  t: float = 0.0) -> None:
@@ -168,10 +168,9 @@ class Disturbances:
         """The pushes ``f`` (N, 3) (when ``push``) and the frictions by :func:`write_kernel`
         (MuJoCo's arrays of ``data`` fetched once per data: a fetch makes a new array)."""
         j = self._jit
-        if j[1] is not data:
-            j[1], j[2] = data, (data.xpos, self.model.geom_friction, data.xfrc_applied)
-        xpos, friction, xfrc = j[2]
-        j[0](xpos, friction, xfrc, j[3], j[4], j[5], j[6], f, push)
+        if j.data is not data:
+            j.data, j.arrays = data, (data.xpos, self.model.geom_friction, data.xfrc_applied)
+        j.kernel(*j.arrays, *j.consts, f, push)
 
     def write_friction(self, data) -> None:
         """Set each wheel's friction from the map at its centre's x, y (``data.xpos``)."""
@@ -225,6 +224,16 @@ def patch_under(wheel_friction: np.ndarray, frictions, base_friction: float) -> 
     for k, fk in enumerate(frictions):
         out[np.abs(f - fk) <= 1e-9] = k
     return out
+
+
+class _WriteKernel:
+    """The compiled :func:`write_kernel` of a :class:`Disturbances`, with its constant
+    arguments ``consts`` ``(wheels, chassis, patches, base)`` and MuJoCo's arrays of the
+    ``data`` it last wrote (``arrays``: ``xpos``, ``geom_friction``, ``xfrc_applied``)."""
+
+    def __init__(self, kernel, consts: tuple):
+        self.kernel, self.consts = kernel, consts
+        self.data = self.arrays = None
 
 
 def write_kernel(xpos, geom_friction, xfrc, wheels, chassis, patches, base, f, push):

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -69,6 +70,21 @@ def payload_qpos_address(model) -> int:
     """Index in ``qpos`` of the payload's free joint: x, y, z [m], then the quaternion
     qw, qx, qy, qz, occupy ``qpos[a : a + 7]``."""
     return int(model.jnt_qposadr[model.joint(PAYLOAD_PREFIX + "root").id])
+
+
+class SmallKernels(NamedTuple):
+    """The compiled small path of :class:`RobotPlant` (robots.small_team's kernels).
+
+    Attributes:
+        measure, apply: the compiled ``measure_kernel`` and ``apply_kernel``.
+        reading: ``measure_kernel``'s constant arguments ``(qpos, qvel, idx, offset)``.
+        drive: ``apply_kernel``'s ``(at_idx, at_coef, at_cnt, R, max_speed)``.
+    """
+
+    measure: object
+    apply: object
+    reading: tuple
+    drive: tuple
 
 
 class RobotPlant(Plant):
@@ -185,19 +201,20 @@ class RobotPlant(Plant):
         self._payload_targets = [self.goal + np.asarray(pl.offset) for pl in planks]
         self._terrain_geom = m.geom("terrain").id
 
-    def _compiled_small(self):
-        """``(measure, apply, their constant arguments)`` of the compiled small path, or None
-        when compiled kernels are off."""
+    def _compiled_small(self) -> SmallKernels | None:
+        """The compiled small path's kernels and constant arguments, or None when compiled
+        kernels are off."""
         measure, apply = (jit.compiled(f) for f in (small_team.measure_kernel,
                                                      small_team.apply_kernel))
         if measure is None or apply is None or self.A.shape != (2, 2):
             return None
         sn = self.sensors
         idx = np.ascontiguousarray(np.hstack([sn._ipq, sn._iv]), dtype=np.int64)
-        consts = (self.data.qpos, self.data.qvel, idx, np.ascontiguousarray(self._offset),
-                  *self._AT.term_arrays(), np.array(self._R, dtype=float),
-                  float(self.drive.max_wheel_speed))
-        return measure, apply, consts
+        return SmallKernels(measure, apply,
+                            (self.data.qpos, self.data.qvel, idx,
+                             np.ascontiguousarray(self._offset)),
+                            (*self._AT.term_arrays(), np.array(self._R, dtype=float),
+                             float(self.drive.max_wheel_speed)))
 
     def _apply_drive_overrides(self, dc: DriveConfig) -> None:
         m, a = self.model, self._act_flat
@@ -277,9 +294,9 @@ class RobotPlant(Plant):
         per step; on the small path lists of rows, with ``x = p - c - g`` as a fifth."""
         if self._meas is None or self._meas[0] != self._step:
             if self._jit is not None:  # (step, p, v, heading, x, y) as views of one array
-                qpos, qvel, idx, offset = self._jit[2][:4]
+                j = self._jit
                 out = np.empty((self.n_agents, 12))
-                self._jit[0](qpos, qvel, idx, offset, np.asarray(self._u_rows), out)
+                j.measure(*j.reading, np.asarray(self._u_rows), out)
                 self._meas = (self._step, out[:, :2], out[:, 2:4], out[:, 4:6], out[:, 6:8],
                               out[:, 8:], out)
             elif self._small:
@@ -414,10 +431,9 @@ class RobotPlant(Plant):
         commanded velocity, flags and realised input as arrays (new each call: records keep
         them), the wheel speeds straight into ``ctrl``."""
         m = self._measurement()
-        at_idx, at_coef, at_cnt, R, vmax = self._jit[2][4:]
         out = np.empty((self.n_agents, 5))
-        if self._jit[1](m[6], np.ascontiguousarray(u), at_idx, at_coef, at_cnt, R, vmax,
-                        self._wheel_ctrl, out):
+        if self._jit.apply(m[6], np.ascontiguousarray(u), *self._jit.drive, self._wheel_ctrl,
+                           out):
             bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
             raise BadValue(f"u is not finite for robots {bad.tolist()}")
         # (the flags stay floats 1.0 / 0.0: `saturated` makes them bools when asked)

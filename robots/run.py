@@ -453,11 +453,11 @@ def run_robots(sc: RobotScenario, out: Path | str, trigger: str | None = None,
     run = simulate_robots(sc, trigger, video_dir=out if video else None, progress=progress)
     run.save(out, figures=figures)
     if run.stopped is not None:
-        import sys
-
-        print(f"{'' if run.interrupt else 'error: '}the run stopped: {run.stopped} (logs and "
-              f"summary so far are in {out})", file=sys.stderr)
         if run.interrupt is not None:
+            import sys
+
+            print(f"the run stopped: {run.stopped} (logs and summary so far are in {out})",
+                  file=sys.stderr)
             raise run.interrupt
-        raise RunStopped(run.stopped, run.result)
+        raise RunStopped(run.stopped, run.result)  # (the command line says it; a sweep not)
     return run.result

@@ -153,16 +153,38 @@ def test_a_speed_argument_that_is_not_a_positive_factor_is_refused(text):
         speed_arg(text)
 
 
-def test_a_robot_run_that_stops_early_exits_with_the_stopped_status(monkeypatch, tmp_path):
+def test_a_robot_run_that_stops_early_exits_with_the_stopped_status(monkeypatch, tmp_path,
+                                                                     capsys):
     import robots.run
     from detc.cli import EXIT_STOPPED, main
 
-    def stops(sc, out, **kw):  # run_robots has written the partial results and said so
+    def stops(sc, out, **kw):  # run_robots has written the partial results
         raise robots.run.RunStopped("t = 0.40 s: the payload fell", result=None)
 
     monkeypatch.setattr(robots.run, "run_robots", stops)
-    assert main(["run", "--no-video", "--quiet", "--out", str(tmp_path / "o")]) == EXIT_STOPPED
+    out = tmp_path / "o"
+    assert main(["run", "--no-video", "--quiet", "--out", str(out)]) == EXIT_STOPPED
     assert EXIT_STOPPED == 4
+    # the command says what happened and where the results are, in one line
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: the run stopped: t = 0.40 s: the payload fell (logs and summary "
+                   f"so far are in {out})"]
+
+
+def test_a_stopped_run_prints_nothing_of_its_own(tmp_path, capsys, monkeypatch):
+    """run_robots raises RunStopped and leaves the words to its caller (a sweep of many runs
+    would otherwise print a line per stopped run)."""
+    import robots.plant
+    from robots.run import RunStopped, run_robots
+    from scenarios.robots import load_robot_scenario
+
+    monkeypatch.setattr(robots.plant.RobotPlant, "status", lambda self: "the payload fell")
+    sc = load_robot_scenario("transport", seconds=0.1)
+    with pytest.raises(RunStopped, match="the payload fell") as stop:
+        run_robots(sc, tmp_path / "o", video=False, progress=False, figures=False)
+    assert stop.value.result.stopped.endswith("the payload fell")
+    assert (tmp_path / "o" / "summary.json").exists()  # the run so far is written
+    assert capsys.readouterr().err == ""
 
 
 @pytest.fixture

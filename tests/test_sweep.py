@@ -358,6 +358,38 @@ def test_pareto_front_and_winner():
     assert w["best"]["static"][0] == "static(threshold=1)"
 
 
+def test_the_reference_error_does_not_depend_on_the_rows_order():
+    """e* is the same dynamic variant's whatever order the workers finished the runs in."""
+    import random
+
+    from experiments.report import _who_wins_table, reference_order
+    from experiments.sweep_figures import TX
+
+    rows = []
+    for amp in (1.0, 5.0):
+        for seed in (0, 1):
+            for variant, mech, tx, err in (("dynamic(dwell=0.5)", "dynamic", 2.0, 0.030),
+                                           ("dynamic(dwell=0)", "dynamic", 3.0, 0.020),
+                                           ("static(threshold=0.1)", "static", 2.5, 0.031)):
+                rows.append({"amplitude": amp, "seed": seed, "variant": variant,
+                             "mechanism": mech, "status": "ok", TX: tx + seed * 0.1,
+                             "rms_consensus_error": err * amp})
+    tables = set()
+    for k in range(6):
+        shuffled = rows[:]
+        random.Random(k).shuffle(shuffled)
+        assert reference_order(shuffled) == reference_order(rows)
+        tables.add("\n".join(_who_wins_table(shuffled, "robots")))
+    assert len(tables) == 1
+    # no scenario to read: the first dynamic variant by name ("dwell=0" < "dwell=0.5")
+    table = tables.pop()
+    assert "| 1 | 0.02 |" in table and "| 5 | 0.1 |" in table
+    pts = {"dynamic(b)": (1.0, 0.2, "dynamic", 1), "dynamic(a)": (2.0, 0.1, "dynamic", 1)}
+    assert winners(pts)["reference_variant"] == "dynamic(a)"
+    assert winners(dict(reversed(pts.items())))["reference_variant"] == "dynamic(a)"
+    assert winners(pts, reference=["dynamic(b)"])["reference"] == 0.2
+
+
 def test_a_tiny_robot_run(tmp_path):
     text = """
 plant = "robots"
