@@ -78,7 +78,7 @@ def disagreement_weighted(weights: np.ndarray, pins: np.ndarray, own: np.ndarray
 
 
 def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, comp, dhat,
-               ptr, idx, coef, cap, lim, out):
+               K, idx, coef, cnt, cap, lim, out):
     """Into ``out`` (N, n1) (a new array from the caller): the law's input, as
     :meth:`ConsensusLaw.__call__` (``weighted`` False) or :meth:`ConsensusLaw.with_weights`
     (True) computes it, in one compiled call. (Nothing is returned: a kernel that returns an
@@ -96,10 +96,10 @@ def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, co
             numpy paths: ``_call_arrays`` and ``with_weights``) rather than from its first
             term (``_call_rows``, N <= SMALL_LAW): ``0.0 + (-0.0)`` is ``+0.0``.
         comp: subtract the cancellation ``E1 dhat_i``; dhat: (N, m).
-        ptr, idx, coef: ``E1^T (K, P)`` as a :class:`SmallMatrix` keeps it: ``ptr (P + 2,)``
-            int, ``ptr[0] = K`` and output column c the sum of ``dhat[i, idx[t]] * coef[t]``
-            over ``t = ptr[c + 1] .. ptr[c + 2] - 1`` in order (its nonzero terms), an empty
-            column ``+0.0``; ``idx (T,)`` int, ``coef (T,)``.
+        K, idx, coef, cnt: ``E1^T (K, P)`` by its nonzero terms
+            (:meth:`controllers.portable.SmallMatrix.term_arrays`): output column c the sum
+            of ``dhat[i, idx[c, q]] * coef[c, q]`` over ``q < cnt[c]`` in order, an empty
+            column ``+0.0``; ``idx, coef (P, T)``, ``cnt (P,)``.
         cap, lim: cap each row's cancellation norm at ``lim`` (``compensation_limit``).
 
     The same IEEE operations in the same order as the numpy/Python code (no FMA: numba
@@ -126,7 +126,7 @@ def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, co
     error, is left to it: the callers then run it).
     """
     n, n1 = own.shape
-    K, P = ptr[0], ptr.shape[0] - 2
+    P = cnt.shape[0]
     if (n == 0 or lap.shape[0] != n or lap.shape[1] != n or pins.shape[0] != n
             or x0.shape[0] != n1 or (scale and gains.shape[0] != n)
             or (weighted and (views.shape[0] != n or views.shape[1] != n
@@ -184,13 +184,13 @@ def law_kernel(lap, weighted, pins, own, views, x0, gains, scale, zero_start, co
     c = np.empty((n, P))
     for i in range(n):
         for col in range(P):
-            a, b = ptr[col + 1], ptr[col + 2]
-            if a == b:
+            m = cnt[col]
+            if m == 0:
                 acc = 0.0
             else:
-                acc = dhat[i, idx[a]] * coef[a]
-                for t in range(a + 1, b):
-                    acc = acc + dhat[i, idx[t]] * coef[t]
+                acc = dhat[i, idx[col, 0]] * coef[col, 0]
+                for q in range(1, m):
+                    acc = acc + dhat[i, idx[col, q]] * coef[col, q]
             c[i, col] = acc
     if cap:
         norms = np.empty(n)
@@ -245,13 +245,6 @@ class ConsensusLaw:
             raise BadShape(f"{gains.n} coupling gains for {graph.n} followers")
         self.system = system
         self._E1T = SmallMatrix(system.E1.T)  # dhat -> dhat @ E1^T
-        # its nonzero terms per output column, for the compiled law (law_kernel)
-        cols = self._E1T.cols
-        self._E1T_terms = (
-            np.array([self._E1T.M.shape[0]] + np.cumsum([0] + [len(c) for c in cols]).tolist(),
-                     dtype=np.int64),
-            np.array([k for c in cols for k, _ in c], dtype=np.int64),
-            np.array([v for c in cols for _, v in c], dtype=float))
         self._kernel = jit.compiled(law_kernel)  # None: the numpy/Python paths
         self.graph = graph
         self._terms = None  # what __call__ precomputes from the graph and the gains
@@ -270,9 +263,9 @@ class ConsensusLaw:
 
     def _kernel_args(self, dhat: np.ndarray) -> tuple:
         """The cancellation's arguments of :func:`law_kernel`:
-        ``(comp, dhat, ptr, idx, coef, cap, lim)``."""
+        ``(comp, dhat, K, idx, coef, cnt, cap, lim)``."""
         lim = self.compensation_limit
-        return ((self.compensate, dhat) + self._E1T_terms
+        return ((self.compensate, dhat, self._E1T.M.shape[0]) + self._E1T.term_arrays()
                 + ((False, 1.0) if lim is None else (True, float(lim))))
 
     def cancellation(self, dhat: np.ndarray) -> np.ndarray:

@@ -131,7 +131,6 @@ class SmallMatrix:
                 col += x[..., k] * c
         return out
 
-
     def term_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The nonzero terms of each output column as arrays, for a compiled kernel that
         evaluates :meth:`rows`: ``idx`` (P, T) int and ``coef`` (P, T) the terms ``x[idx] *

@@ -72,6 +72,12 @@ def payload_qpos_address(model) -> int:
     return int(model.jnt_qposadr[model.joint(PAYLOAD_PREFIX + "root").id])
 
 
+def _not_finite(u: np.ndarray) -> BadValue:
+    """The refusal of an input ``u`` (N, 2) with a non-finite entry, naming the robots."""
+    bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
+    return BadValue(f"u is not finite for robots {bad.tolist()}")
+
+
 class SmallKernels(NamedTuple):
     """The compiled small path of :class:`RobotPlant` (robots.small_team's kernels).
 
@@ -393,8 +399,7 @@ class RobotPlant(Plant):
             self._apply_small(rows)
             return
         if np.count_nonzero(np.isfinite(u)) != u.size:  # (no reduction: the common case)
-            bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
-            raise BadValue(f"u is not finite for robots {bad.tolist()}")
+            raise _not_finite(u)
         _, p, _, heading = self._measurement()
         ax = self._AT(p - self._offset)  # A x_meas
         self._v_cmd = ax + u
@@ -434,8 +439,7 @@ class RobotPlant(Plant):
         out = np.empty((self.n_agents, 5))
         if self._jit.apply(m[6], np.ascontiguousarray(u), *self._jit.drive, self._wheel_ctrl,
                            out):
-            bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
-            raise BadValue(f"u is not finite for robots {bad.tolist()}")
+            raise _not_finite(u)
         # (the flags stay floats 1.0 / 0.0: `saturated` makes them bools when asked)
         self._v_cmd, self._u_rows, self._saturated = out[:, :2], out[:, 2:4], out[:, 4]
 
