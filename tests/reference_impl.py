@@ -42,7 +42,7 @@ from controllers.consensus import ConsensusLaw
 from controllers.integrate import rk4_step
 from controllers.loop import Leader, SampledLoop
 from controllers.observer import Observer, ObserverGains, _product_terms
-from controllers.portable import exp_scalar
+from controllers.portable import exp, exp_scalar
 from controllers.system import LinearSystem
 from controllers.triggers import DynamicTrigger, Trigger
 
@@ -265,14 +265,17 @@ def dynamic_step_state(trigger: DynamicTrigger, t: float, dt: float, state: np.n
     the integral of ``e^{-xi (dt - s)} e^{-alpha (t + s)}`` over [0, dt] (``dt e^{-xi dt}
     e^{-alpha t}`` in the limit ``xi = alpha``); ``state`` is (N, 1)."""
     xi, a = trigger.xi, trigger.alpha
-    decay = np.exp(-xi * dt)
+    # the portable exp (controllers/portable.py, checked against a 60-digit reference in
+    # tests/test_portable.py): libm's and numpy's exp give other last bits on other CPUs
+    # (AVX-512 among them), so a bitwise reference must not call them
+    decay = exp(-xi * dt)
     diff = xi - a
     with np.errstate(divide="ignore", invalid="ignore"):
         psi0 = np.where(np.abs(diff) > 1e-12,
-                        (math.exp(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
+                        (exp_scalar(-a * dt) - decay) / np.where(np.abs(diff) > 1e-12, diff, 1.0),
                         dt * decay)
     phi = (1.0 - decay) / xi
-    psi = psi0 * math.exp(-a * t)
+    psi = psi0 * exp_scalar(-a * t)
     eta = decay * state[:, 0] + phi * trigger.r1 * eps_sq + trigger.r2 * psi
     return eta[:, None]
 
