@@ -1,4 +1,4 @@
-"""Does a robot run give the same bits under other kernels? (issue 19, item 4)
+"""Does a robot run give the same bits under other kernels?
 
 Runs ``detc run`` (seed 0, no video) in a subprocess under each kernel setting below, which a
 process can only choose before it starts, and compares every array of ``log.npz`` with the

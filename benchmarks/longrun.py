@@ -15,7 +15,7 @@ Run: ``detc bench longrun`` (the defaults: a 600 s run, then a 10-minute view), 
    resident memory, the simulation's real-time factor and the viewer's frame rate are
    sampled every 60 s of wall time.
 
-Targets (issue 12): memory flat (apart from the run's log) and the step rate steady from
+Targets (a long run's): memory flat (apart from the run's log) and the step rate steady from
 the first to the last minute. Prints the figures; exit status 0 either way.
 """
 

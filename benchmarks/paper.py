@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
-from controllers.events import simulate
-from controllers.reference import simulate_reference
+from controllers.sim.events import simulate
+from controllers.sim.reference import simulate_reference
 from scenarios.linear import load_linear_scenario
 
 

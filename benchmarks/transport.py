@@ -6,7 +6,7 @@ default rates, and bare ``mj_step`` replaying exactly the inputs the loop wrote,
 same state, interleaved with it; the ratio of their physics-step throughputs is the
 controller's cost. Each size is measured in wall time, in this thread's CPU time (which other
 tenants of a shared machine do not disturb), and in wall time with the compiled kernels off
-(``controllers/jit.py``: the same numbers from the numpy code), three rounds of the three in
+(``controllers/kernels/``: the same numbers from the numpy code), three rounds of the three in
 turn, and each figure is the median of its rounds (the wall-time ratio's range beside it).
 Then N = 16 on a radio with line of sight against the same run without one
 (:func:`radio_rate`: what the rays cost). Then the software renderer's frame rate at 640x480
@@ -25,7 +25,7 @@ import time
 
 import mujoco
 
-from controllers import jit
+from controllers import kernels
 from robots.run import build
 from scenarios.robots import load_robot_scenario
 
@@ -155,7 +155,7 @@ def ratio_table(sizes, seconds: float, log=print, repeats: int = 3) -> dict:
     """The loop against bare physics per team size (module docstring): ``{"sizes": {N:
     figures}, "repeats": repeats}``, each figure the median of ``repeats`` rounds."""
     out = {"sizes": {}, "repeats": repeats}
-    log(f"compiled kernels (controllers/jit.py): {'on' if jit.enabled() else 'off'}; "
+    log(f"compiled kernels (controllers/kernels/): {'on' if kernels.enabled() else 'off'}; "
         "the last column is the wall-time ratio with them off, in the same run")
     log(f"each figure the median of {repeats} measurements, taken in turn (the wall-time "
         "ratio's smallest and largest in brackets): a shared machine's speed moves by tens of "
@@ -168,7 +168,7 @@ def ratio_table(sizes, seconds: float, log=print, repeats: int = 3) -> dict:
         for _ in range(repeats):
             closed, bare = closed_then_replayed(sc)
             cpu_closed, cpu_bare = closed_then_replayed(sc, clock=time.thread_time)
-            with jit.turned_off():
+            with kernels.turned_off():
                 off_closed, off_bare = closed_then_replayed(sc)
             rounds.append((closed, bare, cpu_closed / cpu_bare, cpu_closed,
                            off_closed / off_bare))

@@ -18,7 +18,7 @@ B. the same with the viewer pushing frames at 30 Hz and charts at 4 Hz: sim step
    viewer's frames/s; the cost is ``1 - B/A``;
 C. real time (speed 1): the real-time factor reached and the viewer's frames/s.
 
-Targets (issue 4): >= 30 frames/s for N = 8 while the simulation keeps real time, and a cost
+Targets (the live view's): >= 30 frames/s for N = 8 while the simulation keeps real time, and a cost
 of at most 20 % of the simulation's throughput. Prints the figures; exit status 0 either way.
 """
 

@@ -41,7 +41,7 @@ def _cmd_paper(args) -> int:
 
 def _cmd_check(args) -> int:
     import scenarios
-    from controllers.conditions import certificate, leader_note, schedule_facts, uncovered
+    from controllers.theorems.conditions import certificate, leader_note, schedule_facts, uncovered
     from scenarios.check import check_h1, check_reading
 
     data = scenarios.load(args.scenario)
@@ -157,7 +157,7 @@ def _cmd_claims(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from controllers.hold import HOLD_NAMES
+    from controllers.network.holds import HOLD_NAMES
 
     p = argparse.ArgumentParser(prog="detc", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)

@@ -48,7 +48,7 @@ def network_overrides(args) -> dict:
 def add_network_options(q) -> None:
     """``--hold``, ``--loss``, ``--burst``, ``--delay``, ``--jitter``, ``--range`` (override
     [network])."""
-    from controllers.hold import HOLD_NAMES
+    from controllers.network.holds import HOLD_NAMES
 
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
                    help="what a broadcast stands for between broadcasts: zoh (the paper's), "
@@ -110,12 +110,12 @@ def _cmd_model(args) -> int:
 
 def add_commands(sub) -> None:
     """Add ``run``, ``model`` and ``view`` to the ``detc`` subparsers ``sub``."""
-    from controllers.triggers import TRIGGER_NAMES
+    from controllers.triggers import RULE_NAMES
 
     q = sub.add_parser("run", help="MuJoCo transport demo: video, logs, figures, summary")
     q.add_argument("scenario", nargs="?", default="transport")
     q.add_argument("--out", default="out/transport")
-    q.add_argument("--trigger", choices=TRIGGER_NAMES, default=None)
+    q.add_argument("--trigger", choices=RULE_NAMES, default=None)
     q.add_argument("--robots", type=int, default=None)
     q.add_argument("--seconds", type=float, default=None)
     q.add_argument("--seed", type=seed_arg, default=None)

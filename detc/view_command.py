@@ -55,7 +55,7 @@ def _cmd_view(args) -> int:
 
 def add_view_command(sub) -> None:
     """Add ``view`` to the ``detc`` subcommands (``sub``: argparse subparsers)."""
-    from controllers.triggers import TRIGGER_NAMES
+    from controllers.triggers import RULE_NAMES
 
     q = sub.add_parser("view", help="live browser viewer (viser) of a robot scenario, "
                                     "or --replay of a recorded run")
@@ -69,7 +69,7 @@ def add_view_command(sub) -> None:
                         "instead of simulating")
     q.add_argument("--robots", type=int, default=None)
     q.add_argument("--seed", type=seed_arg, default=None)
-    q.add_argument("--trigger", choices=TRIGGER_NAMES, default=None)
+    q.add_argument("--trigger", choices=RULE_NAMES, default=None)
     from .robot_commands import add_network_options  # here: robot_commands imports this
 
     add_network_options(q)

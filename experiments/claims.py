@@ -19,7 +19,7 @@ Runs of one seed:
 
 "Comparable error" is decided per seed by :func:`matched_clock`: among the clocks of one
 hold, the one with the fewest messages whose RMS consensus error is at most ``tolerance``
-(default 1.1) times the rule's. The verdicts (issue 10, item 4):
+(default 1.1) times the rule's. The verdicts:
 
 - *compensation*: error without compensation / error with it (> 1: compensation helps);
 - *(a) against what a user would otherwise run*: the dynamic rule's messages as a share of
@@ -339,7 +339,7 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     processes (a task carries its scenario's content). Returns the verdicts of
     :func:`summarize`.
     """
-    from controllers.hold import HOLD_NAMES
+    from controllers.network.holds import HOLD_NAMES
     from scenarios import load
     from scenarios.robots import parse
 

@@ -15,7 +15,7 @@ docs/theorems.md, "The design step", derives it. In short, for identical followe
 
 The solver is cvxpy with Clarabel (the optional extra ``design``), with fixed settings; its
 answer is rounded to :data:`DIGITS` significant digits and then checked with numpy alone
-(:mod:`controllers.conditions`), so what is printed is what is certified.
+(:mod:`controllers.theorems.conditions`), so what is printed is what is certified.
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.conditions import (
+from controllers.errors import BadValue, ConfigError
+from controllers.model.system import LinearSystem
+from controllers.theorems.conditions import (
     coupling_lmax,
     theorem1_supported_value,
 )
-from controllers.errors import BadValue, ConfigError
-from controllers.system import LinearSystem
 
 #: Clarabel's settings, fixed so that a design is the same on every run.
 SOLVER_SETTINGS = {"max_iter": 400, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9,
@@ -222,7 +222,7 @@ def problem_of(scenario: str, sensors: str = "default", gain: float | None = Non
             nominal ``||D0||``).
     """
     import scenarios
-    from controllers.gains import CouplingGains
+    from controllers.model.gains import CouplingGains
     from scenarios.check import check_reading
 
     data = scenarios.load(scenario)

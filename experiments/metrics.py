@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.continuous_loop import Trajectory
+from controllers.sim.continuous import Trajectory
 
 
 def _finite_or_none(v: float):

@@ -14,7 +14,7 @@ parameter), the one with the fewest messages is taken, the baseline's best case.
 curve is kept in the summary and drawn in fig9.
 
 Hold. The runs use the paper's zero-order hold unless ``hold`` is ``"model"`` or
-``"closed"`` (the propagated broadcasts of :mod:`controllers.hold`). The trade-off figure
+``"closed"`` (the propagated broadcasts of :mod:`controllers.network.holds`). The trade-off figure
 shows two holds: the run's and the other one (``"model"`` beside ``"zoh"``, else ``"zoh"``),
 whose dynamic run and static and periodic curves use the same parameter grids (not refined),
 each hold with its own line style; the summary's ``curves`` name each point's hold.
@@ -35,13 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.conditions import check_all, check_schedule
-from controllers.continuous_loop import Trajectory
 from controllers.errors import BadValue
-from controllers.events import simulate
-from controllers.hold import HOLD_NAMES
 from controllers.interrupt import as_interrupted, stopped_text
-from controllers.triggers import trigger_parameters
+from controllers.network.holds import HOLD_NAMES
+from controllers.sim.continuous import Trajectory
+from controllers.sim.events import simulate
+from controllers.theorems.conditions import check_all, check_schedule
+from controllers.triggers import parameter_values
 from scenarios import json_safe
 from scenarios.linear import LinearScenario, load_linear_scenario
 
@@ -72,7 +72,8 @@ def _executor(workers: int | None):
 
 
 def condition_report(sc: LinearScenario, h1=None):
-    """The paper's conditions for a scenario (see :mod:`controllers.conditions`); ``h1``: the
+    """The paper's conditions for a scenario (see :mod:`controllers.theorems.conditions`); ``h1``:
+    the
     committed ``H_i1`` of ``[check] H1``, if any."""
     d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
     if sc.schedule is not None:  # each graph the run visits (docs/paper.md, switching)
@@ -277,7 +278,7 @@ def _mechanisms(sc: LinearScenario, runs: dict[str, Trajectory], threshold: floa
         "static_fixed": {"threshold": sc.trigger("static").threshold,
                          "rule": "|eps_i|^2 >= threshold, the scenario's fixed threshold"},
         "periodic": {"period": period},
-        "dynamic": {"parameters": trigger_parameters(sc.trigger("dynamic"))},
+        "dynamic": {"parameters": parameter_values(sc.trigger("dynamic"))},
     }
     return {name: {**summarize(tr, cont), **notes.get(name, {})} for name, tr in runs.items()}
 
@@ -303,7 +304,7 @@ def _summary(sc: LinearScenario, seed: int, hold: str, mechanisms: dict, curves:
 
 def _schedule_summary(sc: LinearScenario) -> dict:
     """The switch times and the facts of the graphs the run visits
-    (:meth:`controllers.schedule.Schedule.facts`)."""
+    (:meth:`controllers.graphs.schedule.Schedule.facts`)."""
     facts = sc.schedule.facts(sc.run.t_end)
     return {"times": list(sc.schedule.times), **facts,
             "unrooted": [{"from": a, "to": b, "unreachable": lost}

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
 
-from controllers.continuous_loop import Trajectory  # noqa: E402
+from controllers.sim.continuous import Trajectory  # noqa: E402
 
 from .figure_style import DEFAULT_COLOUR, MUTED_COLOUR, RIVAL_COLOUR, plain_ticks  # noqa: E402
 

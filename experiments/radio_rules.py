@@ -2,7 +2,7 @@
 
 ``python -m experiments.radio_rules [--seconds S] [--seeds 0 1] [--scenario convoy]`` runs the
 scenario with its default link rules and with one rule changed at a time
-(:mod:`controllers.switching`): what a newly heard neighbour stands for (``link_up``), how
+(:mod:`controllers.network.switching`): what a newly heard neighbour stands for (``link_up``), how
 long a dropped one stays in the sum (``link_timeout``), whether the weights are renormalised,
 and whether a change of neighbourhood makes a closed-hold sender announce itself. It prints
 one markdown row per variant: messages, the broadcasts the rules forced, the RMS and final

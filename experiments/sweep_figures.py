@@ -138,22 +138,22 @@ def default_variant(rows: list[dict]) -> tuple[str | None, bool]:
     of :func:`variant_order` stands in, and the flag is False; (None, False) without rows."""
     from dataclasses import MISSING, fields
 
-    from controllers.triggers import TRIGGER_CLASSES, trigger_params
+    from controllers.triggers import RULES, parameter_names
 
     order = variant_order(rows)
     if not order:
         return None, False
     rule = scenario_rule(rows[0]["scenario"]) if rows[0].get("scenario") else None
-    if rule is not None and rule[0] in TRIGGER_CLASSES:
+    if rule is not None and rule[0] in RULES:
         mech, table, _hold = rule
-        own = {f.name: f.default for f in fields(TRIGGER_CLASSES[mech])
+        own = {f.name: f.default for f in fields(RULES[mech])
                if f.default is not MISSING}
         own.update(table)
         for v in order:
             r = next(r for r in rows if r["variant"] == v)
             if r["mechanism"] != mech:
                 continue
-            set_here = {k: r.get(k) for k in trigger_params(mech) if r.get(k) is not None}
+            set_here = {k: r.get(k) for k in parameter_names(mech) if r.get(k) is not None}
             if all(k in own and _same(val, own[k]) for k, val in set_here.items()):
                 return v, True
     return order[0], False

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.errors import BadValue
-from controllers.system import LinearSystem
+from controllers.model.system import LinearSystem
 
 
 def paper_matrices(A) -> LinearSystem:

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from controllers import jit
+from controllers import kernels
 from controllers.errors import BadValue
 from controllers.portable import sin_cos
 from models.plant_config import PushConfig
@@ -85,11 +85,11 @@ class Disturbances:
         self._flat = (getattr(terrain, "friction_at_flat", None)
                       if len(self.wheel_body) <= SMALL_QUERY else None)
         self._forces_ahead: dict[float, np.ndarray] = {}  # (N, 3) push forces of steps ahead
-        # the per-step writes compiled (controllers/jit.py), for a map of patches: one call
+        # the per-step writes compiled (controllers/kernels/), for a map of patches: one call
         # for the pushes and the frictions (None: the numpy and Python-float paths above)
         self._jit = None
         tests = getattr(terrain, "_patch_tests", None)
-        kern = jit.compiled(write_kernel) if tests is not None else None
+        kern = kernels.compiled(write_kernel) if tests is not None else None
         if kern is not None:
             patches = np.array([[c[0], c[1], 1.0 if r2 is not None else 0.0,
                                  0.0 if r2 is None else r2, 0.0 if h is None else h[0],
@@ -237,7 +237,7 @@ class _WriteKernel:
 
 
 def write_kernel(xpos, geom_friction, xfrc, wheels, chassis, patches, base, f, push):
-    """:meth:`Disturbances.write` compiled (controllers/jit.py): ``xfrc[chassis[i], :3] =
+    """:meth:`Disturbances.write` compiled (controllers/kernels/): ``xfrc[chassis[i], :3] =
     f[i]`` when ``push``, and each wheel's ``geom_friction[wheels[1, w], 0]`` the map at
     ``xpos[wheels[0, w], :2]``: ``base``, overwritten by every patch that contains the
     point, in order (a circle: ``dx dx + dy dy <= r2``; a rectangle: ``|dx| <= hx`` and

@@ -36,10 +36,10 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from controllers import jit
+from controllers import kernels
 from controllers.errors import BadShape, BadValue
-from controllers.loop import Plant
 from controllers.portable import SmallMatrix, acos_scalar
+from controllers.sim.loop import Plant
 from models import build_model, make_terrain, robot_geometry, robot_prefix
 from models.paper_form import imu_matrices, paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
@@ -155,7 +155,7 @@ class RobotPlant(Plant):
         if self._small:
             self._offset_rows = self._offset.tolist()
             self._R = _body_to_wheels(self.drive).tolist()
-        # the small path compiled (controllers/jit.py; None when off): the same arithmetic
+        # the small path compiled (controllers/kernels/; None when off): the same arithmetic
         # on arrays, one call to read the sensors and one to command the wheels
         self._jit = self._compiled_small() if self._small else None
         self._u = np.zeros((n, 2))
@@ -210,7 +210,7 @@ class RobotPlant(Plant):
     def _compiled_small(self) -> SmallKernels | None:
         """The compiled small path's kernels and constant arguments, or None when compiled
         kernels are off."""
-        measure, apply = (jit.compiled(f) for f in (small_team.measure_kernel,
+        measure, apply = (kernels.compiled(f) for f in (small_team.measure_kernel,
                                                      small_team.apply_kernel))
         if measure is None or apply is None or self.A.shape != (2, 2):
             return None

@@ -1,14 +1,14 @@
 """The robots' radio in MuJoCo: antennas, line-of-sight rays, and what the run keeps of it.
 
 :class:`RadioLinks` is the link source the sampled loop calls every control step
-(:class:`controllers.loop.SampledLoop`, ``links=``): it reads every robot's antenna (the site
+(:class:`controllers.sim.loop.SampledLoop`, ``links=``): it reads every robot's antenna (the site
 ``robot{i}_antenna`` on the mast of models/robot.xml, 0.45 m above flat ground), casts, with
 line of sight on, one ray per configured pair of robots whose distance the range could still
 allow (``mujoco.mj_ray`` from one antenna towards the other, with only the geom group
 :data:`models.scene.RADIO_BLOCK_GROUP` enabled: the terrain and the obstacles, not the
 robots, not the payloads), and one per robot towards the base station if there is one. A hit
 closer than the other end blocks the link; where it hit is kept for the pictures. The link
-model itself (range, hysteresis, path loss) is :mod:`controllers.radio`.
+model itself (range, hysteresis, path loss) is :mod:`controllers.network.radio`.
 
 What it keeps per step (:meth:`RadioLinks.log`, written to ``log.npz`` as ``radio_*`` arrays
 when the radio is on): the links up (``radio_hears`` (K, N, N) bool ``[receiver, sender]``),
@@ -26,7 +26,7 @@ import math
 import mujoco
 import numpy as np
 
-from controllers.radio import Radio, RadioConfig
+from controllers.network.radio import Radio, RadioConfig
 from models import robot_prefix
 from models.scene import RADIO_BLOCK_GROUP
 
@@ -39,11 +39,11 @@ class RadioLinks:
 
     Args:
         plant: the :class:`robots.plant.RobotPlant` (its model and data are read).
-        config: the radio's :class:`controllers.radio.RadioConfig`.
+        config: the radio's :class:`controllers.network.radio.RadioConfig`.
         adjacency, pinning: the configured graph's weights (N, N) and pins (N,).
 
     Attributes:
-        radio: the :class:`controllers.radio.Radio` (the sampled loop draws packet losses
+        radio: the :class:`controllers.network.radio.Radio` (the sampled loop draws packet losses
             from it).
         rays: rays cast so far.
     """
@@ -113,7 +113,7 @@ class RadioLinks:
         return blocked, hit, pin_blocked
 
     def __call__(self):
-        """The links now (:class:`controllers.radio.Links`), kept in the run's history."""
+        """The links now (:class:`controllers.network.radio.Links`), kept in the run's history."""
         pts = self.antennas()
         if self.config.line_of_sight:
             blocked, hit, pin_blocked = self.sight(pts)

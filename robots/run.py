@@ -1,7 +1,7 @@
 """The transport job: robots + agents + network, run headless, with logs, figures and video.
 
 ``run_robots`` builds the MuJoCo plant from a robot scenario, wraps the paper's agents
-(observer, trigger, network, law) around it with :class:`controllers.loop.SampledLoop`, and
+(observer, trigger, network, law) around it with :class:`controllers.sim.loop.SampledLoop`, and
 steps it for ``seconds``. It writes, to the output folder:
 
 * ``summary.json``: per robot ``transmissions``, ``min_inter_event_time``,
@@ -42,12 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.consensus import ConsensusLaw
 from controllers.errors import SimulationDiverged
 from controllers.interrupt import as_interrupted, deferred, stopped_text
-from controllers.loop import Leader, SampledLoop, stack_records
-from controllers.observer import Observer
-from controllers.triggers import trigger_parameters
+from controllers.law.consensus import ConsensusLaw
+from controllers.model.leader import Leader
+from controllers.observer.adaptive import Observer
+from controllers.sim.loop import SampledLoop, stack_records
+from controllers.triggers import parameter_values
 from scenarios import json_safe
 from scenarios.robots import RobotScenario
 
@@ -235,7 +236,7 @@ def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
         source=sc.raw.get("_source"),
         seed=sc.seed,
         trigger=trigger_name,
-        trigger_parameters=trigger_parameters(loop.trigger),
+        trigger_parameters=parameter_values(loop.trigger),
         compensation=sc.compensate,
         hold=sc.hold,
         network=asdict(sc.channel),

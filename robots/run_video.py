@@ -86,8 +86,8 @@ class TransportVideo:
         # the row's felt disturbance and slip were read from this very state (no physics
         # runs between the control step and its frames)
         radio = {}
-        links = getattr(self.network, "links", None)
-        if links is not None:  # on a radio: the links of the step (controllers.switching)
+        links = self.network.links
+        if links is not None:  # on a radio: the links of the step (controllers.network.switching)
             up = links.topology.hears
             cut = links.in_range & ~links.clear
             hits = links.hit[np.triu(cut | cut.T, 1)]
@@ -103,7 +103,7 @@ class TransportVideo:
         true state ``x_true`` at ``rec.t``), ``t`` the time it ended at [s]. Renders the
         frames now due."""
         self.charts.push(rec.t, consensus_error(rec.x_true, rec.x0), rec.fire)
-        links = getattr(self.network, "links", None)
+        links = self.network.links
         if links is not None:  # when each radio link dropped (drawn grey for a while)
             up = links.topology.hears
             if self._was_up is not None:

@@ -86,7 +86,7 @@ def applied_rows(v_cmd: list, ax: list, w: list, peak: list, sat: list) -> list:
     return out
 
 
-# -- the same arithmetic as compiled kernels (controllers/jit.py) -----------------------------
+# -- the same arithmetic as compiled kernels (controllers/kernels/) -----------------------------
 # Arrays instead of lists, one call per step instead of a Python loop per robot: the same
 # IEEE operations in the same order as the functions above (tests/test_robots.py).
 

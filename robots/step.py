@@ -4,7 +4,7 @@
 the log keeps of the plant, and checks the plant's health::
 
     x_true, positions = plant.true_state(), plant.positions()   # at t, before the step
-    rec = loop.step()                                            # controllers.loop.StepRecord
+    rec = loop.step()                                            # controllers.sim.loop.StepRecord
     row = StepRow(rec..., plant readings at t + ctrl_dt)
     stopped = plant.status()
 
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.loop import SampledLoop
+from controllers.sim.loop import SampledLoop
 
 
 @dataclass(frozen=True)

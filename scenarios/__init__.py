@@ -141,23 +141,23 @@ TRIGGER_PARAM_DOCS = {
 def trigger_sections() -> tuple:
     """One :class:`scenarios.keys.Section` per rule, ``[trigger.NAME]``, its defaults read
     from the rule's class (:mod:`controllers.triggers`)."""
-    from controllers.triggers import TRIGGER_CLASSES, TRIGGER_NAMES, trigger_params
+    from controllers.triggers import RULE_NAMES, RULES, parameter_names
 
     from .keys import Key, Section, field_default
 
     out = []
-    for name in TRIGGER_NAMES:
-        cls = TRIGGER_CLASSES[name]
+    for name in RULE_NAMES:
+        cls = RULES[name]
         out.append(Section(f"trigger.{name}", cls.__doc__.splitlines()[0], tuple(
-            Key(k, field_default(cls, k), *TRIGGER_PARAM_DOCS[k]) for k in trigger_params(name))))
+            Key(k, field_default(cls, k), *TRIGGER_PARAM_DOCS[k]) for k in parameter_names(name))))
     return tuple(out)
 
 
 def network_section():
     """The ``[network]`` table as a :class:`scenarios.keys.Section`: the hold and the radio,
-    the radio's defaults read from :class:`controllers.channel.ChannelConfig`."""
-    from controllers.channel import ChannelConfig
-    from controllers.hold import HOLD_NAMES
+    the radio's defaults read from :class:`controllers.network.channel.ChannelConfig`."""
+    from controllers.network.channel import ChannelConfig
+    from controllers.network.holds import HOLD_NAMES
 
     from .keys import Key, Section, field_default
 
@@ -186,14 +186,14 @@ def trigger_tables(trig: dict, n: int, extra=()) -> dict[str, dict]:
     negative ``xi``, ``r1 >= 0``, an unknown parameter) is reported before anything runs.
     ``extra`` lists further keys of ``[trigger]`` that are not rules (e.g. ``mechanism``).
     """
-    from controllers.triggers import TRIGGER_NAMES, make_trigger, trigger_params
+    from controllers.triggers import RULE_NAMES, make_trigger, parameter_names
 
-    check_keys(trig, (*TRIGGER_NAMES, *extra), "trigger")
+    check_keys(trig, (*RULE_NAMES, *extra), "trigger")
     out = {}
     for name, params in trig.items():
         if name in extra:
             continue
-        check_keys(params, trigger_params(name), f"trigger.{name}")
+        check_keys(params, parameter_names(name), f"trigger.{name}")
         make_trigger(name, n, **params)  # every value checked: ConfigError naming it
         out[name] = dict(params)
     return out
@@ -268,7 +268,7 @@ NETWORK_KEYS = ("hold", "loss", "burst", "latency", "jitter", "fail_robot", "fai
 
 def network_table(table, n: int, default_seed: int, hold: str | None = None, extra=(),
                   **overrides):
-    """Read a ``[network]`` table: the hold and the radio (see :mod:`controllers.channel`).
+    """Read a ``[network]`` table: the hold and the radio (see :mod:`controllers.network.channel`).
 
     Keys: ``hold`` ("zoh", "model" or "closed"), ``loss`` [0, 1), ``burst`` (mean lost run, >= 1
     packets), ``latency`` and ``jitter`` [s], ``fail_robot`` and ``fail_time`` [s], ``seed``
@@ -278,10 +278,10 @@ def network_table(table, n: int, default_seed: int, hold: str | None = None, ext
     (the robots' radio, :data:`scenarios.robots.RADIO`); they are not the channel's.
 
     Returns:
-        (hold name, :class:`controllers.channel.ChannelConfig`).
+        (hold name, :class:`controllers.network.channel.ChannelConfig`).
     """
-    from controllers.channel import ChannelConfig
-    from controllers.hold import HOLD_NAMES
+    from controllers.network.channel import ChannelConfig
+    from controllers.network.holds import HOLD_NAMES
 
     if table is None:
         table = {}

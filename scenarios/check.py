@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.conditions import DEFAULT_READING, READINGS
 from controllers.errors import BadValue, UnknownName
-from controllers.system import per_agent
+from controllers.model.system import per_agent
+from controllers.theorems.conditions import DEFAULT_READING, READINGS
 
 from . import check_keys
 from .keys import Key, Section

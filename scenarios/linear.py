@@ -6,14 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.continuous_loop import ContinuousLoop
 from controllers.errors import BadShape, BadValue, ConfigError, MissingKey, UnknownName
-from controllers.events import SOLVERS
-from controllers.gains import CouplingGains
-from controllers.graph import Graph
-from controllers.observer import ObserverGains
-from controllers.schedule import Schedule
-from controllers.system import LinearSystem, per_agent
+from controllers.graphs.graph import Graph
+from controllers.graphs.schedule import Schedule
+from controllers.model.gains import CouplingGains
+from controllers.model.system import LinearSystem, per_agent
+from controllers.observer.adaptive import ObserverGains
+from controllers.sim.continuous import ContinuousLoop
+from controllers.sim.events import SOLVERS
 from controllers.triggers import Trigger, make_trigger
 
 from . import check_keys, check_seed, load, network_table, number, trigger_tables
@@ -109,7 +109,8 @@ class RunSettings:
 class LinearScenario:
     """A validated linear scenario; :meth:`closed_loop` draws the initial state from a seed.
 
-    ``hold`` is the ``[network]`` table's hold (:mod:`controllers.hold`, default ``"zoh"``);
+    ``hold`` is the ``[network]`` table's hold (:mod:`controllers.network.holds`, default
+    ``"zoh"``);
     ``schedule`` the ``[graph] schedule`` (None: the one graph; else ``graph`` is its first).
     """
 

@@ -9,7 +9,7 @@ where they hold one), which ``docs/scenarios.md`` lists. A preset lists only wha
 Reading is a chain of steps, one per part of the scenario (:func:`parse`): the team and its
 graph, the leader, the world (scene, terrain, patches, pushes, drive, sensors) as a
 :class:`models.plant_config.PlantConfig`, the observer (pole placement,
-:mod:`controllers.observer_design`), the coupling, the trigger, the video, the duration and the
+:mod:`controllers.observer.design`), the coupling, the trigger, the video, the duration and the
 radio. Physical values are validated by the configuration dataclasses; their refusals are
 re-raised with the scenario named.
 """
@@ -21,21 +21,21 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from controllers.channel import ChannelConfig
 from controllers.errors import BadShape, BadValue, ConfigError, UnknownName
-from controllers.gains import PORTABLE_FUNCTIONS, CouplingGains
-from controllers.graph import GRAPH_KINDS, Graph
-from controllers.hold import make_hold
-from controllers.observer import ObserverGains
-from controllers.observer_design import (
+from controllers.graphs.graph import GRAPH_KINDS, Graph
+from controllers.model.gains import PORTABLE_FUNCTIONS, CouplingGains
+from controllers.model.system import LinearSystem, per_agent
+from controllers.network.channel import ChannelConfig
+from controllers.network.holds import make_hold
+from controllers.network.radio import LINK_UP_RULES, PathLoss, RadioConfig
+from controllers.observer.adaptive import ObserverGains
+from controllers.observer.design import (
     check_given_gains,
     design_observer,
     nominal_exosystem,
     rk4_pole_limit,
 )
-from controllers.radio import LINK_UP_RULES, PathLoss, RadioConfig
-from controllers.system import LinearSystem, per_agent
-from controllers.triggers import TRIGGER_NAMES, Trigger, make_trigger
+from controllers.triggers import RULE_NAMES, Trigger, make_trigger
 from models import Obstacle, Patch, SceneConfig, TerrainConfig
 from models.cameras import CAMERAS, DEFAULT_CAMERA
 from models.config import PayloadSpec
@@ -194,7 +194,7 @@ VIDEO = Section("video", "The video's view.", (
     Key("camera", DEFAULT_CAMERA, "", " | ".join(CAMERAS)),
 ))
 TRIGGER = Section("trigger", "Which rule runs; one [trigger.NAME] table per rule's parameters.",
-                  (Key("mechanism", "dynamic", "", " | ".join(TRIGGER_NAMES)),))
+                  (Key("mechanism", "dynamic", "", " | ".join(RULE_NAMES)),))
 
 RADIO = Section("network", "The robots' radio: which links are up (robot scenarios only; "
                 "docs/holds-and-radio.md). Absent: every configured link always up.", (
@@ -592,9 +592,9 @@ def _trigger(trig: dict, n: int, mechanism: str | None, ctrl_dt: float) -> tuple
     """(the rule that runs, every rule's parameters) of ``[trigger]``."""
     triggers = trigger_tables(trig, n, extra=TRIGGER.names)
     mech = mechanism or TRIGGER.get(trig, "mechanism")
-    if mech not in TRIGGER_NAMES:
+    if mech not in RULE_NAMES:
         raise UnknownName(f"unknown trigger {mech!r}; valid triggers: "
-                          f"{', '.join(TRIGGER_NAMES)}", name=mech, valid=TRIGGER_NAMES)
+                          f"{', '.join(RULE_NAMES)}", name=mech, valid=RULE_NAMES)
     t_probe = make_trigger(mech, n, **triggers.get(mech, {}))
     if ctrl_dt > t_probe.max_dt():
         raise BadValue(f"[run] ctrl_dt = {ctrl_dt} s exceeds {t_probe.max_dt():.4g} s, the "
@@ -772,7 +772,7 @@ def hold_check(hold: str):
     for the model and closed holds Theorem 3 carries over in the project's reading and
     Theorem 4 is not written out (docs/holds-and-radio.md), so they are not certified. Its
     margin is +1 or -1 (a yes or a no)."""
-    from controllers.conditions import Check
+    from controllers.theorems.conditions import Check
 
     if hold == "zoh":
         return Check("hold: the zero-order hold of (3.15)", True, 1.0,
@@ -785,9 +785,9 @@ def hold_check(hold: str):
 def condition_report(sc: RobotScenario, h1=None, only: str | None = None):
     """The paper's conditions for a parsed robot scenario (``detc check transport``); ``h1``:
     the committed ``H_i1`` of ``[check] H1``, if any; ``d`` of :func:`exosystem_bound`;
-    ``only`` as :func:`controllers.conditions.check_all`; and the hold's line
+    ``only`` as :func:`controllers.theorems.conditions.check_all`; and the hold's line
     (:func:`hold_check`)."""
-    from controllers.conditions import check_all
+    from controllers.theorems.conditions import check_all
 
     return [*check_all(sc.system, sc.graph, sc.observer, sc.coupling, exosystem_bound(sc),
                        sc.seconds,

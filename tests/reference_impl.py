@@ -3,23 +3,23 @@
 Each function here is written straight from the paper's equations, per agent where that is
 clearest: slow and obviously correct. None calls the fast code it checks; they share only the
 model, the graph, the gains and the parameters they are given, the one RK4 step
-(:func:`controllers.integrate.rk4_step`) and the flat state's layout (which entry is which).
+(:func:`controllers.sim.integrate.rk4_step`) and the flat state's layout (which entry is which).
 
 The references, and the fast path each one checks:
 
 - :func:`observer_rhs`: the observer's equations (3.4)-(3.5) themselves (checked against the
   matrix exponential in tests/test_observer.py), on which observer_step and flat_loop_rhs build;
-- :func:`observer_step`: :meth:`controllers.observer.Observer.step_inplace`;
-- :func:`law_input`, :func:`agent_input`: :meth:`controllers.consensus.ConsensusLaw.__call__`;
-- :func:`agent_input_views`: :meth:`controllers.consensus.ConsensusLaw.with_views`;
-- :func:`cancellation`: :meth:`controllers.consensus.ConsensusLaw.cancellation`;
+- :func:`observer_step`: :meth:`controllers.observer.adaptive.Observer.step_inplace`;
+- :func:`law_input`, :func:`agent_input`: :meth:`controllers.law.consensus.ConsensusLaw.__call__`;
+- :func:`agent_input_views`: :meth:`controllers.law.consensus.ConsensusLaw.with_views`;
+- :func:`cancellation`: :meth:`controllers.law.consensus.ConsensusLaw.cancellation`;
 - :func:`dynamic_step_state`: :meth:`controllers.triggers.DynamicTrigger.step_state`;
 - :func:`sampled_check`: :meth:`controllers.triggers.Trigger.check_inplace` (its quiet-instant
   path, bit for bit);
-- :func:`packed_observer_step`: :meth:`controllers.observer.Observer.step_inplace` term by
+- :func:`packed_observer_step`: :meth:`controllers.observer.adaptive.Observer.step_inplace` term by
   term in Python floats (its evaluation, bit for bit);
-- :func:`flat_loop_rhs`: :meth:`controllers.flat_loop.FlatLoop.rhs`;
-- :func:`simulate_switching_reference`: :func:`controllers.events.simulate` under a switching
+- :func:`flat_loop_rhs`: :meth:`controllers.sim.flat_loop.FlatLoop.rhs`;
+- :func:`simulate_switching_reference`: :func:`controllers.sim.events.simulate` under a switching
   schedule (plain RK4 on :func:`flat_loop_rhs`, one fixed-graph loop per interval);
 - :func:`agent_input` on a directed graph: the law's sum over the followers agent i hears.
 
@@ -38,12 +38,13 @@ import math
 
 import numpy as np
 
-from controllers.consensus import ConsensusLaw
-from controllers.integrate import rk4_step
-from controllers.loop import Leader, SampledLoop
-from controllers.observer import Observer, ObserverGains, _product_terms
+from controllers.law.consensus import ConsensusLaw
+from controllers.model.leader import Leader
+from controllers.model.system import LinearSystem
+from controllers.observer.adaptive import Observer, ObserverGains, _product_terms
 from controllers.portable import exp, exp_scalar
-from controllers.system import LinearSystem
+from controllers.sim.integrate import rk4_step
+from controllers.sim.loop import SampledLoop
 from controllers.triggers import DynamicTrigger, Trigger
 
 
@@ -92,7 +93,7 @@ def packed_observer_step(observer: Observer, y: np.ndarray, u: np.ndarray, dt: f
 
     Every entry of ``s = [xhat, dhat, vec(Dhat)]``, the all-zero ones included, is the sum in
     order of its terms ``(coef * step) * E[a] * E[b]`` (``E = [stage state, y, u, 1]``, the
-    term table of :func:`controllers.observer._product_terms`, zero padding included); the
+    term table of :func:`controllers.observer.adaptive._product_terms`, zero padding included); the
     stages are ``s``, ``s + k1``, ``s + k2``, ``s + k3`` with each ``k`` already times its step
     (h/2, h/2, h, h/6); the increment is ``((k1/3 + 2 k2/3) + k3/3) + k4``. The same
     IEEE operations as numpy's elementwise ones, so the same bits.
@@ -137,7 +138,7 @@ def _sum_in_order(terms: list) -> float:
 
 
 class PlainObserver(Observer):
-    """An :class:`~controllers.observer.Observer` stepped by :func:`observer_step`."""
+    """An :class:`~controllers.observer.adaptive.Observer` stepped by :func:`observer_step`."""
 
     @classmethod
     def like(cls, observer: Observer) -> PlainObserver:
@@ -204,7 +205,7 @@ def agent_input(law: ConsensusLaw, i: int, t: float, held: np.ndarray, x0: np.nd
 
 
 class PlainLaw(ConsensusLaw):
-    """A :class:`~controllers.consensus.ConsensusLaw` evaluated by :func:`law_input` (the
+    """A :class:`~controllers.law.consensus.ConsensusLaw` evaluated by :func:`law_input` (the
     ideal channel: every receiver holds the same values)."""
 
     @classmethod
@@ -240,7 +241,7 @@ def agent_input_views(law: ConsensusLaw, i: int, t: float, own: np.ndarray, view
 
 
 class PerAgentLaw(ConsensusLaw):
-    """A :class:`~controllers.consensus.ConsensusLaw` evaluated one agent at a time
+    """A :class:`~controllers.law.consensus.ConsensusLaw` evaluated one agent at a time
     (:func:`agent_input`, :func:`agent_input_views`): each agent sums over the followers it
     hears, which on a directed graph differ from those that hear it."""
 
@@ -379,7 +380,7 @@ def _trigger_state_rhs(trigger: Trigger, t: float, state: np.ndarray,
 
 def flat_loop_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
     """The right-hand side of the continuous loop ``flat`` (a
-    :class:`controllers.flat_loop.FlatLoop`) at ``(t, y)``, written from the model: the true
+    :class:`controllers.sim.flat_loop.FlatLoop`) at ``(t, y)``, written from the model: the true
     followers ``x' = A x + u + E1 d``, the leader ``x0' = A x0``, the exosystems
     ``d_i' = D_i d_i``, the observers (:func:`observer_rhs` on ``y_i = C x_i + E2 d_i``), the
     trigger states, and under the model and closed holds ``h' = A h (+ k q (r - h))``,
@@ -414,7 +415,8 @@ def flat_loop_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
     return out
 
 
-# -- a graph that changes (controllers.switching, controllers.topology) --------------------
+# -- a graph that changes (controllers.network.switching, controllers.graphs.topology)
+# --------------------
 def weighted_agent_input(law: ConsensusLaw, i: int, t: float, own: np.ndarray,
                          views: np.ndarray, x0: np.ndarray, dhat_i: np.ndarray,
                          weights: np.ndarray, pins: np.ndarray) -> np.ndarray:
@@ -457,7 +459,7 @@ def _plain_broadcast(flat, y: np.ndarray, fire: np.ndarray) -> np.ndarray:
 
 def simulate_switching_reference(loop, trigger: Trigger, t_end: float, h: float = 1e-4,
                                  dt_out: float = 1e-3):
-    """Plain reference of :func:`controllers.events.simulate` under ``loop.schedule``:
+    """Plain reference of :func:`controllers.sim.events.simulate` under ``loop.schedule``:
     fixed-step classical RK4 on :func:`flat_loop_rhs`, each graph's interval run as a loop of
     its own on that fixed graph (``loop`` with the graph and no schedule), from the state and
     the held values the previous interval ended in. Steps of ``h`` land on every switch time
@@ -468,7 +470,7 @@ def simulate_switching_reference(loop, trigger: Trigger, t_end: float, h: float 
     (the state after the switches and broadcasts at a grid time) and each agent's broadcast
     times (the first 0). Zero-order and model holds only (as the schedule allows).
     """
-    from controllers.flat_loop import FlatLoop
+    from controllers.sim.flat_loop import FlatLoop
 
     sch = loop.schedule
     per = int(round(dt_out / h))

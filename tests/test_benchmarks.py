@@ -32,9 +32,28 @@ def test_the_ratio_table_prints_the_median_of_its_rounds_and_the_kernels_off():
     assert f"{row['ratio_kernels_off']:.2f}" == lines[-1].split()[-1]
 
 
-def test_the_video_frame_rate_bench_renders_the_frames_it_counts():
+def test_the_video_frame_rate_bench_renders_the_frames_it_counts(monkeypatch):
+    """On clocks that advance 0.25 s (wall) and 0.5 s (CPU) per reading, every timed step
+    takes 0.25 s (0.5 s): the figures are the 3 frames asked for over the k steps it timed
+    after the first frame, 3 / (0.25 k) and 3 / (0.5 k), with k >= 3 a whole number."""
+    import types
+
+    import benchmarks.transport as bt
+
+    reads = {"wall": 0, "cpu": 0}
+
+    def ticking(name, step):
+        def read():
+            reads[name] += 1
+            return reads[name] * step
+        return read
+
+    monkeypatch.setattr(bt, "time", types.SimpleNamespace(perf_counter=ticking("wall", 0.25),
+                                                          process_time=ticking("cpu", 0.5)))
     fps, cpu_fps = decor_frame_rate("320x240", frames=3)
-    assert fps > 0 and cpu_fps > 0 and np.isfinite(fps) and np.isfinite(cpu_fps)
+    k = 3 / (0.25 * fps)
+    assert k == round(k) and 3 <= k < reads["wall"]
+    assert (fps, cpu_fps) == (3 / (0.25 * k), 3 / (0.5 * k))
 
 
 def test_the_longrun_bench_samples_memory_and_rate_per_interval():

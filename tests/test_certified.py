@@ -1,4 +1,4 @@
-"""The certified robots (issue 20): the chassis IMU, the output y3 = a - A v - u', the reader's
+"""The certified robots: the chassis IMU, the output y3 = a - A v - u', the reader's
 committed gains, the `certified` preset's certificate and what a run measures against it."""
 
 from __future__ import annotations
@@ -182,7 +182,7 @@ def test_check_certified_exits_0_with_every_proof_line_positive():
     assert "certified      margin +1  hold: the zero-order hold of (3.15)" in r.stdout
     assert "which this certificate does not use" in r.stdout
     assert "outside the theorems" in r.stdout and "capped at 0.15 m/s" in r.stdout
-    from controllers.conditions import check_all
+    from controllers.theorems.conditions import check_all
     from scenarios.check import check_h1
     from scenarios.robots import exosystem_bound
 

@@ -7,7 +7,7 @@ import csv
 import pytest
 
 from controllers.errors import BadValue, ConfigError, UnknownName
-from controllers.hold import HOLD_NAMES
+from controllers.network.holds import HOLD_NAMES
 from experiments.claims import markdown, matched_clock, run_claims, summarize
 
 

@@ -32,8 +32,9 @@ def _shadow(tmp_path: Path, module: str, error: str) -> dict:
 def test_python_dash_m_detc_is_the_detc_command():
     r = _detc("--help")
     assert r.returncode == 0
-    for cmd in ("paper", "run", "view", "sweep", "claims", "bench", "check", "model"):
-        assert cmd in r.stdout
+    listed = r.stdout[r.stdout.index("{") + 1:r.stdout.index("}")].split(",")
+    assert set(listed) == {"paper", "run", "view", "sweep", "claims", "bench", "check",
+                           "model", "report", "results", "design"}
 
 
 def test_a_missing_dependency_names_itself_and_the_install_command(tmp_path):
@@ -164,7 +165,10 @@ def test_a_robot_run_that_stops_early_exits_with_the_stopped_status(monkeypatch,
     monkeypatch.setattr(robots.run, "run_robots", stops)
     out = tmp_path / "o"
     assert main(["run", "--no-video", "--quiet", "--out", str(out)]) == EXIT_STOPPED
-    assert EXIT_STOPPED == 4
+    # the code the README gives for a run that stopped early
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert f"a robot run that stopped early (a dropped payload, a tipped robot) with " \
+           f"{EXIT_STOPPED}," in readme
     # the command says what happened and where the results are, in one line
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"error: the run stopped: t = 0.40 s: the payload fell (logs and summary "

@@ -7,7 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from controllers.conditions import (
+from controllers.graphs.graph import Graph
+from controllers.model.gains import CouplingGains
+from controllers.model.system import LinearSystem
+from controllers.observer.adaptive import ObserverGains
+from controllers.theorems.conditions import (
     Check,
     best_theorem1,
     certificate,
@@ -15,10 +19,6 @@ from controllers.conditions import (
     theorem1_value,
     u_matrix,
 )
-from controllers.gains import CouplingGains
-from controllers.graph import Graph
-from controllers.observer import ObserverGains
-from controllers.system import LinearSystem
 from controllers.triggers import DynamicTrigger
 from scenarios.linear import load_linear_scenario
 

@@ -6,16 +6,17 @@ import math
 
 import numpy as np
 import pytest
+from linear_plant import LinearPlant
 from reference_impl import agent_input, cancellation, law_input
 
-from controllers.consensus import ConsensusLaw, disagreement
 from controllers.errors import BadShape, BadValue
-from controllers.gains import CouplingGains
-from controllers.graph import Graph
-from controllers.linear_plant import LinearPlant
-from controllers.loop import Leader, SampledLoop
-from controllers.observer import Observer
-from controllers.system import LinearSystem
+from controllers.graphs.graph import Graph
+from controllers.law.consensus import ConsensusLaw, disagreement
+from controllers.model.gains import CouplingGains
+from controllers.model.leader import Leader
+from controllers.model.system import LinearSystem
+from controllers.observer.adaptive import Observer
+from controllers.sim.loop import SampledLoop
 from scenarios.linear import load_linear_scenario
 
 
@@ -124,7 +125,7 @@ def test_law_rejects_gain_count_mismatch():
 
 # -- locality at the level of the sampled loop -----------------------------------------------
 def _paper_loop(hold="zoh"):
-    from controllers.hold import make_hold
+    from controllers.network.holds import make_hold
 
     sc = load_linear_scenario("paper")
     lp = sc.continuous_loop()
@@ -243,41 +244,45 @@ def test_cancellation_is_the_per_row_cap_bit_for_bit(limit):
 @pytest.mark.parametrize("gain", [1.0, 0.7, "1 + sin(t)/4"])
 @pytest.mark.parametrize("limit", [None, 0.5])
 def test_small_team_law_in_python_floats_is_the_array_law_bit_for_bit(gain, limit):
-    """For up to SMALL_LAW followers __call__ evaluates the law in Python floats; it equals
-    the numpy evaluation (which larger teams use) bit for bit: with and without the cap
-    (rows over it and under), compensation, constant, unit and time-varying gains."""
-    from controllers.consensus import SMALL_LAW
+    """For up to SMALL_LAW followers the law's twin (kernels off) evaluates the law in Python
+    floats; it equals the plain numpy law of controllers/law/consensus.py (which larger teams
+    use) bit for bit on these inputs: with and without the cap (rows over it and under),
+    compensation, constant, unit and time-varying gains."""
+    from controllers import kernels
+    from controllers.kernels.law import SMALL_LAW
 
     for seed in range(3):
         rng, graph, system, _ = _random_setup(seed)
         assert graph.n <= SMALL_LAW
         gains = CouplingGains([gain] * graph.n)
         for compensate in (True, False):
-            law = ConsensusLaw(system, graph, gains, compensate=compensate,
-                               compensation_limit=limit)
+            law = kernels.fast(ConsensusLaw(system, graph, gains, compensate=compensate,
+                                            compensation_limit=limit))
+            law._kernel = None
             n, n1, m = graph.n, system.n1, system.m
             for t in (0.0, 1.3):
                 held, x0 = rng.normal(size=(n, n1)), rng.normal(size=n1)
                 dhat = rng.normal(size=(n, m)) * rng.choice([0.01, 10.0], n)[:, None]
                 small = law(t, held, x0, dhat)
-                arrays = law._call_arrays(t, held, x0, dhat, law._terms)
+                arrays = ConsensusLaw.__call__(law, t, held, x0, dhat)
                 assert small.shape == arrays.shape and small.tobytes() == arrays.tobytes()
 
 
 # -- the compiled law (law_kernel) --------------------------------------------------------
 def _kernel_laws(system, graph, gains, compensate, limit):
-    """The same law three times: its numpy/Python paths (no kernel), law_kernel as a plain
-    Python function, and law_kernel compiled (None without numba)."""
-    from controllers import jit
-    from controllers.consensus import law_kernel
+    """The same law's twin three times: its Python paths (no kernel: the plain numpy law past
+    SMALL_LAW), law_kernel as a plain Python function, and law_kernel compiled."""
+    import numba
+
+    from controllers import kernels
+    from controllers.kernels.law import law_kernel
 
     laws = []
     for kernel in (None, law_kernel, "compiled"):
-        law = ConsensusLaw(system, graph, gains, compensate=compensate,
-                           compensation_limit=limit)
+        law = kernels.fast(ConsensusLaw(system, graph, gains, compensate=compensate,
+                                        compensation_limit=limit))
         if kernel == "compiled":
-            numba = pytest.importorskip("numba")
-            kernel = jit.compiled(law_kernel) or numba.njit(law_kernel)
+            kernel = kernels.compiled(law_kernel) or numba.njit(law_kernel)
         law._kernel = kernel
         laws.append(law)
     return laws
@@ -374,7 +379,7 @@ def test_law_kernel_is_the_fixed_law_bit_for_bit(n, kind, compiled):
 def test_law_kernel_keeps_the_sign_of_zero_of_each_path(compiled):
     """Where every term of agent 0's sum is -0.0, _call_rows (from its first term) gives
     -0.0 and numpy's reduction (from its identity 0.0) +0.0: the kernel gives each path's."""
-    from controllers.consensus import SMALL_LAW
+    from controllers.kernels.law import SMALL_LAW
 
     rng = np.random.default_rng(3)
     for n in (4, SMALL_LAW + 3):
@@ -426,9 +431,11 @@ def test_law_copies_without_its_kernel():
     """The compiled kernel is left out of the state (pickle, deepcopy) and got again."""
     import copy
 
+    from controllers import kernels
+
     rng, graph, system, gains = _random_setup(2)
-    law = ConsensusLaw(system, graph, gains, compensation_limit=0.5)
-    assert "_kernel" not in law.__getstate__()
+    law = kernels.fast(ConsensusLaw(system, graph, gains, compensation_limit=0.5))
+    assert law._kernel is not None and "_kernel" not in law.__getstate__()
     other = copy.deepcopy(law)
     assert (other._kernel is None) == (law._kernel is None)
     held, x0 = rng.normal(size=(graph.n, system.n1)), rng.normal(size=system.n1)

@@ -1,4 +1,4 @@
-"""The linear plant's continuous loop (controllers.continuous_loop, flat_loop, events,
+"""The linear plant's continuous loop (controllers.sim.continuous, flat_loop, events,
 reference): fast rhs vs plain rhs, Jacobian, Radau vs RK4, determinism, divergence reporting
 and argument checks."""
 
@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 from reference_impl import flat_loop_rhs
 
-from controllers.continuous_loop import ContinuousLoop, Trajectory
 from controllers.errors import BadShape, ConfigError, SimulationDiverged
-from controllers.events import simulate
-from controllers.flat_loop import FlatLoop
-from controllers.gains import CouplingGains
-from controllers.graph import Graph
-from controllers.observer import ObserverGains
-from controllers.reference import simulate_reference
-from controllers.system import LinearSystem
+from controllers.graphs.graph import Graph
+from controllers.model.gains import CouplingGains
+from controllers.model.system import LinearSystem
+from controllers.observer.adaptive import ObserverGains
+from controllers.sim.continuous import ContinuousLoop, Trajectory
+from controllers.sim.events import simulate
+from controllers.sim.flat_loop import FlatLoop
+from controllers.sim.reference import simulate_reference
 from controllers.triggers import make_trigger
 
 MECHANISMS = ["dynamic", "static", "continuous", "relative", "periodic"]

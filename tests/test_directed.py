@@ -11,18 +11,19 @@ import re
 
 import numpy as np
 import pytest
+from linear_plant import LinearPlant
 from reference_impl import agent_input, agent_input_views, flat_loop_rhs, plain_loop
 
 import scenarios
-from controllers.channel import ChannelConfig
-from controllers.consensus import ConsensusLaw
 from controllers.errors import BadGraph, BadValue, ConfigError, MissingKey, UnknownKey
-from controllers.events import simulate
-from controllers.flat_loop import FlatLoop
-from controllers.graph import Graph
-from controllers.linear_plant import LinearPlant
-from controllers.loop import Leader, SampledLoop, stack_records
-from controllers.observer import Observer
+from controllers.graphs.graph import Graph
+from controllers.law.consensus import ConsensusLaw
+from controllers.model.leader import Leader
+from controllers.network.channel import ChannelConfig
+from controllers.observer.adaptive import Observer
+from controllers.sim.events import simulate
+from controllers.sim.flat_loop import FlatLoop
+from controllers.sim.loop import SampledLoop, stack_records
 from scenarios.linear import parse as parse_linear
 from scenarios.robots import parse as parse_robots
 
@@ -351,8 +352,8 @@ def test_a_directed_graph_is_never_certified(tmp_path, capsys):
 
 
 def test_a_schedule_is_certified_only_if_every_graph_is(tmp_path):
-    from controllers.conditions import check_all, check_schedule
-    from controllers.schedule import Schedule
+    from controllers.graphs.schedule import Schedule
+    from controllers.theorems.conditions import check_all, check_schedule
 
     path = tmp_path / "three.toml"
     path.write_text(THREE + "edges = [[0, 1], [1, 2]]\n")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.conditions import check_all
 from controllers.errors import ConfigError
-from controllers.events import simulate
-from controllers.reference import simulate_reference
+from controllers.sim.events import simulate
+from controllers.sim.reference import simulate_reference
+from controllers.theorems.conditions import check_all
 from controllers.triggers import (
     DynamicTrigger,
     PeriodicTrigger,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controllers.errors import ConfigError
-from controllers.gains import CouplingGains, compile_gain
+from controllers.model.gains import CouplingGains, compile_gain
 
 TS = np.linspace(0.0, 10.0, 41)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from controllers.errors import ConfigError
-from controllers.graph import Graph, connected_components
+from controllers.graphs.graph import Graph, connected_components
 
 # The paper's Section 4 graph (5 followers) and pinning.
 PAPER_L = np.array(
@@ -175,7 +175,7 @@ def _plain_reach(adj, pinned):
 
 
 def test_reachable_from_leader_against_a_plain_search():
-    from controllers.graph import has_rooted_spanning_tree, reachable_from_leader
+    from controllers.graphs.graph import has_rooted_spanning_tree, reachable_from_leader
 
     rng = np.random.default_rng(4)
     seen = {True: 0, False: 0}
@@ -194,7 +194,7 @@ def test_reachable_from_leader_against_a_plain_search():
 
 
 def test_reachable_follows_the_direction_of_the_links():
-    from controllers.graph import has_rooted_spanning_tree, reachable_from_leader
+    from controllers.graphs.graph import has_rooted_spanning_tree, reachable_from_leader
 
     hears = np.zeros((3, 3), bool)
     hears[1, 0] = hears[2, 1] = True  # 1 hears 0, 2 hears 1

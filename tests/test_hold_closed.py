@@ -9,17 +9,18 @@ import dataclasses
 
 import numpy as np
 import pytest
+from linear_plant import LinearPlant
 from scipy.linalg import expm
 
-from controllers.channel import ChannelConfig
 from controllers.errors import BadShape, ConfigError, UnknownName
-from controllers.gains import CouplingGains
-from controllers.graph import Graph, ring_edges
-from controllers.hold import ClosedLoopHold, make_hold
-from controllers.linear_plant import LinearPlant
-from controllers.loop import Leader, SampledLoop
-from controllers.network import Network
-from controllers.observer import Observer
+from controllers.graphs.graph import Graph, ring_edges
+from controllers.model.gains import CouplingGains
+from controllers.model.leader import Leader
+from controllers.network.channel import ChannelConfig
+from controllers.network.fixed import Network
+from controllers.network.holds import ClosedLoopHold, make_hold
+from controllers.observer.adaptive import Observer
+from controllers.sim.loop import SampledLoop
 from scenarios.linear import load_linear_scenario, parse
 
 A_ROT = 0.4 * np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -75,8 +76,8 @@ def test_the_prediction_is_the_senders_own_law_while_nobody_else_broadcasts():
     broadcasts, so what its holders predict, h_1, must be the motion of an agent that
     follows the law (3.15) exactly: h_1' = A h_1 + u_1 with u_1 the ConsensusLaw's input from
     the held values (checked by central differences on a 1 ms grid: error O(dt^2))."""
-    from controllers.consensus import ConsensusLaw
-    from controllers.system import LinearSystem
+    from controllers.law.consensus import ConsensusLaw
+    from controllers.model.system import LinearSystem
 
     g, A = _graph(), A_ROT
     gains = CouplingGains([0.9] * g.n)
@@ -228,9 +229,9 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
     O(1e-1) in 0.1 s; measured 2e-14 for both the RK4 reference at h = 1e-4 and Radau)."""
     import dataclasses
 
-    from controllers.events import simulate
-    from controllers.flat_loop import FlatLoop
-    from controllers.integrate import rk4_step
+    from controllers.sim.events import simulate
+    from controllers.sim.flat_loop import FlatLoop
+    from controllers.sim.integrate import rk4_step
 
     sc = load_linear_scenario("paper")
     base = sc.continuous_loop(hold="closed")
@@ -258,9 +259,9 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
 
 
 def test_continuous_closed_hold_radau_agrees_with_rk4_reference_and_pulls_at_broadcasts():
-    from controllers.events import simulate
-    from controllers.flat_loop import FlatLoop
-    from controllers.reference import simulate_reference
+    from controllers.sim.events import simulate
+    from controllers.sim.flat_loop import FlatLoop
+    from controllers.sim.reference import simulate_reference
 
     sc = load_linear_scenario("paper")
     loop = sc.continuous_loop(hold="closed")

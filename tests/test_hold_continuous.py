@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from controllers.continuous_loop import Trajectory
 from controllers.errors import ConfigError
-from controllers.events import simulate
-from controllers.flat_loop import FlatLoop
-from controllers.reference import simulate_reference
+from controllers.sim.continuous import Trajectory
+from controllers.sim.events import simulate
+from controllers.sim.flat_loop import FlatLoop
+from controllers.sim.reference import simulate_reference
 from controllers.triggers import make_trigger
 from scenarios import load
 from scenarios.linear import parse

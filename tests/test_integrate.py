@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.integrate import rk4_step
+from controllers.sim.integrate import rk4_step
 
 
 def test_rk4_step_is_the_fourth_order_taylor_polynomial_on_a_linear_ode():

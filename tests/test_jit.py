@@ -1,4 +1,4 @@
-"""The compiled kernels (controllers/jit.py) against the numpy and Python-float code they stand
+"""The compiled kernels (controllers/kernels/) against the numpy and Python-float code they stand
 in for, bit for bit: each kernel as plain Python and compiled, and whole rollouts with the
 kernels on and off.
 
@@ -13,13 +13,15 @@ import os
 import numpy as np
 import pytest
 
-from controllers import jit
-from controllers.hold import ClosedLoopHold, pair_kernel
-from controllers.loop import Leader, _row_sq, diff_row_sq, small_matrix_row
+from controllers import kernels
+from controllers.kernels import observer as observer_kernels
+from controllers.kernels.holds import pair_kernel
+from controllers.kernels.rows import diff_row_sq, small_matrix_row
+from controllers.model.leader import Leader
+from controllers.network.holds import ClosedLoopHold
 from controllers.portable import SmallMatrix
+from controllers.sim.loop import _row_sq
 from robots import small_team
-
-numba = pytest.importorskip("numba")
 
 
 def same(a, b) -> bool:
@@ -29,24 +31,53 @@ def same(a, b) -> bool:
 
 def both(func):
     """The kernel as plain Python and compiled."""
-    return [func, jit.compiled(func)]
+    return [func, kernels.compiled(func)]
 
 
-def test_the_switch_turns_every_kernel_off(monkeypatch):
-    monkeypatch.setenv(jit.ENV, "0")
-    assert not jit.enabled() and jit.compiled(diff_row_sq) is None
-    assert jit.kernel("observer_rk4") is None
-    monkeypatch.setenv(jit.ENV, "1")
-    assert jit.enabled() and jit.compiled(diff_row_sq) is jit.compiled(diff_row_sq)
-    with pytest.raises(KeyError, match="no kernel 'nope'; the kernels: "):
-        jit.kernel("nope")
-    with jit.turned_off():
-        assert not jit.enabled()
-    assert jit.enabled()
-    monkeypatch.delenv(jit.ENV)
-    with pytest.raises(RuntimeError), jit.turned_off():
+def test_the_switch_turns_every_kernel_off(monkeypatch, capsys):
+    monkeypatch.setenv(kernels.ENV, "0")
+    monkeypatch.setattr(kernels, "_said_off", False)
+    assert not kernels.enabled() and kernels.compiled(diff_row_sq) is None
+    assert kernels.compiled(observer_kernels.observer_rk4) is None
+    assert not kernels.enabled()  # said once per process
+    assert capsys.readouterr().err.count("compiled kernels off (DETC_JIT=0)") == 1
+    monkeypatch.setenv(kernels.ENV, "1")
+    assert kernels.enabled() and kernels.compiled(diff_row_sq) is kernels.compiled(diff_row_sq)
+    with kernels.turned_off():
+        assert not kernels.enabled()
+    assert kernels.enabled()
+    monkeypatch.delenv(kernels.ENV)
+    with pytest.raises(RuntimeError), kernels.turned_off():
         raise RuntimeError
-    assert jit.ENV not in os.environ and jit.enabled()
+    assert kernels.ENV not in os.environ and kernels.enabled()
+
+
+def test_a_broken_numba_is_an_error_that_names_it(monkeypatch):
+    """numba is required: where it cannot be imported, asking for a kernel says so (and how to
+    run without), instead of silently taking the slow path."""
+    import sys
+
+    monkeypatch.setenv(kernels.ENV, "1")
+    monkeypatch.setattr(kernels, "_numba", None)
+    monkeypatch.setitem(sys.modules, "numba", None)  # import numba raises ImportError
+    with pytest.raises(kernels.KernelsUnavailable, match="numba cannot be imported.*DETC_JIT=0"):
+        kernels.compiled(diff_row_sq)
+
+
+def test_every_twin_is_a_subclass_that_only_the_exact_class_gets():
+    """kernels.fast gives the built-in classes their twins and leaves a subclass (a user's own
+    rule) on its plain methods."""
+    from controllers.triggers import DynamicTrigger
+
+    class Mine(DynamicTrigger):
+        pass
+
+    assert type(kernels.fast(Mine(2))) is Mine
+    tr = kernels.fast(DynamicTrigger(2))
+    assert type(tr) is not DynamicTrigger and isinstance(tr, DynamicTrigger)
+    assert kernels.fast(tr) is tr  # a twin has no twin of its own
+    for plain, twin in kernels._TWINS.items():
+        assert issubclass(twin, plain) and twin.__module__.startswith("controllers.kernels.")
 
 
 @pytest.mark.parametrize("n1", [1, 2, 3])
@@ -80,16 +111,18 @@ def test_the_leader_is_the_same_with_and_without_kernels(monkeypatch):
     A = np.array([[-0.2, 0.1], [0.0, -0.3]])
     runs = []
     for flag in ("1", "0"):
-        monkeypatch.setenv(jit.ENV, flag)
-        lead = Leader(A, [1.0, -2.0])
+        monkeypatch.setenv(kernels.ENV, flag)
+        lead = kernels.fast(Leader(A, [1.0, -2.0]))
         runs.append([lead(0.02 * k) for k in range(50)] + [lead(0.98), lead(0.5)])
-    for a, b in zip(*runs, strict=True):
-        assert same(a, b)
+    plain = Leader(A, [1.0, -2.0])  # the equation file's leader
+    runs.append([plain(0.02 * k) for k in range(50)] + [plain(0.98), plain(0.5)])
+    for a, b, c in zip(*runs, strict=True):
+        assert same(a, b) and same(a, c)
 
 
 def _graph_gains(n):
-    from controllers.gains import CouplingGains
-    from controllers.graph import Graph
+    from controllers.graphs.graph import Graph
+    from controllers.model.gains import CouplingGains
     adj = np.zeros((n, n))
     for i in range(n):
         adj[i, (i + 1) % n] = adj[(i + 1) % n, i] = 1.0
@@ -103,17 +136,17 @@ def test_hold_pair_step_is_the_numpy_step(monkeypatch, A):
     graph, gains = _graph_gains(5)
     values, pull = rng.normal(size=(5, 2)), rng.normal(size=(5, 2))
     values[2] = pull[2] = -0.0
-    kernels = both(pair_kernel)
-    monkeypatch.setenv(jit.ENV, "0")
+    fns = both(pair_kernel)
+    monkeypatch.setenv(kernels.ENV, "0")
     ref = ClosedLoopHold(np.asarray(A, float), graph, gains)
     v0, p0 = values.copy(), pull.copy()
     ref.propagate_pair_inplace(v0, p0, 0.0, 0.02)
     phi_t = ref.transition_t(0.02)
-    for f in kernels:
+    for f in fns:
         v1, p1 = values.copy(), pull.copy()
         f(v1, p1, ref.decay(0.0, 0.02), *phi_t.term_arrays())
         assert same(v1, v0) and same(p1, p0)
-    monkeypatch.setenv(jit.ENV, "1")
+    monkeypatch.setenv(kernels.ENV, "1")
     hold = ClosedLoopHold(np.asarray(A, float), graph, gains)
     v2, p2 = values.copy(), pull.copy()
     hold.propagate_pair_inplace(v2, p2, 0.0, 0.02)
@@ -203,8 +236,8 @@ def test_the_friction_and_push_kernel_writes_the_map_and_the_forces():
 
 
 def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
-    from controllers.observer import Observer, ObserverGains
-    from controllers.system import LinearSystem
+    from controllers.model.system import LinearSystem
+    from controllers.observer.adaptive import Observer, ObserverGains
 
     rng = np.random.default_rng(7)
     n, n1, m = 3, 2, 2
@@ -221,7 +254,7 @@ def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
         y[0], u[0] = -0.0, -0.0
     states = []
     for flag in ("0", "1"):
-        monkeypatch.setenv(jit.ENV, flag)
+        monkeypatch.setenv(kernels.ENV, flag)
         obs = Observer(sysm, gains, *init)
         out = []
         for k, (y, u) in enumerate(inputs):
@@ -235,7 +268,7 @@ def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
     b = obs._buffers
     y, u = rng.normal(size=(n, 4)), rng.normal(size=(n, n1))
     want = []
-    for f in both(jit.observer_rk4):
+    for f in both(observer_kernels.observer_rk4):
         out = np.empty_like(obs._sT)
         f(obs._sT, y, u, b["E"].copy(), b["ta"], b["tb"], b["off"], b["coef4"], b["w4"], 2,
           out, b["K4"].copy())
@@ -250,7 +283,7 @@ def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
 
 
 def test_all_finite_sees_nan_and_inf_anywhere():
-    for f in both(jit.all_finite):
+    for f in both(observer_kernels.all_finite):
         a = np.zeros((5, 3))
         assert f(a)
         for v in (np.nan, np.inf, -np.inf):
@@ -269,7 +302,7 @@ def test_a_rollout_is_the_same_with_and_without_kernels(monkeypatch, name, robot
 
     runs = []
     for flag in ("0", "1"):
-        monkeypatch.setenv(jit.ENV, flag)
+        monkeypatch.setenv(kernels.ENV, flag)
         plant, loop = build(load_robot_scenario(name, robots=robots, seconds=2))
         recs = [loop.step() for _ in range(60)]
         runs.append((recs, plant.data.qpos.copy(), plant.ground_truth_disturbance(),
@@ -288,9 +321,9 @@ def test_the_closed_holds_broadcast_is_the_numpy_broadcast(monkeypatch):
     """Network.broadcast_inplace under the closed hold on an ideal channel, compiled and
     not, over random instants (nobody, some, everybody firing; signed zeros; an agent that
     nobody pulls, q = 0), then the holds' step: every held value, pull point and count."""
-    from controllers.gains import CouplingGains
-    from controllers.graph import Graph
-    from controllers.network import Network
+    from controllers.graphs.graph import Graph
+    from controllers.model.gains import CouplingGains
+    from controllers.network.fixed import Network
 
     n = 6
     adj = np.zeros((n, n))
@@ -305,7 +338,7 @@ def test_the_closed_holds_broadcast_is_the_numpy_broadcast(monkeypatch):
     steps[3][1][[1, 2]] = -0.0
     runs = []
     for flag in ("0", "1"):
-        monkeypatch.setenv(jit.ENV, flag)
+        monkeypatch.setenv(kernels.ENV, flag)
         hold = ClosedLoopHold(A, graph, gains)
         hold.q = hold.q.copy()
         hold.q[5], hold._inv_q[5] = 0.0, 0.0  # as if nobody pulled agent 5 (its own value)

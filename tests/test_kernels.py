@@ -1,5 +1,5 @@
-"""The default 6 s rollout gives the same logged arrays, bit for bit, under other kernels
-(issue 19 item 4): OpenBLAS's kernel forced to Prescott and to Haswell, numpy's AVX2 dispatch
+"""The default 6 s rollout gives the same logged arrays, bit for bit, under other kernels:
+OpenBLAS's kernel forced to Prescott and to Haswell, numpy's AVX2 dispatch
 off, glibc's libm told the CPU has no AVX2 nor FMA; each in a subprocess
 (benchmarks/kernels.py). Under the last setting MuJoCo's own sincos gives other bits, which no
 code of ours can reach without an environment pin: that case is the known exception, marked

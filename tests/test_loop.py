@@ -7,13 +7,14 @@ import warnings
 
 import numpy as np
 import pytest
+from linear_plant import LinearPlant
 from reference_impl import plain_loop
 
 from controllers.errors import BadShape, BadValue, ConfigError, SimulationDiverged
-from controllers.events import simulate
-from controllers.linear_plant import LinearPlant
-from controllers.loop import Leader, SampledLoop, stack_records
-from controllers.observer import Observer
+from controllers.model.leader import Leader
+from controllers.observer.adaptive import Observer
+from controllers.sim.events import simulate
+from controllers.sim.loop import SampledLoop, stack_records
 from controllers.triggers import make_trigger
 
 
@@ -100,7 +101,7 @@ def test_ctrl_dt_longer_than_max_dt_is_rejected(paper):
 def test_the_plant_declares_whether_its_actuators_saturate(paper):
     """Plant.saturates is declared on the type (False by default); the loop feeds the
     observers what a saturating plant says it realised, and the input itself otherwise."""
-    from controllers.loop import Plant
+    from controllers.sim.loop import Plant
     from robots.plant import RobotPlant
 
     assert LinearPlant.saturates is False and RobotPlant.saturates is True
@@ -178,7 +179,7 @@ def test_fast_paths_agree_with_their_plain_references_in_the_loop(paper, mechani
 def test_a_heartbeat_bounds_each_agents_silence(paper):
     """A rule that never fires broadcasts every ``heartbeat`` seconds with one; the rule's own
     events restart the count."""
-    from controllers.channel import ChannelConfig
+    from controllers.network.channel import ChannelConfig
 
     def build(heartbeat, trigger):
         cl = paper.continuous_loop()
@@ -200,7 +201,7 @@ def test_a_heartbeat_bounds_each_agents_silence(paper):
 
 
 def test_row_squares_are_summed_column_after_column_bit_for_bit():
-    from controllers.loop import _row_sq
+    from controllers.sim.loop import _row_sq
 
     rng = np.random.default_rng(5)
     for cols in (1, 2, 3, 5):

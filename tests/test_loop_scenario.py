@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import scenarios
-from controllers.conditions import leader_note
 from controllers.errors import ConfigError
-from controllers.loop import Leader
+from controllers.model.leader import Leader
+from controllers.theorems.conditions import leader_note
 from models import Patch
 from models.plant_config import PushConfig
 from robots.disturbances import force_at, patch_under, push_peaks

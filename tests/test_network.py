@@ -7,11 +7,18 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from controllers.channel import Channel, ChannelConfig
 from controllers.errors import ConfigError, UnknownName
-from controllers.graph import Graph, ring_edges
-from controllers.hold import HOLD_NAMES, ClosedLoopHold, Hold, ModelHold, ZeroOrderHold, make_hold
-from controllers.network import Network
+from controllers.graphs.graph import Graph, ring_edges
+from controllers.network.channel import Channel, ChannelConfig
+from controllers.network.fixed import Network
+from controllers.network.holds import (
+    HOLD_NAMES,
+    ClosedLoopHold,
+    Hold,
+    ModelHold,
+    ZeroOrderHold,
+    make_hold,
+)
 
 A_ROT = 0.4 * np.array([[0.0, -1.0], [1.0, 0.0]])  # the loop scenario's kind of A
 A_DECAY = -0.2 * np.eye(2)

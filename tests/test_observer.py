@@ -9,13 +9,13 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 from scipy.signal import place_poles
 
-from controllers.continuous_loop import ContinuousLoop
 from controllers.errors import ConfigError
-from controllers.events import simulate
-from controllers.gains import CouplingGains
-from controllers.graph import Graph
-from controllers.observer import Observer, ObserverGains
-from controllers.system import LinearSystem
+from controllers.graphs.graph import Graph
+from controllers.model.gains import CouplingGains
+from controllers.model.system import LinearSystem
+from controllers.observer.adaptive import Observer, ObserverGains
+from controllers.sim.continuous import ContinuousLoop
+from controllers.sim.events import simulate
 from controllers.triggers import make_trigger
 from scenarios.linear import load_linear_scenario
 
@@ -232,7 +232,7 @@ def test_observer_initial_state_shape_errors():
 # -- the fast per-step path against the plain one -------------------------------------------
 def _transport_observer(n=8, seed=0):
     """The robots' observer (shared gains), as scenarios.robots builds it."""
-    from controllers.observer_design import design_observer, nominal_exosystem
+    from controllers.observer.design import design_observer, nominal_exosystem
     from models.paper_form import paper_matrices
 
     system = paper_matrices(-0.2 * np.eye(2))
@@ -276,7 +276,7 @@ def test_fast_step_matches_reference_over_hundreds_of_steps(substeps, shared):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_packed_rhs_matrix_is_the_observer_rhs(seed):
     """[s, y, u, dhat (x) [s, y]] @ M reproduces observer_rhs term by term."""
-    from controllers.observer import packed_rhs_matrix
+    from controllers.observer.adaptive import packed_rhs_matrix
 
     for system, gains, obs, rng in (_random_observer(seed), _transport_observer(5, seed)):
         n, n1, n2, m = obs.n, system.n1, system.n2, system.m

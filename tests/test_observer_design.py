@@ -1,4 +1,4 @@
-"""controllers.observer_design: the robots' observer gains in closed form place the requested
+"""controllers.observer.design: the robots' observer gains in closed form place the requested
 poles exactly, for any leader matrix and nonzero nominal frequency; what cannot be placed is
 refused by name."""
 
@@ -11,7 +11,8 @@ import pytest
 from scipy.signal import place_poles
 
 from controllers.errors import BadShape, BadValue
-from controllers.observer_design import (
+from controllers.model.system import LinearSystem
+from controllers.observer.design import (
     RK4_REAL_STABILITY,
     design_observer,
     nominal_exosystem,
@@ -19,7 +20,6 @@ from controllers.observer_design import (
     rk4_pole_limit,
     robot_observer_gains,
 )
-from controllers.system import LinearSystem
 from models.paper_form import paper_matrices
 from scenarios.robots import parse as parse_robots
 
@@ -136,7 +136,7 @@ def test_the_reader_refuses_poles_faster_than_the_observer_step_can_follow():
 def test_error_matrix_is_the_observer_error_of_a_simulated_step():
     """error_matrix is what the observer's error obeys: one Euler step of the plant and of the
     observer (zero input, exosystem at D0) moves [x~; d~] by h F [x~; d~] exactly."""
-    from controllers.observer_design import error_matrix
+    from controllers.observer.design import error_matrix
     from models.paper_form import imu_matrices
 
     rng = np.random.default_rng(3)
@@ -156,8 +156,8 @@ def test_error_matrix_is_the_observer_error_of_a_simulated_step():
 
 
 def test_rk4_growth_is_the_amplification_of_a_scalar_rk4_step():
-    from controllers.integrate import rk4_step
-    from controllers.observer_design import rk4_growth
+    from controllers.observer.design import rk4_growth
+    from controllers.sim.integrate import rk4_step
 
     for lam, h in ((-3.0, 0.01), (-300.0, 0.01), (-1.0 + 5.0j, 0.2)):
         F = np.array([[lam.real, -lam.imag], [lam.imag, lam.real]]) if isinstance(lam, complex) \
@@ -184,7 +184,7 @@ def test_given_gains_the_observer_cannot_run_are_refused_before_the_run(scale, w
 
 
 def test_the_committed_certified_gains_pass_the_rk4_check_with_room():
-    from controllers.observer_design import error_matrix, rk4_growth
+    from controllers.observer.design import error_matrix, rk4_growth
     from scenarios.robots import load_robot_scenario
 
     sc = load_robot_scenario("certified")

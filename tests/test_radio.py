@@ -1,21 +1,23 @@
-"""The radio's link model (controllers.radio), the graph in force (controllers.topology) and
-the law, holds and triggers on a graph that changes (controllers.switching), on hand-made
+"""The radio's link model (controllers.network.radio), the graph in force
+(controllers.graphs.topology) and
+the law, holds and triggers on a graph that changes (controllers.network.switching), on hand-made
 cases and the paper plant."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from linear_plant import LinearPlant
 from reference_impl import reachable_plain, weighted_agent_input
 
-from controllers.consensus import disagreement_weighted
 from controllers.errors import BadShape, BadValue, ConfigError, UnknownName
-from controllers.graph import Graph, complete_edges
-from controllers.linear_plant import LinearPlant
-from controllers.loop import Leader, SampledLoop
-from controllers.observer import Observer
-from controllers.radio import PathLoss, Radio, RadioConfig, ln
-from controllers.topology import Topology
+from controllers.graphs.graph import Graph, complete_edges
+from controllers.graphs.topology import Topology
+from controllers.law.consensus import disagreement_weighted
+from controllers.model.leader import Leader
+from controllers.network.radio import PathLoss, Radio, RadioConfig, ln
+from controllers.observer.adaptive import Observer
+from controllers.sim.loop import SampledLoop
 from controllers.triggers import make_trigger
 
 
@@ -290,7 +292,7 @@ def test_renormalised_weights_keep_the_configured_degree(paper):
 def test_a_neighbourhood_change_makes_a_closed_hold_sender_announce(paper):
     """Under the closed hold a robot whose neighbourhood in force changed broadcasts at once
     (its pull point and degree changed); its copies carry the new degree."""
-    from controllers.hold import make_hold
+    from controllers.network.holds import make_hold
 
     def closed(p, law):
         return make_hold("closed", p.system.A, law.graph, law.gains)

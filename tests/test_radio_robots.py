@@ -30,7 +30,7 @@ def ridge_plant(transport_data):
 
 
 def test_rays_see_the_ground_and_the_obstacles_not_the_robots_or_the_payload(ridge_plant):
-    from controllers.radio import RadioConfig
+    from controllers.network.radio import RadioConfig
     from robots.radio_link import RadioLinks
 
     plant, sc = ridge_plant
@@ -57,7 +57,7 @@ def test_rays_see_the_ground_and_the_obstacles_not_the_robots_or_the_payload(rid
 
 
 def test_the_antennas_stand_above_the_payload(ridge_plant):
-    from controllers.radio import RadioConfig
+    from controllers.network.radio import RadioConfig
     from robots.radio_link import RadioLinks
 
     plant, sc = ridge_plant
@@ -318,7 +318,7 @@ def test_a_radio_that_hears_everyone_is_the_perfect_radio_bit_for_bit():
     law, the trigger's disagreement and the closed hold's pull points are evaluated in the
     fixed graph's order), so the perfect-radio reference of the radio study is the radio's
     own limit and not a run that differs by rounding."""
-    from controllers.switching import SwitchingNetwork
+    from controllers.network.switching import SwitchingNetwork
     from robots.run import build
 
     def loop_of(**network):

@@ -120,7 +120,9 @@ def test_the_sweep_reader_accepts_or_refuses_with_config_error(doc):
 
 
 def test_the_fuzzed_sweep_file_is_the_real_one():
-    assert load_sweep("quick").name == "quick" and SWEEP
+    """The fuzzer mutates the file `detc sweep quick` reads: parsed, it is that sweep."""
+    path = scenarios.HERE.parent / "experiments" / "sweeps" / "quick.toml"
+    assert parse_sweep(copy.deepcopy(SWEEP), str(path), "quick") == load_sweep("quick")
 
 
 def _with(doc: dict, path: tuple, value) -> dict:

@@ -71,7 +71,7 @@ def test_the_log_stacks_in_chunks_and_gives_the_rows_back_in_order():
         rows.append(row)
         log.append(row)
     assert len(log) == 50 and log.nbytes > 0
-    from controllers.loop import stack_records
+    from controllers.sim.loop import stack_records
 
     plain = stack_records(rows)
     got = log.arrays()
@@ -81,19 +81,19 @@ def test_the_log_stacks_in_chunks_and_gives_the_rows_back_in_order():
 
 
 def test_a_rules_record_is_every_parameter_it_runs_with_in_one_order():
-    from controllers.triggers import make_trigger, trigger_parameters, trigger_params
+    from controllers.triggers import make_trigger, parameter_names, parameter_values
 
     dyn = make_trigger("dynamic", 3, xi=[1.0, 2.0, 3.0], alpha=0.5, dwell=0.1)
-    record = trigger_parameters(dyn)
-    assert list(record) == list(trigger_params("dynamic"))  # dwell last, as in summary.json
+    record = parameter_values(dyn)
+    assert list(record) == list(parameter_names("dynamic"))  # dwell last, as in summary.json
     assert record["xi"] == [1.0, 2.0, 3.0]
     assert record["eta0"] == [1.0, 1.0, 1.0]  # a default, one per agent as the rule holds it
     assert record["alpha"] == 0.5 and record["dwell"] == 0.1 and record["r1"] == -1.0
     assert json.loads(json.dumps(record)) == record
-    assert trigger_parameters(make_trigger("static", 2, threshold=0.01)) == {
+    assert parameter_values(make_trigger("static", 2, threshold=0.01)) == {
         "threshold": 0.01, "dwell": 0.0}
-    assert trigger_parameters(make_trigger("periodic", 2, period=0.2)) == {"period": 0.2}
-    assert trigger_parameters(make_trigger("continuous", 2)) == {}
+    assert parameter_values(make_trigger("periodic", 2, period=0.2)) == {"period": 0.2}
+    assert parameter_values(make_trigger("continuous", 2)) == {}
 
 
 def test_the_digest_is_that_of_the_written_log_stable_per_seed_and_follows_the_trajectory(

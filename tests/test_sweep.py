@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from controllers.errors import BadValue, ConfigError, MissingKey, UnknownKey, UnknownName
-from controllers.hold import HOLD_NAMES
-from controllers.triggers import TRIGGER_NAMES
+from controllers.network.holds import HOLD_NAMES
+from controllers.triggers import RULE_NAMES
 from detc.cli import main
 from experiments import sweep as sw
 from experiments.report import winners, write_report
@@ -211,7 +211,7 @@ BAD = [
     ("robot axis", f"plant = 'linear'\n[grid]\nfriction = [0.1]\n{MECH}", UnknownKey,
      {"key": "friction", "valid": LINEAR_GRID}),
     ("mechanism", "plant = 'linear'\n[[mechanisms]]\nname = 'smart'\n", UnknownName,
-     {"name": "smart", "valid": TRIGGER_NAMES}),
+     {"name": "smart", "valid": RULE_NAMES}),
     ("empty parameter", "plant = 'linear'\n[[mechanisms]]\nname = 'static'\nthreshold = []\n",
      BadValue, "mechanisms[0].threshold is empty"),
     ("parameter", "plant = 'linear'\n[[mechanisms]]\nname = 'periodic'\nthreshold = [0.1]\n",

@@ -1,5 +1,6 @@
 """A scheduled switching sequence in the continuous simulator of the paper plant
-(controllers.schedule, controllers.events): the schedule's checks and facts, and the paper
+(controllers.graphs.schedule, controllers.sim.events): the schedule's checks and facts, and the
+paper
 plant under switching against its plain RK4 reference (tests/reference_impl.py)."""
 
 from __future__ import annotations
@@ -11,11 +12,11 @@ import pytest
 from reference_impl import simulate_switching_reference
 
 from controllers.errors import BadShape, BadValue, ConfigError
-from controllers.events import simulate
-from controllers.flat_loop import FlatLoop
-from controllers.graph import Graph
-from controllers.reference import simulate_reference
-from controllers.schedule import Schedule
+from controllers.graphs.graph import Graph
+from controllers.graphs.schedule import Schedule
+from controllers.sim.events import simulate
+from controllers.sim.flat_loop import FlatLoop
+from controllers.sim.reference import simulate_reference
 
 PATH = Graph.from_edges(5, [(0, 1), (1, 2), (2, 3), (3, 4)], [1, 0, 0, 0, 0])
 # a directed ring 0 -> 1 -> 2 -> 3 -> 4 -> 0, the leader pinned at 2

@@ -7,7 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.conditions import (
+from controllers.errors import BadValue
+from controllers.graphs.graph import Graph
+from controllers.model.gains import CouplingGains
+from controllers.model.system import LinearSystem
+from controllers.theorems.conditions import (
     best_theorem1,
     best_theorem1_supported,
     box_vertices,
@@ -19,10 +23,6 @@ from controllers.conditions import (
     theorem1_supported_value,
     theorem1_value,
 )
-from controllers.errors import BadValue
-from controllers.gains import CouplingGains
-from controllers.graph import Graph
-from controllers.system import LinearSystem
 from scenarios.linear import load_linear_scenario
 
 
@@ -144,7 +144,7 @@ def test_printed_theorem1_passes_falsely_when_h_is_scaled_down():
 
 
 def _gains(system, G1, G2, P):
-    from controllers.observer import ObserverGains
+    from controllers.observer.adaptive import ObserverGains
 
     return ObserverGains.from_values(system, 1, G1, G2, P)
 

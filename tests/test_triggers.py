@@ -12,16 +12,16 @@ from reference_impl import dynamic_step_state
 from scipy.integrate import solve_ivp
 
 from controllers.errors import ConfigError
-from controllers.events import simulate
+from controllers.sim.events import simulate
 from controllers.triggers import (
-    TRIGGER_NAMES,
+    RULE_NAMES,
     ContinuousTrigger,
     DynamicTrigger,
     PeriodicTrigger,
     RelativeTrigger,
     StaticTrigger,
     make_trigger,
-    trigger_params,
+    parameter_names,
 )
 from scenarios.linear import load_linear_scenario
 
@@ -230,7 +230,7 @@ def test_make_trigger_rejects_unknown_name():
                                           "static, relative, periodic, continuous"):
         make_trigger("dynamc", 3)
     with pytest.raises(ConfigError, match="unknown trigger 'x'"):
-        trigger_params("x")
+        parameter_names("x")
 
 
 @pytest.mark.parametrize(
@@ -246,10 +246,10 @@ def test_make_trigger_rejects_unknown_parameter(name, param, valid):
 
 
 def test_make_trigger_builds_every_rule():
-    for name in TRIGGER_NAMES:
+    for name in RULE_NAMES:
         trig = make_trigger(name, 4)
         assert trig.name == name and trig.n == 4
-        assert set(trigger_params(name)) <= set(vars(trig))
+        assert set(parameter_names(name)) <= set(vars(trig))
 
 
 @pytest.mark.parametrize(
@@ -397,7 +397,8 @@ def test_check_inplace_is_the_full_rule_bit_for_bit(rule, dwell, n):
     above it."""
     from reference_impl import sampled_check
 
-    from controllers.triggers import SMALL_RULE
+    from controllers import kernels
+    from controllers.kernels.triggers import SMALL_RULE
 
     name, params = _RULES[rule]  # (a clock takes no dwell)
     dt = 0.01
@@ -406,6 +407,7 @@ def test_check_inplace_is_the_full_rule_bit_for_bit(rule, dwell, n):
         params = {**params, "xi": (params["xi"] * n)[:n]}
     fast, ref = (make_trigger(name, n, **params, **({"dwell": dwell} if dwell else {}))
                  for _ in range(2))
+    kernels.fast(fast)  # the twin the loop runs (the dynamic rule's; the others have none)
     rng = np.random.default_rng(rule)
     quiet = 0
     for k in range(400):
@@ -436,22 +438,23 @@ def test_exp_of_both_zeros_is_one():
     assert tr._exp_at(3.0) == exp_scalar(-1.5)  # a new argument: computed afresh
 
 
-# -- the compiled check of the dynamic rule (controllers.triggers.dynamic_check) ----------------
+# -- the compiled check of the dynamic rule (controllers/kernels/triggers.py) -------------------
 def _compiled_dynamic_check(monkeypatch):
     """The numba-compiled dynamic_check (also when DETC_JIT=0 is set for the run)."""
-    pytest.importorskip("numba")
-    from controllers import jit
-    from controllers.triggers import dynamic_check
+    from controllers import kernels
+    from controllers.kernels.triggers import dynamic_check
 
-    monkeypatch.setenv(jit.ENV, "1")
-    k = jit.compiled(dynamic_check)
+    monkeypatch.setenv(kernels.ENV, "1")
+    k = kernels.compiled(dynamic_check)
     assert k is not None
     return k
 
 
 def _kernel_against_numpy(kernel, n, dwell, alpha, r4, seed):
-    """Drive a DynamicTrigger whose check is ``kernel`` and one on the numpy path (no kernel)
-    through the same instants; after every check the returned mask and every piece of the
+    """Drive the twin of a DynamicTrigger whose check is ``kernel`` and the twin with its
+    kernel off (its Python path, which test_check_inplace_is_the_full_rule_bit_for_bit holds
+    to the full rule) through the same instants; after every check the returned mask and every
+    piece of the
     rule's state must be the same bytes. The inputs: quiet instants, broadcasts, heartbeats,
     t = 0 (twice), margins exactly zero, eps_sq of -0.0, +0.0 and NaN (first agent and
     others, so both quiet-instant tests meet a NaN where they differ), a NaN state, and
@@ -459,8 +462,11 @@ def _kernel_against_numpy(kernel, n, dwell, alpha, r4, seed):
     them, the full rule would not)."""
     xi = np.random.default_rng(seed + 100).uniform(0.5, 3.0, n)
     params = dict(xi=xi, r1=-0.7, r2=0.002, r3=-0.001, r4=r4, alpha=alpha, eta0=0.002)
+    from controllers import kernels
+
     fast, ref = (DynamicTrigger(n, **params, dwell=dwell) for _ in range(2))
-    fast._jit, ref._jit = kernel, None
+    kernels.fast(fast)._kernel = kernel
+    kernels.fast(ref)._kernel = None
     rng = np.random.default_rng(seed)
     dt = 0.01
     paths = {"quiet": 0, "fire": 0}
@@ -519,7 +525,7 @@ _KERNEL_CASES = [(n, dwell, alpha, r4) for n in (1, 4, 16, 17, 40) for dwell in 
 @pytest.mark.parametrize("n, dwell, alpha, r4", _KERNEL_CASES)
 def test_dynamic_check_plain_function_is_the_numpy_path_bit_for_bit(n, dwell, alpha, r4):
     """dynamic_check uncompiled (a plain Python function) in place of the compiled one."""
-    from controllers.triggers import dynamic_check
+    from controllers.kernels.triggers import dynamic_check
 
     _kernel_against_numpy(dynamic_check, n, dwell, alpha, r4, seed=n + int(100 * dwell))
 
@@ -527,39 +533,41 @@ def test_dynamic_check_plain_function_is_the_numpy_path_bit_for_bit(n, dwell, al
 @pytest.mark.parametrize("n, dwell, alpha, r4", _KERNEL_CASES)
 def test_dynamic_check_compiled_is_the_numpy_path_bit_for_bit(n, dwell, alpha, r4,
                                                                monkeypatch):
-    """dynamic_check compiled by numba (skipped without numba)."""
+    """dynamic_check compiled by numba."""
     kernel = _compiled_dynamic_check(monkeypatch)
     _kernel_against_numpy(kernel, n, dwell, alpha, r4, seed=n + int(100 * dwell))
 
 
 def test_dynamic_check_is_left_to_numpy_where_it_does_not_apply(monkeypatch):
-    """Subclasses with their own step, an int instant, other dtypes or shapes and a heartbeat
-    that is not a bool mask take the numpy path (dynamic_check is not called); the kernel is
-    not pickled (nor copied) and comes back with the object."""
+    """A subclass (a rule of the user's own) gets no twin; on the twin, an int instant, other
+    dtypes or shapes and a heartbeat that is not a bool mask take the plain path
+    (dynamic_check is not called); the kernel is not pickled (nor copied) and comes back with
+    the object."""
     import copy
     import pickle
 
     from reference_impl import PlainDynamicTrigger
 
-    from controllers import triggers
+    from controllers import kernels
+    from controllers.kernels import triggers as twin
 
     calls = []
 
     def spy(*args):
         calls.append(1)
-        return triggers.dynamic_check(*args)
+        return twin.dynamic_check(*args)
 
     eps = np.full(3, 1e-3)
-    plain = PlainDynamicTrigger(3)
-    plain._jit = spy
-    plain.check_inplace(0.5, eps, eps, 0.01)
-    tr = DynamicTrigger(3, dwell=0.05)
-    tr._jit = spy
+    plain = kernels.fast(PlainDynamicTrigger(3))
+    assert type(plain) is PlainDynamicTrigger and not hasattr(plain, "_kernel")
+    tr = kernels.fast(DynamicTrigger(3, dwell=0.05))
+    assert type(tr) is twin.FastDynamicTrigger
+    tr._kernel = spy
     tr.check_inplace(1, eps, eps, 0.01)  # an int instant: numpy's exp, as before
     tr.check_inplace(0.5, eps.astype(np.float32), eps, 0.01)
     with pytest.raises(TypeError):  # numpy's refusal, as before
-        bad = DynamicTrigger(3)
-        bad._jit = spy
+        bad = kernels.fast(DynamicTrigger(3))
+        bad._kernel = spy
         bad.check_inplace(0.5, eps, eps, 0.01, np.ones(3, dtype=int))
     tr.check_inplace(0.5, eps, eps, 0.01, np.ones(1, dtype=bool))  # a broadcast heartbeat
     assert calls == []
@@ -567,5 +575,5 @@ def test_dynamic_check_is_left_to_numpy_where_it_does_not_apply(monkeypatch):
     assert calls == [1]
     monkeypatch.setenv("DETC_JIT", "0")
     for other in (pickle.loads(pickle.dumps(tr)), copy.deepcopy(tr), copy.copy(tr)):
-        assert "_jit" not in other.__getstate__() and other._jit is None
+        assert "_kernel" not in other.__getstate__() and other._kernel is None
         assert other.state.tobytes() == tr.state.tobytes()

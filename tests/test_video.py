@@ -101,9 +101,9 @@ def test_the_tracking_cameras_defaults_are_the_follow_camera():
     from models.cameras import CAMERAS, DEFAULT_CAMERA
     from robots.video import TrackingCamera
 
-    assert DEFAULT_CAMERA == "follow"
     cam = TrackingCamera([1])
-    assert {k: getattr(cam, k) for k in CAMERAS["follow"]} == CAMERAS["follow"]
+    view = CAMERAS[DEFAULT_CAMERA]
+    assert view and {k: getattr(cam, k) for k in view} == view
 
 
 def test_chart_strip_draws_the_errors_and_broadcasts():

@@ -97,14 +97,14 @@ def test_trigger_dropdown_rebuilds_the_loop(fake_viewer):
 def test_a_bad_trigger_is_refused_by_the_reader_and_changes_nothing(fake_viewer):
     """The scenario reader, the one place that validates a trigger, refuses an unknown one
     chosen in the page: the error names the valid rules, the run goes on unchanged."""
-    from controllers.triggers import TRIGGER_NAMES
+    from controllers.triggers import RULE_NAMES
 
     s = fake_viewer.session
     advance(fake_viewer, 5)
     before = (s.t, s.generation, s.loop, s.trigger_name)
     with pytest.raises(ConfigError) as refusal:
         s.reset(trigger="nonsense")
-    assert all(name in str(refusal.value) for name in TRIGGER_NAMES)
+    assert all(name in str(refusal.value) for name in RULE_NAMES)
     assert (s.t, s.generation, s.loop, s.trigger_name) == before
     fake_viewer.controls.trigger.user_sets("nonsense")  # a browser can send anything
     run_pending(fake_viewer)
@@ -123,7 +123,7 @@ def test_reset_with_seed(fake_viewer):
 
 
 def test_hold_dropdown_restarts_the_run_with_that_hold(fake_viewer):
-    from controllers.hold import ClosedLoopHold, ZeroOrderHold
+    from controllers.network.holds import ClosedLoopHold, ZeroOrderHold
 
     s = fake_viewer.session
     # the transport preset's default is the closed hold; switch to the zero-order one

@@ -80,7 +80,7 @@ fi
 venv_py="$env_dir/bin/python"
 "$venv_py" -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null 2>&1 || true
 if [ $want_test = 1 ]; then
-  "$venv_py" -m pip install -q --disable-pip-version-check "${pins[@]}" -e ".[test]"
+  "$venv_py" -m pip install -q --disable-pip-version-check "${pins[@]}" -e ".[test,design]"
 else
   "$venv_py" -m pip install -q --disable-pip-version-check "${pins[@]}" -e .
 fi

@@ -206,13 +206,13 @@ class Controls:
 
     def _restart_controls(self, gui, src) -> None:
         """Seed, Reset, and the trigger and hold dropdowns (a change restarts the run)."""
-        from controllers.hold import HOLD_NAMES
-        from controllers.triggers import TRIGGER_NAMES
+        from controllers.network.holds import HOLD_NAMES
+        from controllers.triggers import RULE_NAMES
 
         self.seed = gui.add_number("Seed", initial_value=int(src.seed), step=1)
         self.reset = gui.add_button("Reset")
         self.reset.on_click(lambda _e: self._restart())
-        self.trigger = gui.add_dropdown("Trigger", TRIGGER_NAMES,
+        self.trigger = gui.add_dropdown("Trigger", RULE_NAMES,
                                         initial_value=src.trigger_name,
                                         hint="changing it restarts the run")
         self.trigger.on_update(lambda _e: self._restart())

@@ -287,7 +287,7 @@ class SimSession:
 
     def _radio(self) -> dict:
         """The radio's part of a frame (none without a radio): the links of the last step."""
-        links = getattr(self.loop.network, "links", None)
+        links = self.loop.network.links
         if links is None:
             return {}
         cut = links.in_range & ~links.clear

@@ -29,10 +29,10 @@ import os
 from pathlib import Path
 
 from controllers.errors import BadOutput
-from controllers.triggers import TRIGGER_NAMES, trigger_params
+from controllers.triggers import RULE_NAMES, parameter_names
 
 #: every trigger parameter, one column each (empty: the scenario's value)
-TRIGGER_PARAM_COLUMNS = tuple(dict.fromkeys(p for m in TRIGGER_NAMES for p in trigger_params(m)))
+TRIGGER_PARAM_COLUMNS = tuple(dict.fromkeys(p for m in RULE_NAMES for p in parameter_names(m)))
 PARAM_COLUMNS = ("run_id", "study", "plant", "scenario", "scenario_digest", "seconds",
                  "dt_out", "robots", "amplitude", "frequency", "friction", "seed",
                  "hold", "loss", "delay", "jitter", "burst", "fail_robot", "fail_time", "range",

@@ -24,7 +24,7 @@ from .tasks import failed_row, run_one, variant_label
 def _pre_import(sweep: Sweep) -> None:
     """Import what the runs need here, before any worker starts: a missing dependency fails
     once, at the start, instead of as a failed row of every run."""
-    import controllers.events  # noqa: F401
+    import controllers.sim.events  # noqa: F401
     import experiments.metrics  # noqa: F401
 
     if any(s.plant == "robots" for s in sweep.studies):

@@ -78,8 +78,8 @@ from pathlib import Path
 
 import scenarios
 from controllers.errors import BadValue, ConfigError, MissingKey, UnknownKey, UnknownName
-from controllers.hold import HOLD_NAMES
-from controllers.triggers import TRIGGER_NAMES, trigger_params
+from controllers.network.holds import HOLD_NAMES
+from controllers.triggers import RULE_NAMES, parameter_names
 
 from .tasks import (
     NETWORK_PARAMS,
@@ -195,7 +195,7 @@ def _values(value, where: str, **checks) -> list:
 
 
 def _hold_name(value, where: str) -> str:
-    """One hold name of :data:`controllers.hold.HOLD_NAMES`."""
+    """One hold name of :data:`controllers.network.holds.HOLD_NAMES`."""
     if not isinstance(value, str) or value not in HOLD_NAMES:
         raise UnknownName(f"{where} = {value!r} is not a hold; valid holds: "
                           f"{', '.join(HOLD_NAMES)}", name=value, valid=HOLD_NAMES)
@@ -203,7 +203,7 @@ def _hold_name(value, where: str) -> str:
 
 
 def _holds(value, where: str) -> list[str]:
-    """A hold name or a non-empty list of them (:data:`controllers.hold.HOLD_NAMES`)."""
+    """A hold name or a non-empty list of them (:data:`controllers.network.holds.HOLD_NAMES`)."""
     return _axis(value, where, _hold_name, hint="of " + ", ".join(HOLD_NAMES))
 
 
@@ -408,7 +408,7 @@ def _parse_mechanisms(raw, study: str) -> tuple:
     where = f"study {study!r} mechanisms"
     if raw is None:
         raise MissingKey(f"{where}: none given; add [[mechanisms]] tables with a name, one of "
-                         + ", ".join(TRIGGER_NAMES))
+                         + ", ".join(RULE_NAMES))
     if not isinstance(raw, list) or not raw:
         raise BadValue(f"{where} must be a non-empty array of tables ([[mechanisms]]), "
                        f"got {raw!r}")
@@ -418,11 +418,11 @@ def _parse_mechanisms(raw, study: str) -> tuple:
         if not isinstance(m, dict):
             raise BadValue(f"{w} must be a table, got {m!r}")
         mech = m.get("name")
-        if mech not in TRIGGER_NAMES:
+        if mech not in RULE_NAMES:
             raise UnknownName(f"{w}: unknown mechanism {mech!r}; valid: "
-                              + ", ".join(TRIGGER_NAMES), name=mech, valid=TRIGGER_NAMES)
-        scenarios.check_keys(m, ("name", *trigger_params(mech)), f"{w} ({mech})")
-        keys = [p for p in trigger_params(mech) if p in m]
+                              + ", ".join(RULE_NAMES), name=mech, valid=RULE_NAMES)
+        scenarios.check_keys(m, ("name", *parameter_names(mech)), f"{w} ({mech})")
+        keys = [p for p in parameter_names(mech) if p in m]
         lists = [_values(m[p], f"{w}.{p}") for p in keys]
         for combo in itertools.product(*lists):
             params = dict(zip(keys, combo, strict=True))

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from controllers.errors import SimulationDiverged
-from controllers.triggers import trigger_params
+from controllers.triggers import parameter_names
 
 from .results import ID_KEYS, METRIC_COLUMNS, PARAM_COLUMNS
 
@@ -116,7 +116,7 @@ def run_one(task: dict) -> dict:
 
 
 def _trigger_overrides(p: dict) -> dict:
-    return {k: p[k] for k in trigger_params(p["mechanism"]) if p.get(k) is not None}
+    return {k: p[k] for k in parameter_names(p["mechanism"]) if p.get(k) is not None}
 
 
 _REFERENCES: dict = {}
@@ -127,7 +127,7 @@ def _reference_x(task: dict, sc, loop):
     cached per process and in ``cache_dir`` (shared by the local workers)."""
     import numpy as np
 
-    from controllers.events import simulate
+    from controllers.sim.events import simulate
 
     p = task["params"]
     key = _digest({k: p[k] for k in ("scenario_digest", "seconds", "dt_out", "amplitude",
@@ -163,8 +163,8 @@ def _run_linear(task: dict) -> dict:
 
     import numpy as np
 
-    from controllers.events import simulate
-    from controllers.triggers import trigger_parameters
+    from controllers.sim.events import simulate
+    from controllers.triggers import parameter_values
     from scenarios.linear import parse
 
     from ..metrics import rms, summarize
@@ -190,7 +190,7 @@ def _run_linear(task: dict) -> dict:
             float(rms(np.linalg.norm(traj.disturbance_error, axis=-1))),
         "min_inter_event_time": min(mins) if mins else None,
         "seconds_simulated": float(traj.t[-1]),
-        "trigger_parameters": json.dumps(trigger_parameters(trig)),
+        "trigger_parameters": json.dumps(parameter_values(trig)),
     }
     if task["options"].get("reference", True):
         x_ref = _reference_x(task, sc, loop)
