@@ -41,22 +41,17 @@ def load(name_or_path="transport", **overrides):
     options = {k: v for k, v in overrides.items() if k not in tables}
     if tables:
         data = scenarios.merged(data, tables)
-    if data.get("plant", "linear") == "robots":
-        from scenarios.robots import parse
-
+    if scenarios.plant_of(data) == "robots":
         bad = sorted(set(options) - set(ROBOT_OVERRIDES))
         if bad:
             raise UnknownKey(f"detc.load: no option {bad[0]!r} for a robot scenario; valid: "
                              f"{', '.join(ROBOT_OVERRIDES)}, or a table of the scenario file "
                              "given as a dict", key=bad[0], valid=ROBOT_OVERRIDES)
-        return parse(data, **options)
-    from scenarios.linear import parse
-
-    if options:
+    elif options:
         bad = sorted(options)[0]
         raise UnknownKey(f"detc.load: a linear scenario takes no option {bad!r}; give tables "
                          "of the scenario file as dicts (e.g. run={'seed': 3})", key=bad)
-    return parse(data)
+    return scenarios.parse(data, **options)
 
 
 def _out_dir(out) -> Path | None:

@@ -41,16 +41,17 @@ def _cmd_paper(args) -> int:
 
 def _cmd_check(args) -> int:
     import scenarios
-    from controllers.theorems.conditions import certificate, leader_note, schedule_facts, uncovered
+    from controllers.theorems.checks import certificate, uncovered
+    from controllers.theorems.conditions import leader_note, schedule_facts
     from scenarios.check import check_h1, check_reading
 
     data = scenarios.load(args.scenario)
-    if data.get("plant", "linear") == "linear":
+    plant = scenarios.plant_of(data)
+    if plant == "linear":
         from experiments.paper import condition_report
-        from scenarios.linear import parse
     else:
-        from scenarios.robots import condition_report, parse
-    sc = parse(data)
+        from scenarios.robots import condition_report
+    sc = scenarios.parse(data)
     chosen = check_reading(data)
     checks = condition_report(sc, h1=check_h1(data, sc.graph.n, sc.system.n1))
     print(f"conditions of the paper for scenario {data.get('name')!r} "
@@ -75,7 +76,7 @@ def _cmd_check(args) -> int:
         print(f"certificate: the {chosen} reading ({how}): "
               + ("certified" if ok else "NOT certified, by "
                  + "; ".join(c.label for c in failed)))
-    if data.get("plant") == "robots":
+    if plant == "robots":
         from scenarios.robots import engineering_additions
 
         print("outside the theorems (engineering additions; summary.json's "
@@ -157,7 +158,7 @@ def _cmd_claims(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from controllers.network.holds import HOLD_NAMES
+    from controllers.network.holds import DEFAULT_HOLD, HOLD_NAMES, hold_help
 
     p = argparse.ArgumentParser(prog="detc", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -168,9 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--scenario", default="paper", help="a linear scenario name or TOML path")
     q.add_argument("--workers", type=int, default=None, help="processes (default: 2)")
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
-                   help="what a broadcast stands for until the next: zoh (the paper's (3.15)), "
-                        "model (propagated with A) or closed (also the sender's pull point); "
-                        "default: the scenario's, zoh")
+                   help=f"what a broadcast stands for until the next: {hold_help()}; "
+                        f"default: the scenario's, else {DEFAULT_HOLD}")
     q.set_defaults(func=_cmd_paper)
 
     q = sub.add_parser("check", help="check the paper's conditions for a scenario",

@@ -48,12 +48,11 @@ def network_overrides(args) -> dict:
 def add_network_options(q) -> None:
     """``--hold``, ``--loss``, ``--burst``, ``--delay``, ``--jitter``, ``--range`` (override
     [network])."""
-    from controllers.network.holds import HOLD_NAMES
+    from controllers.network.holds import HOLD_NAMES, hold_help
 
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
-                   help="what a broadcast stands for between broadcasts: zoh (the paper's), "
-                        "model (propagated with A) or closed (also the sender's return to the "
-                        "point its law pulls it to); default: the scenario's [network] hold")
+                   help=f"what a broadcast stands for between broadcasts: {hold_help()}; "
+                        "default: the scenario's [network] hold")
     q.add_argument("--loss", type=float, default=None,
                    help="probability that a copy of a broadcast is lost, per receiver")
     q.add_argument("--burst", type=float, default=None,

@@ -53,7 +53,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from controllers.errors import BadOutput, BadValue, UnknownName
+from controllers.errors import BadOutput, BadValue
 from controllers.interrupt import as_interrupted, stopped_text
 
 from .sweep.executors import make_executor, supervised
@@ -339,13 +339,12 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     processes (a task carries its scenario's content). Returns the verdicts of
     :func:`summarize`.
     """
-    from controllers.network.holds import HOLD_NAMES
-    from scenarios import load
+    from controllers.network.holds import resolve_hold
+    from scenarios import load, plant_of
     from scenarios.robots import parse
 
-    if hold is not None and hold not in HOLD_NAMES:
-        raise UnknownName(f"hold {hold!r} is unknown; valid holds: {', '.join(HOLD_NAMES)}",
-                          name=hold, valid=HOLD_NAMES)
+    if hold is not None:
+        resolve_hold(hold)
     if not tolerance >= 1:
         raise BadValue(f"tolerance must be >= 1 (a factor on the rule's error), "
                           f"got {tolerance}")
@@ -358,7 +357,7 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
         raise BadValue(f"seeds repeat {_repeated(seeds)}: give each seed once (a seed's "
                           "verdict needs each of its runs once)")
     data = load(scenario)
-    if data.get("plant") != "robots":
+    if plant_of(data) != "robots":
         raise BadValue(f"detc claims needs a robot scenario (plant = \"robots\"); "
                           f"{scenario!r} has plant = {data.get('plant')!r}")
     sc = parse(copy.deepcopy(data), seconds=seconds)  # every scenario error before any run

@@ -27,10 +27,8 @@ import numpy as np
 
 from controllers.errors import BadValue, ConfigError
 from controllers.model.system import LinearSystem
-from controllers.theorems.conditions import (
-    coupling_lmax,
-    theorem1_supported_value,
-)
+from controllers.theorems.theorem1 import theorem1_supported_value
+from controllers.theorems.theorem3 import coupling_lmax
 
 #: Clarabel's settings, fixed so that a design is the same on every run.
 SOLVER_SETTINGS = {"max_iter": 400, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9,
@@ -227,7 +225,7 @@ def problem_of(scenario: str, sensors: str = "default", gain: float | None = Non
 
     data = scenarios.load(scenario)
     check_reading(data)
-    plant = data.get("plant", "linear")
+    plant = scenarios.plant_of(data)
     if sensors not in ("default", "imu"):
         raise BadValue(f"--sensors must be default or imu, got {sensors!r}")
     if plant == "linear":

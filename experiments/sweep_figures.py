@@ -108,6 +108,7 @@ def scenario_rule(name: str) -> tuple[str, dict, str] | None:
     scenario file (a built-in name or a path); None when it cannot be read."""
     import scenarios
     from controllers.errors import ConfigError
+    from controllers.network.holds import DEFAULT_HOLD
 
     try:
         raw = scenarios.load(name)
@@ -116,7 +117,7 @@ def scenario_rule(name: str) -> tuple[str, dict, str] | None:
     trig = raw.get("trigger", {})
     mech = trig.get("mechanism", DEFAULT_MECHANISM)
     table = trig.get(mech, {})
-    hold = raw.get("network", {}).get("hold", scenarios.DEFAULT_HOLD)
+    hold = raw.get("network", {}).get("hold", DEFAULT_HOLD)
     return mech, (table if isinstance(table, dict) else {}), hold
 
 

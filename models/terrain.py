@@ -385,14 +385,6 @@ class Terrain:
             out.append(mu)
         return out
 
-    def friction_at_reference(self, xy: np.ndarray) -> np.ndarray:
-        """:meth:`friction_at` through :meth:`Patch.contains` (the reference)."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        mu = np.full(len(xy), self.config.base_friction)
-        for p in self.config.patches:
-            mu[p.contains(xy)] = p.friction
-        return mu
-
     # -- export ------------------------------------------------------------------------------
     def hfield_data(self) -> tuple[np.ndarray, float, float]:
         """Data for an MJCF hfield: (normalised (nrow, ncol) in [0, 1], z_min [m], z_range [m]).

@@ -42,7 +42,7 @@ def scenario_certificate(sc) -> tuple[bool, list[str], str]:
     """``(certified, failed labels, reading)`` of a robot scenario: its ``[check] reading``
     evaluated with the committed ``[check] H1`` (the proof reading alone when it is the one),
     the hold's line included (the scenario's hold, or the one a run overrides it with)."""
-    from controllers.theorems.conditions import certificate
+    from controllers.theorems.checks import certificate
     from scenarios.check import check_h1, check_reading
     from scenarios.robots import condition_report
 
@@ -81,7 +81,7 @@ def bound_curve(v0: float, forcing: float, alpha: float, t: np.ndarray) -> np.nd
 
 def initial_value(sc, arr: dict, trigger) -> dict:
     """``V1(0)`` and its parts (module docstring)."""
-    from controllers.theorems.conditions import h_matrix
+    from controllers.theorems.theorem1 import h_matrix
     from models.paper_form import imu_exosystem
     from scenarios.check import check_h1
 

@@ -95,6 +95,42 @@ def load(name_or_path: str | Path, _chain: tuple = ()) -> dict:
     return data
 
 
+#: The plants a scenario runs on: the paper's linear followers (the default) or the MuJoCo robots.
+PLANTS = ("linear", "robots")
+
+
+def plant_of(data: dict) -> str:
+    """The plant of the scenario table ``data`` (``plant = ...``, default ``"linear"``); an
+    :class:`UnknownName` naming the valid ones for any other value. The one place a scenario's
+    plant is read."""
+    from controllers.errors import UnknownName
+
+    plant = data.get("plant", PLANTS[0])
+    if plant not in PLANTS:
+        raise UnknownName(f"scenario {data.get('name')!r}: plant must be one of "
+                          f"{', '.join(PLANTS)}, got {plant!r}", name=plant, valid=PLANTS)
+    return plant
+
+
+def parse(data: dict, **options):
+    """The validated scenario of ``data`` by its plant: a
+    :class:`scenarios.linear.LinearScenario` (which takes no options) or a
+    :class:`scenarios.robots.RobotScenario` (``options``: :func:`scenarios.robots.parse`'s
+    keyword arguments)."""
+    if plant_of(data) == "robots":
+        from scenarios.robots import parse as parse_robots
+
+        return parse_robots(data, **options)
+    from scenarios.linear import parse as parse_linear
+
+    if options:
+        from controllers.errors import UnknownKey
+
+        bad = sorted(options)[0]
+        raise UnknownKey(f"a linear scenario takes no option {bad!r}", key=bad)
+    return parse_linear(data)
+
+
 def check_keys(table: dict, allowed, where: str, required=()) -> None:
     """Raise :class:`UnknownKey` naming any key of ``table`` not in ``allowed`` (names, or a
     :class:`scenarios.keys.Section`, whose required keys are then required too), and
@@ -157,7 +193,7 @@ def network_section():
     """The ``[network]`` table as a :class:`scenarios.keys.Section`: the hold and the radio,
     the radio's defaults read from :class:`controllers.network.channel.ChannelConfig`."""
     from controllers.network.channel import ChannelConfig
-    from controllers.network.holds import HOLD_NAMES
+    from controllers.network.holds import DEFAULT_HOLD, HOLD_NAMES, hold_help
 
     from .keys import Key, Section, field_default
 
@@ -172,7 +208,7 @@ def network_section():
         "heartbeat": ("s", "longest silence of a follower, > 0; absent: none"),
     }
     keys = [Key("hold", DEFAULT_HOLD, "", " | ".join(HOLD_NAMES) + ": what a broadcast stands "
-                "for between broadcasts")]
+                f"for between broadcasts: {hold_help()}")]
     keys += [Key(k, None if k == "seed" else field_default(ChannelConfig, k), *docs[k])
              for k in NETWORK_KEYS[1:]]
     return Section("network", "The hold and the radio (a perfect radio by default).",
@@ -259,8 +295,6 @@ def json_safe(obj):
     return obj
 
 
-#: The hold when ``[network]`` names none: the paper's zero-order hold.
-DEFAULT_HOLD = "zoh"
 
 NETWORK_KEYS = ("hold", "loss", "burst", "latency", "jitter", "fail_robot", "fail_time", "seed",
                 "heartbeat")
@@ -281,17 +315,15 @@ def network_table(table, n: int, default_seed: int, hold: str | None = None, ext
         (hold name, :class:`controllers.network.channel.ChannelConfig`).
     """
     from controllers.network.channel import ChannelConfig
-    from controllers.network.holds import HOLD_NAMES
+    from controllers.network.holds import DEFAULT_HOLD, resolve_hold
 
     if table is None:
         table = {}
     if not isinstance(table, dict):
         raise BadValue(f"[network] must be a table, got {table!r}")
     check_keys(table, (*NETWORK_KEYS, *extra), "network")
-    name = hold if hold is not None else table.get("hold", DEFAULT_HOLD)
-    if not isinstance(name, str) or name not in HOLD_NAMES:
-        raise UnknownName(f"[network] hold {name!r} is unknown here; valid holds: "
-                          f"{', '.join(HOLD_NAMES)}", name=name, valid=HOLD_NAMES)
+    name = resolve_hold(hold if hold is not None else table.get("hold", DEFAULT_HOLD),
+                        where="[network] ")
     kw = {k: table[k] for k in NETWORK_KEYS[1:] if k in table}
     kw.update({k: v for k, v in overrides.items() if v is not None})
     kw.setdefault("seed", default_seed)

@@ -7,7 +7,7 @@ import numpy as np
 
 from controllers.errors import BadValue, UnknownName
 from controllers.model.system import per_agent
-from controllers.theorems.conditions import DEFAULT_READING, READINGS
+from controllers.theorems.checks import DEFAULT_READING, READINGS
 
 from . import check_keys
 from .keys import Key, Section

@@ -16,7 +16,7 @@ from controllers.sim.continuous import ContinuousLoop
 from controllers.sim.events import SOLVERS
 from controllers.triggers import Trigger, make_trigger
 
-from . import check_keys, check_seed, load, network_table, number, trigger_tables
+from . import check_keys, check_seed, load, network_table, number, plant_of, trigger_tables
 from .check import CHECK, check_reading
 from .keys import REQUIRED, Key, Section
 
@@ -176,7 +176,7 @@ def parse(data: dict) -> LinearScenario:
 
 def _parse(data: dict) -> LinearScenario:
     check_keys(data, TOP_KEYS, "scenario")
-    if data.get("plant", "linear") != "linear":
+    if plant_of(data) != "linear":
         raise BadValue(f"scenario {data.get('name')!r} is not a linear-plant scenario")
     check_reading(data)
     sysd = data.get("system", {})

@@ -35,7 +35,7 @@ from controllers.observer.design import (
     nominal_exosystem,
     rk4_pole_limit,
 )
-from controllers.triggers import RULE_NAMES, Trigger, make_trigger
+from controllers.triggers import RULE_NAMES, Trigger, make_trigger, resolve
 from models import Obstacle, Patch, SceneConfig, TerrainConfig
 from models.cameras import CAMERAS, DEFAULT_CAMERA
 from models.config import PayloadSpec
@@ -51,7 +51,7 @@ from models.plant_config import (
     SensorNoise,
 )
 
-from . import check_keys, check_seed, load, network_table, number, trigger_tables
+from . import check_keys, check_seed, load, network_table, number, plant_of, trigger_tables
 from .check import CHECK, check_reading
 from .keys import Key, Section, field_default
 
@@ -592,9 +592,7 @@ def _trigger(trig: dict, n: int, mechanism: str | None, ctrl_dt: float) -> tuple
     """(the rule that runs, every rule's parameters) of ``[trigger]``."""
     triggers = trigger_tables(trig, n, extra=TRIGGER.names)
     mech = mechanism or TRIGGER.get(trig, "mechanism")
-    if mech not in RULE_NAMES:
-        raise UnknownName(f"unknown trigger {mech!r}; valid triggers: "
-                          f"{', '.join(RULE_NAMES)}", name=mech, valid=RULE_NAMES)
+    resolve(mech)
     t_probe = make_trigger(mech, n, **triggers.get(mech, {}))
     if ctrl_dt > t_probe.max_dt():
         raise BadValue(f"[run] ctrl_dt = {ctrl_dt} s exceeds {t_probe.max_dt():.4g} s, the "
@@ -656,7 +654,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
                  "compensate": compensate, "hold": hold, "network": network, "camera": camera,
                  "resolution": resolution}
     check_keys(data, TOP_KEYS, "scenario")
-    if data.get("plant") != "robots":
+    if plant_of(data) != "robots":
         raise BadValue(f"scenario {data.get('name')!r} is not a robot scenario "
                        "(plant = \"robots\")")
     check_reading(data)
@@ -772,7 +770,7 @@ def hold_check(hold: str):
     for the model and closed holds Theorem 3 carries over in the project's reading and
     Theorem 4 is not written out (docs/holds-and-radio.md), so they are not certified. Its
     margin is +1 or -1 (a yes or a no)."""
-    from controllers.theorems.conditions import Check
+    from controllers.theorems.checks import Check
 
     if hold == "zoh":
         return Check("hold: the zero-order hold of (3.15)", True, 1.0,

@@ -537,3 +537,13 @@ def simulate_switching_reference(loop, trigger: Trigger, t_end: float, h: float 
             ts_out.append(t1)
             ys_out.append(y.copy())
     return np.array(ts_out), np.array(ys_out), [np.array(e) for e in events]
+
+
+def friction_map(terrain, xy: np.ndarray) -> np.ndarray:
+    """(K,) the ground's friction at the points ``xy`` (K, 2) [m], plainly: the base friction,
+    overwritten by every patch (in the file's order) whose :meth:`Patch.contains` holds."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    mu = np.full(len(xy), terrain.config.base_friction)
+    for p in terrain.config.patches:
+        mu[p.contains(xy)] = p.friction
+    return mu

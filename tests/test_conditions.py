@@ -11,14 +11,9 @@ from controllers.graphs.graph import Graph
 from controllers.model.gains import CouplingGains
 from controllers.model.system import LinearSystem
 from controllers.observer.adaptive import ObserverGains
-from controllers.theorems.conditions import (
-    Check,
-    best_theorem1,
-    certificate,
-    check_all,
-    theorem1_value,
-    u_matrix,
-)
+from controllers.theorems.checks import Check, certificate
+from controllers.theorems.conditions import check_all
+from controllers.theorems.theorem1 import best_theorem1, theorem1_value, u_matrix
 from controllers.triggers import DynamicTrigger
 from scenarios.linear import load_linear_scenario
 

@@ -198,7 +198,7 @@ def test_closed_hold_errors_and_where_it_is_read():
                 hold=ClosedLoopHold(A_DECAY, _graph(), CouplingGains([1.0] * 5)))
     from scenarios import load
     data = load("paper")
-    with pytest.raises(ConfigError, match=r"\[network\] hold 'clozed' is unknown here; valid "
+    with pytest.raises(ConfigError, match=r"\[network\] unknown hold 'clozed'; valid "
                                           r"holds: zoh, model, closed"):
         parse({**data, "network": {"hold": "clozed"}})
     assert parse({**data, "network": {"hold": "closed"}}).continuous_loop().hold == "closed"

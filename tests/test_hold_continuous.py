@@ -101,7 +101,7 @@ def test_hold_is_read_from_the_network_table_and_checked(paper):
     assert parse(data).hold == "zoh" and paper.continuous_loop().hold == "zoh"
     sc = parse({**data, "network": {"hold": "model"}})
     assert sc.continuous_loop().hold == "model" and sc.continuous_loop(hold="zoh").hold == "zoh"
-    with pytest.raises(ConfigError, match=r"\[network\] hold 'foh' is unknown here; valid holds: "
+    with pytest.raises(ConfigError, match=r"\[network\] unknown hold 'foh'; valid holds: "
                                           r"zoh, model, closed$"):
         parse({**data, "network": {"hold": "foh"}})
     with pytest.raises(ConfigError, match=r"unknown key 'loss' in \[network\]; valid keys: hold"):

@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 import pytest
+from reference_impl import friction_map
 
 from controllers import kernels
 from controllers.kernels import observer as observer_kernels
@@ -147,7 +148,8 @@ def test_hold_pair_step_is_the_numpy_step(monkeypatch, A):
         f(v1, p1, ref.decay(0.0, 0.02), *phi_t.term_arrays())
         assert same(v1, v0) and same(p1, p0)
     monkeypatch.setenv(kernels.ENV, "1")
-    hold = ClosedLoopHold(np.asarray(A, float), graph, gains)
+    hold = kernels.fast(ClosedLoopHold(np.asarray(A, float), graph, gains))
+    assert hold._pair_kernel is not None
     v2, p2 = values.copy(), pull.copy()
     hold.propagate_pair_inplace(v2, p2, 0.0, 0.02)
     assert same(v2, v0) and same(p2, p0)
@@ -223,7 +225,7 @@ def test_the_friction_and_push_kernel_writes_the_map_and_the_forces():
     patches = np.array([[c[0], c[1], 1.0 if r2 is not None else 0.0, r2 or 0.0,
                          0.0 if h is None else h[0], 0.0 if h is None else h[1], f]
                         for c, r2, h, f in terrain._patch_tests])
-    want = terrain.friction_at_reference(pts)
+    want = friction_map(terrain, pts)
     chassis = np.array([0, 2], dtype=np.int64)
     forces = rng.normal(size=(2, 3))
     for f in both(write_kernel):
@@ -253,25 +255,30 @@ def test_observer_kernel_plain_and_compiled_is_the_numpy_step(monkeypatch):
     for y, u in inputs[:3]:
         y[0], u[0] = -0.0, -0.0
     states = []
-    for flag in ("0", "1"):
-        monkeypatch.setenv(kernels.ENV, flag)
-        obs = Observer(sysm, gains, *init)
+    for flag in ("0", "1", "plain"):
+        monkeypatch.setenv(kernels.ENV, "0" if flag == "0" else "1")
+        obs = Observer(sysm, gains, *init)  # the equation file's observer
+        if flag != "plain":
+            kernels.fast(obs)
+            assert (obs._step is None) == (flag == "0")
         out = []
         for k, (y, u) in enumerate(inputs):
             obs.step_inplace(y, u, 0.02, 1 + k % 2)
             out.append(obs._sT.copy())
-        assert obs.all_finite() and (obs._buffers["jit"] is None) == (flag == "0")
+        assert obs.all_finite()
         states.append(out)
-    for a, b in zip(*states, strict=True):
-        assert same(a, b)
+    for a, b, c in zip(*states, strict=True):
+        assert same(a, b) and same(a, c)
+    obs = kernels.fast(Observer(sysm, gains, *init))
+    obs.step_inplace(*inputs[0], 0.02, 2)
     # the plain kernel: one step by hand on the compiled observer's buffers
-    b = obs._buffers
+    b, kt = obs._buffers, obs._terms
     y, u = rng.normal(size=(n, 4)), rng.normal(size=(n, n1))
     want = []
     for f in both(observer_kernels.observer_rk4):
         out = np.empty_like(obs._sT)
-        f(obs._sT, y, u, b["E"].copy(), b["ta"], b["tb"], b["off"], b["coef4"], b["w4"], 2,
-          out, b["K4"].copy())
+        f(obs._sT, y, u, b["E"].copy(), kt["ta"], kt["tb"], kt["off"], kt["coef4"], kt["w4"],
+          2, out, b["K4"].copy())
         want.append(out)
     assert same(want[0], want[1])
     with pytest.raises(Exception, match=r"needs y \(3, 4\) and u \(3, 2\)"):
@@ -337,21 +344,23 @@ def test_the_closed_holds_broadcast_is_the_numpy_broadcast(monkeypatch):
              for p in (0.0, 0.3, 1.0, 0.5, 0.2, 1.0)]
     steps[3][1][[1, 2]] = -0.0
     runs = []
-    for flag in ("0", "1"):
-        monkeypatch.setenv(kernels.ENV, flag)
+    for flag in ("0", "1", "plain"):
+        monkeypatch.setenv(kernels.ENV, "0" if flag == "0" else "1")
         hold = ClosedLoopHold(A, graph, gains)
         hold.q = hold.q.copy()
         hold.q[5], hold._inv_q[5] = 0.0, 0.0  # as if nobody pulled agent 5 (its own value)
         net = Network(graph, np.zeros((n, 2)), hold=hold, x0=np.array([0.3, -0.1]))
-        assert (net._broadcast_kernel() is None) == (flag == "0")
+        if flag != "plain":  # the twins, compiled or not; else the equation files' classes
+            kernels.fast(hold)
+            assert (kernels.fast(net)._bkern is None) == (flag == "0")
         out = []
         for k, (fire, xhat, x0) in enumerate(steps):
             net.broadcast_inplace(0.02 * k, fire, xhat, x0)
             out.append((net.held.copy(), net._pull.copy(), net.counts.copy()))
             net.advance_inplace(0.02)
         runs.append((out, [list(v) for v in net.instants]))
-    (a, ia), (b, ib) = runs
-    assert ia == ib
-    for x, y in zip(a, b, strict=True):
-        for u, v in zip(x, y, strict=True):
-            assert same(u, v)
+    (a, ia), (b, ib), (c, ic) = runs
+    assert ia == ib == ic
+    for x, y, z in zip(a, b, c, strict=True):
+        for u, v, w in zip(x, y, z, strict=True):
+            assert same(u, v) and same(u, w)

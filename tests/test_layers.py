@@ -28,10 +28,7 @@ UP_A_LAYER = {("experiments/record/sections.py", "benchmarks")}
 #: the equation files: each equation in plain numpy; the compiled twins live in
 #: controllers/kernels/ and are given to the objects by the loop (kernels.fast)
 EQUATIONS = ("model", "graphs", "observer", "law", "triggers", "network", "theorems")
-#: equation files that still pick their compiled step themselves (they import the kernel
-#: functions, not the switch's twins): docs/architecture.md, "controllers/"
-STILL_DISPATCHING = {"controllers/observer/adaptive.py", "controllers/network/holds.py",
-                     "controllers/network/fixed.py"}
+
 
 
 def _imports(path: Path):
@@ -75,14 +72,10 @@ def test_the_equation_files_import_nothing_from_kernels():
     for sub in EQUATIONS:
         for f in _files(f"controllers/{sub}"):
             rel = str(f.relative_to(ROOT))
-            if rel in STILL_DISPATCHING:
-                continue
             if any(m == "controllers.kernels" or m.startswith("controllers.kernels.")
                    for m in _imports(f)):
                 bad.append(rel)
     assert not bad, bad
-    for rel in STILL_DISPATCHING:  # the list shrinks as the twins move: no stale entry
-        assert any(m.startswith("controllers.kernels") for m in _imports(ROOT / rel)), rel
 
 
 def test_controllers_import_without_mujoco_and_viser():

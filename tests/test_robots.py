@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference_impl import friction_map
 
 from models import Patch, SceneConfig, TerrainConfig
 from robots import DriveConfig, PlantConfig, PushConfig, RobotPlant, SensorNoise, force_at
@@ -368,7 +369,7 @@ def test_plant_heading_force_and_friction_paths_match_their_references():
     xy = np.column_stack([rng.uniform(-3.5, 1.5, 4000), rng.uniform(-1.5, 1.5, 4000)])
     terr = plant.terrain
     mu = terr.friction_at(xy)
-    np.testing.assert_array_equal(mu, terr.friction_at_reference(xy))
+    np.testing.assert_array_equal(mu, friction_map(terr, xy))
     assert {0.08, 0.3, 1.0} <= set(np.unique(mu).tolist())
 
 
@@ -443,7 +444,7 @@ def test_wheel_frictions_written_each_step_are_the_map_under_the_wheels():
         plant.advance()
         dist.write_friction(d)
         xy = d.xpos[dist.wheel_body, :2]
-        want = plant.terrain.friction_at_reference(xy)
+        want = friction_map(plant.terrain, xy)
         np.testing.assert_array_equal(plant.model.geom_friction[dist.wheel_geom, 0], want)
         assert plant.terrain.friction_at_flat(xy.ravel().tolist()) == want.tolist()
     assert 0.3 in want.tolist() or 0.4 in want.tolist() or set(want.tolist()) != {1.0}

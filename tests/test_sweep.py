@@ -565,7 +565,7 @@ def test_the_closed_hold_is_an_axis_of_both_plants():
     text = "plant = 'linear'\n[grid]\nhold = ['{}']\n[[mechanisms]]\nname = 'dynamic'\n"
     assert sw.parse_sweep(tomllib.loads(text.format("closed"))).studies[0].grid["hold"] == [
         "closed"]
-    with pytest.raises(UnknownName, match=r"grid.hold\[0\] = 'foh' is not a hold") as exc:
+    with pytest.raises(UnknownName, match=r"grid.hold\[0\]: unknown hold 'foh'; valid") as exc:
         sw.parse_sweep(tomllib.loads(text.format("foh")))
     assert exc.value.name == "foh" and exc.value.valid == HOLD_NAMES
 

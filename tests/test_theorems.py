@@ -11,17 +11,19 @@ from controllers.errors import BadValue
 from controllers.graphs.graph import Graph
 from controllers.model.gains import CouplingGains
 from controllers.model.system import LinearSystem
-from controllers.theorems.conditions import (
+from controllers.theorems.conditions import check_all
+from controllers.theorems.theorem1 import (
     best_theorem1,
     best_theorem1_supported,
-    box_vertices,
-    check_all,
-    coupling_lmax,
-    coupling_matrix,
     h_matrix,
-    matrix_reading_value,
     theorem1_supported_value,
     theorem1_value,
+)
+from controllers.theorems.theorem3 import (
+    box_vertices,
+    coupling_lmax,
+    coupling_matrix,
+    matrix_reading_value,
 )
 from scenarios.linear import load_linear_scenario
 

@@ -206,7 +206,7 @@ class Controls:
 
     def _restart_controls(self, gui, src) -> None:
         """Seed, Reset, and the trigger and hold dropdowns (a change restarts the run)."""
-        from controllers.network.holds import HOLD_NAMES
+        from controllers.network.holds import HOLD_NAMES, hold_help
         from controllers.triggers import RULE_NAMES
 
         self.seed = gui.add_number("Seed", initial_value=int(src.seed), step=1)
@@ -218,9 +218,8 @@ class Controls:
         self.trigger.on_update(lambda _e: self._restart())
         self.hold = gui.add_dropdown(
             "Hold", HOLD_NAMES, initial_value=src.hold,
-            hint="what a broadcast stands for until the next one: zoh (the paper's), "
-                 "model (propagated with A) or closed (also the sender's return to the point "
-                 "its law pulls it to: transport's default); changing it restarts the run")
+            hint=f"what a broadcast stands for until the next one: {hold_help()}; changing "
+                 "it restarts the run")
         self.hold.on_update(lambda _e: self._restart())
 
     def _time_slider(self, gui, src) -> None:

@@ -58,11 +58,6 @@ class Topology:
         object.__setattr__(self, "weights", w)
         object.__setattr__(self, "pins", p)
 
-    @classmethod
-    def from_graph(cls, graph) -> Topology:
-        """Every configured link in force (the configured
-        :class:`~controllers.graphs.graph.Graph`)."""
-        return cls(graph.adjacency, graph.pinning)
 
     @property
     def n(self) -> int:

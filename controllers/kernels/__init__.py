@@ -12,7 +12,8 @@ once, in plain numpy, and import nothing from here. This package holds their fas
   so LLVM may neither fuse a product into a sum nor reorder a sum, on any CPU; no
   transcendental call inside a kernel (``exp``, ``sin``, ... stay in
   :mod:`controllers.portable`);
-- the **twin classes**: a subclass of one equation class per module here, whose hot methods
+- the **twin classes** (of the law, the dynamic rule, the leader, the observer, the closed
+  hold and the network): a subclass of one equation class per module here, whose hot methods
   call the kernels (or, for a small team, the same operations in Python floats) and fall back
   to the plain method for what a kernel does not take. :func:`fast` gives an object its twin;
   the sampled loop (:class:`controllers.sim.loop.SampledLoop`) does so for the parts it runs.
@@ -43,7 +44,7 @@ _said_off = False
 #: plain class -> its twin (filled by :func:`twin_of` when the modules below are imported)
 _TWINS: dict = {}
 #: the modules that define twins, imported on the first :func:`fast`
-_TWIN_MODULES = ("law", "triggers", "leader")
+_TWIN_MODULES = ("law", "triggers", "leader", "observer", "holds")
 
 
 class KernelsUnavailable(ImportError):
@@ -119,9 +120,8 @@ def fast(obj):
     """``obj`` on its fast twin, in place, and returned: its class becomes the twin of its
     exact class (a subclass, a user's own rule, has none and is returned as it is). The twin
     computes the same bits as the plain class (tests/test_kernels_parity.py)."""
-    if not _TWINS:
-        for name in _TWIN_MODULES:
-            importlib.import_module(f"{__name__}.{name}")
+    for name in _TWIN_MODULES:  # (each imported once: then a dictionary look-up)
+        importlib.import_module(f"{__name__}.{name}")
     cls = _TWINS.get(type(obj))
     if cls is not None:
         obj.__class__ = cls

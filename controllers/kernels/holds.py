@@ -1,12 +1,77 @@
-"""The closed hold's compiled steps: the pair step (held values and pull points carried
-over ``tau``) and the broadcast on an ideal channel. Each must equal its plain method bit for
-bit: :func:`pair_kernel` :meth:`controllers.network.holds.ClosedLoopHold.propagate_pair_inplace`,
-:func:`broadcast_pull_kernel` :meth:`controllers.network.fixed.Network.broadcast_inplace`
-(tests/test_jit.py)."""
+"""The closed hold's fast twins: its pair step (held values and pull points carried over
+``tau``) and the network's broadcast under it on an ideal channel, each one compiled call.
+Each must equal its plain method bit for bit (tests/test_jit.py): :func:`pair_kernel`
+:meth:`controllers.network.holds.ClosedLoopHold.propagate_pair_inplace`,
+:func:`broadcast_pull_kernel` :meth:`controllers.network.fixed.Network.broadcast_inplace`."""
 
 from __future__ import annotations
 
 import numpy as np
+
+from controllers import kernels
+from controllers.network.fixed import Network
+from controllers.network.holds import ClosedLoopHold
+
+
+@kernels.twin_of(ClosedLoopHold)
+class FastClosedLoopHold(ClosedLoopHold):
+    """:class:`ClosedLoopHold` with its pair step on one (N, n1) array compiled."""
+
+    def _attach(self) -> None:
+        self._pair_kernel = kernels.compiled(pair_kernel)  # None: the plain step
+
+    def __getstate__(self) -> dict:
+        # the compiled kernel is this process's: not pickled (nor copied), got again
+        return {k: v for k, v in self.__dict__.items() if k != "_pair_kernel"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._attach()
+
+    def propagate_pair_inplace(self, values, pull, t, tau, decay=None):
+        if self._pair_kernel is not None and values.ndim == 2:
+            f = self.decay(t, tau) if decay is None else decay
+            self._pair_kernel(values, pull, f, *self.transition_t(tau).term_arrays())
+            return
+        super().propagate_pair_inplace(values, pull, t, tau, decay)
+
+
+@kernels.twin_of(Network)
+class FastNetwork(Network):
+    """:class:`Network` whose broadcast under the closed hold on an ideal channel is one
+    compiled call (:func:`broadcast_pull_kernel`)."""
+
+    def _attach(self) -> None:
+        """The compiled broadcast when the hold is the closed hold's own pull rule and the
+        arrays are the kernel's; else None (the plain broadcast)."""
+        hold = self.hold
+        self._bkern = None
+        if (hold.carries_pull and type(hold).pull is ClosedLoopHold.pull
+                and self._held.dtype == np.float64 and self._held.ndim == 2
+                and hold.graph.n == self._held.shape[0]):
+            self._bkern = kernels.compiled(broadcast_pull_kernel)
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_bkern"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._attach()
+
+    def broadcast_inplace(self, t, fire, xhat, x0=None):
+        kern = self._bkern
+        if (kern is not None and self._channel is None and self._pull is not None
+                and x0 is not None):
+            fire = np.asarray(fire, dtype=bool).reshape(-1)
+            who = fire.tolist()
+            if True not in who:  # nobody broadcasts (most instants): nothing changes
+                return
+            g, hold = self.hold.graph, self.hold
+            kern(fire, xhat, self._held, self._pull, g.adjacency, g.pinning, hold._inv_q,
+                 hold.q, np.asarray(x0, dtype=float))
+            self._sent(float(t), [i for i, sent in enumerate(who) if sent])
+            return
+        super().broadcast_inplace(t, fire, xhat, x0)
 
 
 def pair_kernel(values, pull, f, idx, coef, cnt):

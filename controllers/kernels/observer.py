@@ -1,10 +1,88 @@
-"""The observer's compiled step: ``substeps`` RK4 steps of the packed observer (3.4)-(3.5) and
-its finite check. Must equal :meth:`controllers.observer.adaptive.Observer.step_inplace`'s
-numpy path bit for bit (tests/test_observer.py, tests/test_kernels_parity.py)."""
+"""The observer's fast twin: ``substeps`` RK4 steps of the packed observer (3.4)-(3.5) and
+its finite check in one compiled call. Must equal the plain
+:meth:`controllers.observer.adaptive.Observer.step_inplace` bit for bit (tests/test_jit.py)."""
 
 from __future__ import annotations
 
 import math
+
+import numpy as np
+
+from controllers import kernels
+from controllers.errors import BadShape
+from controllers.observer.adaptive import Observer
+
+
+@kernels.twin_of(Observer)
+class FastObserver(Observer):
+    """:class:`Observer` whose step and finite check are compiled."""
+
+    def _attach(self) -> None:
+        self._step = kernels.compiled(observer_rk4)  # None: the plain step
+        self._finite = kernels.compiled(all_finite)
+        self._terms = None  # the kernel's terms, made with the buffers
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in super().__getstate__().items()
+                if k not in ("_step", "_finite", "_terms")}
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        self._attach()
+
+    def all_finite(self) -> bool:
+        if self._finite is not None:
+            return self._finite(self._sT)
+        return super().all_finite()
+
+    def _kernel_terms(self, b: dict) -> dict:
+        """The packed map's terms without the padding (a = b = the row of ones), entry after
+        entry, and each stage's coefficients for them: the kernel's form of the buffers."""
+        kt = self._terms
+        if kt is not None and kt["buffers"] is b and kt["h"] == b["h"]:
+            return kt
+        if kt is None or kt["buffers"] is not b:
+            A, a_idx, b_idx = b["live"], b["a_idx"], b["b_idx"]
+            S = self._sT.shape[0]
+            one = S + self.system.n2 + self._n1
+            real = a_idx != one  # (R, A): the padding is each entry's trailing terms
+            cols = [np.flatnonzero(real[:, e]) for e in range(A)]
+            terms = [(q, e) for e in range(A) for q in cols[e]]
+            kt = {
+                "buffers": b, "h": None, "terms": terms,
+                "off": np.cumsum([0] + [len(q) for q in cols]).astype(np.int64),
+                "ta": np.array([a_idx[q, e] for q, e in terms], dtype=np.int64),
+                "tb": np.array([-1 if b_idx[q, e] == one else b_idx[q, e] for q, e in terms],
+                               dtype=np.int64),
+                "w4": np.array([1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0]),
+            }
+        q_e = tuple(np.array(v, dtype=np.int64).reshape(-1) for v in
+                    zip(*kt["terms"], strict=True)) if kt["terms"] else None
+        kt["coef4"] = np.ascontiguousarray(np.stack([
+            c.reshape(b["coef"].shape)[q_e] if q_e else np.zeros((0, self.n))
+            for c, _ in b["stages"]]))
+        kt["h"] = b["h"]
+        self._terms = kt
+        return kt
+
+    def step_inplace(self, y, u, dt, substeps=1):
+        """:meth:`Observer.step_inplace` in one compiled call; returns whether every new
+        estimate is finite."""
+        if self._step is None:
+            return super().step_inplace(y, u, dt, substeps)
+        b = self._stage_buffers(dt / substeps)
+        kt = self._kernel_terms(b)
+        # the kernel reads y and u unchecked: their shapes and type are checked here
+        if y.shape != b["Ey"].shape or u.shape != b["Eu"].shape:
+            raise BadShape(f"the observer step needs y {b['Ey'].shape} and u "
+                           f"{b['Eu'].shape}, got {y.shape} and {u.shape}")
+        if y.dtype != np.float64 or u.dtype != np.float64:
+            y, u = np.asarray(y, dtype=np.float64), np.asarray(u, dtype=np.float64)
+        out = np.empty_like(self._sT)
+        finite = self._step(self._sT, y, u, b["E"], kt["ta"], kt["tb"], kt["off"],
+                            kt["coef4"], kt["w4"], substeps, out, b["K4"])
+        self._adopt(out)
+        return finite
 
 
 def observer_rk4(s, y, u, E, ta, tb, off, coef, W4, substeps, out, K):

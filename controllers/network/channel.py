@@ -105,11 +105,6 @@ class ChannelConfig:
         return (self.loss == 0 and self.latency == 0 and self.jitter == 0
                 and self.fail_robot is None)
 
-    @property
-    def max_delay(self) -> float:
-        """Longest delay of a copy [s]."""
-        return self.latency + self.jitter
-
 
 class Channel:
     """The per-link draws of a :class:`ChannelConfig` for N followers."""

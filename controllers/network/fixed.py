@@ -22,12 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers import kernels
 from controllers.errors import BadShape, BadValue
 from controllers.graphs.graph import Graph
-from controllers.kernels.holds import broadcast_pull_kernel
 from controllers.network.channel import Channel, ChannelConfig
-from controllers.network.holds import ClosedLoopHold, Hold, ZeroOrderHold
+from controllers.network.holds import Hold, ZeroOrderHold
 from controllers.network.medium import Medium
 
 
@@ -81,7 +79,6 @@ class Network(Medium):
             self._pull = self.hold.pull(self._held, self._views, x0, everyone)
             if self._views is not None:
                 self._views_pull = np.broadcast_to(self._pull, self._views.shape).copy()
-        self._bkern = self._broadcast_kernel()  # None: the numpy path
 
     @property
     def ideal(self) -> bool:
@@ -130,14 +127,6 @@ class Network(Medium):
         who = fire.tolist()
         if True not in who:  # nobody broadcasts (most instants): nothing changes
             return
-        if self._channel is None and self._pull is not None and x0 is not None:
-            kern = self._bkern
-            if kern is not None:  # the ideal channel's broadcast in one compiled call
-                g, hold = self.hold.graph, self.hold
-                kern(fire, xhat, self._held, self._pull, g.adjacency, g.pinning, hold._inv_q,
-                     hold.q, np.asarray(x0, dtype=float))
-                self._sent(float(t), [i for i, sent in enumerate(who) if sent])
-                return
         idx = fire.nonzero()[0]
         self._held[idx] = xhat[idx]
         if self._pull is not None and x0 is None:
@@ -180,25 +169,6 @@ class Network(Medium):
         for i in senders:
             self.counts[i] += 1
             self.instants[i].append(t)
-
-    def _broadcast_kernel(self):
-        """The compiled broadcast (:func:`controllers.network.holds.broadcast_pull_kernel`) when the
-        hold is the closed hold's own pull rule, the arrays are the kernel's and compiled
-        kernels are on; else None (the numpy path)."""
-        hold = self.hold
-        if (hold.carries_pull and type(hold).pull is ClosedLoopHold.pull
-                and self._held.dtype == np.float64 and self._held.ndim == 2
-                and hold.graph.n == self._held.shape[0]):
-            return kernels.compiled(broadcast_pull_kernel)
-        return None
-
-    def __getstate__(self) -> dict:
-        # the compiled kernel is this process's: not pickled (nor copied), got again
-        return {k: v for k, v in self.__dict__.items() if k != "_bkern"}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._bkern = self._broadcast_kernel()
 
     def advance_inplace(self, dt: float) -> None:
         """Carry every held value ``dt`` [s] on (the hold) and deliver the copies that have

@@ -41,18 +41,39 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from controllers import kernels
 from controllers.errors import BadShape, UnknownName
-from controllers.kernels.holds import pair_kernel
 from controllers.portable import SmallMatrix, exp, expm, mat_t
 
 if TYPE_CHECKING:
     from controllers.graphs.graph import Graph
     from controllers.model.gains import CouplingGains
 
-#: every hold; both plants implement all of them (the continuous simulator keeps the model
-#: and closed holds' values as ODE state, controllers.sim.flat_loop)
-HOLD_NAMES = ("zoh", "model", "closed")
+#: The holds by name, each with what a broadcast stands for under it until the next one: the
+#: one table the command line's help, the viewer's menu, the scenario docs and every check of
+#: a hold's name read. Both plants implement all of them (the continuous simulator keeps the
+#: model and closed holds' values as ODE state, controllers.sim.flat_loop).
+HOLDS = {
+    "zoh": "the value as sent, the paper's (3.15)",
+    "model": "the value propagated with the shared A",
+    "closed": "also the sender's return to the point its law pulls it to",
+}
+HOLD_NAMES = tuple(HOLDS)
+#: The hold when a scenario names none: the paper's zero-order hold.
+DEFAULT_HOLD = "zoh"
+
+
+def hold_help() -> str:
+    """One sentence of what each hold means, for a help text or a hint."""
+    return ", ".join(f"{k} ({v})" for k, v in HOLDS.items())
+
+
+def resolve_hold(name, where: str = "") -> str:
+    """``name`` if it is a hold; :class:`UnknownName` naming the valid ones (after ``where``,
+    e.g. ``"[network] "``) else. Every check of a hold's name goes through here."""
+    if not isinstance(name, str) or name not in HOLDS:
+        raise UnknownName(f"{where}unknown hold {name!r}; valid holds: {', '.join(HOLD_NAMES)}",
+                          name=name, valid=HOLD_NAMES)
+    return name
 #: Gauss-Legendre nodes and weights on [0, 1] for the integral of a time-varying gain over a
 #: step (exact for polynomials of degree 9; a 0.02 s step of sin(t)/2 to about 1e-20), in
 #: closed form: numpy's leggauss solves an eigenproblem through LAPACK, whose bits depend on
@@ -195,15 +216,6 @@ class ClosedLoopHold(ModelHold):
         self._decay_cache: dict[float, np.ndarray] = {}  # constant gains: decay per tau
         self._last_decay = None  # (tau, decay) of the last call, constant gains only
         self._full = None  # (decay, phi_t, shape, decay and phi's diagonal at that shape)
-        self._pair_kernel = kernels.compiled(pair_kernel)  # None: the numpy path
-
-    def __getstate__(self) -> dict:
-        # the compiled kernel is this process's: not pickled (nor copied), got again
-        return {k: v for k, v in self.__dict__.items() if k != "_pair_kernel"}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._pair_kernel = kernels.compiled(pair_kernel)
 
     def pull(self, own: np.ndarray, views: np.ndarray | None, x0: np.ndarray,
              idx: np.ndarray) -> np.ndarray:
@@ -299,11 +311,6 @@ class ClosedLoopHold(ModelHold):
         caller has it already (one evaluation of the gains for several arrays)."""
         f = self.decay(t, tau) if decay is None else decay
         phi_t = self.transition_t(tau)
-        if values.ndim == 2:
-            kern = self._pair_kernel
-            if kern is not None:
-                kern(values, pull, f, *phi_t.term_arrays())
-                return
         # = _carried, in place: expm(A tau) (r + f (h - r)) and expm(A tau) r
         tmp = np.subtract(values, pull)
         full = self._full
@@ -351,11 +358,8 @@ def make_hold(name: str, A: np.ndarray | None = None, graph: Graph | None = None
     Raises:
         UnknownName: ``name`` is not a hold, or not one this plant can have.
     """
-    if name == "zoh":
+    if resolve_hold(name) == "zoh":
         return ZeroOrderHold()
-    if name not in ("model", "closed"):
-        raise UnknownName(f"unknown hold {name!r}; valid holds: {', '.join(HOLD_NAMES)}",
-                          name, HOLD_NAMES)
     if A is None:
         raise UnknownName(f"hold = {name!r} needs the agents' nominal model A, and this "
                           "plant has none; valid here: \"zoh\"", name, ("zoh",))

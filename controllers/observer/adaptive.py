@@ -18,9 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers import kernels
-from controllers.errors import BadShape
-from controllers.kernels import observer as kernel_fns
 from controllers.model.system import LinearSystem, as_matrix, per_agent
 from controllers.portable import mat
 
@@ -101,18 +98,16 @@ class Observer:
         self._shared = M.ndim == 2
         self._MT = np.ascontiguousarray(M.T if self._shared else np.swapaxes(M, 1, 2))
         self._buffers = None
-        self._finite = kernels.compiled(kernel_fns.all_finite)
 
     # -- state -------------------------------------------------------------------------------
     def __getstate__(self) -> dict:
         # the buffers and the estimate views are views of each other: rebuilt, not copied
         return {k: v for k, v in self.__dict__.items()
-                if k not in ("_buffers", "_xhat", "_dhat", "_Dhat", "_finite")}
+                if k not in ("_buffers", "_xhat", "_dhat", "_Dhat")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._buffers = None
-        self._finite = kernels.compiled(kernel_fns.all_finite)  # (this process's compiled kernel)
         self._adopt(self._sT)
 
     def set_state(self, xhat: np.ndarray, dhat: np.ndarray, Dhat: np.ndarray) -> None:
@@ -159,8 +154,6 @@ class Observer:
 
     def all_finite(self) -> bool:
         """True while every estimate is finite (one check over the packed state)."""
-        if self._finite is not None:
-            return self._finite(self._sT)
         return np.count_nonzero(np.isfinite(self._sT)) == self._sT.size  # (no reduction)
 
     @property
@@ -168,10 +161,6 @@ class Observer:
         return self._sT.shape[1]
 
     # -- dynamics ----------------------------------------------------------------------------
-    def output_error(self, y: np.ndarray) -> np.ndarray:
-        """(N, n2) innovation ``y - yhat`` (kernel-independent products)."""
-        return y - mat(self.xhat, self.system.C.T) - mat(self.dhat, self.system.E2.T)
-
     def _make_buffers(self) -> dict:
         n, n1, n2, m = self.n, self._n1, self.system.n2, self._m
         S = n1 + m + m * m
@@ -200,38 +189,16 @@ class Observer:
             "incr": np.zeros((S, n)), "WK": np.empty((4, A, n)),
         }
         b["incra"] = b["incr"][:A]
-        # the compiled step (controllers/kernels/): the same operations on the same buffers
-        b["jit"] = kernels.compiled(kernel_fns.observer_rk4)
-        # its terms without the padding (a = b = the row of ones), entry after entry
-        one = S + n2 + n1
-        real = a_idx != one  # (R, A): the padding is each entry's trailing terms
-        cols = [np.flatnonzero(real[:, e]) for e in range(A)]
-        b["off"] = np.cumsum([0] + [len(q) for q in cols]).astype(np.int64)
-        b["ta"] = np.array([a_idx[q, e] for e in range(A) for q in cols[e]], dtype=np.int64)
-        b["tb"] = np.array([-1 if b_idx[q, e] == one else b_idx[q, e]
-                            for e in range(A) for q in cols[e]], dtype=np.int64)
-        b["terms"] = [(q, e) for e in range(A) for q in cols[e]]
-        b["w4"] = np.array([1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0])
+        b["live"], b["a_idx"], b["b_idx"] = A, a_idx, b_idx
         b["GA"], b["GB"], b["Tflat"] = b["G"][: R * A], b["G"][R * A :], b["T"].reshape(R * A, n)
         return b
 
-    def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float,
-                     substeps: int = 1) -> bool | None:
-        """Advance all estimates by ``dt`` [s] with ``y (N, n2)`` and ``u (N, n1)`` held.
-
-        Returns whether every new estimate is finite (:meth:`all_finite`) when the compiled
-        step knows it already, else None.
-
-        Each RK4 stage's derivative, already multiplied by its step, is the packed map
-        :func:`packed_rhs_matrix` written as a short sum per derivative entry of
-        ``coefficient * factor * factor`` (:func:`_product_terms`), evaluated with a gather,
-        two elementwise products and a sum over the terms in a fixed order: no BLAS, so the
-        same bits on every machine.
-        """
+    def _stage_buffers(self, h: float) -> dict:
+        """The step's buffers (made for this team on first use) with each RK4 stage's
+        coefficients scaled for the substep ``h`` [s] (made again when ``h`` changes)."""
         b = self._buffers
         if b is None or b["n"] != self.n:
             b = self._buffers = self._make_buffers()
-        h = dt / substeps
         if b["h"] != h:
             b["h"] = h
             RS, K4 = b["RS"], b["K4"]
@@ -240,23 +207,22 @@ class Observer:
             b["stages"] = [((b["coef"] * a).reshape(RS, -1), Ka[i])
                            for i, a in enumerate((0.5 * h, 0.5 * h, h, h / 6))]
             b["prev"] = (None, K4[0], K4[1], K4[2])
-            q_e = tuple(np.array(v, dtype=np.int64).reshape(-1) for v in
-                        zip(*b["terms"], strict=True)) if b["terms"] else None
-            b["coef4"] = np.ascontiguousarray(np.stack([
-                c.reshape(b["coef"].shape)[q_e] if q_e else np.zeros((0, self.n))
-                for c, _ in b["stages"]]))
-        if b["jit"] is not None:
-            # the kernel reads y and u unchecked: their shapes and type are checked here
-            if y.shape != b["Ey"].shape or u.shape != b["Eu"].shape:
-                raise BadShape(f"the observer step needs y {b['Ey'].shape} and u "
-                               f"{b['Eu'].shape}, got {y.shape} and {u.shape}")
-            if y.dtype != np.float64 or u.dtype != np.float64:
-                y, u = np.asarray(y, dtype=np.float64), np.asarray(u, dtype=np.float64)
-            out = np.empty_like(self._sT)
-            finite = b["jit"](self._sT, y, u, b["E"], b["ta"], b["tb"], b["off"], b["coef4"],
-                              b["w4"], substeps, out, b["K4"])
-            self._adopt(out)
-            return finite
+        return b
+
+    def step_inplace(self, y: np.ndarray, u: np.ndarray, dt: float,
+                     substeps: int = 1) -> bool | None:
+        """Advance all estimates by ``dt`` [s] with ``y (N, n2)`` and ``u (N, n1)`` held.
+
+        Returns None (its compiled twin, :mod:`controllers.kernels.observer`, returns whether
+        every new estimate is finite, which it knows already).
+
+        Each RK4 stage's derivative, already multiplied by its step, is the packed map
+        :func:`packed_rhs_matrix` written as a short sum per derivative entry of
+        ``coefficient * factor * factor`` (:func:`_product_terms`), evaluated with a gather,
+        two elementwise products and a sum over the terms in a fixed order: no BLAS, so the
+        same bits on every machine.
+        """
+        b = self._stage_buffers(dt / substeps)
         E, Es, G, T, ab = b["E"], b["Es"], b["G"], b["T"], b["ab"]
         GA, GB, Tflat = b["GA"], b["GB"], b["Tflat"]
         W4, K4a, WK, incr, incra = b["W4"], b["K4a"], b["WK"], b["incr"], b["incra"]

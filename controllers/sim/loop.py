@@ -175,6 +175,9 @@ class SampledLoop:
         # the parts run on their compiled twins (controllers/kernels/: the same bits; a
         # subclass, a rule of the user's own, keeps its plain methods)
         trigger, law, leader = kernels.fast(trigger), kernels.fast(law), kernels.fast(leader)
+        observer = kernels.fast(observer)
+        if hold is not None:
+            hold = kernels.fast(hold)
         self.plant, self.observer, self.trigger, self.law = plant, observer, trigger, law
         self.leader, self.ctrl_dt = leader, float(ctrl_dt)
         self.observer_substeps = int(observer_substeps)
@@ -182,8 +185,8 @@ class SampledLoop:
         self.links = links
         self._first_links = None
         if links is None:
-            self.network = Network(law.graph, observer.xhat, hold=hold, channel=channel,
-                                   x0=leader(0.0))
+            self.network = kernels.fast(Network(law.graph, observer.xhat, hold=hold,
+                                                channel=channel, x0=leader(0.0)))
         else:
             self._first_links = links()
             self.network = SwitchingNetwork(law.graph, observer.xhat, hold, channel,

@@ -38,12 +38,14 @@ PER_AGENT = ("xi", "eta0")
 _NOT_PARAMETERS = ("n", "dwell")
 
 
-def resolve(name: str) -> type[Trigger]:
-    """The rule class called ``name``; :class:`UnknownName` (naming the valid ones) else."""
+def resolve(name: str, where: str = "") -> type[Trigger]:
+    """The rule class called ``name``; :class:`UnknownName` (naming the valid ones, after
+    ``where``, e.g. ``"study 'x' mechanisms[0]: "``) else. Every caller that turns a rule's name
+    into a rule goes through here."""
     cls = RULES.get(name) if isinstance(name, str) else None
     if cls is None:
-        raise UnknownName(f"unknown trigger {name!r}; valid triggers: {', '.join(RULE_NAMES)}",
-                          name=name, valid=RULE_NAMES)
+        raise UnknownName(f"{where}unknown trigger {name!r}; valid triggers: "
+                          f"{', '.join(RULE_NAMES)}", name=name, valid=RULE_NAMES)
     return cls
 
 

@@ -78,8 +78,8 @@ from pathlib import Path
 
 import scenarios
 from controllers.errors import BadValue, ConfigError, MissingKey, UnknownKey, UnknownName
-from controllers.network.holds import HOLD_NAMES
-from controllers.triggers import RULE_NAMES, parameter_names
+from controllers.network.holds import HOLD_NAMES, resolve_hold
+from controllers.triggers import RULE_NAMES, parameter_names, resolve
 
 from .tasks import (
     NETWORK_PARAMS,
@@ -92,7 +92,7 @@ from .tasks import (
 )
 
 SWEEPS_DIR = Path(__file__).resolve().parent.parent / "sweeps"
-PLANTS = ("linear", "robots")
+PLANTS = scenarios.PLANTS
 DEFAULT_SCENARIO = {"linear": "paper", "robots": "transport"}
 #: the radio's grid keys (hold on both plants, the rest robots only): the run parameters that
 #: set ``[network]`` keys (:data:`experiments.sweep.tasks.NETWORK_PARAMS`)
@@ -196,10 +196,7 @@ def _values(value, where: str, **checks) -> list:
 
 def _hold_name(value, where: str) -> str:
     """One hold name of :data:`controllers.network.holds.HOLD_NAMES`."""
-    if not isinstance(value, str) or value not in HOLD_NAMES:
-        raise UnknownName(f"{where} = {value!r} is not a hold; valid holds: "
-                          f"{', '.join(HOLD_NAMES)}", name=value, valid=HOLD_NAMES)
-    return value
+    return resolve_hold(value, where=f"{where}: ")
 
 
 def _holds(value, where: str) -> list[str]:
@@ -256,7 +253,7 @@ def _scenario_data(spec: str, base: Path | None, plant: str, where: str) -> tupl
     if base is not None and path.suffix and not path.is_absolute() and (base / path).exists():
         path = base / path
     data = scenarios.load(path if path.suffix else spec)
-    got = data.get("plant", "linear")
+    got = scenarios.plant_of(data)
     if got != plant:
         raise BadValue(f"{where}: scenario {spec!r} is a {got!r} scenario, not {plant!r}")
     return spec, data
@@ -418,9 +415,7 @@ def _parse_mechanisms(raw, study: str) -> tuple:
         if not isinstance(m, dict):
             raise BadValue(f"{w} must be a table, got {m!r}")
         mech = m.get("name")
-        if mech not in RULE_NAMES:
-            raise UnknownName(f"{w}: unknown mechanism {mech!r}; valid: "
-                              + ", ".join(RULE_NAMES), name=mech, valid=RULE_NAMES)
+        resolve(mech, where=f"{w}: ")
         scenarios.check_keys(m, ("name", *parameter_names(mech)), f"{w} ({mech})")
         keys = [p for p in parameter_names(mech) if p in m]
         lists = [_values(m[p], f"{w}.{p}") for p in keys]
