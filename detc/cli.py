@@ -19,13 +19,8 @@ from pathlib import Path
 
 from .args import seed_arg
 from .deps import dependency_message, is_internal
+from .exits import EXIT_CONFIG, EXIT_DEPENDENCY, EXIT_DIVERGED, EXIT_NOT_CERTIFIED
 from .out import check_out_dir
-
-#: exit statuses: bad input, a diverged run, a robot run that stopped early (it has said why
-#: and where its partial results are), a missing dependency; interrupted: 128 + the signal
-EXIT_CONFIG, EXIT_DIVERGED, EXIT_STOPPED, EXIT_DEPENDENCY = 2, 3, 4, 5
-#: `detc check`: the certificate's reading does not certify the scenario (or does not cover it)
-EXIT_NOT_CERTIFIED = 1
 
 
 def _cmd_paper(args) -> int:
@@ -41,58 +36,17 @@ def _cmd_paper(args) -> int:
 
 def _cmd_check(args) -> int:
     import scenarios
-    from controllers.theorems.checks import certificate, uncovered
-    from controllers.theorems.conditions import leader_note, schedule_facts
-    from scenarios.check import check_h1, check_reading
 
     data = scenarios.load(args.scenario)
-    plant = scenarios.plant_of(data)
-    if plant == "linear":
-        from experiments.paper import condition_report
-    else:
-        from scenarios.robots import condition_report
     sc = scenarios.parse(data)
-    chosen = check_reading(data)
-    checks = condition_report(sc, h1=check_h1(data, sc.graph.n, sc.system.n1))
-    print(f"conditions of the paper for scenario {data.get('name')!r} "
-          "(two readings; docs/theorems.md derives them):")
-    for c in checks:
-        print("  " + c.line())
-    for reading in ("printed", "proof"):
-        ok, failed = certificate(checks, reading)
-        n = sum(c.reading in ("", reading) for c in checks)
-        print(f"{reading} reading: {n - len(failed)} of {n} lines certified: "
-              + ("certified" if ok else "NOT certified"))
-    ok, failed = certificate(checks, chosen)
-    how = "[check] reading" if "reading" in data.get("check", {}) else "the default"
-    other = "printed" if chosen == "proof" else "proof"
-    print(f"lines marked [{other}] belong to the {other} reading, which this certificate does "
-          "not use: they are reported and may fail")
-    outside = uncovered(checks)
-    if outside:  # a directed graph: never certified (docs/paper.md, switching and directed)
-        print(f"certificate: the {chosen} reading ({how}): not covered ({outside[-1].name}: "
-              "the theorems are proved for undirected graphs)")
+    if scenarios.plant_of(data) == "linear":
+        from experiments.paper import paper_certificate as certificate_of
     else:
-        print(f"certificate: the {chosen} reading ({how}): "
-              + ("certified" if ok else "NOT certified, by "
-                 + "; ".join(c.label for c in failed)))
-    if plant == "robots":
-        from scenarios.robots import engineering_additions
-
-        print("outside the theorems (engineering additions; summary.json's "
-              "certificate.engineering says how often each was active):")
-        for line in engineering_additions(sc):
-            print(f"  - {line}")
-    schedule = getattr(sc, "schedule", None)
-    if schedule is not None:
-        t_end = sc.run.t_end
-        print("the graphs the run visits:")
-        for line in schedule_facts(schedule, t_end):
-            print(f"  {line}")
-    note = leader_note(sc.system.A)
-    if note:
-        print(f"note: {note}")
-    return 0 if ok and not outside else EXIT_NOT_CERTIFIED
+        from robots.conditions import robot_certificate as certificate_of
+    cert = certificate_of(sc)
+    for line in cert.report(data.get("name")):
+        print(line)
+    return 0 if cert.certified else EXIT_NOT_CERTIFIED
 
 
 def _cmd_bench(args) -> int:

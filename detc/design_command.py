@@ -22,7 +22,7 @@ def missing_design_packages() -> list[str]:
 
 
 def _cmd_design(args) -> int:
-    from .cli import EXIT_DEPENDENCY
+    from .exits import EXIT_DEPENDENCY
 
     missing = missing_design_packages()
     if missing:

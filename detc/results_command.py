@@ -1,5 +1,5 @@
 """``detc results``: regenerate the results pages and their figures from runs
-(see :mod:`experiments.record`).
+(see :mod:`detc.record`).
 
 Like every module of :mod:`detc`, this one imports only the standard library at the top.
 """
@@ -29,7 +29,7 @@ def _command(args) -> str:
 
 
 def _cmd_results(args) -> int:
-    from experiments.record import run_results, select
+    from detc.record import run_results, select
 
     select(args.only, args.quick)  # an unknown section: refused before anything is made
     check_out_dir(args.out)
@@ -43,7 +43,7 @@ def _cmd_results(args) -> int:
 
 def add_command(sub) -> None:
     """Add ``results`` to the ``detc`` subparsers ``sub``."""
-    from experiments.record import QUICK_NOTE, SECTION_NAMES
+    from detc.record import QUICK_NOTE, SECTION_NAMES
 
     q = sub.add_parser("results", help="regenerate every results page (claims, sweeps, the "
                        "network study, the paper's tables, benchmarks) from runs",

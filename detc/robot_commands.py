@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from .args import seed_arg
-from .cli import EXIT_STOPPED
+from .exits import EXIT_STOPPED
 from .out import check_out_dir, check_out_file
 from .view_command import add_view_command
 
@@ -36,30 +36,31 @@ def _overrides(args) -> dict:
 _TARGET_WORDS = {"goal": "goal", "every payload": "goal (the farthest of the payloads)"}
 
 
+#: the radio's ``[network]`` keys that the command line overrides, each ``--KEY``
+_RADIO_OPTIONS = ("loss", "burst", "delay", "jitter")
+
+
 def network_overrides(args) -> dict:
-    """The ``[network]`` keys given by :func:`add_network_options` (``--delay`` is
-    ``latency``); options not given are left out."""
-    return {k: getattr(args, a) for k, a in (("loss", "loss"), ("latency", "delay"),
-                                             ("jitter", "jitter"), ("burst", "burst"),
-                                             ("range", "range"))
-            if getattr(args, a, None) is not None}
+    """The ``[network]`` keys given by :func:`add_network_options` (``--KEY`` sets ``KEY``);
+    options not given are left out."""
+    return {k: getattr(args, k) for k in (*_RADIO_OPTIONS, "range")
+            if getattr(args, k, None) is not None}
 
 
 def add_network_options(q) -> None:
     """``--hold``, ``--loss``, ``--burst``, ``--delay``, ``--jitter``, ``--range`` (override
     [network])."""
     from controllers.network.holds import HOLD_NAMES, hold_help
+    from scenarios import RADIO_KEYS
 
     q.add_argument("--hold", choices=HOLD_NAMES, default=None,
                    help=f"what a broadcast stands for between broadcasts: {hold_help()}; "
                         "default: the scenario's [network] hold")
-    q.add_argument("--loss", type=float, default=None,
-                   help="probability that a copy of a broadcast is lost, per receiver")
-    q.add_argument("--burst", type=float, default=None,
-                   help="mean length of a run of lost copies [packets] (1: independent)")
-    q.add_argument("--delay", type=float, default=None, help="fixed delay of every copy [s]")
-    q.add_argument("--jitter", type=float, default=None,
-                   help="bound of an extra uniform random delay [s]")
+    for key in _RADIO_OPTIONS:  # their meanings: the [network] table's (scenarios.RADIO_KEYS)
+        unit, meaning = RADIO_KEYS[key]
+        q.add_argument(f"--{key}", type=float, default=None,
+                       help=meaning + (f" [{unit}]" if unit not in ("", "-") else "")
+                       + "; default: the scenario's [network] " + key)
     q.add_argument("--range", type=float, default=None, metavar="R",
                    help="every robot's radio range [m] (robot scenarios; a link drops beyond "
                         "R + [network] hysteresis); default: the scenario's [network] range")

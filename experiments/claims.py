@@ -131,7 +131,7 @@ def _ratio(clock: dict | None, rule: dict) -> float | None:
     return clock["transmissions"] / rule["transmissions"] if rule["transmissions"] else math.inf
 
 
-def summarize(rows: list[dict], tolerance: float, hold: str = "model") -> list[dict]:
+def verdicts(rows: list[dict], tolerance: float, hold: str = "model") -> list[dict]:
     """One verdict dict per seed (see the module docstring for what each entry means)."""
     out = []
     for seed in sorted({r["seed"] for r in rows}):
@@ -337,7 +337,7 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     (0.1 s is added when missing: the 10 Hz clock of claim (a)). ``scheduler``
     (``tcp://HOST:PORT``) runs them on that Dask cluster instead of ``workers`` local
     processes (a task carries its scenario's content). Returns the verdicts of
-    :func:`summarize`.
+    :func:`verdicts`.
     """
     from controllers.network.holds import resolve_hold
     from scenarios import load, plant_of
@@ -403,7 +403,7 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
     per_seed = len(tasks) // len(seeds)  # every seed runs the same variants
     complete = [s for s in seeds if sum(r["seed"] == s for r in rows) == per_seed]
     done = [r for r in rows if r["seed"] in complete]
-    verdicts = summarize(done, tolerance, hold)
+    found = verdicts(done, tolerance, hold)
     secs = f"{seconds:g} s" if seconds else "the scenario's duration"
     shown = seeds if interrupt is None else complete
     dwells = {m: float(sc.triggers.get(m, {}).get("dwell", 0.0))
@@ -416,11 +416,11 @@ def run_claims(scenario: str = "transport", seeds=(0, 1, 2, 3), periods=DEFAULT_
         header += (f"\n\n{stopped_text(interrupt, f'after {len(rows)} of {len(tasks)} runs')}: "
                    f"the seeds complete are shown ({len(complete)} of {len(seeds)}); "
                    "claims.csv has every finished run")
-    text = markdown(verdicts, done, tolerance, header, hold)
+    text = markdown(found, done, tolerance, header, hold)
     (out / "claims.md").write_text(text)
     log(text)
     if interrupt is not None:
         raise interrupt
-    for v in verdicts:
+    for v in found:
         v["hold"] = hold
-    return verdicts
+    return found

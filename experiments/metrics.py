@@ -24,7 +24,7 @@ def deviation(traj: Trajectory, reference: Trajectory) -> float:
     return float(rms(np.linalg.norm(traj.x - reference.x, axis=-1)))
 
 
-def summarize(traj: Trajectory, reference: Trajectory | None = None) -> dict:
+def trajectory_metrics(traj: Trajectory, reference: Trajectory | None = None) -> dict:
     """Per-agent counts and the error scores of the issue's summary.json.
 
     ``final_*`` errors are the max over agents of the Euclidean norm at the final time

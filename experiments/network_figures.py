@@ -13,7 +13,7 @@ columns ``hold``, ``loss``, ``delay`` [s], ``fail_robot``, ``fail_time``:
   which some seed did not deliver the payload. Rows with a radio failure are left out.
 * :func:`first_failures`: per line, the first loss and the first delay at which some seed
   fails to deliver (None: none did up to the largest value swept).
-* :func:`network_section`: both, and the radio-failure runs against the perfect network, as
+* :func:`network_report`: both, and the radio-failure runs against the perfect network, as
   Markdown lines for ``detc report`` (empty when no row has an imperfect network).
 
 Rows with status ``failed`` are left out; ``stopped`` runs count as not delivered.
@@ -53,7 +53,7 @@ METRICS = (("rms_consensus_error", "RMS consensus error [m]"),
            (TX, "transmissions per robot per second"))
 AXES = (("loss", "packet loss [%]", 100.0), ("delay", "delay [ms]", 1000.0))
 __all__ = ["HOLD_STYLE", "first_failures", "has_network_axes", "network_figure",
-           "network_rival", "network_section"]
+           "network_rival", "network_report"]
 
 
 def _robot_rows(rows: list[dict]) -> list[dict]:
@@ -255,7 +255,7 @@ def _mean(rows: list[dict], key: str):
     return None if s is None else s["mean"]
 
 
-def network_section(rows: list[dict], figure: Path | None) -> list[str]:
+def network_report(rows: list[dict], figure: Path | None) -> list[str]:
     """Markdown lines: the figure, the first failures, the perfect network against 20 % loss
     with 50 ms delay and against the radio failure (empty without an imperfect network)."""
     if not has_network_axes(rows):

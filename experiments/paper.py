@@ -40,12 +40,13 @@ from controllers.interrupt import as_interrupted, stopped_text
 from controllers.network.holds import HOLD_NAMES
 from controllers.sim.continuous import Trajectory
 from controllers.sim.events import simulate
-from controllers.theorems.conditions import check_all, check_schedule
+from controllers.theorems.certificate import Certificate, TheoremInputs, certify
 from controllers.triggers import parameter_values
 from scenarios import json_safe
+from scenarios.check import check_h1, check_reading
 from scenarios.linear import LinearScenario, load_linear_scenario
 
-from .metrics import deviation, summarize
+from .metrics import deviation, trajectory_metrics
 from .sweep.executors import make_executor, supervised
 
 STATIC_GRID = np.logspace(-3.5, 0, 4)
@@ -71,16 +72,23 @@ def _executor(workers: int | None):
     return make_executor(n if n > 1 else 0, None, n)
 
 
-def condition_report(sc: LinearScenario, h1=None):
-    """The paper's conditions for a scenario (see :mod:`controllers.theorems.conditions`); ``h1``:
-    the
-    committed ``H_i1`` of ``[check] H1``, if any."""
+def theorem_inputs(sc: LinearScenario, h1=None) -> TheoremInputs:
+    """:class:`TheoremInputs` of the linear scenario ``sc``: ``d`` the largest ``||D_i||``,
+    the dynamic rule, under a schedule each graph the run visits (docs/paper.md, switching);
+    ``h1``: the committed ``H_i1`` (default: the scenario's ``[check] H1``, or searched)."""
+    if h1 is None:
+        h1 = check_h1(sc.raw, sc.graph.n, sc.system.n1)
     d = max(float(np.linalg.norm(D, 2)) for D in sc.D)
-    if sc.schedule is not None:  # each graph the run visits (docs/paper.md, switching)
-        return check_schedule(sc.system, sc.schedule, sc.observer, sc.coupling, d,
-                              sc.run.t_end, sc.trigger("dynamic"), h1=h1)
-    return check_all(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end,
-                     sc.trigger("dynamic"), h1=h1)
+    return TheoremInputs(sc.system, sc.graph, sc.observer, sc.coupling, d, sc.run.t_end,
+                         sc.trigger("dynamic"), h1=h1, schedule=sc.schedule)
+
+
+def paper_certificate(sc: LinearScenario, h1=None) -> Certificate:
+    """The certificate of the linear scenario ``sc`` in its ``[check] reading``."""
+    reading = check_reading(sc.raw)
+    source = "[check] reading" if "reading" in sc.raw.get("check", {}) else "the default"
+    return certify(theorem_inputs(sc, h1), reading, source)
+
 
 
 def _curve(mechanism: str, key: str | None, value, tr: Trajectory, reference, hold: str) -> dict:
@@ -90,7 +98,7 @@ def _curve(mechanism: str, key: str | None, value, tr: Trajectory, reference, ho
         point[key] = value
     return {**point, "deviation": deviation(tr, reference),
             "transmissions": int(tr.counts.sum()),
-            "rms_consensus_error": summarize(tr)["rms_consensus_error"]}
+            "rms_consensus_error": trajectory_metrics(tr)["rms_consensus_error"]}
 
 
 def _matched(executor, source, seed, grids: dict, first: dict, target: float, reference, log,
@@ -207,7 +215,7 @@ def run_paper(out: Path, scenario: str = "paper", seed: int | None = None,
 def _checked_conditions(sc: LinearScenario, source: str, log) -> list:
     """The paper's conditions for the scenario; a warning (and a ``log`` line) when some are
     not certified: the job still runs."""
-    checks = condition_report(sc)
+    checks = list(paper_certificate(sc).checks)
     failed = [c for c in checks if not c.certified]
     if failed:
         msg = ("the paper's sufficient conditions are not all certified for this scenario "
@@ -280,7 +288,8 @@ def _mechanisms(sc: LinearScenario, runs: dict[str, Trajectory], threshold: floa
         "periodic": {"period": period},
         "dynamic": {"parameters": parameter_values(sc.trigger("dynamic"))},
     }
-    return {name: {**summarize(tr, cont), **notes.get(name, {})} for name, tr in runs.items()}
+    return {name: {**trajectory_metrics(tr, cont), **notes.get(name, {})}
+            for name, tr in runs.items()}
 
 
 def _summary(sc: LinearScenario, seed: int, hold: str, mechanisms: dict, curves: list,
@@ -372,7 +381,7 @@ def _write_interrupted(out: Path, sc: LinearScenario, seed: int, jobs: list,
     main_hold = jobs[0][4]
     runs = {_job_name(jobs[i], main_hold): tr for i, tr in sorted(finished.items())}
     cont = runs.get("continuous")
-    mechanisms = {name: summarize(tr, cont) for name, tr in runs.items()}
+    mechanisms = {name: trajectory_metrics(tr, cont) for name, tr in runs.items()}
     summary = {"scenario": sc.name, "source": sc.raw["_source"], "seed": seed,
                "hold": main_hold, "t_end": sc.run.t_end, "stopped": stopped,
                "mechanisms": mechanisms,

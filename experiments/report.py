@@ -30,7 +30,7 @@ from pathlib import Path
 
 from controllers.errors import BadValue
 
-from .network_figures import has_network_axes, network_figure, network_section
+from .network_figures import has_network_axes, network_figure, network_report
 from .radio_figures import radio_section, range_studies
 from .sweep import read_results
 from .sweep_figures import (
@@ -325,7 +325,7 @@ def write_report(out: Path | str) -> Path:
         lines += ["### Means over seeds", ""] + _means_table(sr, plant) + [""]
         lines += ["### Runs that did not finish", ""] + _problems(sr) + [""]
     if has_network_axes(all_rows):
-        lines += network_section(all_rows, network_figure(all_rows, out / "network.png"))
+        lines += network_report(all_rows, network_figure(all_rows, out / "network.png"))
     lines += radio_section(all_rows, out)
     path = out / "report.md"
     path.write_text("\n".join(lines))

@@ -41,17 +41,15 @@ TRANSIENT = 2.0
 def scenario_certificate(sc) -> tuple[bool, list[str], str]:
     """``(certified, failed labels, reading)`` of a robot scenario: its ``[check] reading``
     evaluated with the committed ``[check] H1`` (the proof reading alone when it is the one),
-    the hold's line included (the scenario's hold, or the one a run overrides it with)."""
-    from controllers.theorems.checks import certificate
-    from scenarios.check import check_h1, check_reading
-    from scenarios.robots import condition_report
+    the hold's line included (the scenario's hold, or the one a run overrides it with):
+    :func:`robots.conditions.robot_certificate`."""
+    from scenarios.check import check_reading
 
-    reading = check_reading(sc.raw)
-    h1 = check_h1(sc.raw, sc.n, sc.system.n1)
-    checks = condition_report(sc, h1=h1, only="proof" if reading == "proof" else None)
-    ok, failed = certificate(checks, reading)
-    return ok, [f"{c.label} (margin {c.margin:+.4g}"
-                + (f"; {c.detail})" if c.name.startswith("hold") else ")") for c in failed], reading
+    from .conditions import robot_certificate
+
+    only = "proof" if check_reading(sc.raw) == "proof" else None
+    cert = robot_certificate(sc, only=only)
+    return cert.certified, cert.failed_labels(), cert.reading
 
 
 def require_certificate(sc) -> None:
@@ -129,7 +127,7 @@ def _engineering(sc, arr: dict, loop) -> dict:
 
 def _physics(sc, arr: dict, e_norm: np.ndarray) -> dict:
     """The error and the disturbance estimate with some wheel on a patch, and with none."""
-    from .run import on_patch
+    from .disturbances import on_patch
 
     patch = on_patch(sc, arr["wheel_friction"])  # (K, N)
     some = patch.any(axis=1)

@@ -262,3 +262,12 @@ def write_kernel(xpos, geom_friction, xfrc, wheels, chassis, patches, base, f, p
             elif abs(dx) <= patches[q, 4] and abs(dy) <= patches[q, 5]:
                 mu = patches[q, 6]
         geom_friction[wheels[1, w], 0] = mu
+
+
+def on_patch(sc, wheel_friction: np.ndarray) -> np.ndarray:
+    """(..., N) True where a robot of scenario ``sc`` has a wheel on a patch, read from the
+    logged ``wheel_friction`` (..., N, 2): the same reading as the shading of triggers.png
+    (:func:`patch_under`)."""
+    terrain = sc.plant_config.scene.terrain
+    return patch_under(wheel_friction, [p.friction for p in terrain.patches],
+                       terrain.base_friction) >= 0

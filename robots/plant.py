@@ -41,6 +41,7 @@ from controllers.errors import BadShape, BadValue
 from controllers.portable import SmallMatrix, acos_scalar
 from controllers.sim.loop import Plant
 from models import build_model, make_terrain, robot_geometry, robot_prefix
+from models.display import FLASH_RGBA
 from models.paper_form import imu_matrices, paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
 from models.scene import PAYLOAD_PLANK, PAYLOAD_PREFIX, payload_prefix
@@ -51,10 +52,6 @@ from .drive import DriveParams, _body_to_wheels, wheel_speeds_fast
 from .imu import Imu
 from .sensors import Sensors
 
-#: RGBA of a deck whose robot broadcast this step (see RobotPlant.set_flash).
-FLASH_RGBA = np.array([1.0, 0.85, 0.1, 1.0])
-#: How long a robot is shown lit after it broadcasts, in the video and the viewer [s].
-FLASH_SECONDS = 0.15
 #: A robot counts as tipped over when its chassis up axis has world z below this.
 TIPPED_UP_Z = 0.3
 #: Denominator floor of the slip ratio [m/s].

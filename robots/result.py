@@ -1,6 +1,6 @@
 """The result of one transport run: one typed record, from which every report is derived.
 
-:func:`robots.run.summarize` builds a :class:`RunResult` once from the run; ``summary.json`` is
+:func:`robots.run.run_result` builds a :class:`RunResult` once from the run; ``summary.json`` is
 :meth:`RunResult.summary`, and the flat scalar metrics that the sweep's rows and the claims'
 rows take their columns from are :meth:`RunResult.row`. Units: seconds [s], metres [m],
 consensus errors ``|x_i - x_0|`` [m], disturbance-estimate errors [m/s], tilt [deg].
@@ -122,7 +122,7 @@ class RunResult:
     trigger_parameters: dict                # the parameters the trigger ran with
     compensation: bool
     hold: str                               # "zoh" (the paper's) or "model"
-    network: dict                           # the radio: loss, burst, latency, jitter, failure
+    network: dict                           # the radio: loss, burst, delay, jitter, failure
     robots_n: int
     seconds_requested: float
     seconds_simulated: float

@@ -137,17 +137,6 @@ class Log:
         return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def on_patch(sc: RobotScenario, wheel_friction: np.ndarray) -> np.ndarray:
-    """(..., N) True where a robot has a wheel on a patch; ``wheel_friction`` (..., N, 2).
-    The same reading of the log as the shading of triggers.png
-    (:func:`robots.disturbances.patch_under`)."""
-    from .disturbances import patch_under
-
-    terrain = sc.plant_config.scene.terrain
-    return patch_under(wheel_friction, [p.friction for p in terrain.patches],
-                       terrain.base_friction) >= 0
-
-
 def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]:
     """Per robot and for the team, the share of broadcasts sent while on a patch, and the
     share of robot-time spent on one (None where there is nothing to share)."""
@@ -155,6 +144,8 @@ def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]
     if not arr:
         return [None] * n, None, None
     t = arr["t"]
+    from .disturbances import on_patch
+
     patch = on_patch(sc, arr["wheel_friction"])  # (K, N)
     per, hits, total = [], 0, 0
     for i in range(n):
@@ -166,7 +157,7 @@ def _patch_shares(sc, arr: dict, net) -> tuple[list, float | None, float | None]
     return per, (hits / total if total else None), float(patch.mean())
 
 
-def summarize(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
+def run_result(sc: RobotScenario, arr: dict, loop: SampledLoop, plant, stopped,
               wall: float, trigger_name: str, digest: str | None = None,
               log: dict | None = None) -> RunResult:
     """The run's result (see the module docstring); ``arr`` the stacked log (empty when the
@@ -433,7 +424,7 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     if imu_log:  # the IMU's output beside its truth, per step (the sample before t)
         for key in imu_log[0]:
             log[f"imu_{key}"] = np.array([r[key] for r in imu_log[:len(arr.get("t", []))]])
-    result = summarize(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log),
+    result = run_result(sc, arr, loop, plant, stopped, wall, trigger, digest=log_digest(log),
                        log=log)
     return RobotRun(sc, result, log, instants, interrupt)
 

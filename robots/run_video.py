@@ -21,19 +21,15 @@ from pathlib import Path
 
 import numpy as np
 
+from models.display import FLASH_SECONDS, patch_labels
+
 from .charts import ChartStrip
 from .decor import DROPPED_SECONDS, Decor, DecorState, max_decor_geoms
-from .plant import FLASH_SECONDS
 from .preview import SHEET_FRAMES, contact_sheet
 from .result import consensus_error
 
 #: Share of the frame's height taken by the chart strip.
 STRIP_SHARE = 0.2
-
-
-def patch_labels(patches) -> list[tuple[str, tuple[float, float]]]:
-    """(text, (x, y)) labels of the ground patches: kind and friction, at the centre."""
-    return [(f"{p.kind}  mu = {p.friction:g}", tuple(p.center)) for p in patches]
 
 
 class TransportVideo:

@@ -197,20 +197,10 @@ def network_section():
 
     from .keys import Key, Section, field_default
 
-    docs = {
-        "loss": ("-", "probability in [0, 1) that a copy of a broadcast is lost, per receiver"),
-        "burst": ("packets", "mean length of a run of lost copies, >= 1 (1: independent)"),
-        "latency": ("s", "fixed delay of every copy, >= 0"),
-        "jitter": ("s", "bound of an extra uniform random delay, >= 0"),
-        "fail_robot": ("", "the follower whose radio fails (with fail_time)"),
-        "fail_time": ("s", "when it fails"),
-        "seed": ("", "seed of the losses and delays; absent: the run's seed"),
-        "heartbeat": ("s", "longest silence of a follower, > 0; absent: none"),
-    }
     keys = [Key("hold", DEFAULT_HOLD, "", " | ".join(HOLD_NAMES) + ": what a broadcast stands "
                 f"for between broadcasts: {hold_help()}")]
-    keys += [Key(k, None if k == "seed" else field_default(ChannelConfig, k), *docs[k])
-             for k in NETWORK_KEYS[1:]]
+    keys += [Key(k, None if k == "seed" else field_default(ChannelConfig, k), *doc)
+             for k, doc in RADIO_KEYS.items()]
     return Section("network", "The hold and the radio (a perfect radio by default).",
                    tuple(keys))
 
@@ -296,8 +286,19 @@ def json_safe(obj):
 
 
 
-NETWORK_KEYS = ("hold", "loss", "burst", "latency", "jitter", "fail_robot", "fail_time", "seed",
-                "heartbeat")
+#: The radio's keys of ``[network]`` (besides ``hold``), each with its unit and meaning: the one
+#: list of them (the reader, ``docs/scenarios.md`` and the sweeps read it).
+RADIO_KEYS = {
+    "loss": ("-", "probability in [0, 1) that a copy of a broadcast is lost, per receiver"),
+    "burst": ("packets", "mean length of a run of lost copies, >= 1 (1: independent)"),
+    "delay": ("s", "fixed delay of every copy, >= 0"),
+    "jitter": ("s", "bound of an extra uniform random delay, >= 0"),
+    "fail_robot": ("", "the follower whose radio fails (with fail_time)"),
+    "fail_time": ("s", "when it fails"),
+    "seed": ("", "seed of the losses and delays; absent: the run's seed"),
+    "heartbeat": ("s", "longest silence of a follower, > 0; absent: none"),
+}
+NETWORK_KEYS = ("hold", *RADIO_KEYS)
 
 
 def network_table(table, n: int, default_seed: int, hold: str | None = None, extra=(),
@@ -305,7 +306,7 @@ def network_table(table, n: int, default_seed: int, hold: str | None = None, ext
     """Read a ``[network]`` table: the hold and the radio (see :mod:`controllers.network.channel`).
 
     Keys: ``hold`` ("zoh", "model" or "closed"), ``loss`` [0, 1), ``burst`` (mean lost run, >= 1
-    packets), ``latency`` and ``jitter`` [s], ``fail_robot`` and ``fail_time`` [s], ``seed``
+    packets), ``delay`` and ``jitter`` [s], ``fail_robot`` and ``fail_time`` [s], ``seed``
     (default: the run's seed), ``heartbeat`` (longest silence of a follower [s]). ``hold``
     and the keyword ``overrides`` (command line, e.g. ``loss=0.2``; None leaves the table's
     value) take precedence. ``extra``: further keys the table may hold, read by the caller
@@ -324,7 +325,7 @@ def network_table(table, n: int, default_seed: int, hold: str | None = None, ext
     check_keys(table, (*NETWORK_KEYS, *extra), "network")
     name = resolve_hold(hold if hold is not None else table.get("hold", DEFAULT_HOLD),
                         where="[network] ")
-    kw = {k: table[k] for k in NETWORK_KEYS[1:] if k in table}
+    kw = {k: table[k] for k in RADIO_KEYS if k in table}
     kw.update({k: v for k, v in overrides.items() if v is not None})
     kw.setdefault("seed", default_seed)
     cfg = ChannelConfig(**kw)

@@ -643,7 +643,7 @@ def parse(data: dict, robots: int | None = None, seed: int | None = None,
           resolution: str | None = None) -> RobotScenario:
     """Validate a robot scenario table; the keyword arguments override it (command line).
 
-    ``network``: overrides of ``[network]`` keys (e.g. ``{"loss": 0.2, "latency": 0.05}``);
+    ``network``: overrides of ``[network]`` keys (e.g. ``{"loss": 0.2, "delay": 0.05}``);
     ``resolution`` is ``"WxH"`` [px] (both even, see :func:`parse_resolution`).
 
     Raises:
@@ -746,66 +746,3 @@ def parse_resolution(text: str) -> tuple[int, int]:
         raise BadValue(f"resolution {text!r}: width and height must be even numbers of "
                           f"pixels from 16 to {MAX_RESOLUTION}")
     return w, h
-
-
-def exosystem_bound(sc: RobotScenario) -> float:
-    """The bound ``d`` on ``||D_i||`` (Assumption 1) that ``detc check`` uses for a robot
-    scenario. The robots' lumped disturbance is not an exosystem at all; the check uses the
-    observer's nominal ``D0`` (the pushes' model), so the verdicts are about that model, not a
-    guarantee for the physics. With the IMU output, ``d = (f, f' / w0)``, and the bound also
-    covers the pushes' frequencies ``w`` (``||D(w)|| = max(w0, w^2 / w0)``, as
-    ``detc design --sensors imu`` takes it)."""
-    d = float(np.linalg.norm(sc.Dhat0[0], 2))
-    if sc.system.n2 == 6:
-        from models.paper_form import imu_exosystem
-
-        w0 = float(sc.Dhat0[0][0, 2])
-        _, freq, _, _ = sc.plant_config.push.arrays(sc.n)
-        d = max([d] + [float(np.linalg.norm(imu_exosystem(float(w), w0), 2)) for w in freq])
-    return d
-
-
-def hold_check(hold: str):
-    """The shared line on the hold: the theorems are proved for the zero-order hold of (3.15);
-    for the model and closed holds Theorem 3 carries over in the project's reading and
-    Theorem 4 is not written out (docs/holds-and-radio.md), so they are not certified. Its
-    margin is +1 or -1 (a yes or a no)."""
-    from controllers.theorems.checks import Check
-
-    if hold == "zoh":
-        return Check("hold: the zero-order hold of (3.15)", True, 1.0,
-                     "the hold the theorems are proved for")
-    return Check("hold: the zero-order hold of (3.15)", False, -1.0,
-                 f"the {hold} hold: Theorem 3 carries over in the project's reading, Theorem 4 "
-                 "is not written out for it (docs/holds-and-radio.md)")
-
-
-def condition_report(sc: RobotScenario, h1=None, only: str | None = None):
-    """The paper's conditions for a parsed robot scenario (``detc check transport``); ``h1``:
-    the committed ``H_i1`` of ``[check] H1``, if any; ``d`` of :func:`exosystem_bound`;
-    ``only`` as :func:`controllers.theorems.conditions.check_all`; and the hold's line
-    (:func:`hold_check`)."""
-    from controllers.theorems.conditions import check_all
-
-    return [*check_all(sc.system, sc.graph, sc.observer, sc.coupling, exosystem_bound(sc),
-                       sc.seconds,
-                       sc.trigger("dynamic") if "dynamic" in sc.triggers else None, h1=h1,
-                       only=only),
-            hold_check(sc.hold)]
-
-
-def engineering_additions(sc: RobotScenario) -> list[str]:
-    """What a robot run adds to the paper's law that no theorem covers (``detc check`` lists
-    it; summary.json's ``certificate.engineering`` counts how often each was active)."""
-    out = [f"the trigger is checked every ctrl_dt = {sc.ctrl_dt:g} s, not continuously "
-           "(the theorems monitor (3.16) at all times; between checks |eps_i|^2 may pass the "
-           "threshold for up to one period)"]
-    if sc.compensate and sc.compensation_limit is not None:
-        out.append(f"the compensation -E1 dhat_i is capped at {sc.compensation_limit:g} m/s "
-                   "([coupling] compensation_limit; (3.15) has no cap)")
-    out.append("the wheels saturate (|speed| <= the servo's limit): the law's input is then "
-               "scaled down, which (3.15) does not do")
-    if sc.system.n2 == 6:
-        out.append("the IMU output is formed over each control sample (increment form), and "
-                   "the wheels' velocity loop lags the input's jumps")
-    return out

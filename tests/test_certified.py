@@ -183,8 +183,8 @@ def test_check_certified_exits_0_with_every_proof_line_positive():
     assert "which this certificate does not use" in r.stdout
     assert "outside the theorems" in r.stdout and "capped at 0.15 m/s" in r.stdout
     from controllers.theorems.conditions import check_all
+    from robots.conditions import exosystem_bound
     from scenarios.check import check_h1
-    from scenarios.robots import exosystem_bound
 
     sc = load_robot_scenario("certified")
     assert exosystem_bound(sc) == pytest.approx(0.72)  # ||D(0.6)|| with w0 = 0.5

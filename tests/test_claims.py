@@ -8,7 +8,7 @@ import pytest
 
 from controllers.errors import BadValue, ConfigError, UnknownName
 from controllers.network.holds import HOLD_NAMES
-from experiments.claims import markdown, matched_clock, run_claims, summarize
+from experiments.claims import markdown, matched_clock, run_claims, verdicts
 
 
 def _row(seed, variant, trigger, hold, period, msgs, err, comp=True, stopped=""):
@@ -46,7 +46,7 @@ def _seed_rows(seed=0, dyn_msgs=60, dyn_err=0.030):
 
 
 def test_verdicts_a_b_c_from_rows():
-    (v,) = summarize(_seed_rows(), 1.1, "model")
+    (v,) = verdicts(_seed_rows(), 1.1, "model")
     assert v["compensation_ratio"] == pytest.approx(2.0)
     # (a): 60 of the 10 Hz zoh clock's 800 messages at 0.030 / 0.028 of its error
     assert v["share_of_10hz"] == pytest.approx(0.075)
@@ -66,20 +66,20 @@ def test_verdicts_a_b_c_from_rows():
 
 
 def test_a_fails_when_the_error_is_too_large_or_the_share_too_high():
-    (v,) = summarize(_seed_rows(dyn_err=0.040), 1.1, "model")
+    (v,) = verdicts(_seed_rows(dyn_err=0.040), 1.1, "model")
     assert v["a_met"] is False  # 0.040 / 0.028 > 1.1
-    (v,) = summarize(_seed_rows(dyn_msgs=100), 1.1, "model")
+    (v,) = verdicts(_seed_rows(dyn_msgs=100), 1.1, "model")
     assert v["a_met"] is False  # 100 / 800 > 10 %
 
 
 def test_stopped_runs_and_silent_dynamic_rule_get_honest_verdicts():
     rows = _seed_rows(dyn_msgs=0)  # never broadcast
-    (v,) = summarize(rows, 1.1, "model")
+    (v,) = verdicts(rows, 1.1, "model")
     assert v["same_ratio"] == float("inf")
     assert "the rule sent none" in markdown([v], rows, 1.1, "t")
     # a dynamic run that stopped early gets no verdicts: its error covers a shorter run
     rows[0] = {**rows[0], "transmissions": 50, "stopped": "t = 3.00 s: robot 1 tipped over"}
-    (v,) = summarize(rows, 1.1, "model")
+    (v,) = verdicts(rows, 1.1, "model")
     assert v["compensation_ratio"] is None and v["same_ratio"] is None and v["a_met"] is None
     assert "no verdict: dynamic stopped: t = 3.00 s" in markdown([v], rows, 1.1, "t")
 

@@ -157,7 +157,8 @@ def test_a_speed_argument_that_is_not_a_positive_factor_is_refused(text):
 def test_a_robot_run_that_stops_early_exits_with_the_stopped_status(monkeypatch, tmp_path,
                                                                      capsys):
     import robots.run
-    from detc.cli import EXIT_STOPPED, main
+    from detc.cli import main
+    from detc.exits import EXIT_STOPPED
 
     def stops(sc, out, **kw):  # run_robots has written the partial results
         raise robots.run.RunStopped("t = 0.40 s: the payload fell", result=None)
@@ -231,7 +232,8 @@ WRITERS = {
 
 
 def _refused(argv, capsys) -> str:
-    from detc.cli import EXIT_CONFIG, main
+    from detc.cli import main
+    from detc.exits import EXIT_CONFIG
 
     assert main(argv) == EXIT_CONFIG
     err = capsys.readouterr().err
@@ -284,3 +286,19 @@ def test_sweep_help_lists_every_builtin_sweep():
     text = _detc("sweep", "--help").stdout
     assert "network" in builtin_sweeps()
     assert f"a built-in sweep ({', '.join(builtin_sweeps())})" in " ".join(text.split())
+
+
+def test_a_missing_packages_install_name_comes_from_pyproject():
+    """detc/deps.py names a missing package by pyproject.toml's dependency list (no copy of
+    it): every runtime dependency, numba included, under its import name."""
+    import re
+    import tomllib
+
+    from detc.deps import distributions
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    names = {re.split(r"[<>=!~;\s]", r, maxsplit=1)[0] for r in declared}
+    got = distributions()
+    assert set(got.values()) == names
+    assert got["PIL"] == "pillow" and got["numba"] == "numba"
+    assert got["distributed"] == got["dask"] == "dask[distributed]"

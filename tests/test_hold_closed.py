@@ -144,7 +144,7 @@ def test_a_late_copy_lands_propagated_from_its_send_time():
     x0 = np.array([0.3, 0.1])
     team = np.zeros((g.n, 2))
     ideal = Network(g, team, hold=hold, x0=x0)
-    late = Network(g, team, hold=hold, x0=x0, channel=ChannelConfig(latency=0.1))
+    late = Network(g, team, hold=hold, x0=x0, channel=ChannelConfig(delay=0.1))
     fire = np.arange(g.n) == 2
     xhat = np.full((g.n, 2), 0.04)
     for net in (ideal, late):

@@ -22,9 +22,6 @@ MAY_IMPORT = {
     "benchmarks": {"experiments", "viewer", "robots", "scenarios", "models", "controllers"},
     "detc": set(PACKAGES) - {"detc"},
 }
-#: the one import that runs up a layer, left for now: `detc results` (experiments/record/)
-#: runs the benchmark pages' jobs; the record is an orchestrator that belongs above both
-UP_A_LAYER = {("experiments/record/sections.py", "benchmarks")}
 #: the equation files: each equation in plain numpy; the compiled twins live in
 #: controllers/kernels/ and are given to the objects by the loop (kernels.fast)
 EQUATIONS = ("model", "graphs", "observer", "law", "triggers", "network", "theorems")
@@ -60,8 +57,6 @@ def test_every_package_imports_only_the_layers_below_it():
         for f in _files(package):
             for mod in _imports(f):
                 top = mod.split(".")[0]
-                if (str(f.relative_to(ROOT)), top) in UP_A_LAYER:
-                    continue
                 if top in PACKAGES and top != package and top not in MAY_IMPORT[package]:
                     bad.append(f"{f.relative_to(ROOT)} imports {mod}")
     assert not bad, "\n".join(sorted(set(bad)))

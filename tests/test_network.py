@@ -148,7 +148,7 @@ def test_with_loss_each_receiver_holds_the_last_copy_it_was_delivered():
 
 def test_a_delayed_copy_is_not_used_before_it_arrives_and_never_out_of_order():
     g = _ring(3)
-    cfg = ChannelConfig(latency=0.05, jitter=0.1, seed=2)
+    cfg = ChannelConfig(delay=0.05, jitter=0.1, seed=2)
     net = Network(g, np.full((3, 1), -1.0), channel=cfg)
     dt = 0.01
     prev = net.views[:, :, 0].copy()
@@ -167,7 +167,7 @@ def test_a_delayed_copy_is_not_used_before_it_arrives_and_never_out_of_order():
         prev = v.copy()
         net.advance_inplace(dt)
     lags = np.array(lags)
-    assert lags.min() >= cfg.latency - 1e-9  # never used before it arrived
+    assert lags.min() >= cfg.delay - 1e-9  # never used before it arrived
     assert net.received[:, 2].sum() == 0 and net.received[0, 1] > 0
 
 
@@ -189,7 +189,7 @@ def test_loss_and_delay_draws_are_reproducible_from_the_seed():
     runs = []
     for seed in (11, 11, 12):
         net = Network(g, np.zeros((5, 2)), channel=ChannelConfig(
-            loss=0.3, burst=4.0, latency=0.02, jitter=0.05, seed=seed))
+            loss=0.3, burst=4.0, delay=0.02, jitter=0.05, seed=seed))
         _, views = _drive(net)
         runs.append((net.received, views[-1]))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
@@ -210,7 +210,7 @@ def test_bursts_have_the_asked_loss_rate_and_mean_length():
     ({"loss": 1.0}, r"loss must be a probability in \[0, 1\)"),
     ({"loss": float("nan")}, "loss must be"),
     ({"burst": 0.5}, "burst must be a mean burst length >= 1"),
-    ({"latency": -0.1}, "latency must be a delay >= 0"),
+    ({"delay": -0.1}, "delay must be a delay >= 0"),
     ({"loss": 0.9, "burst": 2.0}, "impossible for a Gilbert-Elliott channel"),
     ({"fail_robot": 1}, "fail_robot and fail_time go together"),
     ({"fail_robot": -1, "fail_time": 1.0}, "fail_robot must be a follower index"),

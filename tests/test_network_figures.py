@@ -10,8 +10,8 @@ from experiments.network_figures import (
     default_line,
     first_failures,
     network_figure,
+    network_report,
     network_rival,
-    network_section,
 )
 
 
@@ -53,13 +53,13 @@ def test_first_failures_per_mechanism_and_hold():
 def test_network_figure_and_section(tmp_path):
     path = network_figure(_rows(), tmp_path / "network.png")
     assert path.stat().st_size > 10_000
-    text = "\n".join(network_section(_rows(), path))
+    text = "\n".join(network_report(_rows(), path))
     assert "![network](network.png)" in text
     assert "| periodic(period=0.1) | zoh | 60 % | none up to 200 ms |" in text
     assert "| dynamic | model | none up to 60 % | 200 ms |" in text
     assert "| dynamic | model | 0.03 | 0.06 | 2 | 100 | 100 | 2/2 |" in text
     assert "against radio failure" in text and "| 0/2 |" in text
-    assert network_section([r for r in _rows() if not r["loss"] and not r["delay"]
+    assert network_report([r for r in _rows() if not r["loss"] and not r["delay"]
                             and r["fail_robot"] is None], None) == []
 
 

@@ -14,10 +14,10 @@ import pytest
 from controllers.errors import BadOutput, BadValue, UnknownName
 from controllers.interrupt import Interrupted
 from detc.cli import main
-from experiments.record import SECTION_NAMES, SECTIONS, Job, Section, run_results, select
-from experiments.record import stamp as st
-from experiments.record.pages import read_meta
-from experiments.record.sections import Context, Cost, _demote, _rebase, default_run
+from detc.record import SECTION_NAMES, SECTIONS, Job, Page, run_results, select
+from detc.record import stamp as st
+from detc.record.pages import read_meta
+from detc.record.sections import Context, Cost, _demote, _rebase, default_run
 
 
 def _fake(calls: list, folder, ctx, fail: bool = False, expect: str | None = None):
@@ -31,9 +31,9 @@ def _fake(calls: list, folder, ctx, fail: bool = False, expect: str | None = Non
     return f"The job's body, with ![fig]({folder.name}/fig.png).", "in this process"
 
 
-def _section(name="one", calls=None, resumes=False, quick=True, **kw) -> Section:
+def _section(name="one", calls=None, resumes=False, quick=True, **kw) -> Page:
     job = Job(f"fake job {name}", partial(_fake, calls if calls is not None else [], **kw))
-    return Section(name, f"Page {name}", f"what {name} holds", job, job if quick else None,
+    return Page(name, f"Page {name}", f"what {name} holds", job, job if quick else None,
                    Cost(0, "measured"), resumes=resumes)
 
 
@@ -50,7 +50,7 @@ def test_a_tiny_default_run_writes_a_stamped_page_with_its_digest_and_figures(tm
         calls.append(folder)
         return default_run(folder, ctx, seconds=0.2, robots=2)
 
-    tiny = Section("default-run", "The default run", "a 0.2 s run", Job("tiny run", counted),
+    tiny = Page("default-run", "The default run", "a 0.2 s run", Job("tiny run", counted),
                    None, Cost(3, "measured"))
     out = tmp_path / "results"
     (done,) = _run(out, [tiny])
@@ -98,7 +98,7 @@ def test_a_current_page_is_kept_and_a_changed_key_makes_it_again(tmp_path, monke
     monkeypatch.setattr(st, "code_hash", lambda root=st.ROOT: "another tree")
     assert _run(out, [sec])[0].status == "made" and len(calls) == 3
     # another job (its command): made again
-    other = Section("one", "Page one", "x", Job("another command", sec.full.make), None,
+    other = Page("one", "Page one", "x", Job("another command", sec.full.make), None,
                     Cost(0, "measured"))
     assert _run(out, [other])[0].status == "made" and len(calls) == 4
     # a page whose folder is gone, or lost its key, is not current (and is its own)
@@ -113,7 +113,7 @@ def test_a_current_page_is_kept_and_a_changed_key_makes_it_again(tmp_path, monke
 def test_quick_keeps_a_current_page_of_the_full_job(tmp_path):
     calls = []
     full, quick = (Job(c, partial(_fake, calls)) for c in ("full job", "quick job"))
-    sec = Section("s", "S", "s", full, quick, Cost(0, "measured"))
+    sec = Page("s", "S", "s", full, quick, Cost(0, "measured"))
     out = tmp_path / "r"
     _run(out, [sec])
     assert _run(out, [sec], quick=True)[0].status == "kept" and len(calls) == 1

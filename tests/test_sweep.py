@@ -103,11 +103,11 @@ def test_rerun_skips_finished_runs(tiny_done):
 def test_run_ids_are_stable_and_order_free(tmp_path):
     a = sw.load_sweep(tiny_file(tmp_path, amplitude="[0.5, 1.0]", seeds="[1, 2]"))
     b = sw.load_sweep(tiny_file(tmp_path, amplitude="[1.0, 0.5]", seeds="[2, 1]", name="b.toml"))
-    ids_a = {t["params"]["run_id"] for t in a.tasks()}
-    assert ids_a == {t["params"]["run_id"] for t in b.tasks()}
+    ids_a = {t["params"]["run_id"] for t in sw_tasks.sweep_tasks(a)}
+    assert ids_a == {t["params"]["run_id"] for t in sw_tasks.sweep_tasks(b)}
     c = sw.load_sweep(tiny_file(tmp_path, seconds=1.0, name="c.toml"))
-    assert not ids_a & {t["params"]["run_id"] for t in c.tasks()}
-    assert a.n_runs == len(a.tasks()) == 8
+    assert not ids_a & {t["params"]["run_id"] for t in sw_tasks.sweep_tasks(c)}
+    assert a.n_runs == len(sw_tasks.sweep_tasks(a)) == 8
 
 
 def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
@@ -496,7 +496,7 @@ def test_network_axes_expand_and_reach_the_run(tmp_path):
     lossy = [r for r in rows if r["loss"] == 0.5]
     assert sum(r["copies_delivered"] for r in lossy) < sum(r["copies_sent"] for r in lossy)
     data = sw_tasks.robot_scenario_data({"plant": "robots"}, dict(rows[0], seed=0))
-    assert data["network"]["latency"] == 0.1 and data["network"]["hold"] == rows[0]["hold"]
+    assert data["network"]["delay"] == 0.1 and data["network"]["hold"] == rows[0]["hold"]
 
 
 def test_a_range_axis_reaches_the_runs_radio(tmp_path):
@@ -724,5 +724,5 @@ def test_the_radio_sweep_is_built_in_and_bounded():
     assert studies["range"].grid["line_of_sight"] == [True, False]
     assert studies["perfect"].grid["range"] == [float("inf")]
     assert studies["smallest"].grid["seeds"] == list(range(12))
-    ids = [t["params"]["run_id"] for t in sweep.tasks()]
+    ids = [t["params"]["run_id"] for t in sw_tasks.sweep_tasks(sweep)]
     assert len(set(ids)) == len(ids)  # no run in two studies (it would be one row)

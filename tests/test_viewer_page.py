@@ -170,12 +170,12 @@ def test_view_command_takes_hold_loss_and_delay(transport_data):
                                       "--delay", "0.05"])
     assert args.hold == "model"
     net = network_overrides(args)
-    assert net == {"loss": 0.2, "latency": 0.05}
+    assert net == {"loss": 0.2, "delay": 0.05}
     s = SimSession(transport_data, robots=3, hold=args.hold, network=net)
-    assert s.hold == "model" and s.sc.channel.loss == 0.2 and s.sc.channel.latency == 0.05
+    assert s.hold == "model" and s.sc.channel.loss == 0.2 and s.sc.channel.delay == 0.05
     v = Viewer(s, server=FakeServer(), paused=True)
     assert v.controls.hold.props["value"] == "model"
-    assert v.controls.loss.props["value"] == 0.2 and v.controls.latency.props["value"] == 0.05
+    assert v.controls.loss.props["value"] == 0.2 and v.controls.delay.props["value"] == 0.05
     v.stop()
 
 

@@ -36,7 +36,7 @@ def test_body_batches_cover_every_visible_robot_geom(live_session):
 
 
 def test_flash_batches_are_the_geoms_set_flash_lights(live_session):
-    from robots.plant import FLASH_RGBA
+    from models.display import FLASH_RGBA
 
     plant = live_session.plant
     base = plant.model.geom_rgba.copy()

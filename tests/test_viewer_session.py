@@ -8,7 +8,7 @@ import pytest
 from viewer_fakes import ClockSession, FakeClock, FakeServer, advance, run_pending
 
 from controllers.errors import ConfigError
-from robots.plant import FLASH_SECONDS
+from models.display import FLASH_SECONDS
 from viewer.page import Viewer
 from viewer.session import ReplaySession, SimSession
 from viewer.source import LiveSource, ReplaySource, Source
@@ -146,16 +146,16 @@ def test_hold_dropdown_restarts_the_run_with_that_hold(fake_viewer):
 
 def test_loss_and_latency_apply_on_reset_seeded(fake_viewer):
     s, c = fake_viewer.session, fake_viewer.controls
-    assert s.loss == 0 and s.latency == 0
+    assert s.loss == 0 and s.delay == 0
     c.loss.user_sets(0.4)
-    c.latency.user_sets(0.06)
+    c.delay.user_sets(0.06)
     run_pending(fake_viewer)
-    assert s.sc.channel.loss == 0 and s.sc.channel.latency == 0  # not before Reset
+    assert s.sc.channel.loss == 0 and s.sc.channel.delay == 0  # not before Reset
     received = []
     for _ in range(2):
         c.reset.user_sets()
         run_pending(fake_viewer)
-        assert s.t == 0 and s.sc.channel.loss == 0.4 and s.sc.channel.latency == 0.06
+        assert s.t == 0 and s.sc.channel.loss == 0.4 and s.sc.channel.delay == 0.06
         for _ in range(40):
             s.step()
         received.append(s.loop.network.received)

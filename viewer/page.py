@@ -247,14 +247,14 @@ class Controls:
             src.set_compensation, bool(self.compensate.value)))
 
     def _radio_controls(self, gui, src) -> None:
-        """Packet loss and latency [s] sliders (applied on Reset)."""
+        """Packet loss and delay [s] sliders (applied on Reset)."""
         self.loss = gui.add_slider(
             "Packet loss p", min=0.0, max=0.9, step=0.05,
             initial_value=float(round(src.loss, 2)),
             hint="per receiver; applied on Reset (the losses are drawn from the seed)")
-        self.latency = gui.add_slider(
-            "Latency [s]", min=0.0, max=max(0.5, src.latency), step=0.01,
-            initial_value=float(round(src.latency, 2)),
+        self.delay = gui.add_slider(
+            "Delay [s]", min=0.0, max=max(0.5, src.delay), step=0.01,
+            initial_value=float(round(src.delay, 2)),
             hint="delay of every copy; applied on Reset")
 
     def _display_controls(self, gui) -> None:
@@ -282,10 +282,10 @@ class Controls:
         self.panel.set_width(400)
 
     def _restart(self) -> None:
-        """Reset with every setting of the page: seed, trigger, hold, loss, latency."""
+        """Reset with every setting of the page: seed, trigger, hold, loss, delay."""
         self.v.runner.submit(self.v.session.reset, seed=int(self.seed.value),
                              trigger=self.trigger.value, hold=self.hold.value,
-                             loss=float(self.loss.value), latency=float(self.latency.value))
+                             loss=float(self.loss.value), delay=float(self.delay.value))
 
     def _toggle_pause(self) -> None:
         r, src = self.v.runner, self.v.session
@@ -314,7 +314,7 @@ class Controls:
         trig = getattr(v.session, "trigger_name", "")
         if v.session.mode == "live":
             trig += (f" · hold {v.session.hold} · loss {v.session.loss:g}"
-                     f" · latency {v.session.latency:g} s")
+                     f" · delay {v.session.delay:g} s")
         fps = f" · viewer {v.fps:.0f} fps" if state == "running" else ""
         text = (f"**t = {frame.t:.2f} s** · {state} · real-time factor **{r.rtf:.2f}** "
                 f"(target {speed})  \n"

@@ -25,9 +25,9 @@ import contextlib
 
 import numpy as np
 
+from models.display import FLASH_RGBA as _FLASH_RGBA
+from models.display import patch_labels
 from models.scene import PAYLOAD_PLANK
-from robots.plant import FLASH_RGBA as _FLASH_RGBA
-from robots.run_video import patch_labels
 
 from .geometry import (
     box_mesh,
@@ -57,7 +57,7 @@ except ImportError:  # pragma: no cover - other viser versions: public setters
 #: Robot colours (charts, slot rings, position dots), cycled for large teams.
 PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
            "#7f7f7f", "#bcbd22", "#17becf")
-#: Colour of a robot that broadcasts: the video's (robots.plant.FLASH_RGBA).
+#: Colour of a robot that broadcasts: the video's (models.display.FLASH_RGBA).
 FLASH_RGB = tuple(int(round(255 * c)) for c in _FLASH_RGBA[:3])
 TRUE_RGB = (220, 40, 40)
 EST_RGB = (30, 110, 230)

@@ -2,7 +2,7 @@
 
 :class:`SimSession` runs a scenario live (robots.run.build, one control period by
 robots.step.step_once, as ``detc run`` does) and takes the GUI's changes: reset with a
-seed, trigger mechanism, hold, packet loss and latency (each rebuilds the loop), push
+seed, trigger mechanism, hold, packet loss and delay (each rebuilds the loop), push
 amplitude and frequency, compensation.
 :class:`ReplaySession` plays a ``log.npz`` written by ``detc run``. Both are stepped by the
 runner's thread only (viewer.runner).
@@ -20,7 +20,8 @@ import mujoco
 import numpy as np
 
 from controllers.errors import BadShape, BadValue, ConfigError, MissingKey, SimulationDiverged
-from robots.plant import FLASH_SECONDS, payload_qpos_address
+from models.display import FLASH_SECONDS
+from robots.plant import payload_qpos_address
 from robots.result import consensus_error
 from robots.run import build
 from robots.step import step_once
@@ -101,13 +102,13 @@ class SimSession:
         data: the scenario table (``scenarios.load(name)``); a copy is kept.
         robots, seed, trigger, compensate, hold: overrides as on the command line (None keeps
             the scenario's value).
-        network: overrides of ``[network]`` keys (``loss``, ``latency`` [s], ...), as
+        network: overrides of ``[network]`` keys (``loss``, ``delay`` [s], ...), as
             ``detc run --loss/--delay`` gives them.
         chart_window, chart_dt: chart history window and sample period [s].
 
     Attributes:
         sc, plant, loop: the current scenario, plant and loop (replaced on reset).
-        trigger_name, seed, compensate, hold, loss, latency [s], amplitude [N], frequency
+        trigger_name, seed, compensate, hold, loss, delay [s], amplitude [N], frequency
             [rad/s]: current settings, kept across resets.
         stopped: None while running, else the message of why the run stopped.
         generation: increases whenever the plant is rebuilt (the scene then re-reads the
@@ -143,7 +144,7 @@ class SimSession:
         plant, loop = build(sc, self.trigger_name)
         self.sc, self.plant, self.loop = sc, plant, loop
         self.hold = sc.hold
-        self.loss, self.latency = sc.channel.loss, sc.channel.latency
+        self.loss, self.delay = sc.channel.loss, sc.channel.delay
         self.n = sc.n
         self.name = sc.name
         self.ctrl_dt = sc.ctrl_dt
@@ -199,19 +200,19 @@ class SimSession:
     # -- commands (simulation thread) ----------------------------------------------------
     def reset(self, seed: int | None = None, trigger: str | None = None,
               hold: str | None = None, loss: float | None = None,
-              latency: float | None = None) -> None:
+              delay: float | None = None) -> None:
         """Start again from t = 0, rebuilding the scenario with the given changes (None
-        keeps the current setting): seed, trigger, hold, packet loss probability, latency
+        keeps the current setting): seed, trigger, hold, packet loss probability, delay
         [s]. The radio's draws are seeded with the run's seed, so a reset with the same
         settings replays the same losses. Nothing changes when a value is refused.
 
         Raises:
             ConfigError: from the scenario reader (scenarios.robots.parse, the one place that
-                validates them): an unknown trigger or hold, a seed, loss or latency it
+                validates them): an unknown trigger or hold, a seed, loss or delay it
                 rejects (the message names the valid values).
         """
         network = dict(self._network)
-        network.update({k: float(v) for k, v in (("loss", loss), ("latency", latency))
+        network.update({k: float(v) for k, v in (("loss", loss), ("delay", delay))
                         if v is not None})
         seed = self.seed if seed is None else int(seed)
         trigger = self.trigger_name if trigger is None else trigger

@@ -137,15 +137,15 @@ class LiveSource(Source, Protocol):
     compensate: bool
     hold: str
     loss: float
-    latency: float
+    delay: float
     amplitude: float
     frequency: float
 
     def reset(self, seed: int | None = None, trigger: str | None = None,
               hold: str | None = None, loss: float | None = None,
-              latency: float | None = None) -> None:
+              delay: float | None = None) -> None:
         """Start again from t = 0 with the given changes: seed, trigger, hold ("zoh", "model"
-        or "closed"), packet loss probability and latency [s] of the radio."""
+        or "closed"), packet loss probability and delay [s] of the radio."""
 
     def set_compensation(self, on: bool) -> None:
         """Switch the law's -E1 dhat term."""

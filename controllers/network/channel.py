@@ -10,7 +10,7 @@ from its seed:
   bad state loses every packet and whose good state loses none, with stationary loss rate
   ``loss`` and mean burst length ``burst`` packets (``P(bad -> good) = 1 / burst``,
   ``P(good -> bad) = loss / (burst (1 - loss))``). The sender does not learn who missed it.
-* **delay**: a copy arrives ``latency + U(0, jitter)`` seconds after it was sent; copies on
+* **delay**: a copy arrives ``delay + U(0, jitter)`` seconds after it was sent; copies on
   one link never overtake each other (an arrival is never earlier than the previous one on
   that link). A copy is used only once it has arrived (in the sampled loop: from the first
   control instant at or after its arrival).
@@ -44,7 +44,7 @@ class ChannelConfig:
     Attributes:
         loss: probability in [0, 1) that a copy of a broadcast is lost on a link.
         burst: mean length of a run of lost copies [packets], >= 1; 1 = independent losses.
-        latency: fixed delay of every copy [s], >= 0.
+        delay: fixed delay of every copy [s], >= 0.
         jitter: bound of the extra uniform random delay [s], >= 0.
         fail_robot: index of the follower whose radio fails, or None.
         fail_time: when it fails [s], >= 0 (needed with ``fail_robot``).
@@ -55,7 +55,7 @@ class ChannelConfig:
 
     loss: float = 0.0
     burst: float = 1.0
-    latency: float = 0.0
+    delay: float = 0.0
     jitter: float = 0.0
     fail_robot: int | None = None
     fail_time: float | None = None
@@ -72,7 +72,7 @@ class ChannelConfig:
 
         num("loss", lambda v: 0 <= v < 1, "a probability in [0, 1)")
         num("burst", lambda v: v >= 1, "a mean burst length >= 1 packet")
-        num("latency", lambda v: v >= 0, "a delay >= 0 s")
+        num("delay", lambda v: v >= 0, "a delay >= 0 s")
         num("jitter", lambda v: v >= 0, "a delay bound >= 0 s")
         if self.burst > 1 and self.loss > self.burst / (self.burst + 1):
             raise BadValue(
@@ -102,7 +102,7 @@ class ChannelConfig:
     @property
     def ideal(self) -> bool:
         """No loss, no delay, no failure: every broadcast reaches every neighbour at once."""
-        return (self.loss == 0 and self.latency == 0 and self.jitter == 0
+        return (self.loss == 0 and self.delay == 0 and self.jitter == 0
                 and self.fail_robot is None)
 
 
@@ -146,7 +146,7 @@ class Channel:
             bad = np.where(bad, u >= self._p_bg, u < self._p_gb)  # one Markov step per packet
             self._bad[receivers, sender] = bad
             ok = ~bad
-        arrival = np.full(r, t + c.latency)
+        arrival = np.full(r, t + c.delay)
         if c.jitter > 0:
             arrival += c.jitter * rng.random(r)
         # copies on one link never overtake each other

@@ -107,14 +107,14 @@ def simulate(
                 solver.status, message = "failed", f"{exc}"
             steps += 1
             if solver.status == "failed":
-                lp.check_finite(solver.t, solver.y, rec)
+                rec.check_finite(lp, solver.t, solver.y)
                 k = int(np.argmax(np.abs(solver.y)))  # the state that blew up, most likely
                 what, agent = lp.layout.owner(k)
                 raise rec.diverged(
                     lp, f"the solver {method} failed at t = {solver.t:.6g} s: {message} "
                     f"(largest state: {what}, |value| = {abs(solver.y[k]):.3g})",
                     solver.t, agent)
-            lp.check_finite(solver.t, solver.y, rec)
+            rec.check_finite(lp, solver.t, solver.y)
             t_old, t_new = solver.t_old, solver.t
             sol = solver.dense_output()
             if not lp.continuous:

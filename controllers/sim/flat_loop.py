@@ -19,8 +19,6 @@ hold (:class:`controllers.network.holds.ClosedLoopHold`) a broadcast also sets a
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 from scipy import linalg
 
@@ -31,14 +29,11 @@ from controllers.sim.continuous import ContinuousLoop
 from controllers.sim.flat_state import FlatLayout
 from controllers.triggers import Trigger
 
-if TYPE_CHECKING:
-    from controllers.sim.recorder import Recorder
-
 
 class FlatLoop:
     """The continuous loop ``loop`` with the rule ``trigger`` on a flat state vector: its
     flow (:meth:`rhs`, :meth:`jac`), its jump (:meth:`broadcast`), the margins that decide
-    the jumps (:meth:`margins`) and the divergence check (:meth:`check_finite`).
+    the jumps (:meth:`margins`) and the divergence check (:meth:`non_finite`).
 
     Attributes:
         layout: which entry of the flat state is which (:attr:`layout.size` entries).
@@ -320,12 +315,11 @@ class FlatLoop:
         return self.trigger.margin(tcol, st, np.einsum("kij,kij->ki", eps, eps),
                                    np.einsum("kij,kij->ki", z, z), tcol - last)
 
-    def check_finite(self, t: float, y: np.ndarray, recorder: Recorder) -> None:
-        """Raise :class:`~controllers.errors.SimulationDiverged` (with the trajectory so far)
-        when ``y`` has a non-finite entry, naming the time and the first such entry."""
+    def non_finite(self, t: float, y: np.ndarray) -> tuple[str, int | None] | None:
+        """None while every entry of ``y`` is finite; else the message naming the time and
+        the first non-finite entry, and that entry's agent (None for the leader)."""
         if np.all(np.isfinite(y)):
-            return
+            return None
         what, agent = self.layout.owner(int(np.flatnonzero(~np.isfinite(y))[0]))
-        raise recorder.diverged(
-            self, f"the state became non-finite at t = {t:.6g} s ({what}); the example is "
-            "stiff (docs/paper.md, reading 5): use a smaller step or an implicit method", t, agent)
+        return (f"the state became non-finite at t = {t:.6g} s ({what}); the example is stiff "
+                "(docs/paper.md, reading 5): use a smaller step or an implicit method"), agent

@@ -39,6 +39,14 @@ class Recorder:
         self.helds.append(held)
         self.next = hi
 
+    def check_finite(self, loop: FlatLoop, t: float, y: np.ndarray) -> None:
+        """Raise :class:`~controllers.errors.SimulationDiverged` (with the trajectory so far)
+        when the flat state ``y`` at ``t`` [s] has a non-finite entry
+        (:meth:`FlatLoop.non_finite` names it)."""
+        bad = loop.non_finite(t, y)
+        if bad is not None:
+            raise self.diverged(loop, bad[0], t, bad[1])
+
     def diverged(self, loop: FlatLoop, message: str, t: float,
                  agent: int | None) -> SimulationDiverged:
         """The error to raise when the run fails at ``t`` [s]; ``partial`` holds what was

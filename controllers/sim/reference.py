@@ -48,7 +48,7 @@ def simulate_reference(
         ta, ya = t0, y
         while True:
             yb = rk4_step(lp.rhs, ta, ya, t1 - ta)
-            lp.check_finite(t1, yb, rec)
+            rec.check_finite(lp, t1, yb)
             g = lp.margins(t1, yb, last) if not lp.continuous else np.ones(loop.n)
             if not np.any(g <= 0.0):
                 break

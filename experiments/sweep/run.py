@@ -18,7 +18,7 @@ from pathlib import Path
 from .executors import make_executor, supervised
 from .results import DONE, STATUSES, ResultsWriter, read_results
 from .spec import Sweep, load_sweep
-from .tasks import failed_row, run_one, variant_label
+from .tasks import failed_row, run_one, sweep_tasks, variant_label
 
 
 def _pre_import(sweep: Sweep) -> None:
@@ -58,7 +58,7 @@ def run_sweep(sweep: Sweep | str | Path, out: Path | str, workers: int | None = 
         sweep = load_sweep(sweep)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = sweep.tasks(out)
+    tasks = sweep_tasks(sweep, out)
     done = {r["run_id"] for r in read_results(out) if r["status"] in DONE}
     pending = [t for t in tasks if t["params"]["run_id"] not in done]
     if scheduler:  # the workers may not share this file system: cache in their memory only

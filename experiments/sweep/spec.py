@@ -28,7 +28,7 @@ One study at top level::
     seeds = [1, 2, 3]              # linear: x_i(0), d_i(0); robots: terrain bumps (and noise)
     hold = ["zoh", "model"]        # both plants: the hold ([network] hold; robots: also closed)
     loss = [0.0, 0.2]              # robots only: per-copy loss probability in [0, 1)
-    delay = [0.0, 0.05]            # robots only: fixed latency of every copy [s]
+    delay = [0.0, 0.05]            # robots only: fixed delay of every copy [s]
     jitter = [0.0]                 # robots only: bound of the extra uniform delay [s]
     burst = [1.0]                  # robots only: mean length of a lost run [packets], >= 1
     fail_robot = [1]               # robots only: the follower whose radio fails ...
@@ -86,8 +86,6 @@ from .tasks import (
     UNLIMITED_RANGE,
     grid_params,
     robot_scenario_data,
-    study_tasks,
-    task_cost,
     variant_label,
 )
 
@@ -145,18 +143,6 @@ class Sweep:
     @property
     def n_runs(self) -> int:
         return sum(s.n_runs for s in self.studies)
-
-    def tasks(self, out: Path | str | None = None) -> list[dict]:
-        """One picklable task per run (see :func:`run_one`), longest runs first."""
-        out = None if out is None else Path(out).resolve()
-        tasks = []
-        for st in self.studies:
-            tasks.extend(study_tasks(st, out))
-        # longest first keeps the workers busy to the end; the paper plant's runs of one
-        # (amplitude, seed) stay together, so its continuous reference is computed once
-        tasks.sort(key=lambda t: (-task_cost(t), t["params"]["amplitude"] or 0.0,
-                                  t["params"]["seed"]))
-        return tasks
 
 
 def builtin_sweeps() -> list[str]:
@@ -334,7 +320,7 @@ def _robot_settings(raw: dict, data: dict, name: str) -> _Settings:
                 "frequency": _scalar_of(push, "frequency"),
                 "friction": frictions.pop() if len(frictions) == 1 else None,
                 "seeds": data.get("scene", {}).get("seed", sc.seed),
-                "hold": sc.hold, "loss": ch.loss, "delay": ch.latency, "jitter": ch.jitter,
+                "hold": sc.hold, "loss": ch.loss, "delay": ch.delay, "jitter": ch.jitter,
                 "burst": ch.burst, "fail_robot": ch.fail_robot, "fail_time": ch.fail_time,
                 # one range for all (a list per robot is the scenario's, not an axis value)
                 "range": sc.radio.range if isinstance(sc.radio.range, float) else None,

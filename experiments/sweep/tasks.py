@@ -22,7 +22,6 @@ from .results import ID_KEYS, METRIC_COLUMNS, PARAM_COLUMNS
 if TYPE_CHECKING:
     from robots.result import RunResult
 
-    from .spec import Study
 
 
 def _digest(data) -> str:
@@ -45,7 +44,7 @@ def task_cost(task: dict) -> float:
 
 
 #: the run parameters that the radio's grid keys set, and the ``[network]`` keys they write
-NETWORK_PARAMS = {"hold": "hold", "loss": "loss", "delay": "latency", "jitter": "jitter",
+NETWORK_PARAMS = {"hold": "hold", "loss": "loss", "delay": "delay", "jitter": "jitter",
                   "burst": "burst", "fail_robot": "fail_robot", "fail_time": "fail_time",
                   "range": "range", "line_of_sight": "line_of_sight"}
 #: the ``range`` value that means "no range limit": the run's ``[network]`` loses its ``range``
@@ -63,7 +62,22 @@ def grid_params(g: dict) -> dict:
     return out
 
 
-def study_tasks(st: Study, out: Path | None) -> list[dict]:
+def sweep_tasks(sweep, out: Path | str | None = None) -> list[dict]:
+    """One picklable task per run of ``sweep`` (an :class:`experiments.sweep.spec.Sweep`; see
+    :func:`run_one`), longest runs first."""
+    out = None if out is None else Path(out).resolve()
+    tasks = []
+    for st in sweep.studies:
+        tasks.extend(study_tasks(st, out))
+    # longest first keeps the workers busy to the end; the paper plant's runs of one
+    # (amplitude, seed) stay together, so its continuous reference is computed once
+    tasks.sort(key=lambda t: (-task_cost(t), t["params"]["amplitude"] or 0.0,
+                              t["params"]["seed"]))
+    return tasks
+
+
+def study_tasks(st, out: Path | None) -> list[dict]:
+    """The tasks of one study ``st`` (an :class:`experiments.sweep.spec.Study`)."""
     digest = _digest({k: v for k, v in st.scenario_data.items() if k != "_source"})
     keys = list(st.grid)
     tasks = []
@@ -167,7 +181,7 @@ def _run_linear(task: dict) -> dict:
     from controllers.triggers import parameter_values
     from scenarios.linear import parse
 
-    from ..metrics import rms, summarize
+    from ..metrics import rms, trajectory_metrics
 
     p = task["params"]
     sc = parse(task["scenario_data"])
@@ -177,7 +191,7 @@ def _run_linear(task: dict) -> dict:
     r = sc.run
     traj = simulate(loop, trig, p["seconds"], dt_out=p["dt_out"], method=r.method,
                     rtol=r.rtol, atol=r.atol)
-    s = summarize(traj)
+    s = trajectory_metrics(traj)
     mins = [a["min_inter_event_time"] for a in s["per_agent"]
             if a["min_inter_event_time"] is not None]
     out = {
@@ -200,7 +214,7 @@ def _run_linear(task: dict) -> dict:
 
 def robot_scenario_data(data: dict, p: dict) -> dict:
     """A copy of a robot scenario table with a run's amplitude, frequency, friction, seed,
-    radio (``[network]``: hold, loss, latency, jitter, burst, failure, range, line of sight) and
+    radio (``[network]``: hold, loss, delay, jitter, burst, failure, range, line of sight) and
     trigger parameters written in; a ``range`` of :data:`UNLIMITED_RANGE` removes the
     scenario's range (no range limit)."""
     data = copy.deepcopy(data)

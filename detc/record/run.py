@@ -3,7 +3,7 @@
 For each section chosen, in table order and the benchmarks last (alone: no other section's
 runs are going then, and never on the workers):
 
-1. its key (:func:`experiments.record.stamp.page_key`: code, versions, job) is compared with
+1. its key (:func:`detc.record.stamp.page_key`: code, versions, job) is compared with
    the key in the page's first line; a current page (under ``--quick``, a page of the quick
    or of the full job) whose folder carries the same key is kept, and nothing runs;
 2. otherwise the page is deleted first (no page claims to be complete while its job runs),
@@ -35,7 +35,7 @@ from controllers.errors import BadOutput, BadValue, UnknownName
 
 from . import stamp as st
 from .pages import INDEX, INDEX_MARK, index_text, page_text, read_meta, temp_path, write_atomic
-from .sections import SECTIONS, Context, Section
+from .sections import SECTIONS, Context, Page
 
 KEY_FILE = ".job-key.json"
 
@@ -51,7 +51,7 @@ class Outcome:
 
 
 def select(only: Sequence[str] | None, quick: bool,
-           sections: Sequence[Section] = SECTIONS) -> list[Section]:
+           sections: Sequence[Page] = SECTIONS) -> list[Page]:
     """The sections to run: ``only`` (None: all; under ``quick`` all that have a quick job),
     in table order with the benchmarks last. Refuses an unknown name, and under ``quick`` a
     section that ``--quick`` leaves out."""
@@ -85,7 +85,7 @@ def check_output(out: Path) -> Path:
     return out
 
 
-def _not_ours(out: Path, sections: Sequence[Section]) -> list[Path]:
+def _not_ours(out: Path, sections: Sequence[Page]) -> list[Path]:
     """What ``detc results`` would replace in ``out`` and did not make: a page without its
     meta line, a non-empty folder with neither its key file nor such a page beside it, an
     index without its mark."""
@@ -125,7 +125,7 @@ def run_results(out: Path | str = "docs/results", quick: bool = False,
                 only: Sequence[str] | None = None, workers: int | None = None,
                 scheduler: str | None = None, command: str = "detc results",
                 log: Callable[[str], None] = print,
-                sections: Sequence[Section] = SECTIONS) -> list[Outcome]:
+                sections: Sequence[Page] = SECTIONS) -> list[Outcome]:
     """Make the results pages into ``out`` (see the module docstring); ``command`` is what
     the stamps say made them. Returns what happened to each section chosen."""
     chosen = select(only, quick, sections)
@@ -146,7 +146,7 @@ def run_results(out: Path | str = "docs/results", quick: bool = False,
     code, vers = st.code_hash(), st.versions()
     machine = st.cpu()["model"]
 
-    def key_of(sec: Section, job) -> dict | None:
+    def key_of(sec: Page, job) -> dict | None:
         return None if job is None else st.page_key(code, vers, job.command,
                                                     machine if sec.bench else None)
 

@@ -1,6 +1,6 @@
 """The sections of ``detc results``: one page each, the job that makes it, and what it costs.
 
-A :class:`Section` is a page (``NAME.md``) and its folder (``NAME/``: the job's outputs that
+A :class:`Page` is a page (``NAME.md``) and its folder (``NAME/``: the job's outputs that
 the page shows: figures, summary.json, results.csv, claims.md, ...). Its :class:`Job` runs the
 project's own job (``run_robots``, ``run_paper``, ``run_claims``, ``run_sweep`` and
 ``write_report``, the benchmarks) into that folder and returns the page's body, whose numbers
@@ -12,7 +12,7 @@ are read back from the job's own outputs, never typed here.
 runs of the same kind that were measured: per-run wall times times the number of runs, over
 2 processes) where it did not.
 
-Like :mod:`experiments.record.stamp`, this module imports only the standard library and the
+Like :mod:`detc.record.stamp`, this module imports only the standard library and the
 project's error types at the top: ``detc results --help`` lists the sections without loading
 numpy; each job imports what it needs when it runs.
 """
@@ -79,7 +79,7 @@ def _duration(seconds: float) -> str:
 
 
 @dataclass(frozen=True)
-class Section:
+class Page:
     """One results page: ``name`` (the page is ``NAME.md``, its files in ``NAME/``),
     ``title``, ``holds`` (one line for the index), the ``full`` job and the ``quick`` one
     (None: left out by ``--quick``), ``cost`` (:class:`Cost`), ``bench`` (a benchmark: runs
@@ -384,11 +384,11 @@ def _claims_job(scenario: str, seeds) -> Job:
                partial(claims, scenario=scenario, seeds=seeds))
 
 
-def _claims_section(scenario: str, quick: bool, seed_s: float, runs: str) -> Section:
+def _claims_section(scenario: str, quick: bool, seed_s: float, runs: str) -> Page:
     n = len(FULL_SEEDS)
     how = (f"measured: the whole section took {n * seed_s:.0f} s on the development machine "
            f"(2 cores; {n} seeds of 19 runs of {runs}), seed 0 alone about a quarter")
-    return Section(
+    return Page(
         f"claims-{scenario}", f"Claims: {scenario}",
         f"`detc claims {scenario}`: compensation on/off and the event rules against clocks of "
         "both holds, per seed",
@@ -404,18 +404,18 @@ RADIO_COST_S = 744
 RADIO_COST_HOW = "measured: the whole section, its 240 runs of 35 s over 2 processes"
 PAPER = Job("detc paper", paper)
 
-SECTIONS: tuple[Section, ...] = (
-    Section("default-run", "The default run",
+SECTIONS: tuple[Page, ...] = (
+    Page("default-run", "The default run",
             "the 20 s default `detc run` (transport, seed 0): messages, RMS error, delivered, "
             "the trajectory digest, its figures",
             DEFAULT_RUN, DEFAULT_RUN, Cost(8, "measured")),
-    Section("paper", "The paper's example",
+    Page("paper", "The paper's example",
             "`detc paper`: the table, the matched comparison, the conditions, figures 5 and 9",
             PAPER, PAPER, Cost(40, "measured")),
     _claims_section("transport", True, 35, "20 s"),
     _claims_section("station", False, 33, "20 s"),
     _claims_section("loop", False, 147, "90 s"),
-    Section("claims-certified", "Claims: certified against transport",
+    Page("claims-certified", "Claims: certified against transport",
             "`detc claims certified transport --seeds 0..11`: the certified team against the "
             "default one: delivered, RMS error, messages against clocks of the same hold, "
             "compensation on and off",
@@ -424,33 +424,33 @@ SECTIONS: tuple[Section, ...] = (
             None,
             Cost(605, "measured: the whole section, 12 seeds of 30 runs of 20 s (19 of "
                  "transport, 11 of certified) over 2 processes")),
-    Section("sweep", "The sweep",
+    Page("sweep", "The sweep",
             "`detc sweep` (the quick one under `--quick`, else the full one) and its report",
             Job("detc sweep full --report", partial(sweep, name="full")),
             Job("detc sweep quick --report", partial(sweep, name="quick")),
             Cost(1050, "measured: the whole full sweep (1152 robot runs of 12 s, 275 paper "
                  "runs of T = 5) over 2 processes; the quick sweep measured", quick_s=71),
             resumes=True),
-    Section("network", "The network study",
+    Page("network", "The network study",
             "the loss and delay study (`detc sweep network`): messages and error against loss, "
             "delay and a failed radio, per hold",
             Job("detc sweep network --report", partial(sweep, name="network")), None,
             Cost(475, "measured: the whole study, 528 runs of 20 s over 2 processes"),
             resumes=True),
-    Section("radio", "The radio study",
+    Page("radio", "The radio study",
             "the switching radio on `convoy` (`detc sweep radio`): messages, error and delivery "
             "against the range with line of sight on and off, per rule, the perfect radio, "
             "the smallest range that delivers on seeds 0-11",
             Job("detc sweep radio --report", partial(sweep, name="radio")), None,
             Cost(RADIO_COST_S, RADIO_COST_HOW),
             resumes=True),
-    Section("bench-transport", "Benchmark: transport",
+    Page("bench-transport", "Benchmark: transport",
             "`detc bench transport`: the closed loop against bare physics for 4-64 robots, "
             "rendering, video, memory",
             Job("detc bench transport", bench_transport), None,
             Cost(240, "estimated: its ratio table three times, as it now takes three rounds"),
             bench=True),
-    Section("bench-paper", "Benchmark: the paper's integrator",
+    Page("bench-paper", "Benchmark: the paper's integrator",
             "`detc bench paper`: the event-locating integrator against plain RK4 (short "
             "under `--quick`: T = 2, without timing the whole paper job)",
             Job("detc bench paper", bench_paper),

@@ -13,7 +13,7 @@ import os
 import re
 from pathlib import Path
 
-from .sections import Section, quick_note
+from .sections import Page, quick_note
 from .stamp import Stamp
 
 _META = re.compile(r"^<!-- detc results (\{.*\}) -->$")
@@ -36,7 +36,7 @@ def write_atomic(path: Path, text: str) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def page_text(section: Section, key: dict, stamp: Stamp, body: str) -> str:
+def page_text(section: Page, key: dict, stamp: Stamp, body: str) -> str:
     """A whole page: the meta line, the title, the stamp, the job's body."""
     meta = {"section": section.name, "key": key, "stamp": stamp.to_json()}
     return "\n".join([f"<!-- detc results {json.dumps(meta, sort_keys=True)} -->",
