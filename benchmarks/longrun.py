@@ -42,7 +42,7 @@ def _log_mib(log) -> float:
 
 def bench_run(seconds: float = 600.0, robots: int | None = None, every: float = 60.0,
               log=print) -> list[dict]:
-    """Step a transport run for ``seconds`` simulated seconds; one sample per ``every`` s."""
+    """Step a robot run for ``seconds`` simulated seconds; one sample per ``every`` s."""
     import scenarios
     from robots.run import Log, build
     from robots.step import step_once

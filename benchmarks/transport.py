@@ -84,13 +84,13 @@ def decor_frame_rate(resolution: str, frames: int = 60) -> tuple[float, float]:
     """Frames per second of the run's video path (robots.run_video: decor, chart strip,
     overlay, H.264 encoding) for the default team at ``resolution`` ("WxH"), in wall time
     and in this process's CPU time (with the GL threads; the encoder's process not counted)."""
-    from robots.run_video import TransportVideo
+    from robots.run_video import RunVideo
     from robots.step import step_once
 
     sc = load_robot_scenario("transport", resolution=resolution)
     plant, loop = build(sc)
     with tempfile.TemporaryDirectory() as tmp:
-        video = TransportVideo(tmp, sc, plant, loop.network, sc.mechanism)
+        video = RunVideo(tmp, sc, plant, loop.network, sc.mechanism)
         wall = cpu = 0.0
         while video.writer.n_frames < frames + 1:
             row = step_once(plant, loop).row
@@ -228,7 +228,7 @@ def _rest(out: dict, radio: dict, log) -> dict:
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
     out["run20_with_video_peak_mib"] = peak
     out["run20_with_video_wall_s"] = wall
-    log(f"20 s transport run with video: peak memory {peak:.0f} MiB, wall {wall:.1f} s")
+    log(f"20 s robot run with video: peak memory {peak:.0f} MiB, wall {wall:.1f} s")
     return out
 
 

@@ -221,7 +221,7 @@ def problem_of(scenario: str, sensors: str = "default", gain: float | None = Non
     """
     import scenarios
     from controllers.model.gains import CouplingGains
-    from scenarios.check import check_reading
+    from scenarios.check_table import check_reading
 
     data = scenarios.load(scenario)
     check_reading(data)

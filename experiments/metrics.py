@@ -1,4 +1,4 @@
-"""Scalar scores of a paper-plant trajectory, shared by the paper job and the sweeps."""
+"""Scalar scores of a linear-plant trajectory, shared by the paper job and the sweeps."""
 
 from __future__ import annotations
 

@@ -43,7 +43,7 @@ from controllers.sim.events import simulate
 from controllers.theorems.certificate import Certificate, TheoremInputs, certify
 from controllers.triggers import parameter_values
 from scenarios import json_safe
-from scenarios.check import check_h1, check_reading
+from scenarios.check_table import check_h1, check_reading
 from scenarios.linear import LinearScenario, load_linear_scenario
 
 from .metrics import deviation, trajectory_metrics

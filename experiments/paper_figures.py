@@ -1,4 +1,4 @@
-"""Figures 2-8 of the paper (and a trade-off figure) from paper-plant trajectories.
+"""Figures 2-8 of the paper (and a trade-off figure) from linear-plant trajectories.
 
 Each title keeps the paper's figure number and asks the question the figure answers
 (:mod:`experiments.figure_style`); fig. 9 draws the dynamic rule in the default's strong

@@ -15,7 +15,7 @@ variant, the largest of the mechanisms' smallest errors. For each mechanism, its
 variant is the one with the fewest transmissions among those whose mean error is at most
 ``e* (1 + TOLERANCE)``; the mechanism whose best variant sends the fewest messages wins, and
 every mechanism within ``TOLERANCE`` of that count ties with it (all are named). A mechanism
-none of whose variants reaches ``e*`` cannot win there. The error is the paper plant's
+none of whose variants reaches ``e*`` cannot win there. The error is the linear plant's
 deviation from continuous communication (its consensus error is set by the plant, the same for
 every mechanism) and the robots' RMS consensus error.
 """
@@ -300,7 +300,7 @@ def write_report(out: Path | str) -> Path:
         in_file = sum(r.get("sweep_study", r["study"]) == origin for r in rows)
         seconds = sorted({r["seconds"] for r in sr})
         lines += [
-            f"## {study}: {'paper plant' if plant == 'linear' else 'robot transport'}, "
+            f"## {study}: {'linear plant' if plant == 'linear' else 'robots'}, "
             f"scenario `{sr[0]['scenario']}`, T = {', '.join(_f(s) for s in seconds)} s",
             "",
             f"Grid: {_grid_line(sr)}. Variants: "

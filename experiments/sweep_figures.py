@@ -16,7 +16,7 @@ are and the seeds behind each point. Per study:
   one panel per (frequency, friction) of the grid (only for a study that swept more than
   one amplitude, as the next).
 * ``STUDY_error.png``, *how does the error grow with the disturbance?*: the same layout for
-  the RMS consensus error (and, for the paper plant, the deviation from continuous
+  the RMS consensus error (and, for the linear plant, the deviation from continuous
   communication; for the robots, the RMS disturbance-estimation error).
 
 Rows with status ``failed`` are left out; ``stopped`` rows count with the metrics they have.
@@ -50,7 +50,7 @@ TX = "transmissions_per_agent_per_second"
 #: the relative slack on the default's error within which a rival counts as matching it
 RIVAL_TOLERANCE = 0.05
 #: the rule a scenario runs when its ``[trigger]`` names none (the readers' default:
-#: ``scenarios.robots.TRIGGER``; the paper plant's rule is the dynamic one too)
+#: ``scenarios.robots.TRIGGER``; the linear plant's rule is the dynamic one too)
 DEFAULT_MECHANISM = "dynamic"
 LABELS = {
     TX: "transmissions per agent per second",
@@ -61,7 +61,7 @@ LABELS = {
 
 
 def error_metric(plant: str, rows: list[dict]) -> str:
-    """The error of the trade-off: the paper plant's deviation from continuous communication
+    """The error of the trade-off: the linear plant's deviation from continuous communication
     (its consensus error is the same for every mechanism: docs/paper.md, reading 8), else the
     RMS consensus error."""
     if plant == "linear" and any(r.get("deviation_from_continuous") is not None for r in rows):
@@ -406,7 +406,7 @@ def error_figure(rows: list[dict], study: str, plant: str, path: Path,
     metrics = ["rms_consensus_error"]
     if any(r.get(second) is not None for r in rows):
         metrics.append(second)
-    if error_metric(plant, rows) == second:  # the study's error first (the paper plant's)
+    if error_metric(plant, rows) == second:  # the study's error first (the linear plant's)
         metrics.reverse()
     rows = [r for r in rows if r.get("rms_consensus_error") is not None]
     if not rows:

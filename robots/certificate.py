@@ -43,7 +43,7 @@ def scenario_certificate(sc) -> tuple[bool, list[str], str]:
     evaluated with the committed ``[check] H1`` (the proof reading alone when it is the one),
     the hold's line included (the scenario's hold, or the one a run overrides it with):
     :func:`robots.conditions.robot_certificate`."""
-    from scenarios.check import check_reading
+    from scenarios.check_table import check_reading
 
     from .conditions import robot_certificate
 
@@ -81,7 +81,7 @@ def initial_value(sc, arr: dict, trigger) -> dict:
     """``V1(0)`` and its parts (module docstring)."""
     from controllers.theorems.theorem1 import h_matrix
     from models.paper_form import imu_exosystem
-    from scenarios.check import check_h1
+    from scenarios.check_table import check_h1
 
     n = sc.n
     e0 = arr["x_true"][0] - arr["x0"][0]

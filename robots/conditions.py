@@ -46,7 +46,7 @@ def engineering_additions(sc) -> list[str]:
 def theorem_inputs(sc, h1=None) -> TheoremInputs:
     """:class:`TheoremInputs` of the robot scenario ``sc``; ``h1``: the committed ``H_i1``
     (default: the scenario's ``[check] H1``, or searched)."""
-    from scenarios.check import check_h1
+    from scenarios.check_table import check_h1
 
     if h1 is None:
         h1 = check_h1(sc.raw, sc.n, sc.system.n1)
@@ -58,7 +58,7 @@ def theorem_inputs(sc, h1=None) -> TheoremInputs:
 
 def robot_certificate(sc, h1=None, only: str | None = None) -> Certificate:
     """The certificate of the robot scenario ``sc`` in its ``[check] reading``."""
-    from scenarios.check import check_reading
+    from scenarios.check_table import check_reading
 
     reading = check_reading(sc.raw)
     source = "[check] reading" if "reading" in sc.raw.get("check", {}) else "the default"

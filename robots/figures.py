@@ -1,4 +1,4 @@
-"""PNG figures of a transport run from its log arrays; each title asks the question it answers.
+"""PNG figures of a robot run from its log arrays; each title asks the question it answers.
 
 * ``consensus_error.png``: how far is each robot from its slot on the leader?
 * ``disturbance.png``: does each observer's estimate follow the disturbance its robot feels?

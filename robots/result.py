@@ -1,4 +1,4 @@
-"""The result of one transport run: one typed record, from which every report is derived.
+"""The result of one robot run: one typed record, from which every report is derived.
 
 :func:`robots.run.run_result` builds a :class:`RunResult` once from the run; ``summary.json`` is
 :meth:`RunResult.summary`, and the flat scalar metrics that the sweep's rows and the claims'

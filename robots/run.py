@@ -97,7 +97,7 @@ def build(sc: RobotScenario, trigger: str | None = None):
 
 
 class Log:
-    """Per-step rows of a transport run, kept as arrays.
+    """Per-step rows of a robot run, kept as arrays.
 
     Rows are stacked into arrays every :attr:`CHUNK` steps, so a long run holds its data,
     not one small numpy array per field and step (a 600 s run: about 49 MiB of data, which
@@ -365,10 +365,10 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     n_steps = int(round(sc.seconds / sc.ctrl_dt))
     writer = None
     if video_dir is not None:
-        from .run_video import TransportVideo
+        from .run_video import RunVideo
 
         Path(video_dir).mkdir(parents=True, exist_ok=True)
-        writer = TransportVideo(Path(video_dir), sc, plant, loop.network, trigger)
+        writer = RunVideo(Path(video_dir), sc, plant, loop.network, trigger)
     rec_log = Log()
     several = plant.n_payloads > 1  # each payload's centre and tilt logged as well
     pay_xy: list[np.ndarray] = []

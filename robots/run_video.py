@@ -1,6 +1,6 @@
-"""The transport run's video: which frames, with which decor, charts and text; preview.png.
+"""The robot run's video: which frames, with which decor, charts and text; preview.png.
 
-:class:`TransportVideo` is fed every control step (:meth:`TransportVideo.step`) and renders a
+:class:`RunVideo` is fed every control step (:meth:`RunVideo.step`) and renders a
 frame each ``1 / fps`` s of simulated time (real-time playback), with
 
 * the scene seen from the scenario's camera (``[video] camera``: follow, side or top);
@@ -11,7 +11,7 @@ frame each ``1 / fps`` s of simulated time (real-time playback), with
 * the overlay: time, mechanism (and its dwell, if any), hold, messages so far, compensation
   on or off.
 
-On :meth:`TransportVideo.close` it writes ``preview.png`` beside the video: a contact sheet
+On :meth:`RunVideo.close` it writes ``preview.png`` beside the video: a contact sheet
 (:func:`robots.preview.contact_sheet`) of frames at equal steps over the run.
 """
 
@@ -32,8 +32,8 @@ from .result import consensus_error
 STRIP_SHARE = 0.2
 
 
-class TransportVideo:
-    """Renders a transport run to ``out/video.mp4`` and ``out/preview.png``.
+class RunVideo:
+    """Renders a robot run to ``out/video.mp4`` and ``out/preview.png``.
 
     Args:
         out: output folder.

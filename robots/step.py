@@ -1,4 +1,4 @@
-"""One control step of a transport run, shared by ``detc run`` (robots.run) and the viewer.
+"""One control step of a robot run, shared by ``detc run`` (robots.run) and the viewer.
 
 :func:`step_once` reads the true state and the controlled points, steps the loop, reads what
 the log keeps of the plant, and checks the plant's health::
@@ -22,7 +22,7 @@ from controllers.sim.loop import SampledLoop
 
 @dataclass(frozen=True)
 class StepRow:
-    """One control period of a transport run: what ``log.npz`` keeps per step.
+    """One control period of a robot run: what ``log.npz`` keeps per step.
 
     N robots; the loop's quantities are at the period's start ``t``, the plant's readings
     (``d_true`` and below) at its end unless noted.

@@ -17,7 +17,7 @@ from controllers.sim.events import SOLVERS
 from controllers.triggers import Trigger, make_trigger
 
 from . import check_keys, check_seed, load, network_table, number, plant_of, trigger_tables
-from .check import CHECK, check_reading
+from .check_table import CHECK, check_reading
 from .keys import REQUIRED, Key, Section
 
 TOP_KEYS = ("name", "description", "plant", "system", "graph", "observer", "disturbance",

@@ -52,7 +52,7 @@ from models.plant_config import (
 )
 
 from . import check_keys, check_seed, load, network_table, number, plant_of, trigger_tables
-from .check import CHECK, check_reading
+from .check_table import CHECK, check_reading
 from .keys import Key, Section, field_default
 
 TOP_KEYS = ("name", "description", "plant", "team", "leader", "scene", "terrain", "patches",

@@ -80,7 +80,7 @@ def fake_viewer(live_session):
 
 @pytest.fixture(scope="session")
 def recorded_run(tmp_path_factory):
-    """The folder of a 1 s transport run of 3 robots (log.npz, summary.json; no video). A run
+    """The folder of a 1 s robot run of 3 robots (log.npz, summary.json; no video). A run
     that stops early is an error here (a replay of a stopped run is tested on its own)."""
     from robots.run import run_robots
     from scenarios.robots import load_robot_scenario

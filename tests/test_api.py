@@ -38,6 +38,7 @@ def test_run_with_out_none_writes_no_file(tmp_path, monkeypatch):
     assert run.log["t"].shape == (10,) and run.summary()["seconds_simulated"] == pytest.approx(0.2)
 
 
+@pytest.mark.slow
 def test_run_with_out_writes_what_the_command_writes(tmp_path):
     run = detc.run("transport", seconds=0.4, out=tmp_path / "r")
     names = {p.name for p in (tmp_path / "r").iterdir()}

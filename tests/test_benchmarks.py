@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 
 from benchmarks.transport import closed_then_replayed, decor_frame_rate, ratio_table
 from scenarios.robots import load_robot_scenario
@@ -32,6 +33,7 @@ def test_the_ratio_table_prints_the_median_of_its_rounds_and_the_kernels_off():
     assert f"{row['ratio_kernels_off']:.2f}" == lines[-1].split()[-1]
 
 
+@pytest.mark.slow
 def test_the_video_frame_rate_bench_renders_the_frames_it_counts(monkeypatch):
     """On clocks that advance 0.25 s (wall) and 0.5 s (CPU) per reading, every timed step
     takes 0.25 s (0.5 s): the figures are the 3 frames asked for over the k steps it timed
@@ -100,3 +102,47 @@ def test_the_radio_bench_counts_the_rays_it_times():
     # transport's ring of 4: 4 configured pairs, all within 2 m: 4 rays a step
     assert r["rays_per_step"] == 4.0
     assert 0.0 < r["rays_share"] < 1.0 and r["ray_s"] > 0
+
+
+def test_the_longrun_bench_prints_both_parts_and_their_verdicts(capsys):
+    """bench_longrun on a 1 s run and 1 s of the live view with a client that comes and goes:
+    a sample of each part and its first-to-last line."""
+    from benchmarks.longrun import bench_longrun
+
+    out = bench_longrun(run_seconds=1.0, view_seconds=1.0, robots=2, client_seconds=0.3)
+    assert set(out) == {"run", "view"} and out["run"] and out["view"]
+    text = capsys.readouterr().out
+    assert "run: transport, 2 robots, 1 s simulated, no video" in text
+    assert "view: transport, 2 robots, 1 s of wall time at real time" in text
+    assert all(s["realtime_factor"] > 0 for s in out["view"])
+
+
+def test_the_viewer_bench_measures_the_three_phases(capsys):
+    """bench_viewer with 2 robots, 0.3 s phases and 2 rounds: the simulation alone, with the
+    viewer flat out and at real time, and the viewer's cost from the rounds' ratios."""
+    from benchmarks.viewer import bench_viewer
+
+    r = bench_viewer(robots=2, seconds=0.3, rounds=2)
+    assert r["robots"] == 2 and r["client"] == "websocket drain"
+    assert len(r["round_ratios"]) == 2
+    assert r["sim_steps_per_s_alone"] > 0 and r["sim_steps_per_s_with_viewer"] > 0
+    # the cost is the median over the rounds of one minus B's steps over A's
+    assert r["viewer_cost"] == pytest.approx(1 - sum(r["round_ratios"]) / 2)
+    text = capsys.readouterr().out
+    assert "A  simulation alone" in text and "C  real time: real-time factor" in text
+
+
+def test_the_kernel_bench_sees_what_a_setting_changes(tmp_path):
+    """A fresh interpreter with numpy's AVX2 dispatch turned off says so; the environment it
+    gets has no other kernel setting; the sincos preload compiles."""
+    import os
+    import shutil
+
+    from benchmarks.kernels import compile_preload, environment, in_force
+
+    env = environment({"NPY_DISABLE_CPU_FEATURES": "X86_V3"})
+    assert env["NPY_DISABLE_CPU_FEATURES"] == "X86_V3" and "OPENBLAS_CORETYPE" not in env
+    assert env["PATH"] == os.environ["PATH"]
+    assert in_force({"NPY_DISABLE_CPU_FEATURES": "X86_V3"})["numpy_x86_v3"] is False
+    assert shutil.which("gcc"), "gcc is on every machine of this project's kind"
+    assert compile_preload(tmp_path).stat().st_size > 0

@@ -173,6 +173,7 @@ def test_a_certified_preset_whose_condition_fails_is_refused_before_the_run():
         simulate_robots(sc)
 
 
+@pytest.mark.slow
 def test_check_certified_exits_0_with_every_proof_line_positive():
     r = subprocess.run([sys.executable, "-m", "detc", "check", "certified"], cwd=ROOT,
                        capture_output=True, text=True, timeout=600)
@@ -184,7 +185,7 @@ def test_check_certified_exits_0_with_every_proof_line_positive():
     assert "outside the theorems" in r.stdout and "capped at 0.15 m/s" in r.stdout
     from controllers.theorems.conditions import check_all
     from robots.conditions import exosystem_bound
-    from scenarios.check import check_h1
+    from scenarios.check_table import check_h1
 
     sc = load_robot_scenario("certified")
     assert exosystem_bound(sc) == pytest.approx(0.72)  # ||D(0.6)|| with w0 = 0.5
@@ -196,6 +197,7 @@ def test_check_certified_exits_0_with_every_proof_line_positive():
         assert c.certified and c.margin > 0, c.line()
 
 
+@pytest.mark.slow
 def test_a_certified_rollout_stays_under_its_bound_after_the_transient(tmp_path):
     from robots.run import simulate_robots
 
@@ -254,3 +256,22 @@ def test_comparison_puts_the_scenarios_side_by_side():
     assert "| certified | zoh | 3 of 3 | 0.03 | 800.00 | 5.00 | 3 of 3 | 0.50 |" in text
     assert "| transport | closed | 2 of 3 | 0.02 | 20.00 | 6.00 | 3 of 3 | 4.00 |" in text
     assert "RMS error x1.25, messages x40.00" in text
+
+
+def test_a_short_certified_run_carries_its_certificate():
+    """summary.json's certificate on a 1 s run of `certified`: the verdict, the bound's parts
+    adding up, the engineering shares, and no error after the transient (the run is shorter
+    than it)."""
+    from robots.run import simulate_robots
+
+    run = simulate_robots(load_robot_scenario("certified", seconds=1.0))
+    cert = run.result.certificate
+    assert cert["certified"] and cert["reading"] == "proof" and cert["failed"] == []
+    v0 = cert["V0"]
+    assert v0["total"] == pytest.approx(v0["e"] + v0["eta"] + v0["observer"] + v0["exosystem"])
+    assert cert["bound_m"] == pytest.approx(np.sqrt(v0["total"] + cert["forcing"] / 0.1))
+    assert cert["max_error_after_m"] is None and cert["transient_s"] == 2.0
+    assert 0 < cert["max_error_m"] < cert["bound_m"]
+    eng = cert["engineering"]
+    assert eng["trigger_period_s"] == 0.02 and 0 <= eng["saturated_share"] <= 1
+    assert set(cert["physics"]) >= {"time_some_robot_on_patch_share", "max_error_m_off_patch"}

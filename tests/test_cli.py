@@ -37,6 +37,7 @@ def test_python_dash_m_detc_is_the_detc_command():
                            "model", "report", "results", "design"}
 
 
+@pytest.mark.slow
 def test_a_missing_dependency_names_itself_and_the_install_command(tmp_path):
     env = _shadow(tmp_path, "mujoco",
                   "raise ModuleNotFoundError(\"No module named 'mujoco'\", name='mujoco')\n")
@@ -60,6 +61,7 @@ def test_a_broken_dependency_names_itself(tmp_path):
 
 @pytest.mark.parametrize("cmd", [["run", "--no-video"], ["paper"], ["model"],
                                  ["claims", "--seeds", "0"]])
+@pytest.mark.slow
 def test_a_negative_seed_is_refused_before_anything_runs(cmd, tmp_path):
     args = [cmd[0], *cmd[1:]]
     args += ["--seeds", "-1"] if cmd[0] == "claims" else ["--seed", "-1"]
@@ -302,3 +304,42 @@ def test_a_missing_packages_install_name_comes_from_pyproject():
     assert set(got.values()) == names
     assert got["PIL"] == "pillow" and got["numba"] == "numba"
     assert got["distributed"] == got["dask"] == "dask[distributed]"
+
+
+def test_detc_check_in_this_process_prints_the_certificate(capsys):
+    from detc.cli import main
+    from detc.exits import EXIT_CONFIG, EXIT_NOT_CERTIFIED
+
+    code = main(["check", "paper"])
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "conditions of the paper for scenario 'paper' (two readings; " \
+        "docs/theorems.md derives them):"
+    verdict = next(line for line in out if line.startswith("certificate: the "))
+    assert (code == 0) == verdict.endswith(": certified")
+    assert code in (0, EXIT_NOT_CERTIFIED)
+    assert main(["check", "no_such_scenario"]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "no_such_scenario" in err
+
+
+@pytest.mark.parametrize("raised, code, words", [
+    ("diverged", 3, "error: the run diverged: "),
+    ("dependency", 5, "needs the Python package 'mujoco'"),
+    ("interrupt", 130, "interrupted"),
+])
+def test_a_command_that_fails_exits_with_its_status_and_one_line(monkeypatch, capsys, raised,
+                                                                  code, words):
+    import detc.cli as cli
+    from controllers.errors import SimulationDiverged
+
+    def fails(args):
+        if raised == "diverged":
+            raise SimulationDiverged("x non-finite at t = 1 s", 1.0, 0)
+        if raised == "dependency":
+            raise ModuleNotFoundError("no module named mujoco", name="mujoco")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_cmd_check", fails)
+    assert cli.main(["check", "paper"]) == code
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1

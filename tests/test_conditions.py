@@ -80,6 +80,7 @@ def test_best_theorem1_infeasible_when_p_e2_not_positive():
     assert val == math.inf and "not symmetric" in why
 
 
+@pytest.mark.slow
 def test_check_all_on_paper_reports_honestly():
     sc = load_linear_scenario("paper")
     d = max(float(np.linalg.norm(D, 2)) for D in sc.D)

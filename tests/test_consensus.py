@@ -137,6 +137,7 @@ def _paper_loop(hold="zoh"):
 
 
 @pytest.mark.parametrize("hold", ["zoh", "model", "closed"])
+@pytest.mark.slow
 def test_private_state_of_silent_agent_does_not_reach_others(hold):
     """Paper graph: follower 1 (0-based) talks to 2 and 4 only. Change its private plant and
     observer state: as long as it stays silent, nobody else's input changes, bit for bit,

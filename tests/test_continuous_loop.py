@@ -101,6 +101,7 @@ def test_model_hold_rhs_and_jacobian(paper, mechanism, hold):
         _assert_jacobian_is_the_central_difference(lp, t, y)
 
 
+@pytest.mark.slow
 def test_radau_agrees_with_rk4_reference(paper):
     loop = paper.continuous_loop()
     fast = simulate(loop, paper.trigger("static", threshold=0.02), 1.0, dt_out=1e-2)

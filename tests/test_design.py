@@ -43,6 +43,7 @@ def _variant(tmp_path, body: str, name="designed") -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_committed_design_is_certified_by_numpy_alone(tmp_path):
     """The pasted design certifies the proof reading with no solver (cvxpy shadowed by a
     module that refuses to import); the printed reading of the same scenario is not
@@ -60,6 +61,7 @@ def test_committed_design_is_certified_by_numpy_alone(tmp_path):
     assert "at the committed H_i1 = [[3.0951]]" in out
 
 
+@pytest.mark.slow
 def test_check_prints_both_readings_for_the_presets():
     for name in ("paper", "transport"):
         r = _detc("check", name)
@@ -70,6 +72,7 @@ def test_check_prints_both_readings_for_the_presets():
         assert "certificate: the proof reading (the default): NOT certified" in r.stdout
 
 
+@pytest.mark.slow
 def test_check_reading_key(tmp_path):
     r = _detc("check", str(_variant(tmp_path, '[check]\nreading = "printed"\n')))
     assert "certificate: the printed reading ([check] reading)" in r.stdout
@@ -80,6 +83,7 @@ def test_check_reading_key(tmp_path):
     assert r.returncode == 2 and "[check] H1" in r.stderr
 
 
+@pytest.mark.slow
 def test_a_committed_h_that_is_not_positive_is_not_certified(tmp_path):
     body = PAPER_DESIGN.replace("H1 = 3.0950579", "H1 = 0.01")
     r = _detc("check", str(_variant(tmp_path, body)))

@@ -81,6 +81,7 @@ def _run(loop, steps):
 
 
 @pytest.mark.parametrize("lossy", [False, True])
+@pytest.mark.slow
 def test_sampled_loop_on_a_directed_graph_against_the_per_agent_loop(paper, lossy):
     """The fast loop against the same loop whose law is evaluated one agent at a time: the
     same broadcasts and trajectories equal to round-off, on an ideal channel and on a lossy
@@ -193,7 +194,7 @@ def test_robot_reader_directed_key_and_refusals(transport_data):
 
 
 def test_a_robot_run_on_a_directed_graph(transport_data):
-    """A short transport run on the directed ring: it runs, copies go along the links only,
+    """A short robot run on the directed ring: it runs, copies go along the links only,
     and the team keeps the payload up and heads for the goal."""
     from robots.run import simulate_robots
 
@@ -351,6 +352,7 @@ def test_a_directed_graph_is_never_certified(tmp_path, capsys):
     assert "certificate: the proof reading (the default): not covered" in out
 
 
+@pytest.mark.slow
 def test_a_schedule_is_certified_only_if_every_graph_is(tmp_path):
     from controllers.graphs.schedule import Schedule
     from controllers.theorems.conditions import check_all, check_schedule

@@ -109,6 +109,7 @@ def test_dynamic_rule_eta_follows_317_through_the_dwell():
     assert gated.state[0, 0] < 0  # below zero inside the dwell, as the module docstring says
 
 
+@pytest.mark.slow
 def test_continuous_simulator_keeps_the_dwell_and_agrees_with_the_reference(paper):
     loop = paper.continuous_loop()
     c, dwell = 0.01, 0.05
@@ -146,6 +147,7 @@ def test_dwell_errors_name_the_value_and_the_rules():
     assert make_trigger("relative", 2, dwell=0.25).dwell == 0.25
 
 
+@pytest.mark.slow
 def test_check_says_the_dwell_is_not_certified(paper):
     sc = paper
     trig = sc.trigger("dynamic", dwell=0.4)

@@ -193,6 +193,7 @@ def test_amplitude_figures_draw_one_line_per_variant_with_two_bands(tmp_path, ca
     assert "how do the messages grow with the disturbance?" in _texts(fig)
 
 
+@pytest.mark.slow
 def test_a_study_of_one_amplitude_gets_the_pareto_figure_only(tmp_path):
     rows = [r for r in _sweep_rows() if r["amplitude"] == 5.0]
     done = save_sweep_figures(rows, tmp_path)
@@ -202,6 +203,7 @@ def test_a_study_of_one_amplitude_gets_the_pareto_figure_only(tmp_path):
         "transport_pareto.png", "transport_transmissions.png", "transport_error.png"]
 
 
+@pytest.mark.slow
 def test_every_run_figure_asks_its_question(tmp_path, caught):
     from robots.figures import save_run_figures
 

@@ -1,6 +1,6 @@
 """The closed-loop hold: a broadcast carries the sender's pull point, and its holders predict
 the sender's return to it. Checked against plain per-agent integration, in the network (ideal
-and lossy), in the sampled loop and in the paper plant's continuous simulator, and the names
+and lossy), in the sampled loop and in the linear plant's continuous simulator, and the names
 refused."""
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ def _rk4(f, y, t, tau, steps=2000):
 
 @pytest.mark.parametrize("A", [A_ROT, A_DECAY])
 @pytest.mark.parametrize("gain", [0.8, "sin(t)/2 + 0.3"])
+@pytest.mark.slow
 def test_the_pair_is_the_integral_of_the_predicted_closed_loop(A, gain):
     """Per agent, plainly: h' = A h + k(t) q (r - h), r' = A r (RK4, 2000 steps), against the
     closed form (matrix exponential and the gain's integral by Gauss-Legendre)."""
@@ -166,8 +167,9 @@ def _paper_sampled(hold, threshold=1e-4, **replace):
                            hold=make_hold(hold, sc.system.A, lp.graph, lp.coupling))
 
 
+@pytest.mark.slow
 def test_a_team_in_consensus_sends_nothing_under_the_closed_hold():
-    """The paper plant, sampled at 1 ms, with its time-varying gains: every agent on the
+    """The linear plant, sampled at 1 ms, with its time-varying gains: every agent on the
     leader with exact estimates and no disturbance. The closed hold predicts that (every pull
     point is the leader) and sends nothing over 10 s; the zero-order hold sends."""
     sc = load_linear_scenario("paper")
@@ -221,7 +223,7 @@ def test_the_sampled_loop_refuses_a_closed_hold_that_predicts_another_law():
                         hold=ClosedLoopHold(sc.system.A, graph, gains))
 
 
-# -- the paper plant's continuous simulator ------------------------------------------------------
+# -- the linear plant's continuous simulator ------------------------------------------------------
 def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
     """No event for 0.1 s (a threshold nobody reaches), estimates and leader off consensus:
     the pairs (h, r) the ODE carries, with the paper's time-varying gains, equal
@@ -258,6 +260,7 @@ def test_continuous_closed_hold_propagates_as_the_closed_form_between_events():
     np.testing.assert_allclose(tr.held[-1], want_h, rtol=0, atol=1e-8)
 
 
+@pytest.mark.slow
 def test_continuous_closed_hold_radau_agrees_with_rk4_reference_and_pulls_at_broadcasts():
     from controllers.sim.events import simulate
     from controllers.sim.flat_loop import FlatLoop

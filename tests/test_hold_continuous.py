@@ -1,4 +1,4 @@
-"""The model hold in the paper plant's continuous simulator (its right-hand side and Jacobian
+"""The model hold in the linear plant's continuous simulator (its right-hand side and Jacobian
 are checked in test_continuous_loop): the reset at a broadcast, exact propagation between
 events, Radau against the RK4 reference, no message from a team in consensus, and where the
 hold is set."""
@@ -52,6 +52,7 @@ def _worst_propagation_error(tr: Trajectory, A: np.ndarray) -> float:
     return worst
 
 
+@pytest.mark.slow
 def test_model_hold_radau_agrees_with_rk4_reference_and_propagates_exactly(paper):
     loop = paper.continuous_loop(hold="model")
     fast = simulate(loop, paper.trigger("static", threshold=0.005), 1.0, dt_out=1e-2)
@@ -77,6 +78,7 @@ def test_model_hold_radau_agrees_with_rk4_reference_and_propagates_exactly(paper
 
 @pytest.mark.parametrize("predictive", ["model", "closed"])
 @pytest.mark.parametrize("mechanism", ["static", "dynamic", "relative"])
+@pytest.mark.slow
 def test_a_team_in_consensus_sends_nothing_under_a_predictive_hold(paper, mechanism,
                                                                  predictive):
     """x_i(0) = x0(0), exact estimates, no disturbance: the team moves as x' = A x (A = -12:
@@ -124,6 +126,7 @@ def test_the_sweeps_linear_task_takes_the_hold():
 
 
 @pytest.mark.parametrize("pair", [("zoh", "closed"), ("model", "closed"), ("zoh", "model")])
+@pytest.mark.slow
 def test_the_tradeoff_figure_draws_every_hold_it_is_given(paper, pair):
     """fig9 draws the curves and the dynamic star of each hold in the summary's curve points,
     the closed hold included (it was left out when only zoh and model existed)."""

@@ -84,6 +84,7 @@ def _interrupted_run(tmp_path, sig, *extra) -> tuple[Path, dict]:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.slow
 def test_an_interrupted_run_writes_its_summary_log_and_figures(tmp_path, sig):
     out, summary = _interrupted_run(tmp_path, sig, "--no-video")
     name = signal.Signals(sig).name
@@ -100,6 +101,7 @@ def test_an_interrupted_run_writes_its_summary_log_and_figures(tmp_path, sig):
     assert not (out / "video.mp4").exists()
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_with_video_closes_a_playable_video(tmp_path):
     import imageio.v2 as imageio
 

@@ -1,4 +1,4 @@
-"""The sampled control loop on the paper plant: bookkeeping, convergence, agreement with the
+"""The sampled control loop on the linear plant: bookkeeping, convergence, agreement with the
 continuous-time simulator, and its argument checks."""
 
 from __future__ import annotations
@@ -69,6 +69,7 @@ def test_continuous_rule_broadcasts_every_step(paper):
     assert loop.zeno_suspects().all()  # every inter-event time equals ctrl_dt
 
 
+@pytest.mark.slow
 def test_sampled_loop_agrees_with_continuous_simulation_to_first_order(paper):
     ref = simulate(paper.continuous_loop(), paper.trigger("dynamic"), 1.0, dt_out=1e-2)
     errs = {}
@@ -155,6 +156,7 @@ def test_leader_is_exact(paper):
 
 
 @pytest.mark.parametrize("mechanism", ["dynamic", "static"])
+@pytest.mark.slow
 def test_fast_paths_agree_with_their_plain_references_in_the_loop(paper, mechanism):
     """The sampled loop with the fast observer, law and trigger against the same loop on
     their plain references (tests/reference_impl.py: plain_loop): the same events, and

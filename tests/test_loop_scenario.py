@@ -67,6 +67,7 @@ def test_a_variant_that_picks_another_leader_drops_the_base_one(tmp_path):
     np.testing.assert_array_equal(sc.system.A, -0.3 * np.eye(2))
 
 
+@pytest.mark.slow
 def test_on_the_loop_the_model_hold_talks_far_less_than_the_zero_order_hold(tmp_path):
     """3 s of the loop, seed 0: measured 2 messages under the model hold against 67 under
     ZOH, at RMS errors 0.019 and 0.015 m (over the 90 s run the model hold's error is the

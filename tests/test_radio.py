@@ -1,7 +1,7 @@
 """The radio's link model (controllers.network.radio), the graph in force
 (controllers.graphs.topology) and
 the law, holds and triggers on a graph that changes (controllers.network.switching), on hand-made
-cases and the paper plant."""
+cases and the linear plant."""
 
 from __future__ import annotations
 
@@ -182,9 +182,9 @@ def test_the_weighted_law_against_a_per_agent_loop(paper):
         assert z.shape == (n, 2)
 
 
-# -- switching on the paper plant ----------------------------------------------------------
+# -- switching on the linear plant ----------------------------------------------------------
 class ScriptedLinks:
-    """A link source for the paper plant: the agents sit on a line at scripted points."""
+    """A link source for the linear plant: the agents sit on a line at scripted points."""
 
     def __init__(self, radio, points):
         self.radio, self.points, self.k = radio, points, 0

@@ -7,6 +7,7 @@ import copy
 import math
 import tomllib
 
+import pytest
 import tomli_w
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
@@ -76,6 +77,7 @@ ROBOTS = scenarios.load("transport")
 LINEAR = scenarios.load("paper")
 
 
+@pytest.mark.slow
 @seed(12)
 @FUZZ
 @given(mutated(ROBOTS))

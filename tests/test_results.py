@@ -279,6 +279,7 @@ period = [0.1]
 """
 
 
+@pytest.mark.slow
 def test_the_radio_section_runs_the_radio_sweep_and_shows_its_radio_report(tmp_path):
     """`radio` sits beside `sweep` and `network`, runs `detc sweep radio --report` (left out
     by --quick: a smaller grid could not name the smallest range over seeds 0-11), and its

@@ -153,6 +153,7 @@ def _wait_rows(proc, out: Path, n: int, timeout=90.0) -> int:
     pytest.fail("no rows appeared in time")
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_keeps_its_rows_and_resumes(tmp_path):
     """Kill -9 the sweep and its workers after the first rows; a rerun does only the rest."""
     path = tiny_file(tmp_path, amplitude="[0.5, 1.0, 1.5]", seeds="[1, 2]")  # 12 runs
@@ -172,6 +173,7 @@ def test_a_killed_sweep_keeps_its_rows_and_resumes(tmp_path):
     assert kept_ids <= {r["run_id"] for r in rows}
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_sweep_and_its_workers(tmp_path):
     # runs of 2 s (not the tiny 0.2 s): on a fast machine twelve short runs could all finish
     # between the first row and the signal, and the sweep would end with 0
@@ -292,6 +294,7 @@ def test_cli_finds_the_builtin_quick_sweep(capsys):
     assert sw.load_sweep("full").n_runs > sw.load_sweep("quick").n_runs
 
 
+@pytest.mark.slow
 def test_the_same_sweep_runs_on_a_dask_cluster(tmp_path, tiny_done):
     from dask.distributed import LocalCluster
 
@@ -324,6 +327,7 @@ def test_the_same_sweep_runs_on_a_dask_cluster(tmp_path, tiny_done):
     assert all(r["worker"].endswith(f":{os.getpid()}") for r in rows.values())
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"):
         sw.DaskExecutor("tcp://127.0.0.1:1", timeout=1.0)
@@ -544,6 +548,7 @@ def test_radio_axes_on_the_paper_plant_are_refused():
     assert exc.value.key == "loss" and exc.value.valid == LINEAR_GRID
 
 
+@pytest.mark.slow
 def test_the_hold_is_an_axis_of_the_paper_plant_too(tmp_path):
     text = ("plant = 'linear'\nseconds = 1.0\n[grid]\nhold = ['zoh', 'model']\n"
             "[[mechanisms]]\nname = 'static'\nthreshold = [0.01]\n")
@@ -683,6 +688,7 @@ def _radio_rows(delivered: dict, study="smallest", variant="dynamic", los=True,
     return rows
 
 
+@pytest.mark.slow
 def test_the_smallest_range_sentence_is_made_from_the_rows(tmp_path):
     from experiments.radio_figures import smallest_delivering, smallest_range_sentence
 

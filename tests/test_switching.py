@@ -1,4 +1,4 @@
-"""A scheduled switching sequence in the continuous simulator of the paper plant
+"""A scheduled switching sequence in the continuous simulator of the linear plant
 (controllers.graphs.schedule, controllers.sim.events): the schedule's checks and facts, and the
 paper
 plant under switching against its plain RK4 reference (tests/reference_impl.py)."""
@@ -76,6 +76,7 @@ def test_closed_hold_and_the_fixed_step_reference_refuse_a_schedule(paper):
 
 
 @pytest.mark.parametrize("hold", ["zoh", "model"])
+@pytest.mark.slow
 def test_paper_plant_under_switching_against_rk4_reference(paper, hold):
     # the paper's graph, then a directed ring pinned elsewhere, then a path: the relative rule
     # reads the disagreement z, which jumps at a switch, so agents fire at the switch itself
@@ -106,6 +107,7 @@ def test_paper_plant_under_switching_against_rk4_reference(paper, hold):
         np.testing.assert_allclose(fast.u[k], want, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_switch_changes_the_run_and_a_schedule_of_one_graph_does_not(paper):
     trig = "relative"
     plain = simulate(paper.continuous_loop(), paper.trigger(trig), 1.0, dt_out=1e-2)
@@ -122,6 +124,7 @@ def test_a_switch_changes_the_run_and_a_schedule_of_one_graph_does_not(paper):
 
 
 
+@pytest.mark.slow
 def test_the_paper_figures_mark_every_switch_and_each_stretch_the_leader_misses(paper):
     """Under a schedule every figure over time draws a line at each switch inside the run and
     a band over each stretch without a rooted spanning tree (named by its followers); for the

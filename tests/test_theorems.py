@@ -151,6 +151,7 @@ def _gains(system, G1, G2, P):
     return ObserverGains.from_values(system, 1, G1, G2, P)
 
 
+@pytest.mark.slow
 def test_paper_scenario_both_readings_stay_honest():
     """Every certified line of `detc check paper` holds when recomputed from its parts."""
     sc = load_linear_scenario("paper")

@@ -60,6 +60,7 @@ def test_observer_tracks_the_felt_disturbance():
     assert np.sqrt(np.mean(np.square(err))) < 2 * truth_scale
 
 
+@pytest.mark.slow
 def test_run_writes_summary_log_and_figures(tmp_path):
     sc = load_robot_scenario("transport", seconds=1.0)
     s = run_robots(sc, tmp_path, video=False, progress=False)
@@ -117,6 +118,7 @@ def test_counting_the_dwells_delays_changes_no_logged_number(monkeypatch):
         assert r.dwell_delayed_share == pytest.approx(delayed[i] / r.transmissions)
 
 
+@pytest.mark.slow
 def test_diverging_run_stops_with_a_message_and_keeps_its_logs(tmp_path):
     data = scenarios.load("transport")
     data["push"]["amplitude"] = 400.0  # a shove no robot survives

@@ -338,6 +338,7 @@ def test_proposition2_sampled_eta_stays_positive_adversarial_eps(p, dt_frac, dat
 @settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow],
           derandomize=True, database=None)
 @given(seed=st.integers(0, 10_000), r4=st.floats(1.0, 30.0), eta0=st.floats(0.01, 1.0))
+@pytest.mark.slow
 def test_proposition2_continuous_eta_stays_positive(seed, r4, eta0):
     sc = load_linear_scenario("paper")
     tr = simulate(sc.continuous_loop(seed), sc.trigger("dynamic", r4=r4, eta0=eta0), 0.5,

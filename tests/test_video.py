@@ -185,13 +185,13 @@ def test_bad_camera_is_refused_naming_the_valid_ones(tmp_path, capsys):
 @pytest.mark.parametrize(("dwell", "head"), [(0.5, "dynamic (dwell 0.5 s)   hold closed"),
                                              (0.0, "dynamic   hold closed")])
 def test_the_overlay_names_the_rule_its_dwell_and_the_hold(tmp_path, dwell, head):
-    from robots.run_video import TransportVideo
+    from robots.run_video import RunVideo
 
     data = scenarios.load("transport")
     data["trigger"]["dynamic"]["dwell"] = dwell
     sc = parse(data, robots=2, seconds=0.2, resolution="160x120")
     plant, loop = build(sc)
-    video = TransportVideo(tmp_path, sc, plant, loop.network, "dynamic")
+    video = RunVideo(tmp_path, sc, plant, loop.network, "dynamic")
     try:
         assert video.text.startswith(head), video.text
     finally:

@@ -75,6 +75,7 @@ def viewer():
     assert not v.runner.alive
 
 
+@pytest.mark.slow
 def test_page_shows_a_moving_scene_and_pauses(chromium, viewer):
     t_start = time.monotonic()
     page = chromium.new_page(viewport={"width": 1280, "height": 800})
@@ -130,6 +131,7 @@ CHARTS_JS = """() => Object.values((window.__viserTestpoints || {}).uplots || {}
   labels: (e.chart.axes[1]._values || []).map(String)}))"""
 
 
+@pytest.mark.slow
 def test_the_charts_follow_the_run_across_new_value_axes(chromium, viewer):
     """The error and eta charts get new value axes as the run goes (the first seconds at
     least once); each time axis still ends at the run's time, and the labels read apart."""

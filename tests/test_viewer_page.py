@@ -189,6 +189,7 @@ def test_view_command_is_registered():
     assert args.replay == "out/log.npz" and args.robots == 8 and args.trigger == "static"
 
 
+@pytest.mark.slow
 def test_view_command_serves_and_stops_on_ctrl_c(tmp_path):
     port = free_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")

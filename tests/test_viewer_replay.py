@@ -14,6 +14,7 @@ from viewer.page import Viewer
 from viewer.session import REPLAY_KEYS, ReplaySession, SimSession
 
 
+@pytest.mark.slow
 def test_replay_plays_a_log(recorded_run):
     s = ReplaySession(recorded_run)  # the run folder or its log.npz
     v = Viewer(s, server=FakeServer(), paused=True)

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Install what the project needs on a fresh Debian/Ubuntu machine.
 #   bash tools/setup.sh          # the package and its runtime system libraries
-#   bash tools/setup.sh --test   # also the test tools: pytest, hypothesis, ruff, playwright,
-#                                # and Debian's chromium for the one real-browser test
+#   bash tools/setup.sh --test   # also the test tools (pytest, hypothesis, ruff, playwright,
+#                                # pytest-cov), the design extra (cvxpy, clarabel: the SDP
+#                                # tests) and Debian's chromium for the real-browser tests
 #   bash tools/setup.sh --latest # the newest versions instead of constraints.txt's (the
 #                                # versions the published pages in docs/results were made with)
 #

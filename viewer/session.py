@@ -1,4 +1,4 @@
-"""The viewer's sources (see viewer.source): a live transport run and a replayed log.
+"""The viewer's sources (see viewer.source): a live robot run and a replayed log.
 
 :class:`SimSession` runs a scenario live (robots.run.build, one control period by
 robots.step.step_once, as ``detc run`` does) and takes the GUI's changes: reset with a
@@ -95,7 +95,7 @@ def error_text(exc: BaseException) -> str:
 
 
 class SimSession:
-    """A live transport run the viewer can steer (a viewer.source.LiveSource). Used from the
+    """A live robot run the viewer can steer (a viewer.source.LiveSource). Used from the
     simulation thread only.
 
     Args:

@@ -17,7 +17,7 @@ An executor runs a picklable top-level function ``fn`` over a list of tasks:
 of a task that raised in a worker or lost its worker, else ``None``), :meth:`map` returns the
 results in task order and raises the first error. Dask: give ``scheduler="tcp://HOST:PORT"``
 to :func:`make_executor`; its workers need this package installed (start them with
-``dask worker ADDRESS --nthreads 1 --nworkers N``: the paper plant's integrator is
+``dask worker ADDRESS --nthreads 1 --nworkers N``: the linear plant's integrator is
 Python-bound and shares the GIL between threads).
 """
 

@@ -14,7 +14,7 @@ run used, the scenario's where the grid does not set them (``range`` empty or ``
 limit; ``line_of_sight`` empty: the scenario has no radio). The ``radio_*`` metrics are those of
 summary.json's ``radio`` (:data:`experiments.sweep.tasks.RADIO_METRICS`), empty for a run
 without a radio (every configured link up), never zero for it. Empty cells are values that
-do not apply (e.g. payload columns of the paper plant, transmissions under continuous
+do not apply (e.g. payload columns of the linear plant, transmissions under continuous
 communication), or, for a parameter, the scenario's own value
 (``friction`` when the patches keep their kinds' frictions, a trigger parameter not swept; the
 values used are in ``trigger_parameters``). ``wall_time_s`` is the whole run (with the paper

@@ -10,7 +10,7 @@ One study at top level::
 
     name = "mine"                  # optional, default: the file name
     description = "..."            # optional
-    plant = "linear"               # "linear" (the paper plant) | "robots" (MuJoCo transport)
+    plant = "linear"               # "linear" (the linear plant) | "robots" (MuJoCo transport)
     scenario = "paper"             # a built-in scenario name or a TOML path (relative to
                                    # this file); default "paper" / "transport" by plant
     seconds = 1.0                  # simulated horizon [s]; default: the scenario's
@@ -54,7 +54,7 @@ Several studies in one file: put each under ``[[study]]`` (its grid in ``[study.
 mechanisms in ``[[study.mechanisms]]``); ``name`` and ``description`` stay at top level.
 Trigger parameters not given keep the scenario's values (``[trigger.NAME]``).
 
-What the parameters mean. Paper plant: the disturbance is the exosystem ``d_i' = D_i d_i``
+What the parameters mean. Linear plant: the disturbance is the exosystem ``d_i' = D_i d_i``
 with ``D_i`` scalar, so it has no frequency to sweep; *amplitude* multiplies the seeded initial
 disturbance ``d_i(0)`` (so every ``d_i(t)``). Robots: *amplitude* and *frequency* are those of
 the sinusoidal side pushes of every robot, *friction* replaces the friction of every patch of
@@ -282,7 +282,7 @@ def _study_scenario(raw: dict, base: Path | None, name: str, plant: str) -> tupl
 
 
 def _linear_settings(raw: dict, data: dict, name: str) -> _Settings:
-    """The paper plant's horizon, output step ``dt_out`` [s] (the horizon a multiple of it),
+    """The linear plant's horizon, output step ``dt_out`` [s] (the horizon a multiple of it),
     ``reference`` flag, and the scenario's amplitude 1, seed and hold."""
     from scenarios.linear import parse as parse_linear
 
@@ -338,7 +338,7 @@ def _refuse_radio_on_the_paper_plant(grid_raw, name: str) -> None:
         radio_keys = [k for k in NETWORK_GRID_KEYS if k != "hold"]
         raise UnknownKey(
             f"study {name!r} grid.{radio[0]}: the radio axes ({', '.join(radio_keys)}) "
-            "apply to the robot plant only; the paper plant's sweep runs its "
+            "apply to the robot plant only; the linear plant's sweep runs its "
             "continuous-time simulator over an ideal network (hold is an axis of both)",
             key=radio[0], where=f"study {name!r} grid", valid=sorted(GRID_KEYS["linear"]))
 

@@ -55,7 +55,7 @@ UNLIMITED_RANGE = float("inf")
 
 def grid_params(g: dict) -> dict:
     """A run's parameter columns from one combination ``g`` of a study's grid values (a key
-    the plant's grid lacks gives None: the paper plant has no push frequency and no radio)."""
+    the plant's grid lacks gives None: the linear plant has no push frequency and no radio)."""
     out = {"amplitude": g["amplitude"], "frequency": g.get("frequency"),
            "friction": g.get("friction"), "seed": g["seeds"]}
     out.update({k: g.get(k) for k in NETWORK_PARAMS})
@@ -69,7 +69,7 @@ def sweep_tasks(sweep, out: Path | str | None = None) -> list[dict]:
     tasks = []
     for st in sweep.studies:
         tasks.extend(study_tasks(st, out))
-    # longest first keeps the workers busy to the end; the paper plant's runs of one
+    # longest first keeps the workers busy to the end; the linear plant's runs of one
     # (amplitude, seed) stay together, so its continuous reference is computed once
     tasks.sort(key=lambda t: (-task_cost(t), t["params"]["amplitude"] or 0.0,
                               t["params"]["seed"]))
