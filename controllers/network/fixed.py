@@ -24,6 +24,7 @@ import numpy as np
 
 from controllers.errors import BadShape, BadValue
 from controllers.graphs.graph import Graph
+from controllers.law.consensus import disagreement, disagreement_views
 from controllers.network.channel import Channel, ChannelConfig
 from controllers.network.holds import Hold, ZeroOrderHold
 from controllers.network.medium import Medium
@@ -169,6 +170,20 @@ class Network(Medium):
         for i in senders:
             self.counts[i] += 1
             self.instants[i].append(t)
+
+    def local_disagreement(self, law, held, x0):
+        """:func:`controllers.law.consensus.disagreement` on the configured graph (each
+        receiver's own copies on an imperfect channel)."""
+        if self.ideal:
+            return disagreement(law.graph, held, x0)
+        return disagreement_views(law.graph, held, self.views, x0)
+
+    def law_input(self, law, t, held, x0, dhat):
+        """The law on the configured graph (each receiver's own copies on an imperfect
+        channel: :meth:`ConsensusLaw.with_views`)."""
+        if self.ideal:
+            return law(t, held, x0, dhat)
+        return law.with_views(t, held, self.views, x0, dhat)
 
     def advance_inplace(self, dt: float) -> None:
         """Carry every held value ``dt`` [s] on (the hold) and deliver the copies that have

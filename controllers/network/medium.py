@@ -70,6 +70,26 @@ class Medium(ABC):
     def received(self) -> np.ndarray:
         """(N, N) copies delivered after t = 0 per link ``[receiver, sender]``."""
 
+    def begin_step(self, t: float, links=None) -> np.ndarray | None:
+        """A control period starts at ``t`` [s]: a medium whose links switch takes the
+        period's ``links`` (:class:`controllers.network.radio.Links`) and returns the (N,)
+        broadcasts its link rules force; None (the default): none."""
+        return None
+
+    @abstractmethod
+    def local_disagreement(self, law, held: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """(N, n1) each agent's ``z_i`` of the law ``law`` from what it holds now."""
+
+    @abstractmethod
+    def law_input(self, law, t: float, held: np.ndarray, x0: np.ndarray,
+                  dhat: np.ndarray) -> np.ndarray:
+        """(N, n1) the law's input at ``t`` [s] on what each receiver holds now."""
+
+    def decided(self, fire: np.ndarray) -> None:
+        """The rule decided who broadcasts (``fire``, (N,) bool) this period (a medium that
+        counts the broadcasts its rules forced does so here; the default keeps no count)."""
+        return None
+
     def min_inter_event_times(self) -> np.ndarray:
         """(N,) shortest time between two broadcasts of each agent (inf with fewer than two)."""
         return min_inter_event_times(self.instants)

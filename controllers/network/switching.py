@@ -40,6 +40,7 @@ import numpy as np
 
 from controllers.errors import BadShape, BadValue
 from controllers.graphs.graph import Graph
+from controllers.law.consensus import disagreement_weighted
 from controllers.network.channel import Channel, ChannelConfig
 from controllers.network.holds import Hold, ZeroOrderHold
 from controllers.network.medium import Medium
@@ -267,6 +268,21 @@ class SwitchingNetwork(Medium):
         self._weights = self._weights_of(self.in_force)
 
     # -- time -------------------------------------------------------------------------------
+    def begin_step(self, t, links=None):
+        """:meth:`set_links` with the period's links: the broadcasts the link rules force."""
+        return self.set_links(t, links)
+
+    def local_disagreement(self, law, held, x0):
+        """:func:`controllers.law.consensus.disagreement_weighted` on the graph in force."""
+        return disagreement_weighted(self.weights, self.pins, held, self.views, x0)
+
+    def law_input(self, law, t, held, x0, dhat):
+        """:meth:`ConsensusLaw.with_weights` on the graph in force."""
+        return law.with_weights(t, held, self.views, x0, dhat, self.weights, self.pins)
+
+    def decided(self, fire):
+        self.count_forced(fire)
+
     def advance_inplace(self, dt: float) -> None:
         """Carry every held value ``dt`` [s] on (the hold; under the closed hold each copy
         with the degree it was sent with) and deliver the late copies that have arrived."""

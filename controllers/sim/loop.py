@@ -32,9 +32,6 @@ from controllers.errors import BadShape, BadValue, SimulationDiverged
 from controllers.kernels import rows
 from controllers.law.consensus import (
     ConsensusLaw,
-    disagreement,
-    disagreement_views,
-    disagreement_weighted,
 )
 from controllers.model.leader import Leader
 from controllers.network.channel import ChannelConfig
@@ -208,61 +205,37 @@ class SampledLoop:
 
     def step(self) -> StepRecord:
         """One control period; returns what happened at its start (arrays that later steps
-        do not change)."""
-        if self.links is not None:
-            return self._step_links()
+        do not change). The medium (:class:`controllers.network.medium.Medium`) says what
+        each agent holds, what the law and the disagreement read of it, and which broadcasts
+        its links force."""
         t, dt = self.t, self.ctrl_dt
-        y = self.plant.measure()
         obs, net = self.observer, self.network
+        links = None
+        if self.links is not None:  # the radio decides the period's links
+            links = self._first_links if self._first_links is not None else self.links()
+            self._first_links = None
+        force = net.begin_step(t, links)
+        y = self.plant.measure()
         x0 = self.leader(t)
         held = net.held  # a read-only view: it shows the broadcasts below
         eps_sq = self._eps_sq(obs.xhat, held)  # the agent knows what its neighbours hold of it
         if self.trigger.uses_disagreement:
-            z = (disagreement(self.law.graph, held, x0) if net.ideal
-                 else disagreement_views(self.law.graph, held, net.views, x0))
-            z_sq = _row_sq(z)
+            z_sq = _row_sq(net.local_disagreement(self.law, held, x0))
         else:
             z_sq = self._zeros
         state = self.trigger.state.copy()  # at t, before the check advances it to t + dt
-        force = (None if self.heartbeat is None
-                 else t - self.trigger.last >= self.heartbeat - 1e-9)
-        fire = self.trigger.check_inplace(t, eps_sq, z_sq, dt, force)
-        net.broadcast_inplace(t, fire, obs.xhat, x0)
-        if net.ideal:
-            u = self.law(t, held, x0, obs.dhat)
-        else:
-            u = self.law.with_views(t, held, net.views, x0, obs.dhat)
-        return self._apply(y, held, u, x0, fire, state)
-
-    def _step_links(self) -> StepRecord:
-        """:meth:`step` on the links the radio decides now (a SwitchingNetwork)."""
-        t, dt = self.t, self.ctrl_dt
-        links = self._first_links if self._first_links is not None else self.links()
-        self._first_links = None
-        net = self.network
-        rule_force = net.set_links(t, links)
-        y = self.plant.measure()
-        obs = self.observer
-        x0 = self.leader(t)
-        held = net.held
-        eps_sq = self._eps_sq(obs.xhat, held)
-        if self.trigger.uses_disagreement:
-            z_sq = _row_sq(disagreement_weighted(net.weights, net.pins, held, net.views, x0))
-        else:
-            z_sq = self._zeros
-        state = self.trigger.state.copy()
-        force = rule_force
         if self.heartbeat is not None:
-            force = force | (t - self.trigger.last >= self.heartbeat - 1e-9)
+            late = t - self.trigger.last >= self.heartbeat - 1e-9
+            force = late if force is None else force | late
         fire = self.trigger.check_inplace(t, eps_sq, z_sq, dt, force)
-        net.count_forced(fire)
+        net.decided(fire)
         net.broadcast_inplace(t, fire, obs.xhat, x0)
-        u = self.law.with_weights(t, held, net.views, x0, obs.dhat, net.weights, net.pins)
+        u = net.law_input(self.law, t, held, x0, obs.dhat)
         return self._apply(y, held, u, x0, fire, state)
 
     def _apply(self, y, held, u, x0, fire, state) -> StepRecord:
         """The period's input goes to the plant, the step's record is made, and the period
-        ends (:meth:`_finish`); shared by both steps."""
+        ends (:meth:`_finish`)."""
         obs = self.observer
         # views: every observer step makes a new state array, so these keep their values
         xhat, dhat, Dhat = obs.xhat, obs.dhat, obs.Dhat
