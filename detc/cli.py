@@ -118,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     q = sub.add_parser("paper", help="the paper's Section 4 example: figures 2-8 and a summary")
-    q.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
+    q.add_argument("--out", default="out/paper", help="output folder (default %(default)s)")
     q.add_argument("--seed", type=seed_arg, default=None, help="seed of the initial state")
     q.add_argument("--scenario", default="paper", help="a linear scenario name or TOML path")
     q.add_argument("--workers", type=int, default=None, help="processes (default: 2)")
@@ -159,8 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--seconds", type=float, default=None, help="simulated time per run")
     q.add_argument("--tolerance", type=float, default=1.1,
                    help="comparable error: periodic error <= tolerance x dynamic error")
-    q.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    q.add_argument("--out", default="out/claims", help="output folder (default out/claims)")
+    q.add_argument("--workers", type=int, default=2, help="processes (default %(default)s)")
+    q.add_argument("--out", default="out/claims", help="output folder (default %(default)s)")
     q.set_defaults(func=_cmd_claims)
 
     from .design_command import add_design_command

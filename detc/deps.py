@@ -3,7 +3,7 @@
 ``detc`` registers every subcommand without importing the heavy libraries (MuJoCo, viser,
 matplotlib, ...); a command imports what it needs when it runs. An ``ImportError`` raised then
 is turned into one line that names the package and the command that installs it, instead of a
-traceback (or, as before, a subcommand that silently did not exist).
+traceback (or a subcommand that silently does not exist).
 """
 
 from __future__ import annotations

@@ -53,7 +53,7 @@ def add_design_command(sub) -> None:
                    help="the bound on ||D_i|| (default: the scenario's true D, or for robots "
                         "the push's frequency in the chosen coordinates)")
     q.add_argument("--margin", type=float, default=0.05,
-                   help="the margin each condition must keep (default 0.05)")
+                   help="the margin each condition must keep (default %(default)s)")
     q.add_argument("--hmax", type=float, default=100.0,
-                   help="the largest ||H_i|| allowed (its scale is P_i's: default 100)")
+                   help="the largest ||H_i|| allowed (its scale is P_i's: default %(default)s)")
     q.set_defaults(func=_cmd_design)

@@ -97,7 +97,9 @@ def _options(parser: argparse.ArgumentParser) -> list[str]:
             name += f" `{act.metavar}`"
         default = "" if act.default in (None, False, argparse.SUPPRESS) else f"`{act.default}`"
         choices = ", ".join(f"`{c}`" for c in act.choices) if act.choices else ""
-        text = (act.help or "").replace("|", "\\|").replace("%%", "%")
+        # as argparse formats it: %(default)s and the like filled in, %% a percent sign
+        text = (act.help or "") % {**vars(act), "prog": ""} if act.help else ""
+        text = text.replace("|", "\\|")
         rows.append(f"| {name} | {default} | {choices} | {text} |")
     if not rows:
         return []

@@ -52,7 +52,7 @@ def add_command(sub) -> None:
                        "settings); pages that are current are kept. " + QUICK_NOTE)
     q.add_argument("--quick", action="store_true",
                    help="the subset that runs in under 5 minutes on 2 cores")
-    q.add_argument("--out", default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    q.add_argument("--out", default=DEFAULT_OUT, help="output folder (default %(default)s)")
     q.add_argument("--only", nargs="+", metavar="SECTION", default=None,
                    help=f"make only these pages: {', '.join(SECTION_NAMES)}")
     q.add_argument("--workers", type=int, default=None,

@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
 
+from controllers.network.holds import DEFAULT_HOLD  # noqa: E402
 from controllers.sim.continuous import Trajectory  # noqa: E402
 
 from .figure_style import DEFAULT_COLOUR, MUTED_COLOUR, RIVAL_COLOUR, plain_ticks  # noqa: E402
@@ -150,7 +151,7 @@ def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true
         figs["fig8_triggers_static"] = fig
     if curve:
         fig, ax = plt.subplots(figsize=(7, 5.6))
-        present = {p.get("hold", "zoh") for p in curve}
+        present = {p.get("hold", DEFAULT_HOLD) for p in curve}
         for hold, line, fill in HOLD_LINES:
             if hold not in present:
                 continue
@@ -158,13 +159,13 @@ def paper_figures(dyn: Trajectory, statics: list[tuple[Trajectory, str]], D_true
             for mech, marker, colour in (("static", "s", RIVAL_COLOUR),
                                          ("periodic", "^", MUTED_COLOUR)):
                 pts = sorted((p for p in curve if p["mechanism"] == mech
-                              and p.get("hold", "zoh") == hold), key=lambda p: p["x"])
+                              and p.get("hold", DEFAULT_HOLD) == hold), key=lambda p: p["x"])
                 if pts:  # no message at all still shows, at 0.5 on the log axis
                     ax.plot([p["deviation"] for p in pts],
                             [max(p["transmissions"], 0.5) for p in pts], marker + line,
                             color=colour, ms=4, label=f"{mech} over its parameter, {tag}")
             for p in curve:
-                if p["mechanism"] == "dynamic" and p.get("hold", "zoh") == hold:
+                if p["mechanism"] == "dynamic" and p.get("hold", DEFAULT_HOLD) == hold:
                     ax.plot(p["deviation"], max(p["transmissions"], 0.5), "*", ms=15,
                             color=DEFAULT_COLOUR,
                             markerfacecolor=DEFAULT_COLOUR if fill != "none" else "none",

@@ -108,8 +108,6 @@ def scenario_rule(name: str) -> tuple[str, dict, str] | None:
     scenario file (a built-in name or a path); None when it cannot be read."""
     import scenarios
     from controllers.errors import ConfigError
-    from controllers.network.holds import DEFAULT_HOLD
-
     try:
         raw = scenarios.load(name)
     except (ConfigError, OSError):
@@ -117,7 +115,7 @@ def scenario_rule(name: str) -> tuple[str, dict, str] | None:
     trig = raw.get("trigger", {})
     mech = trig.get("mechanism", DEFAULT_MECHANISM)
     table = trig.get(mech, {})
-    hold = raw.get("network", {}).get("hold", DEFAULT_HOLD)
+    hold = scenarios.network_section().get(raw.get("network", {}), "hold")
     return mech, (table if isinstance(table, dict) else {}), hold
 
 

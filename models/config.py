@@ -416,6 +416,19 @@ class SceneConfig:
         dx, dy = np.subtract(self.goal, self.start)
         return atan2_scalar(dy, dx) if (dx or dy) else 0.0
 
+    def circle_limit(self, offset=(0.0, 0.0)) -> tuple[float, float]:
+        """(R, R_max) [m] of a leader that circles the goal: R = |start - goal + offset|, the
+        radius the payload centre circles the goal at, and R_max the largest radius for which
+        the payload and every robot's footprint stay on the heightfield all round the
+        circle."""
+        geo = robot_geometry()
+        reach = max(0.5 * math.hypot(*self.payload_dims[:2]),
+                    float(np.linalg.norm(self.slot_array, axis=1).max()) + geo.footprint_radius)
+        hx, hy = self.terrain_half_size
+        gx, gy = self.goal
+        radius = float(np.linalg.norm(np.subtract(self.start, self.goal) + offset))
+        return radius, min(hx - abs(gx), hy - abs(gy)) - reach
+
     @property
     def terrain_half_size(self) -> tuple[float, float]:
         """(hx, hy) of the heightfield [m]: the configured one, or route + margin."""

@@ -87,7 +87,7 @@ def initial_value(sc, arr: dict, trigger) -> dict:
     e0 = arr["x_true"][0] - arr["x0"][0]
     w0 = float(sc.Dhat0[0][0, 2])
     _, freq, _, _ = sc.plant_config.push.arrays(n)
-    delta0 = np.zeros((n, 4))
+    delta0 = np.zeros((n, sc.system.m))  # (f, f' / w0) per axis: the IMU exosystem's state
     t = arr["t"]
     late = t >= min(TRANSIENT, float(t[-1]) / 2)
     for i in range(n):

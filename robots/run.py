@@ -81,7 +81,9 @@ def build(sc: RobotScenario, trigger: str | None = None):
     plant = RobotPlant(sc.plant_config)
     y0 = plant.measure()
     n = sc.n
-    obs = Observer(sc.system, sc.observer, y0[:, :2], np.zeros((n, 4)), sc.Dhat0)
+    # xhat(0): the first measurement's position (y's first n1 entries), dhat(0) = 0
+    n1, m = sc.system.n1, sc.system.m
+    obs = Observer(sc.system, sc.observer, y0[:, :n1], np.zeros((n, m)), sc.Dhat0)
     # the leader starts where the payload is (plus an optional offset, to watch convergence)
     leader = Leader(sc.system.A, sc.leader_start)
     law = ConsensusLaw(sc.system, sc.graph, sc.coupling, sc.compensate, sc.compensation_limit)

@@ -316,14 +316,14 @@ def network_table(table, n: int, default_seed: int, hold: str | None = None, ext
         (hold name, :class:`controllers.network.channel.ChannelConfig`).
     """
     from controllers.network.channel import ChannelConfig
-    from controllers.network.holds import DEFAULT_HOLD, resolve_hold
+    from controllers.network.holds import resolve_hold
 
     if table is None:
         table = {}
     if not isinstance(table, dict):
         raise BadValue(f"[network] must be a table, got {table!r}")
     check_keys(table, (*NETWORK_KEYS, *extra), "network")
-    name = resolve_hold(hold if hold is not None else table.get("hold", DEFAULT_HOLD),
+    name = resolve_hold(hold if hold is not None else network_section().get(table, "hold"),
                         where="[network] ")
     kw = {k: table[k] for k in RADIO_KEYS if k in table}
     kw.update({k: v for k, v in overrides.items() if v is not None})

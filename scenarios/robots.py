@@ -353,25 +353,10 @@ def leader_matrix(lead: dict) -> tuple[np.ndarray, float | None]:
     return -number(lead, "a", "leader", LEADER.default("a")) * np.eye(2), None
 
 
-def circle_limit(scene, offset=(0.0, 0.0)) -> tuple[float, float]:
-    """(R, R_max) [m] of a circling leader: R = |start - goal + offset|, the radius the payload
-    centre circles the goal at, and R_max the largest radius for which the payload and every
-    robot's footprint stay on the heightfield all round the circle."""
-    from models import robot_geometry
-
-    geo = robot_geometry()
-    reach = max(0.5 * math.hypot(*scene.payload_dims[:2]),
-                float(np.linalg.norm(scene.slot_array, axis=1).max()) + geo.footprint_radius)
-    hx, hy = scene.terrain_half_size
-    gx, gy = scene.goal
-    radius = float(np.linalg.norm(np.subtract(scene.start, scene.goal) + offset))
-    return radius, min(hx - abs(gx), hy - abs(gy)) - reach
-
-
 def check_circle(scene, offset) -> None:
     """ConfigError unless the circle of a circling leader fits on the terrain (see
-    :func:`circle_limit`)."""
-    radius, limit = circle_limit(scene, offset)
+    :meth:`models.SceneConfig.circle_limit`)."""
+    radius, limit = scene.circle_limit(offset)
     if radius > limit:
         hx, hy = scene.terrain_half_size
         raise BadValue(

@@ -18,7 +18,7 @@ from models.plant_config import PushConfig
 from robots.disturbances import force_at, patch_under, push_peaks
 from robots.figures import draw_triggers
 from robots.run import run_robots
-from scenarios.robots import circle_limit, load_robot_scenario, parse
+from scenarios.robots import load_robot_scenario, parse
 
 
 def test_loop_parses_and_its_leader_circles_the_goal():
@@ -26,7 +26,7 @@ def test_loop_parses_and_its_leader_circles_the_goal():
     w = sc.leader_omega
     np.testing.assert_array_equal(sc.system.A, w * np.array([[0.0, -1.0], [1.0, 0.0]]))
     np.testing.assert_array_equal(sc.system.C[2:], sc.system.A)  # C = [I; A] follows A
-    radius, limit = circle_limit(sc.plant_config.scene)
+    radius, limit = sc.plant_config.scene.circle_limit()
     assert radius == pytest.approx(1.8) and radius < limit
     leader = Leader(sc.system.A, sc.leader_start)
     ts = np.linspace(0.0, sc.seconds, 37)

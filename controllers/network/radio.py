@@ -19,7 +19,7 @@ when the configured ``[team] graph`` has the edge ``{i, j}``; an allowed link is
 The leader's pin is a link too: with a **base station** (a point [m] and its own range) robot
 i hears the leader while its antenna is within the base's range of the point (same hysteresis)
 and, with line of sight, sees it; without one, the configured pins are always up (the leader
-is "heard" as before).
+is heard wherever the followers are).
 
 **Packet error rate** (optional, ``path_loss``): on a link that is up, each copy is lost with
 the probability the log-distance path-loss model with log-normal shadowing gives
@@ -139,7 +139,7 @@ class PathLoss:
 @dataclass(frozen=True)
 class RadioConfig:
     """What decides the links (module docstring). All off by default: every configured link
-    always up, as before the radio existed.
+    always up: the configured graph.
 
     Attributes:
         range: the senders' ranges [m]: None (unlimited), one number for all, or one per robot.

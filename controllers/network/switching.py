@@ -166,14 +166,12 @@ class SwitchingNetwork(Medium):
         went_down = self._up & ~up
         self._down_since[went_down] = t
         self._down_since[up] = np.inf
-        held_on = (t - self._down_since) < c.link_timeout - 1e-12
         # a link that comes back while its old copy is still in force keeps it
         self._fresh &= ~(came_up & ~self.in_force)
         self._up = up.copy()
         self.links = links
         self._pins = links.topology.pins.copy()
-        self.in_force = self._fresh & (up | held_on)
-        self._weights = self._weights_of(self.in_force)
+        self._update_in_force(t)
         force = np.zeros(self.graph.n, dtype=bool)
         if c.link_up == "broadcast":
             new_rx = (came_up & ~self._fresh).any(axis=0)
@@ -263,7 +261,12 @@ class SwitchingNetwork(Medium):
 
     def _refresh(self) -> None:
         """The neighbours in force after deliveries (a first copy after link-up counts)."""
-        held_on = (self.t - self._down_since) < self.config.link_timeout - 1e-12
+        self._update_in_force(self.t)
+
+    def _update_in_force(self, t: float) -> None:
+        """The links in force at ``t`` [s]: a neighbour is summed while its link is up, or
+        dropped less than ``link_timeout`` ago, once a copy has arrived since it came up."""
+        held_on = (t - self._down_since) < self.config.link_timeout - 1e-12
         self.in_force = self._fresh & (self._up | held_on)
         self._weights = self._weights_of(self.in_force)
 

@@ -169,7 +169,8 @@ class Observer:
         # Entries whose every term is the zero padding (0 * 1 * 1 = +0: an exosystem entry
         # that no agent adapts) have the derivative +0 at every stage. The trailing block of
         # them is left out of the products; their rows of the stages (and of the increment)
-        # stay the zeros they start as, so the state gets + 0 there as before.
+        # stay the zeros they start as, so the state gets + 0 there, as the padding's
+        # products would give.
         live = np.flatnonzero(np.any(coef != 0.0, axis=(0, 2)))
         A = int(live[-1]) + 1 if live.size else 0  # the entries 0 .. A - 1 are computed
         a_idx, b_idx, coef = a_idx[:, :A], b_idx[:, :A], coef[:, :A]

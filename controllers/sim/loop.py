@@ -142,7 +142,8 @@ class SampledLoop:
             ``law.gains``.
         channel: the radio (:class:`controllers.network.channel.ChannelConfig`; default ideal).
             With an ideal channel and the zero-order hold the loop is exactly the paper's,
-            bit for bit as before either existed. Its ``heartbeat`` [s], when set, makes a
+            bit for bit (the radio and the hold that it passes leave no trace). Its
+            ``heartbeat`` [s], when set, makes a
             follower silent that long broadcast at the next control instant.
         links: the radio that decides the links every step, or None (the configured graph
             always in force, the paper's). A callable returning the step's
