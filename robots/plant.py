@@ -31,12 +31,10 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
-from controllers import kernels
 from controllers.errors import BadShape, BadValue
 from controllers.portable import SmallMatrix, acos_scalar
 from controllers.sim.loop import Plant
@@ -46,9 +44,8 @@ from models.paper_form import imu_matrices, paper_matrices
 from models.plant_config import DriveConfig, PlantConfig, steps_per
 from models.scene import PAYLOAD_PLANK, PAYLOAD_PREFIX, payload_prefix
 
-from . import small_team
 from .disturbances import Disturbances
-from .drive import DriveParams, _body_to_wheels, wheel_speeds_fast
+from .drive import DriveParams, wheel_speeds_fast
 from .imu import Imu
 from .sensors import Sensors
 
@@ -73,21 +70,6 @@ def _not_finite(u: np.ndarray) -> BadValue:
     """The refusal of an input ``u`` (N, 2) with a non-finite entry, naming the robots."""
     bad = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
     return BadValue(f"u is not finite for robots {bad.tolist()}")
-
-
-class SmallKernels(NamedTuple):
-    """The compiled small path of :class:`RobotPlant` (robots.small_team's kernels).
-
-    Attributes:
-        measure, apply: the compiled ``measure_kernel`` and ``apply_kernel``.
-        reading: ``measure_kernel``'s constant arguments ``(qpos, qvel, idx, offset)``.
-        drive: ``apply_kernel``'s ``(at_idx, at_coef, at_cnt, R, max_speed)``.
-    """
-
-    measure: object
-    apply: object
-    reading: tuple
-    drive: tuple
 
 
 class RobotPlant(Plant):
@@ -145,18 +127,7 @@ class RobotPlant(Plant):
         )
         self._flash_rgba = self.model.geom_rgba[self._flash_geoms].copy()
 
-        # a small noise-free team does its per-step arithmetic in Python floats (the same
-        # operations, so the same bits: robots.small_team); the numpy path otherwise
-        self._small = (n <= small_team.SMALL_TEAM and not cfg.noise.any
-                       and self._wheel_ctrl is not None and imu is None)
-        if self._small:
-            self._offset_rows = self._offset.tolist()
-            self._R = _body_to_wheels(self.drive).tolist()
-        # the small path compiled (controllers/kernels/; None when off): the same arithmetic
-        # on arrays, one call to read the sensors and one to command the wheels
-        self._jit = self._compiled_small() if self._small else None
         self._u = np.zeros((n, 2))
-        self._u_rows = self._u.tolist()  # the small path's copy of _u
         self._v_cmd = np.zeros((n, 2))
         self._saturated = np.zeros(n, dtype=bool)
         self._d_true = np.zeros((n, 2))
@@ -203,21 +174,6 @@ class RobotPlant(Plant):
                                         for k in range(len(planks))])
         self._payload_targets = [self.goal + np.asarray(pl.offset) for pl in planks]
         self._terrain_geom = m.geom("terrain").id
-
-    def _compiled_small(self) -> SmallKernels | None:
-        """The compiled small path's kernels and constant arguments, or None when compiled
-        kernels are off."""
-        measure, apply = (kernels.compiled(f) for f in (small_team.measure_kernel,
-                                                     small_team.apply_kernel))
-        if measure is None or apply is None or self.A.shape != (2, 2):
-            return None
-        sn = self.sensors
-        idx = np.ascontiguousarray(np.hstack([sn._ipq, sn._iv]), dtype=np.int64)
-        return SmallKernels(measure, apply,
-                            (self.data.qpos, self.data.qvel, idx,
-                             np.ascontiguousarray(self._offset)),
-                            (*self._AT.term_arrays(), np.array(self._R, dtype=float),
-                             float(self.drive.max_wheel_speed)))
 
     def _apply_drive_overrides(self, dc: DriveConfig) -> None:
         m, a = self.model, self._act_flat
@@ -275,7 +231,6 @@ class RobotPlant(Plant):
         mujoco.mj_copyData(self.data, self.model, self._snapshot)
         self.model.geom_rgba[self._flash_geoms] = self._flash_rgba
         self._u = np.zeros((self.n_agents, 2))
-        self._u_rows = self._u.tolist()
         self._v_cmd = np.zeros((self.n_agents, 2))
         self._saturated = np.zeros(self.n_agents, dtype=bool)
         self._d_true = np.zeros((self.n_agents, 2))
@@ -294,27 +249,12 @@ class RobotPlant(Plant):
 
     def _measurement(self):
         """``(step, p, v, heading)`` of this step's measurement (Sensors.measure), made once
-        per step; on the small path lists of rows, with ``x = p - c - g`` as a fifth."""
+        per step."""
         if self._meas is None or self._meas[0] != self._step:
-            if self._jit is not None:  # (step, p, v, heading, x, y) as views of one array
-                j = self._jit
-                out = np.empty((self.n_agents, 12))
-                j.measure(*j.reading, np.asarray(self._u_rows), out)
-                self._meas = (self._step, out[:, :2], out[:, 2:4], out[:, 4:6], out[:, 6:8],
-                              out[:, 8:], out)
-            elif self._small:
-                d, sn = self.data, self.sensors
-                pq = d.qpos.take(sn._ipq).tolist()
-                p = [row[:2] for row in pq]
-                x = [[px - ox, py - oy] for (px, py), (ox, oy) in
-                     zip(p, self._offset_rows, strict=True)]
-                self._meas = (self._step, p, d.qvel.take(sn._iv).tolist(),
-                              small_team.headings(pq), x)
-            else:
-                p, v, th = self.sensors.measure(self.data)
-                self._meas = (self._step, p, v, th)
-                if self.imu is not None:
-                    self._imu_output(p, v)
+            p, v, th = self.sensors.measure(self.data)
+            self._meas = (self._step, p, v, th)
+            if self.imu is not None:
+                self._imu_output(p, v)
         return self._meas
 
     def _imu_output(self, p: np.ndarray, v: np.ndarray) -> None:
@@ -353,19 +293,6 @@ class RobotPlant(Plant):
             (N, n2): x_i = p_i - c_i - g [m] and v_i - u_i [m/s] (u_i the last input applied),
             and with the IMU (n2 = 6) the third output [m/s^2].
         """
-        if self._jit is not None:
-            fresh = self._meas is None or self._meas[0] != self._step
-            m = self._measurement()
-            if fresh:  # y made with this step's reading, from the input held now
-                return m[5]
-            y = np.empty((self.n_agents, 4))  # (asked again: from the input held now)
-            y[:, :2] = m[4]
-            np.subtract(m[2], self._u_rows, out=y[:, 2:])
-            return y
-        if self._small:
-            m = self._measurement()
-            return np.array([[x0, x1, v0 - u0, v1 - u1] for (x0, x1), (v0, v1), (u0, u1) in
-                             zip(m[4], m[2], self._u_rows, strict=True)])
         _, p, v, _ = self._measurement()
         y = np.empty((self.n_agents, self.n2))
         np.subtract(p, self._offset, out=y[:, :2])
@@ -384,17 +311,6 @@ class RobotPlant(Plant):
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n_agents, 2):
             raise BadShape(f"u must have shape ({self.n_agents}, 2), got {u.shape}")
-        if self._jit is not None:
-            self._apply_compiled(u)
-            return
-        if self._small:
-            rows = u.tolist()
-            bad = [i for i, (a, b) in enumerate(rows)
-                   if not (math.isfinite(a) and math.isfinite(b))]
-            if bad:
-                raise BadValue(f"u is not finite for robots {bad}")
-            self._apply_small(rows)
-            return
         if np.count_nonzero(np.isfinite(u)) != u.size:  # (no reduction: the common case)
             raise _not_finite(u)
         _, p, _, heading = self._measurement()
@@ -414,32 +330,6 @@ class RobotPlant(Plant):
         else:
             self._u = self._v_cmd - ax
 
-    def _apply_small(self, rows: list) -> None:
-        """:meth:`apply` of the inputs ``rows`` for a small team, in Python floats
-        (robots.small_team). The commanded velocity and the saturation flags are kept as
-        lists (the properties make arrays); the wheel speeds go straight into ``ctrl``."""
-        m = self._measurement()
-        ax = self._AT.rows(m[4])  # A x_meas
-        v_cmd = [[a + b for a, b in zip(ar, ur, strict=True)] for ar, ur in
-                 zip(ax, rows, strict=True)]
-        w, peak, sat = small_team.wheel_commands(v_cmd, m[3], self._R,
-                                                 self.drive.max_wheel_speed)
-        self._wheel_ctrl[...] = w
-        self._v_cmd, self._saturated = v_cmd, sat
-        self._u_rows = small_team.applied_rows(v_cmd, ax, w, peak, sat)
-
-    def _apply_compiled(self, u: np.ndarray) -> None:
-        """:meth:`_apply_small` by the compiled kernel (robots.small_team.apply_kernel): the
-        commanded velocity, flags and realised input as arrays (new each call: records keep
-        them), the wheel speeds straight into ``ctrl``."""
-        m = self._measurement()
-        out = np.empty((self.n_agents, 5))
-        if self._jit.apply(m[6], np.ascontiguousarray(u), *self._jit.drive, self._wheel_ctrl,
-                           out):
-            raise _not_finite(u)
-        # (the flags stay floats 1.0 / 0.0: `saturated` makes them bools when asked)
-        self._v_cmd, self._u_rows, self._saturated = out[:, :2], out[:, 2:4], out[:, 4]
-
     def applied_input(self) -> np.ndarray:
         """(N, 2) the paper input the wheels realise after saturation [m/s].
 
@@ -448,7 +338,7 @@ class RobotPlant(Plant):
         actuator, so the control loop feeds this to its observer (anti-windup), and
         ``measure`` reports ``v - u_applied``.
         """
-        return np.array(self._u_rows) if self._small else self._u.copy()  # (a copy)
+        return self._u.copy()
 
     def advance(self, dt: float | None = None) -> None:
         """Simulate dt seconds (default ctrl_dt) with the held input.
@@ -466,11 +356,7 @@ class RobotPlant(Plant):
             k = steps_per(dt, self.sim_dt)
         d = self.data
         self.disturbances.write(d, self.time, (self._step, k, self.sim_dt))
-        m = self._meas
-        if self._small and m is not None and m[0] == self._step:
-            p0 = m[1]  # this state's noise-free positions, read by the measurement (rows)
-        else:
-            p0 = self.sensors.true_position(d)
+        p0 = self._start_position()
         if self.imu is None:
             mujoco.mj_step(self.model, d, nstep=k)
         else:  # the IMU integrates every physics step of the sample (never the small path)
@@ -486,8 +372,16 @@ class RobotPlant(Plant):
         self._step += k
         # the ground truth is computed when asked for (u is replaced, never changed in place)
         self._d_true = None
-        u = self._u_rows if self._small else self._u  # (rows: made an array when asked)
-        self._d_true_from = (p0, self.sensors.true_position(d), u, k * self.sim_dt)
+        self._d_true_from = (p0, self.sensors.true_position(d), self._held_input(),
+                             k * self.sim_dt)
+
+    def _start_position(self):
+        """(N, 2) the noise-free positions at the start of an advance [m]."""
+        return self.sensors.true_position(self.data)
+
+    def _held_input(self):
+        """(N, 2) the input held over an advance (replaced, never changed in place)."""
+        return self._u
 
     def ground_truth_disturbance(self) -> np.ndarray:
         """The disturbance actually felt over the last advance(): p' - (A x + u).

@@ -77,8 +77,9 @@ class RunStopped(RuntimeError):
 def build(sc: RobotScenario, trigger: str | None = None):
     """The plant and the loop of a scenario (no run)."""
     from .plant import RobotPlant
+    from .small_plant import fast_plant
 
-    plant = RobotPlant(sc.plant_config)
+    plant = fast_plant(RobotPlant(sc.plant_config))  # a small team's twin (same bits)
     y0 = plant.measure()
     n = sc.n
     # xhat(0): the first measurement's position (y's first n1 entries), dhat(0) = 0

@@ -364,3 +364,32 @@ def test_the_closed_holds_broadcast_is_the_numpy_broadcast(monkeypatch):
     for x, y, z in zip(a, b, c, strict=True):
         for u, v, w in zip(x, y, z, strict=True):
             assert same(u, v) and same(u, w)
+
+
+@pytest.mark.parametrize("flag", ["1", "0"])
+def test_the_small_team_plant_is_the_plain_plant_bit_for_bit(monkeypatch, flag):
+    """robots/small_plant.py's twin (compiled, or in Python floats with the kernels off)
+    against the plain numpy RobotPlant of robots/plant.py: every record of 60 control steps
+    and the final physics state, for 3 robots of transport."""
+    import robots.small_plant as sp
+    from robots.run import build
+    from scenarios.robots import load_robot_scenario
+
+    monkeypatch.setenv(kernels.ENV, flag)
+    runs = []
+    for twin in (True, False):
+        if not twin:
+            monkeypatch.setattr(sp, "fast_plant", lambda plant: plant)
+        plant, loop = build(load_robot_scenario("transport", robots=3, seconds=2))
+        assert (type(plant) is sp.SmallTeamPlant) == twin
+        recs = [loop.step() for _ in range(60)]
+        runs.append((recs, plant.data.qpos.copy(), plant.ground_truth_disturbance(),
+                     plant.v_cmd, plant.saturated, plant.applied_input()))
+    (ra, *fa), (rb, *fb) = runs
+    for a, b in zip(ra, rb, strict=True):
+        for field in ("y", "xhat", "dhat", "Dhat", "held", "u", "x0", "fire",
+                      "trigger_state", "u_applied"):
+            assert same(np.asarray(getattr(a, field), float),
+                        np.asarray(getattr(b, field), float)), (field, a.t)
+    for a, b in zip(fa, fb, strict=True):
+        assert same(np.asarray(a, float), np.asarray(b, float))
