@@ -13,6 +13,7 @@ is a broken install (numba, playwright, chromium, the design extra), not a choic
 from __future__ import annotations
 
 import os
+import signal
 from typing import TYPE_CHECKING
 
 import pytest
@@ -24,6 +25,12 @@ if TYPE_CHECKING:
     from viewer.session import SimSession
 
 _SKIPPED: list[str] = []
+
+# A suite started in the background (a shell's `cmd &` ignores SIGINT in what it starts, and a
+# job keeps an ignored SIGINT ignored: controllers/interrupt.py) still tests Ctrl-C: the
+# tests' process, and so the processes it starts, get Python's default handler back.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_runtest_logreport(report):
