@@ -379,9 +379,9 @@ def simulate_robots(sc: RobotScenario, trigger: str | None = None, video_dir=Non
     stopped = interrupt = None
     bar = None
     if progress:
-        from tqdm import tqdm
+        from .progress import progress_bar
 
-        bar = tqdm(total=n_steps, unit="step", desc=f"{sc.name} ({trigger})", leave=False)
+        bar = progress_bar(n_steps, "step", f"{sc.name} ({trigger})", leave=False)
     try:
         for _ in range(n_steps):
             try:

@@ -67,8 +67,9 @@ def _wait_for(proc, ready, what: str, timeout: float = 90.0) -> None:
 
 
 def _steps_done(err: Path) -> int:
-    """The last step count of the run's progress bar (tqdm, on stderr)."""
-    counts = re.findall(r"(\d+)/\d+ \[", err.read_text(errors="replace"))
+    """The last step count of the run's progress on stderr (a file here: a plain line at each
+    tenth of the run, robots/progress.py)."""
+    counts = re.findall(r"(\d+)/\d+ steps, ", err.read_text(errors="replace"))
     return int(counts[-1]) if counts else 0
 
 

@@ -79,9 +79,9 @@ def run_sweep(sweep: Sweep | str | Path, out: Path | str, workers: int | None = 
             f"({len(tasks) - len(pending)} done before) on {executor.description}")
         bar = None
         if progress:
-            from tqdm import tqdm
+            from robots.progress import progress_bar
 
-            bar = tqdm(total=len(pending), unit="run", desc=sweep.name, dynamic_ncols=True)
+            bar = progress_bar(len(pending), "run", sweep.name, dynamic_ncols=True)
         try:
             with supervised(executor):
                 for i, row, error in executor.run(run_one, pending):
