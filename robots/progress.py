@@ -6,8 +6,8 @@ from __future__ import annotations
 import sys
 import time
 
-#: off a terminal, a line each time this share of the work is done
-LINE_EVERY = 0.1
+#: off a terminal, a line at each 1/LINES of the work
+LINES = 10
 
 
 class LineProgress:
@@ -25,7 +25,7 @@ class LineProgress:
         self.n += n
         if not self.total:
             return
-        while self._next <= 10 and self.n >= self._next * LINE_EVERY * self.total:
+        while self._next <= LINES and self.n * LINES >= self._next * self.total:
             self._next += 1
             self._line()
 

@@ -31,6 +31,8 @@ def test_off_a_terminal_one_plain_line_per_tenth():
     bar.close()
     lines = out.getvalue().splitlines()
     assert len(lines) == 10 and "\r" not in out.getvalue()
+    assert [ln.split(":")[1].split()[0] for ln in lines] == [f"{100 * k}/1000"
+                                                             for k in range(1, 11)]
     assert lines[0].startswith("transport (dynamic): 100/1000 steps, ")
     assert lines[-1].startswith("transport (dynamic): 1000/1000 steps, ")
     assert lines[-1].endswith(", failed 0") and not lines[0].endswith("failed 0")
