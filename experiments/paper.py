@@ -43,7 +43,7 @@ from controllers.sim.events import simulate
 from controllers.theorems.certificate import Certificate, TheoremInputs, certify
 from controllers.triggers import parameter_values
 from scenarios import json_safe
-from scenarios.check_table import check_h1, check_reading
+from scenarios.check_table import check_h1, check_reading, reading_source
 from scenarios.linear import LinearScenario, load_linear_scenario
 
 from .metrics import deviation, trajectory_metrics
@@ -85,9 +85,7 @@ def theorem_inputs(sc: LinearScenario, h1=None) -> TheoremInputs:
 
 def paper_certificate(sc: LinearScenario, h1=None) -> Certificate:
     """The certificate of the linear scenario ``sc`` in its ``[check] reading``."""
-    reading = check_reading(sc.raw)
-    source = "[check] reading" if "reading" in sc.raw.get("check", {}) else "the default"
-    return certify(theorem_inputs(sc, h1), reading, source)
+    return certify(theorem_inputs(sc, h1), check_reading(sc.raw), reading_source(sc.raw))
 
 
 

@@ -58,8 +58,7 @@ def theorem_inputs(sc, h1=None) -> TheoremInputs:
 
 def robot_certificate(sc, h1=None, only: str | None = None) -> Certificate:
     """The certificate of the robot scenario ``sc`` in its ``[check] reading``."""
-    from scenarios.check_table import check_reading
+    from scenarios.check_table import check_reading, reading_source
 
-    reading = check_reading(sc.raw)
-    source = "[check] reading" if "reading" in sc.raw.get("check", {}) else "the default"
-    return certify(theorem_inputs(sc, h1), reading, source, only=only)
+    return certify(theorem_inputs(sc, h1), check_reading(sc.raw), reading_source(sc.raw),
+                   only=only)

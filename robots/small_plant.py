@@ -50,45 +50,39 @@ def fast_plant(plant: RobotPlant) -> RobotPlant:
     """``plant`` on its twin, in place, where :func:`small_team_applies`; else as it is."""
     if type(plant) is RobotPlant and small_team_applies(plant):
         plant.__class__ = SmallTeamPlant
+        plant._start_rows()
         plant._attach()
     return plant
 
 
+@kernels.without_kernels("_jit")
 class SmallTeamPlant(RobotPlant):
     """:class:`RobotPlant` with its reading, drive and saturation in Python floats or
     compiled kernels (module docstring). The commanded velocity, the saturation flags and
     the realised input are kept as rows (``_u_rows``); the properties make arrays."""
 
-    def _attach(self) -> None:
+    def _start_rows(self) -> None:
+        """The small path's constants and state as rows, from the plain plant's."""
         self._offset_rows = self._offset.tolist()
         self._R = _body_to_wheels(self.drive).tolist()
         self._u_rows = self._u.tolist()  # the small path's copy of _u
         self._meas = None  # (a reading of the plain plant's form is made again)
-        # the small path compiled (controllers/kernels/; None when off): the same
-        # arithmetic on arrays, one call to read the sensors and one to command the wheels
-        self._jit = self._compiled_small()
 
-    def _compiled_small(self) -> SmallKernels | None:
-        """The compiled small path's kernels and constant arguments, or None when compiled
-        kernels are off."""
+    def _attach(self) -> None:
+        """The small path compiled (controllers/kernels/; None when off): the same arithmetic
+        on arrays, one call to read the sensors and one to command the wheels."""
+        self._jit = None
         measure, apply = (kernels.compiled(f) for f in (small_team.measure_kernel,
                                                          small_team.apply_kernel))
         if measure is None or apply is None or self.A.shape != (2, 2):
-            return None
+            return
         sn = self.sensors
         idx = np.ascontiguousarray(np.hstack([sn._ipq, sn._iv]), dtype=np.int64)
-        return SmallKernels(measure, apply,
-                            (self.data.qpos, self.data.qvel, idx,
-                             np.ascontiguousarray(self._offset)),
-                            (*self._AT.term_arrays(), np.array(self._R, dtype=float),
-                             float(self.drive.max_wheel_speed)))
-
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_jit"}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._jit = self._compiled_small()
+        self._jit = SmallKernels(measure, apply,
+                                 (self.data.qpos, self.data.qvel, idx,
+                                  np.ascontiguousarray(self._offset)),
+                                 (*self._AT.term_arrays(), np.array(self._R, dtype=float),
+                                  float(self.drive.max_wheel_speed)))
 
     def reset(self) -> None:
         super().reset()

@@ -36,6 +36,12 @@ def check_reading(data: dict) -> str:
     return reading
 
 
+def reading_source(data: dict) -> str:
+    """Where the reading of :func:`check_reading` comes from, for a certificate to say:
+    ``"[check] reading"`` when the scenario names one, ``"the default"`` otherwise."""
+    return "[check] reading" if "reading" in data.get("check", {}) else "the default"
+
+
 def check_h1(data: dict, n: int, n1: int) -> np.ndarray | None:
     """The scenario's ``[check] H1`` as (n, n1, n1), symmetric and finite; None when absent."""
     table = data.get("check", {})

@@ -110,8 +110,8 @@ class LinearScenario:
     """A validated linear scenario; :meth:`closed_loop` draws the initial state from a seed.
 
     ``hold`` is the ``[network]`` table's hold (:mod:`controllers.network.holds`, default
-    ``"zoh"``);
-    ``schedule`` the ``[graph] schedule`` (None: the one graph; else ``graph`` is its first).
+    ``"zoh"``); ``schedule`` the ``[graph] schedule`` (None: the one graph; else ``graph`` is its
+    first).
     """
 
     name: str

@@ -415,8 +415,7 @@ def flat_loop_rhs(flat, t: float, y: np.ndarray) -> np.ndarray:
     return out
 
 
-# -- a graph that changes (controllers.network.switching, controllers.graphs.topology)
-# --------------------
+# -- a graph that changes (controllers.network.switching, controllers.graphs.topology) -----
 def weighted_agent_input(law: ConsensusLaw, i: int, t: float, own: np.ndarray,
                          views: np.ndarray, x0: np.ndarray, dhat_i: np.ndarray,
                          weights: np.ndarray, pins: np.ndarray) -> np.ndarray:

@@ -1,7 +1,6 @@
 """The radio's link model (controllers.network.radio), the graph in force
-(controllers.graphs.topology) and
-the law, holds and triggers on a graph that changes (controllers.network.switching), on hand-made
-cases and the linear plant."""
+(controllers.graphs.topology) and the law, holds and triggers on a graph that changes
+(controllers.network.switching), on hand-made cases and the linear plant."""
 
 from __future__ import annotations
 

@@ -1,7 +1,6 @@
 """A scheduled switching sequence in the continuous simulator of the linear plant
 (controllers.graphs.schedule, controllers.sim.events): the schedule's checks and facts, and the
-paper
-plant under switching against its plain RK4 reference (tests/reference_impl.py)."""
+linear plant under switching against its plain RK4 reference (tests/reference_impl.py)."""
 
 from __future__ import annotations
 

@@ -453,14 +453,12 @@ def _compiled_dynamic_check(monkeypatch):
 
 def _kernel_against_numpy(kernel, n, dwell, alpha, r4, seed):
     """Drive the twin of a DynamicTrigger whose check is ``kernel`` and the twin with its
-    kernel off (its Python path, which test_check_inplace_is_the_full_rule_bit_for_bit holds
-    to the full rule) through the same instants; after every check the returned mask and every
-    piece of the
-    rule's state must be the same bytes. The inputs: quiet instants, broadcasts, heartbeats,
-    t = 0 (twice), margins exactly zero, eps_sq of -0.0, +0.0 and NaN (first agent and
-    others, so both quiet-instant tests meet a NaN where they differ), a NaN state, and
-    dwell requests left set while ``_asked_any`` says none (the quiet instant then leaves
-    them, the full rule would not)."""
+    kernel off (its Python path, which test_check_inplace_is_the_full_rule_bit_for_bit holds to the
+    full rule) through the same instants; after every check the returned mask and every piece of the
+    rule's state must be the same bytes. The inputs: quiet instants, broadcasts, heartbeats, t = 0
+    (twice), margins exactly zero, eps_sq of -0.0, +0.0 and NaN (first agent and others, so both
+    quiet-instant tests meet a NaN where they differ), a NaN state, and dwell requests left set
+    while ``_asked_any`` says none (the quiet instant then leaves them, the full rule would not)."""
     xi = np.random.default_rng(seed + 100).uniform(0.5, 3.0, n)
     params = dict(xi=xi, r1=-0.7, r2=0.002, r3=-0.001, r4=r4, alpha=alpha, eta0=0.002)
     from controllers import kernels

@@ -1,8 +1,7 @@
 """The graph in force at one instant: who hears whom now, as the radio decided.
 
 Unlike the configured :class:`controllers.graphs.graph.Graph` (validated once: undirected,
-connected,
-pinned), a :class:`Topology` is whatever the links are at an instant: it may be directed
+connected, pinned), a :class:`Topology` is whatever the links are at an instant: it may be directed
 (unequal ranges), disconnected, or have nobody pinned (every link to the leader lost). It is
 a value: the radio (:mod:`controllers.network.radio`) makes a new one every control step.
 

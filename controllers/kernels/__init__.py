@@ -105,13 +105,36 @@ def compiled(func):
     return _compiled[key]
 
 
-def twin_of(plain: type):
-    """Class decorator: the decorated class is ``plain``'s fast twin (a subclass of it with an
-    ``_attach()`` method that fetches its kernels)."""
+def without_kernels(*attrs: str):
+    """Class decorator for an object that holds compiled kernels in the attributes ``attrs``:
+    they are this process's, so the class gets a ``__getstate__`` that leaves them out when
+    the object is pickled or copied, and a ``__setstate__`` that restores the rest (through the
+    base class's own, if it has one) and fetches them again with ``_attach()``."""
+    def decorate(cls):
+        def __getstate__(self) -> dict:
+            return {k: v for k, v in super(cls, self).__getstate__().items() if k not in attrs}
+
+        def __setstate__(self, state: dict) -> None:
+            restore = getattr(super(cls, self), "__setstate__", None)
+            if restore is None:
+                self.__dict__.update(state)
+            else:
+                restore(state)
+            self._attach()
+
+        cls.__getstate__, cls.__setstate__ = __getstate__, __setstate__
+        return cls
+    return decorate
+
+
+def twin_of(plain: type, attrs: tuple[str, ...]):
+    """Class decorator: the decorated class is ``plain``'s fast twin, a subclass of it whose
+    ``_attach()`` fetches its kernels into the attributes ``attrs`` (kept out of its pickled
+    and copied state: :func:`without_kernels`)."""
     def register(cls):
         if not issubclass(cls, plain):
             raise TypeError(f"{cls.__name__} is not a subclass of {plain.__name__}")
-        _TWINS[plain] = cls
+        _TWINS[plain] = without_kernels(*attrs)(cls)
         return cls
     return register
 
@@ -129,4 +152,5 @@ def fast(obj):
     return obj
 
 
-__all__ = ["ENV", "KernelsUnavailable", "compiled", "enabled", "fast", "turned_off", "twin_of"]
+__all__ = ["ENV", "KernelsUnavailable", "compiled", "enabled", "fast", "turned_off", "twin_of",
+           "without_kernels"]

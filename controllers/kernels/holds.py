@@ -13,20 +13,12 @@ from controllers.network.fixed import Network
 from controllers.network.holds import ClosedLoopHold
 
 
-@kernels.twin_of(ClosedLoopHold)
+@kernels.twin_of(ClosedLoopHold, attrs=("_pair_kernel",))
 class FastClosedLoopHold(ClosedLoopHold):
     """:class:`ClosedLoopHold` with its pair step on one (N, n1) array compiled."""
 
     def _attach(self) -> None:
         self._pair_kernel = kernels.compiled(pair_kernel)  # None: the plain step
-
-    def __getstate__(self) -> dict:
-        # the compiled kernel is this process's: not pickled (nor copied), got again
-        return {k: v for k, v in self.__dict__.items() if k != "_pair_kernel"}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._attach()
 
     def propagate_pair_inplace(self, values, pull, t, tau, decay=None):
         if self._pair_kernel is not None and values.ndim == 2:
@@ -36,7 +28,7 @@ class FastClosedLoopHold(ClosedLoopHold):
         super().propagate_pair_inplace(values, pull, t, tau, decay)
 
 
-@kernels.twin_of(Network)
+@kernels.twin_of(Network, attrs=("_bkern",))
 class FastNetwork(Network):
     """:class:`Network` whose broadcast under the closed hold on an ideal channel is one
     compiled call (:func:`broadcast_pull_kernel`)."""
@@ -50,13 +42,6 @@ class FastNetwork(Network):
                 and self._held.dtype == np.float64 and self._held.ndim == 2
                 and hold.graph.n == self._held.shape[0]):
             self._bkern = kernels.compiled(broadcast_pull_kernel)
-
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_bkern"}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._attach()
 
     def broadcast_inplace(self, t, fire, xhat, x0=None):
         kern = self._bkern

@@ -49,20 +49,13 @@ class FastTerms:
                    k is None or tm.kcol is not None)
 
 
-@kernels.twin_of(ConsensusLaw)
+@kernels.twin_of(ConsensusLaw, attrs=("_kernel",))
 class FastConsensusLaw(ConsensusLaw):
     """:class:`ConsensusLaw` with (3.15) compiled, or in Python floats for a small team."""
 
     def _attach(self) -> None:
         self._kernel = kernels.compiled(law_kernel)  # None: the Python paths
         self._fast_terms = None
-
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_kernel"}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._kernel = kernels.compiled(law_kernel)  # (this process's compiled kernel)
 
     def fast_terms(self) -> FastTerms:
         tm = self.terms()
@@ -114,12 +107,11 @@ class FastConsensusLaw(ConsensusLaw):
 
     def _call_rows(self, t, held, x0, dhat, terms) -> np.ndarray:
         """:meth:`ConsensusLaw.__call__` in Python floats for a small team (up to :data:`SMALL_LAW`
-        followers, where numpy's call overhead outweighs the N^2 n1 products): the same
-        operations in the same order, so the same values (tests/test_consensus.py; a sum whose
-        every term is -0 is -0 here, +0 there). Per
-        follower i and component k: ``sum_j lap[i][j] held[j][k]`` from j = 0 (the zero
-        entries too, as the array reduction adds them), ``+ gamma_i x0[k]``, times ``k_i``,
-        minus the (capped) cancellation."""
+        followers, where numpy's call overhead outweighs the N^2 n1 products): the same operations
+        in the same order, so the same values (tests/test_consensus.py; a sum whose every term is -0
+        is -0 here, +0 there). Per follower i and component k: ``sum_j lap[i][j] held[j][k]`` from j
+        = 0 (the zero entries too, as the array reduction adds them), ``+ gamma_i x0[k]``, times
+        ``k_i``, minus the (capped) cancellation."""
         lap, pin, kl = terms.rows
         h, x = held.tolist(), x0.tolist()
         n, cols = len(h), range(len(x))

@@ -11,19 +11,12 @@ from controllers.kernels.rows import small_matrix_row
 from controllers.model.leader import Leader
 
 
-@kernels.twin_of(Leader)
+@kernels.twin_of(Leader, attrs=("_row",))
 class FastLeader(Leader):
     """:class:`Leader` with its forward step compiled."""
 
     def _attach(self) -> None:
         self._row = kernels.compiled(small_matrix_row)  # None: the plain step
-
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_row"}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._attach()
 
     def _forward(self, x_prev: np.ndarray) -> np.ndarray:
         if self._row is None:

@@ -13,22 +13,15 @@ from controllers.errors import BadShape
 from controllers.observer.adaptive import Observer
 
 
-@kernels.twin_of(Observer)
+@kernels.twin_of(Observer, attrs=("_step", "_finite", "_terms"))
 class FastObserver(Observer):
     """:class:`Observer` whose step and finite check are compiled."""
 
+    # (the kernel's terms are made with the buffers, which are rebuilt, not copied)
     def _attach(self) -> None:
         self._step = kernels.compiled(observer_rk4)  # None: the plain step
         self._finite = kernels.compiled(all_finite)
         self._terms = None  # the kernel's terms, made with the buffers
-
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in super().__getstate__().items()
-                if k not in ("_step", "_finite", "_terms")}
-
-    def __setstate__(self, state: dict) -> None:
-        super().__setstate__(state)
-        self._attach()
 
     def all_finite(self) -> bool:
         if self._finite is not None:

@@ -19,20 +19,12 @@ _BOOL = np.dtype(np.bool_)
 _NO_FORCE = np.zeros(0, dtype=bool)  # no heartbeat, for the kernel (a length-0 mask)
 
 
-@kernels.twin_of(DynamicTrigger)
+@kernels.twin_of(DynamicTrigger, attrs=("_kernel",))
 class FastDynamicTrigger(DynamicTrigger):
     """:class:`DynamicTrigger` with its sampled check compiled (the same bits)."""
 
     def _attach(self) -> None:
         self._kernel = kernels.compiled(dynamic_check)  # None when compiled kernels are off
-
-    def __getstate__(self) -> dict:
-        # the compiled kernel is this process's: not pickled (nor copied), got again
-        return {k: v for k, v in self.__dict__.items() if k != "_kernel"}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._attach()
 
     def check_inplace(self, t, eps_sq, z_sq, dt, force=None):
         if self._kernel is not None:

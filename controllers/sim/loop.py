@@ -137,22 +137,20 @@ class SampledLoop:
         observer_substeps: RK4 substeps of the observer per period.
         hold: what a broadcast stands for between broadcasts (a
             :class:`controllers.network.holds.Hold`; default the paper's zero-order hold). A hold
-            that
-            carries pull points predicts the law, so it must be made from ``law.graph`` and
-            ``law.gains``.
+            that carries pull points predicts the law, so it must be made from ``law.graph``
+            and ``law.gains``.
         channel: the radio (:class:`controllers.network.channel.ChannelConfig`; default ideal).
             With an ideal channel and the zero-order hold the loop is exactly the paper's,
             bit for bit (the radio and the hold that it passes leave no trace). Its
-            ``heartbeat`` [s], when set, makes a
-            follower silent that long broadcast at the next control instant.
+            ``heartbeat`` [s], when set, makes a follower silent that long broadcast at the
+            next control instant.
         links: the radio that decides the links every step, or None (the configured graph
             always in force, the paper's). A callable returning the step's
             :class:`controllers.network.radio.Links`, with the
-            :class:`controllers.network.radio.Radio` as its
-            ``radio`` attribute (the robots': :class:`robots.radio_link.RadioLinks`). With
-            it the loop runs on a :class:`controllers.network.switching.SwitchingNetwork`: each
-            robot
-            sums over the neighbours in force for it now.
+            :class:`controllers.network.radio.Radio` as its ``radio`` attribute (the robots':
+            :class:`robots.radio_link.RadioLinks`). With it the loop runs on a
+            :class:`controllers.network.switching.SwitchingNetwork`: each robot sums over the
+            neighbours in force for it now.
     """
 
     def __init__(self, plant: Plant, observer: Observer, trigger: Trigger, law: ConsensusLaw,
@@ -172,10 +170,8 @@ class SampledLoop:
                 raise BadShape(f"the {name} has {k} agents but the observer has {n}")
         # the parts run on their compiled twins (controllers/kernels/: the same bits; a
         # subclass, a rule of the user's own, keeps its plain methods)
-        trigger, law, leader = kernels.fast(trigger), kernels.fast(law), kernels.fast(leader)
-        observer = kernels.fast(observer)
-        if hold is not None:
-            hold = kernels.fast(hold)
+        trigger, law, leader, observer, hold = (kernels.fast(part) for part in
+                                                (trigger, law, leader, observer, hold))
         self.plant, self.observer, self.trigger, self.law = plant, observer, trigger, law
         self.leader, self.ctrl_dt = leader, float(ctrl_dt)
         self.observer_substeps = int(observer_substeps)

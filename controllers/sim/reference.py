@@ -2,8 +2,7 @@
 Python loop over steps, :func:`controllers.sim.integrate.rk4_step`) on the same right-hand side,
 with an event inside a step located by bisection on partial steps. Under the model and closed
 holds the held values (and the closed hold's pull points) are state
-(:mod:`controllers.sim.flat_loop`),
-integrated by the same RK4 steps."""
+(:mod:`controllers.sim.flat_loop`), integrated by the same RK4 steps."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ does not build these inputs: ``robots/conditions.py`` does for a robot scenario,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -102,7 +102,6 @@ class Certificate:
     additions: tuple[str, ...] = ()
     facts: tuple[str, ...] = ()
     note: str | None = None
-    t_end: float = field(default=0.0, repr=False)
 
     def failed_labels(self) -> list[str]:
         """Each failed line's label with its margin (and the hold line's detail)."""
@@ -161,4 +160,4 @@ def certify(inputs: TheoremInputs, reading: str, reading_source: str = "the defa
     outside = uncovered(checks)
     return Certificate(reading, reading_source, tuple(checks), ok and not outside,
                        tuple(failed), tuple(outside), tuple(inputs.additions), facts,
-                       leader_note(inputs.system.A), inputs.t_end)
+                       leader_note(inputs.system.A))

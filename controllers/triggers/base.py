@@ -7,8 +7,7 @@ checks it at every control instant. Quantities, per agent i:
 
 * ``eps_i = xhat_i - h_i``: the estimate minus ``h_i``, what agent i's neighbours hold of it
   (:mod:`controllers.network.holds`), under any hold; for the paper's zero-order hold ``h_i`` is
-  the last
-  broadcast ``xhat_i(t_k^i)``, so ``eps_i`` is the error since agent i last broadcast
+  the last broadcast ``xhat_i(t_k^i)``, so ``eps_i`` is the error since agent i last broadcast
   (docs/paper.md, reading 11). Passed as ``eps_sq = |eps_i|^2`` with shape (N,);
 * ``z_i = sum_j a_ij (h_j - h_i) + gamma_i (x0 - h_i)``: the local disagreement the law (3.15)
   acts on, passed as ``z_sq`` (N,);
