@@ -92,3 +92,16 @@ def test_the_radio_section_has_its_figure_sentences_and_table(tmp_path):
     assert len(table) == 14
     assert sum(ln.startswith("| perfect radio |") for ln in table) == 2
     assert radio_section([r for r in _rows() if r["study"] == "one-range"], tmp_path) == []
+
+
+def test_a_failure_in_the_middle_of_the_grid_is_said_with_the_range_below_it():
+    """One seed fails at 2 m only: the smallest range from which on every range delivers is
+    3 m, though every seed delivered at 1 m, below that failure."""
+    rows = [_row("dynamic", "dynamic", rng, True, seed,
+                 delivered=not (rng == 2.0 and seed == 0))
+            for rng in (1.0, 2.0, 3.0) for seed in (0, 1)]
+    s = smallest_delivering(rows)[("dynamic", True)]
+    assert s["failed"] == {2.0: [0]} and s["from"] == 3.0 and s["smallest"] == 1.0
+    text = smallest_range_sentence(rows, "dynamic", True)
+    assert ("is 3 m, the largest of the grid; at 2 m, seed 0 did not deliver (though every seed "
+            "delivered at 1 m, below that failure).") in text
